@@ -1,0 +1,156 @@
+"""A Scene flattened into device buffers, with the ``-D`` defines its kernels need.
+
+The buffer order here must match ``SCENE_PARAMS`` in ``kernels/scene.cl``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import pyopencl as cl
+
+from .bvh import BVH, build_bvh, pack_nodes
+from .device import Device
+from .scene import Scene
+
+MATERIAL_DTYPE = np.dtype((np.float32, (5, 4)))  # kernels/types.cl Material
+LIGHT_KIND = {"point": 0, "directional": 1}
+
+
+def _outward(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """float64 boxes rounded outward to float32, so they stay conservative."""
+    lo32 = lo.astype(np.float32)
+    hi32 = hi.astype(np.float32)
+    lo32 = np.where(lo32 > lo, np.nextafter(lo32, np.float32(-np.inf)), lo32)
+    hi32 = np.where(hi32 < hi, np.nextafter(hi32, np.float32(np.inf)), hi32)
+    return lo32, hi32
+
+
+@dataclass
+class SceneArrays:
+    """Host-side arrays of the device scene (also what kernel tests feed to the device)."""
+
+    tri_pos: np.ndarray  # (T,3,3) float32
+    tri_mat: np.ndarray  # (T,) int32
+    tri_nrm: np.ndarray | None  # (T,3,3) float32
+    spheres: np.ndarray  # (S,4) float32
+    sphere_mat: np.ndarray
+    planes: np.ndarray  # (P,4) float32
+    plane_mat: np.ndarray
+    materials: np.ndarray  # (M,5,4) float32
+    lights: np.ndarray  # (L,2,4) float32
+    bvh: BVH
+    prim_refs: np.ndarray  # (N,) int32: >= 0 triangle, < 0 sphere ~ref
+    build_seconds: float
+
+
+def flatten(scene: Scene) -> SceneArrays:
+    """Pack the scene's primitives, materials and lights, and build the BVH."""
+    if scene.meshes:
+        tri_pos = np.concatenate([m.positions for m in scene.meshes]).astype(np.float32)
+        tri_mat = np.concatenate([np.full(len(m.positions), m.material, np.int32) for m in scene.meshes])
+    else:
+        tri_pos = np.zeros((0, 3, 3), np.float32)
+        tri_mat = np.zeros(0, np.int32)
+    tri_nrm = None
+    if any(m.normals is not None for m in scene.meshes):
+        parts = []
+        for m in scene.meshes:
+            if m.normals is not None:
+                parts.append(m.normals)
+            else:  # a zero normal makes the kernel use the geometric one
+                parts.append(np.zeros_like(m.positions))
+        tri_nrm = np.concatenate(parts).astype(np.float32)
+    spheres = np.array([[*s.center, s.radius] for s in scene.spheres], np.float32).reshape(-1, 4)
+    sphere_mat = np.array([s.material for s in scene.spheres], np.int32)
+    planes = np.array([[*p.normal, np.dot(p.normal, p.point)] for p in scene.planes], np.float32).reshape(-1, 4)
+    plane_mat = np.array([p.material for p in scene.planes], np.int32)
+
+    materials = np.zeros((max(len(scene.materials), 1), 5, 4), np.float32)
+    for i, m in enumerate(scene.materials):
+        materials[i] = [[*m.kd, m.exponent], [*m.ks, m.ior], [*m.kr, 0], [*m.kt, 0], [*m.emission, 0]]
+    lights = np.zeros((max(len(scene.lights), 1), 2, 4), np.float32)
+    for i, light in enumerate(scene.lights):
+        lights[i] = [[*light.vector, LIGHT_KIND[light.kind]], [*light.power, 0]]
+
+    start = time.perf_counter()
+    lo_parts, hi_parts = [], []
+    if len(tri_pos):
+        lo_parts.append(tri_pos.min(axis=1))
+        hi_parts.append(tri_pos.max(axis=1))
+    if len(spheres):
+        c = spheres[:, :3].astype(np.float64)
+        r = spheres[:, 3:].astype(np.float64)
+        lo, hi = _outward(c - r, c + r)
+        lo_parts.append(lo)
+        hi_parts.append(hi)
+    if lo_parts:
+        bvh = build_bvh(np.concatenate(lo_parts), np.concatenate(hi_parts))
+    else:
+        bvh = build_bvh(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.float32))
+    order = bvh.prim_order.astype(np.int64)
+    n_tri = len(tri_pos)
+    prim_refs = np.where(order < n_tri, order, ~(order - n_tri)).astype(np.int32)
+    return SceneArrays(
+        tri_pos, tri_mat, tri_nrm, spheres, sphere_mat, planes, plane_mat, materials, lights, bvh,
+        prim_refs, time.perf_counter() - start,
+    )
+
+
+def feature_defines(arrays: SceneArrays, scene: Scene) -> dict[str, object]:
+    """Which code paths this scene needs: kernels compile only those."""
+    kr = any(m.kr.max() > 0 for m in scene.materials)
+    kt = any(m.kt.max() > 0 for m in scene.materials)
+    return {
+        "HAS_TRIANGLES": len(arrays.tri_pos) > 0,
+        "HAS_SPHERES": len(arrays.spheres) > 0,
+        "HAS_PLANES": len(arrays.planes) > 0,
+        "HAS_VERTEX_NORMALS": arrays.tri_nrm is not None,
+        "HAS_REFLECTION": kr or kt,  # total internal reflection needs the mirror path too
+        "HAS_REFRACTION": kt,
+    }
+
+
+@dataclass
+class DeviceScene:
+    """The scene's buffers on one device, in kernel-argument order."""
+
+    scene: Scene
+    arrays: SceneArrays
+    defines: dict[str, object]
+    args: list = field(default_factory=list)
+    upload_seconds: float = 0.0
+
+
+def _buffer(ctx: cl.Context, array: np.ndarray) -> cl.Buffer:
+    data = np.ascontiguousarray(array)
+    if data.nbytes == 0:  # OpenCL forbids empty buffers; the kernel never reads this one
+        data = np.zeros(4, np.float32)
+    return cl.Buffer(ctx, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR, hostbuf=data)
+
+
+def upload(device: Device, scene: Scene, arrays: SceneArrays | None = None) -> DeviceScene:
+    """Flatten (if needed) and copy the scene to the device."""
+    arrays = arrays or flatten(scene)
+    start = time.perf_counter()
+    ctx = device.context
+    defines = feature_defines(arrays, scene)
+    args = [
+        _buffer(ctx, pack_nodes(arrays.bvh)),
+        _buffer(ctx, arrays.prim_refs),
+        _buffer(ctx, arrays.materials),
+        _buffer(ctx, arrays.lights),
+        np.int32(len(scene.lights)),
+        np.int32(len(arrays.planes)),
+    ]
+    if defines["HAS_TRIANGLES"]:
+        args += [_buffer(ctx, arrays.tri_pos), _buffer(ctx, arrays.tri_mat)]
+    if defines["HAS_VERTEX_NORMALS"]:
+        args.append(_buffer(ctx, arrays.tri_nrm))
+    if defines["HAS_SPHERES"]:
+        args += [_buffer(ctx, arrays.spheres), _buffer(ctx, arrays.sphere_mat)]
+    if defines["HAS_PLANES"]:
+        args += [_buffer(ctx, arrays.planes), _buffer(ctx, arrays.plane_mat)]
+    return DeviceScene(scene, arrays, defines, args, time.perf_counter() - start)

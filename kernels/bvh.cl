@@ -1,0 +1,134 @@
+// BVH traversal with a fixed-size stack (OpenCL has no recursion): closest hit for camera and
+// secondary rays, and the transmittance of a shadow segment (product of the transmission
+// colours of everything it crosses, zero at the first opaque surface).
+// requires: types.cl numerics.cl intersect.cl scene.cl
+
+#define BVH_STACK 64  // the builder guarantees depth < 64
+#define TRACE_CLOSEST 0
+#define TRACE_TRANSMIT 1
+
+// Multiplies *transmit by the material's transmission colour once per surface crossing.
+inline bool attenuate(const Scene* s, int material, int crossings, float3* transmit) {
+    float3 kt = s->materials[material].kt.xyz;
+    for (int i = 0; i < crossings; ++i) *transmit *= kt;
+    return max3(*transmit) > 0.0f;
+}
+
+// Tests one BVH primitive; in closest mode it shortens ray->tmax and fills *hit.
+// In transmit mode it returns false once the segment is fully blocked.
+inline bool visit_primitive(const Scene* s, int ref, Ray* ray, const RayShear* shear, int mode,
+                            Hit* hit, float3* transmit) {
+#ifdef HAS_TRIANGLES
+    if (ref >= 0) {
+        float3 p0, p1, p2;
+        triangle_vertices(s, ref, &p0, &p1, &p2);
+        float t, b1, b2;
+        if (intersect_triangle(ray->o, ray->tmax, shear, p0, p1, p2, &t, &b1, &b2)) {
+            if (mode == TRACE_TRANSMIT) return attenuate(s, s->tri_mat[ref], 1, transmit);
+            ray->tmax = t;
+            hit->t = t;
+            hit->b1 = b1;
+            hit->b2 = b2;
+            hit->kind = PRIM_TRIANGLE;
+            hit->index = ref;
+        }
+        return true;
+    }
+#endif
+#ifdef HAS_SPHERES
+    if (ref < 0) {
+        int i = ~ref;
+        float4 sp = s->spheres[i];
+        if (mode == TRACE_TRANSMIT) {
+            float t0, t1;
+            if (!sphere_roots(ray->o, ray->d, sp.xyz, sp.w, &t0, &t1)) return true;
+            int n = 0;
+            if (t0 > sphere_root_floor(ray->o, ray->d, sp.xyz, sp.w, t0) && t0 <= ray->tmax) ++n;
+            if (t1 > sphere_root_floor(ray->o, ray->d, sp.xyz, sp.w, t1) && t1 <= ray->tmax) ++n;
+            return n == 0 || attenuate(s, s->sphere_mat[i], n, transmit);
+        }
+        float t;
+        if (intersect_sphere(ray->o, ray->d, ray->tmax, sp, &t)) {
+            ray->tmax = t;
+            hit->t = t;
+            hit->kind = PRIM_SPHERE;
+            hit->index = i;
+        }
+    }
+#endif
+    return true;
+}
+
+// Walks planes and the BVH. Closest mode: returns whether anything was hit (hit filled, ray->tmax
+// shortened). Transmit mode: returns whether any light gets through (*transmit holds how much).
+bool trace(const Scene* s, Ray* ray, int mode, Hit* hit, float3* transmit) {
+    hit->kind = PRIM_NONE;
+#ifdef HAS_PLANES
+    for (int i = 0; i < s->num_planes; ++i) {
+        float t;
+        if (intersect_plane(ray->o, ray->d, ray->tmax, s->planes[i], &t)) {
+            if (mode == TRACE_TRANSMIT) {
+                if (!attenuate(s, s->plane_mat[i], 1, transmit)) return false;
+            } else {
+                ray->tmax = t;
+                hit->t = t;
+                hit->kind = PRIM_PLANE;
+                hit->index = i;
+            }
+        }
+    }
+#endif
+#if defined(HAS_TRIANGLES) || defined(HAS_SPHERES)
+    RayShear shear = ray_shear(ray->d);
+    float3 inv_d = 1.0f / ray->d;
+    int stack[BVH_STACK];
+    int top = 0;
+    int node = 0;
+    for (;;) {
+        float4 n0 = s->bvh_nodes[2 * node];
+        float4 n1 = s->bvh_nodes[2 * node + 1];
+        int first = as_int(n0.w);
+        int count = as_int(n1.w);
+        if (count > 0) {
+            for (int k = first; k < first + count; ++k) {
+                if (!visit_primitive(s, s->prim_refs[k], ray, &shear, mode, hit, transmit))
+                    return false;
+            }
+        } else if (count == 0) {
+            // Inner node: visit the nearer child first, keep the other for later.
+            float4 a0 = s->bvh_nodes[2 * first], a1 = s->bvh_nodes[2 * first + 1];
+            float4 c0 = s->bvh_nodes[2 * first + 2], c1 = s->bvh_nodes[2 * first + 3];
+            float ta, tc;
+            bool hit_a = intersect_box(ray->o, inv_d, ray->tmax, a0.xyz, a1.xyz, &ta);
+            bool hit_c = intersect_box(ray->o, inv_d, ray->tmax, c0.xyz, c1.xyz, &tc);
+            if (hit_a && hit_c) {
+                int near = ta <= tc ? first : first + 1;
+                stack[top++] = ta <= tc ? first + 1 : first;
+                node = near;
+                continue;
+            }
+            if (hit_a || hit_c) {
+                node = hit_a ? first : first + 1;
+                continue;
+            }
+        }
+        if (top == 0) break;
+        node = stack[--top];
+    }
+#endif
+    return mode == TRACE_TRANSMIT ? max3(*transmit) > 0.0f : hit->kind != PRIM_NONE;
+}
+
+// Closest hit along the ray.
+inline bool intersect_scene(const Scene* s, Ray* ray, Hit* hit) {
+    float3 unused = (float3)(1.0f);
+    return trace(s, ray, TRACE_CLOSEST, hit, &unused);
+}
+
+// Fraction of light passing along the segment: 0 if anything opaque lies on it, otherwise the
+// product of the transmission colours crossed (coloured shadows, slides 19-20 of the notes).
+inline float3 transmittance(const Scene* s, Ray ray) {
+    Hit unused;
+    float3 transmit = (float3)(1.0f);
+    return trace(s, &ray, TRACE_TRANSMIT, &unused, &transmit) ? transmit : (float3)(0.0f);
+}

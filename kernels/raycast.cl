@@ -1,0 +1,29 @@
+// Ray casting (Appel 1968): one primary ray per sample, closest hit, local shading with every
+// light assumed visible (no shadow rays).
+// requires: types.cl sampling.cl camera.cl scene.cl bvh.cl materials.cl lights.cl film.cl
+
+float3 raycast_radiance(const Scene* s, Ray ray, float3 background, float3 ambient, int* rays) {
+    Hit h;
+    *rays += 1;
+    if (!intersect_scene(s, &ray, &h)) return background;
+    SurfaceHit sh = surface_at(s, &ray, &h);
+    __global const Material* m = &s->materials[sh.material];
+    float3 wv = -normalize(ray.d);
+    return m->emission.xyz + ambient * m->kd_exponent.xyz + direct_light(s, &sh, wv, false, rays);
+}
+
+__kernel void render_raycast(SCENE_PARAMS, FILM_PARAMS) {
+    int pixel = get_global_id(0);
+    if (pixel >= width * height) return;
+    SCENE_INIT(s);
+    Camera cam = *camera;
+    int rays = 0, bad = 0;
+    for (uint k = 0; k < sample_count; ++k) {
+        uint index = sample_start + k;
+        float2 j = pixel_sample(pixel, index, seed, jitter);
+        Ray r = camera_ray(&cam, (pixel % width) + j.x, (pixel / width) + j.y);
+        float3 L = raycast_radiance(&s, r, world[0].xyz, world[1].xyz, &rays);
+        film_add(accum, accum_comp, pixel, guard_radiance(L, &bad));
+    }
+    report_counters(counters, rays, bad, 0);
+}

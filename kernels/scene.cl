@@ -1,0 +1,156 @@
+// The scene as the device sees it: buffers that exist only when the scene has that feature
+// (HAS_TRIANGLES, HAS_SPHERES, HAS_PLANES, HAS_VERTEX_NORMALS). SCENE_PARAMS spells the kernel
+// parameters and SCENE_ARGS rebuilds the Scene from them; clrender/device_scene.py passes the
+// buffers in exactly this order.
+// requires: types.cl numerics.cl
+
+#ifdef HAS_TRIANGLES
+#define TRI_PARAMS , __global const float* tri_pos, __global const int* tri_mat
+#define TRI_INIT s.tri_pos = tri_pos; s.tri_mat = tri_mat;
+#else
+#define TRI_PARAMS
+#define TRI_INIT
+#endif
+#ifdef HAS_VERTEX_NORMALS
+#define NRM_PARAMS , __global const float* tri_nrm
+#define NRM_INIT s.tri_nrm = tri_nrm;
+#else
+#define NRM_PARAMS
+#define NRM_INIT
+#endif
+#ifdef HAS_SPHERES
+#define SPH_PARAMS , __global const float4* spheres, __global const int* sphere_mat
+#define SPH_INIT s.spheres = spheres; s.sphere_mat = sphere_mat;
+#else
+#define SPH_PARAMS
+#define SPH_INIT
+#endif
+#ifdef HAS_PLANES
+#define PLN_PARAMS , __global const float4* planes, __global const int* plane_mat
+#define PLN_INIT s.planes = planes; s.plane_mat = plane_mat;
+#else
+#define PLN_PARAMS
+#define PLN_INIT
+#endif
+
+#define SCENE_PARAMS                                                                       \
+    __global const float4* bvh_nodes, __global const int* prim_refs,                      \
+    __global const Material* materials, __global const Light* lights,                     \
+    int num_lights, int num_planes                                                         \
+    TRI_PARAMS NRM_PARAMS SPH_PARAMS PLN_PARAMS
+
+#define SCENE_INIT(s)                                                                      \
+    Scene s;                                                                               \
+    s.bvh_nodes = bvh_nodes; s.prim_refs = prim_refs;                                      \
+    s.materials = materials; s.lights = lights;                                            \
+    s.num_lights = num_lights; s.num_planes = num_planes;                                  \
+    TRI_INIT NRM_INIT SPH_INIT PLN_INIT
+
+typedef struct {
+    __global const float4* bvh_nodes;  // two float4 per node: (lo, first), (hi, count)
+    __global const int* prim_refs;
+    __global const Material* materials;
+    __global const Light* lights;
+    int num_lights;
+    int num_planes;
+#ifdef HAS_TRIANGLES
+    __global const float* tri_pos;  // 9 floats per triangle
+    __global const int* tri_mat;
+#endif
+#ifdef HAS_VERTEX_NORMALS
+    __global const float* tri_nrm;  // 9 floats per triangle, one normal per corner
+#endif
+#ifdef HAS_SPHERES
+    __global const float4* spheres;  // centre, radius
+    __global const int* sphere_mat;
+#endif
+#ifdef HAS_PLANES
+    __global const float4* planes;  // unit normal n, offset w: dot(n, x) = w
+    __global const int* plane_mat;
+#endif
+} Scene;
+
+#ifdef HAS_TRIANGLES
+inline void triangle_vertices(const Scene* s, int i, float3* p0, float3* p1, float3* p2) {
+    *p0 = vload3(3 * i + 0, s->tri_pos);
+    *p1 = vload3(3 * i + 1, s->tri_pos);
+    *p2 = vload3(3 * i + 2, s->tri_pos);
+}
+#endif
+
+// Faces both normals towards the side the ray came from and records which side that was.
+inline void orient_normals(SurfaceHit* sh, float3 d) {
+    sh->front = dot(d, sh->ng) < 0.0f;
+    if (!sh->front) {
+        sh->ng = -sh->ng;
+        sh->ns = -sh->ns;
+    }
+    if (dot(sh->ns, sh->ng) < 0.0f) sh->ns = sh->ng;  // an interpolated normal facing away
+}
+
+// Builds the shading record of a hit: the point from the surface's own parameterisation and a
+// conservative bound of its rounding error (pbrt-v4's bounds), normals, material.
+SurfaceHit surface_at(const Scene* s, const Ray* r, const Hit* h) {
+    SurfaceHit sh;
+    sh.uv = (float2)(0.0f);
+#ifdef HAS_TRIANGLES
+    if (h->kind == PRIM_TRIANGLE) {
+        float3 p0, p1, p2;
+        triangle_vertices(s, h->index, &p0, &p1, &p2);
+        float b0 = 1.0f - h->b1 - h->b2;
+        sh.p = b0 * p0 + h->b1 * p1 + h->b2 * p2;
+        sh.perr = gamma_n(7) * (fabs(b0 * p0) + fabs(h->b1 * p1) + fabs(h->b2 * p2));
+        sh.ng = normalize(cross(p1 - p0, p2 - p0));
+        sh.ns = sh.ng;
+#ifdef HAS_VERTEX_NORMALS
+        float3 n = b0 * vload3(3 * h->index + 0, s->tri_nrm) + h->b1 * vload3(3 * h->index + 1, s->tri_nrm) +
+                   h->b2 * vload3(3 * h->index + 2, s->tri_nrm);
+        float len = length(n);
+        if (len > 0.0f) {
+            n /= len;
+            sh.ns = dot(n, sh.ng) < 0.0f ? -n : n;  // keep the geometric winding's side
+        }
+#endif
+        sh.uv = (float2)(h->b1, h->b2);
+        sh.material = s->tri_mat[h->index];
+    }
+#endif
+#ifdef HAS_SPHERES
+    if (h->kind == PRIM_SPHERE) {
+        float4 sp = s->spheres[h->index];
+        // Two ways to the point: re-projected onto the sphere (error ~ eps (|c| + r), best for
+        // small spheres far away) or o + t d (error ~ eps (|o| + t|d|), best for huge spheres
+        // seen from near their surface). Keep whichever bound is tighter.
+        float3 v = r->o + h->t * r->d - sp.xyz;
+        sh.p = sp.xyz + v * (sp.w / length(v));
+        sh.perr = gamma_n(6) * (fabs(sp.xyz) + fabs(sh.p - sp.xyz));
+#ifdef cl_khr_fp64
+        // t is accurate to a few roundings here (see sphere_roots); without doubles it is not.
+        float3 td = h->t * r->d;
+        float3 err_ray = gamma_n(10) * (fabs(r->o) + fabs(td));
+        if (err_ray.x + err_ray.y + err_ray.z < sh.perr.x + sh.perr.y + sh.perr.z) {
+            sh.p = r->o + td;
+            sh.perr = err_ray;
+        }
+#endif
+        sh.ng = (sh.p - sp.xyz) / sp.w;
+        sh.ng = normalize(sh.ng);
+        sh.ns = sh.ng;
+        sh.uv = (float2)(0.5f + atan2pi(sh.ng.z, sh.ng.x) * 0.5f, acospi(clamp(sh.ng.y, -1.0f, 1.0f)));
+        sh.material = s->sphere_mat[h->index];
+    }
+#endif
+#ifdef HAS_PLANES
+    if (h->kind == PRIM_PLANE) {
+        float4 pl = s->planes[h->index];
+        float3 p = r->o + h->t * r->d;
+        sh.p = p - (dot(pl.xyz, p) - pl.w) * pl.xyz;  // project onto the plane
+        sh.perr = gamma_n(6) * (fabs(sh.p) + fabs(pl.w));
+        sh.ng = pl.xyz;
+        sh.ns = sh.ng;
+        sh.material = s->plane_mat[h->index];
+    }
+#endif
+    orient_normals(&sh, r->d);
+    return sh;
+}

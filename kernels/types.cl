@@ -1,0 +1,59 @@
+// Shared device types. Every other file requires this one.
+// Layouts of the __global structs are mirrored in clrender/device_scene.py.
+
+#ifndef INFINITY
+#define INFINITY (1.0f / 0.0f)
+#endif
+
+typedef struct {
+    float3 o;    // origin
+    float3 d;    // direction (not necessarily unit length)
+    float tmax;  // the segment is (0, tmax]
+} Ray;
+
+// Primitive references stored in BVH leaves: ref >= 0 is a triangle, ref < 0 the sphere ~ref.
+// Planes are unbounded and live outside the BVH; PRIM_PLANE tags them in hits.
+#define PRIM_NONE 0
+#define PRIM_TRIANGLE 1
+#define PRIM_SPHERE 2
+#define PRIM_PLANE 3
+
+typedef struct {
+    float t;
+    float b1, b2;  // triangle barycentrics of vertices 1 and 2
+    int kind;      // PRIM_*
+    int index;     // index within its kind's buffers
+} Hit;
+
+// What shading needs to know about a hit point.
+typedef struct {
+    float3 p;      // point computed from the surface parameterisation
+    float3 perr;   // conservative absolute error bound of p, per axis
+    float3 ng;     // unit geometric normal, facing the side the ray came from
+    float3 ns;     // unit shading normal, same side as ng
+    float2 uv;
+    bool front;    // the ray hit the side the surface's normal points to (entering)
+    int material;
+} SurfaceHit;
+
+// One material: Whitted's coefficients (see clrender/materials.py for the meaning).
+typedef struct {
+    float4 kd_exponent;  // diffuse reflectance rgb, Phong exponent
+    float4 ks_ior;       // specular (Phong) reflectance rgb, index of refraction
+    float4 kr;           // mirror reflection coefficient rgb
+    float4 kt;           // transmission colour rgb
+    float4 emission;     // emitted radiance rgb
+} Material;
+
+// Point light: position and intensity (W/sr). Directional light: direction the light
+// travels and irradiance (W/m^2) on a surface facing it.
+#define LIGHT_POINT 0
+#define LIGHT_DIRECTIONAL 1
+
+typedef struct {
+    float4 pos_type;   // xyz position or direction, w = LIGHT_* as float
+    float4 power;      // rgb intensity or irradiance
+} Light;
+
+inline float comp3(float3 v, int i) { return i == 0 ? v.x : (i == 1 ? v.y : v.z); }
+inline float max3(float3 v) { return fmax(v.x, fmax(v.y, v.z)); }

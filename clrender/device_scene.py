@@ -50,7 +50,9 @@ def flatten(scene: Scene) -> SceneArrays:
     """Pack the scene's primitives, materials and lights, and build the BVH."""
     if scene.meshes:
         tri_pos = np.concatenate([m.positions for m in scene.meshes]).astype(np.float32)
-        tri_mat = np.concatenate([np.full(len(m.positions), m.material, np.int32) for m in scene.meshes])
+        tri_mat = np.concatenate(
+            [np.full(len(m.positions), m.material, np.int32) for m in scene.meshes]
+        )
     else:
         tri_pos = np.zeros((0, 3, 3), np.float32)
         tri_mat = np.zeros(0, np.int32)
@@ -65,12 +67,20 @@ def flatten(scene: Scene) -> SceneArrays:
         tri_nrm = np.concatenate(parts).astype(np.float32)
     spheres = np.array([[*s.center, s.radius] for s in scene.spheres], np.float32).reshape(-1, 4)
     sphere_mat = np.array([s.material for s in scene.spheres], np.int32)
-    planes = np.array([[*p.normal, np.dot(p.normal, p.point)] for p in scene.planes], np.float32).reshape(-1, 4)
+    planes = np.array(
+        [[*p.normal, np.dot(p.normal, p.point)] for p in scene.planes], np.float32
+    ).reshape(-1, 4)
     plane_mat = np.array([p.material for p in scene.planes], np.int32)
 
     materials = np.zeros((max(len(scene.materials), 1), 5, 4), np.float32)
     for i, m in enumerate(scene.materials):
-        materials[i] = [[*m.kd, m.exponent], [*m.ks, m.ior], [*m.kr, 0], [*m.kt, 0], [*m.emission, 0]]
+        materials[i] = [
+            [*m.kd, m.exponent],
+            [*m.ks, m.ior],
+            [*m.kr, 0],
+            [*m.kt, 0],
+            [*m.emission, 0],
+        ]
     lights = np.zeros((max(len(scene.lights), 1), 2, 4), np.float32)
     for i, light in enumerate(scene.lights):
         lights[i] = [[*light.vector, LIGHT_KIND[light.kind]], [*light.power, 0]]
@@ -94,8 +104,18 @@ def flatten(scene: Scene) -> SceneArrays:
     n_tri = len(tri_pos)
     prim_refs = np.where(order < n_tri, order, ~(order - n_tri)).astype(np.int32)
     return SceneArrays(
-        tri_pos, tri_mat, tri_nrm, spheres, sphere_mat, planes, plane_mat, materials, lights, bvh,
-        prim_refs, time.perf_counter() - start,
+        tri_pos,
+        tri_mat,
+        tri_nrm,
+        spheres,
+        sphere_mat,
+        planes,
+        plane_mat,
+        materials,
+        lights,
+        bvh,
+        prim_refs,
+        time.perf_counter() - start,
     )
 
 

@@ -69,7 +69,9 @@ class Renderer:
         self.width, self.height = cam.width, cam.height
         self.n_pixels = cam.width * cam.height
         flags = cl.mem_flags
-        self.camera_buf = cl.Buffer(ctx, flags.READ_ONLY | flags.COPY_HOST_PTR, hostbuf=camera_record(cam))
+        self.camera_buf = cl.Buffer(
+            ctx, flags.READ_ONLY | flags.COPY_HOST_PTR, hostbuf=camera_record(cam)
+        )
         world = np.zeros((2, 4), np.float32)
         world[0, :3] = settings.background
         world[1, :3] = settings.ambient
@@ -116,7 +118,10 @@ class Renderer:
         cl.enqueue_fill_buffer(q, self.counters, np.zeros(1, np.int32), 0, 16)
 
     def render(
-        self, spp: int | None = None, seed: int | None = None, progress: Callable[[int, int], None] | None = None
+        self,
+        spp: int | None = None,
+        seed: int | None = None,
+        progress: Callable[[int, int], None] | None = None,
     ) -> np.ndarray:
         """Render spp samples per pixel; returns H x W x 3 float32 linear radiance."""
         spp = spp or self.settings.spp

@@ -170,7 +170,9 @@ class _Materials:
         return len(self.items) - 1
 
 
-def _quad_triangles(corner: np.ndarray, eu: np.ndarray, ev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _quad_triangles(
+    corner: np.ndarray, eu: np.ndarray, ev: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     a, b, c, d = corner, corner + eu, corner + eu + ev, corner + ev
     pos = np.array([[a, b, c], [a, c, d]])
     uv = np.array([[[0, 0], [1, 0], [1, 1]], [[0, 0], [1, 1], [0, 1]]], dtype=np.float64)
@@ -192,7 +194,9 @@ def _box_triangles(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return np.concatenate([p for p, _ in parts]), np.concatenate([u for _, u in parts])
 
 
-def _mesh_arrays(f: Fields, base_dir: Path) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+def _mesh_arrays(
+    f: Fields, base_dir: Path
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
     if f.has("filename"):
         from .obj import load_obj
 
@@ -215,14 +219,18 @@ def _mesh_arrays(f: Fields, base_dir: Path) -> tuple[np.ndarray, np.ndarray | No
     if len(bad):
         i, j = bad[0]
         raise SceneError(
-            f.source, f"{f.field('triangles')}[{i}][{j}]", f"index {tris[i, j]} out of range (mesh has {len(vertices)} vertices)"
+            f.source,
+            f"{f.field('triangles')}[{i}][{j}]",
+            f"index {tris[i, j]} out of range (mesh has {len(vertices)} vertices)",
         )
     pos = vertices[tris]
     nrm = uv = None
     if f.has("normals"):
         normals = _array(f, "normals", 3, np.float64)
         if len(normals) != len(vertices):
-            raise f.error("normals", f"needs one normal per vertex ({len(vertices)}), got {len(normals)}")
+            raise f.error(
+                "normals", f"needs one normal per vertex ({len(vertices)}), got {len(normals)}"
+            )
         nrm = normals[tris]
     if f.has("uvs"):
         uvs = _array(f, "uvs", 2, np.float64)
@@ -264,13 +272,19 @@ class _Builder:
         kinds = ("sphere", "plane", "quad", "rectangle", "box", "mesh")
         kind = f.string("type", choices=kinds)
         material = materials.resolve(f)
-        m = tf.parse_transform(f.raw("transform"), f.source, f.field("transform")) if f.has("transform") else np.eye(4)
+        m = (
+            tf.parse_transform(f.raw("transform"), f.source, f.field("transform"))
+            if f.has("transform")
+            else np.eye(4)
+        )
         if kind == "sphere":
             center = f.vector("center", [0.0, 0.0, 0.0])
             radius = f.number("radius", 1.0, lo=0.0, lo_open=True)
             s = tf.uniform_scale(m)
             if s is None:
-                raise f.error("transform", "a sphere allows only uniform scaling (use a mesh for ellipsoids)")
+                raise f.error(
+                    "transform", "a sphere allows only uniform scaling (use a mesh for ellipsoids)"
+                )
             self.spheres.append(Sphere(tf.apply_points(m, center), radius * s, material))
         elif kind == "plane":
             point = f.vector("point", [0.0, 0.0, 0.0])
@@ -281,9 +295,9 @@ class _Builder:
             corner = f.vector("corner", [-1.0, -1.0, 0.0])
             eu = f.vector("edge_u", [2.0, 0.0, 0.0])
             ev = f.vector("edge_v", [0.0, 2.0, 0.0])
-            if np.linalg.norm(np.cross(eu, ev)) <= 1e-12 * np.linalg.norm(eu) * np.linalg.norm(ev) or not (
-                np.any(eu) and np.any(ev)
-            ):
+            if np.linalg.norm(np.cross(eu, ev)) <= 1e-12 * np.linalg.norm(eu) * np.linalg.norm(
+                ev
+            ) or not (np.any(eu) and np.any(ev)):
                 raise f.error("edge_v", f"edges {eu.tolist()} and {ev.tolist()} span zero area")
             pos, uv = _quad_triangles(corner, eu, ev)
             self.add_mesh(f, m, pos, None, uv, material)
@@ -291,7 +305,9 @@ class _Builder:
             lo = f.vector("min", [-1.0, -1.0, -1.0])
             hi = f.vector("max", [1.0, 1.0, 1.0])
             if (hi <= lo).any():
-                raise f.error("max", f"must exceed min on every axis, got min {lo.tolist()} max {hi.tolist()}")
+                raise f.error(
+                    "max", f"must exceed min on every axis, got min {lo.tolist()} max {hi.tolist()}"
+                )
             pos, uv = _box_triangles(lo, hi)
             self.add_mesh(f, m, pos, None, uv, material)
         else:
@@ -303,7 +319,9 @@ class _Builder:
         pos = tf.apply_points(m, pos)
         if nrm is not None:
             nrm = tf.apply_normals(m, nrm)
-            nrm = np.nan_to_num(nrm)  # zero-length file normals fall back to geometric in the kernel
+            nrm = np.nan_to_num(
+                nrm
+            )  # zero-length file normals fall back to geometric in the kernel
         # Degenerate triangles can never be hit (the watertight test rejects them); dropping
         # them keeps them out of the BVH and is reported once per scene.
         area2 = np.linalg.norm(np.cross(pos[:, 1] - pos[:, 0], pos[:, 2] - pos[:, 0]), axis=1)
@@ -312,7 +330,13 @@ class _Builder:
         if not keep.any():
             raise SceneError(self.source, f.path, "every triangle of this shape has zero area")
         self.meshes.append(
-            Mesh(pos[keep], None if nrm is None else nrm[keep], None if uv is None else uv[keep], material, f.path)
+            Mesh(
+                pos[keep],
+                None if nrm is None else nrm[keep],
+                None if uv is None else uv[keep],
+                material,
+                f.path,
+            )
         )
 
 
@@ -348,10 +372,22 @@ def load_dict(data: dict[str, Any], *, source: str = "<dict>", base_dir: str | P
     builder = _Builder(source, Path(base_dir))
     for i, shape in enumerate(root.items("shapes", [])):
         builder.shape(Fields(shape, source, f"shapes[{i}]"), materials)
-    lights = [_light(Fields(item, source, f"lights[{i}]")) for i, item in enumerate(root.items("lights", []))]
+    lights = [
+        _light(Fields(item, source, f"lights[{i}]"))
+        for i, item in enumerate(root.items("lights", []))
+    ]
     settings = _settings(root.sub("render", {}))
     root.done()
-    scene = Scene(source, camera, materials.items, builder.spheres, builder.planes, builder.meshes, lights, settings)
+    scene = Scene(
+        source,
+        camera,
+        materials.items,
+        builder.spheres,
+        builder.planes,
+        builder.meshes,
+        lights,
+        settings,
+    )
     if builder.degenerate:
         scene.warnings.append(f"{source}: skipped {builder.degenerate} zero-area triangle(s)")
     _check_extent(scene)
@@ -363,10 +399,14 @@ def _check_extent(scene: Scene) -> None:
     limit = 1e18
     for i, s in enumerate(scene.spheres):
         if np.abs(s.center).max() + s.radius > limit:
-            raise SceneError(scene.source, f"spheres[{i}]", f"extends beyond +-{limit:g}, too large for float32")
+            raise SceneError(
+                scene.source, f"spheres[{i}]", f"extends beyond +-{limit:g}, too large for float32"
+            )
     for mesh in scene.meshes:
         if np.abs(mesh.positions).max() > limit:
-            raise SceneError(scene.source, mesh.field, f"coordinates beyond +-{limit:g}, too large for float32")
+            raise SceneError(
+                scene.source, mesh.field, f"coordinates beyond +-{limit:g}, too large for float32"
+            )
 
 
 def load(path: str | Path) -> Scene:
@@ -386,4 +426,6 @@ def load(path: str | Path) -> Scene:
 
 
 def horizontal_fov(camera: Camera) -> float:
-    return math.degrees(2 * math.atan(math.tan(math.radians(camera.fov) / 2) * camera.width / camera.height))
+    return math.degrees(
+        2 * math.atan(math.tan(math.radians(camera.fov) / 2) * camera.width / camera.height)
+    )

@@ -42,7 +42,11 @@ def _one(op: Any, source: str, field: str) -> np.ndarray:
     f = Fields(op, source, field)
     keys = [k for k in ("translate", "scale", "rotate", "matrix") if f.has(k)]
     if len(keys) != 1:
-        raise SceneError(source, field, "each transform step needs exactly one of translate, scale, rotate, matrix")
+        raise SceneError(
+            source,
+            field,
+            "each transform step needs exactly one of translate, scale, rotate, matrix",
+        )
     kind = keys[0]
     if kind == "translate":
         m = translate(f.vector("translate"))
@@ -62,9 +66,18 @@ def _one(op: Any, source: str, field: str) -> np.ndarray:
         rows = f.raw("matrix")
         if not isinstance(rows, list) or len(rows) != 4:
             raise SceneError(source, f.field("matrix"), "must be 4 rows of 4 numbers (row-major)")
-        m = np.stack([check_vector(row, source, f"{f.field('matrix')}[{i}]", size=4) for i, row in enumerate(rows)])
+        m = np.stack(
+            [
+                check_vector(row, source, f"{f.field('matrix')}[{i}]", size=4)
+                for i, row in enumerate(rows)
+            ]
+        )
         if not np.allclose(m[3], [0, 0, 0, 1]):
-            raise SceneError(source, f.field("matrix"), f"last row must be [0, 0, 0, 1] (affine), got {m[3].tolist()}")
+            raise SceneError(
+                source,
+                f.field("matrix"),
+                f"last row must be [0, 0, 0, 1] (affine), got {m[3].tolist()}",
+            )
     f.done()
     return m
 
@@ -78,7 +91,9 @@ def parse_transform(value: Any, source: str, field: str) -> np.ndarray:
     linear = m[:3, :3]
     size = np.abs(linear).max()
     if not size > 0 or abs(np.linalg.det(linear)) <= 1e-12 * size**3:
-        raise SceneError(source, field, "transform is not invertible (zero scale or a singular matrix)")
+        raise SceneError(
+            source, field, "transform is not invertible (zero scale or a singular matrix)"
+        )
     return m
 
 

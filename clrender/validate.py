@@ -68,7 +68,9 @@ class Fields:
         value = self.raw(key, default)
         return check_number(value, self.source, self.field(key), lo=lo, hi=hi, lo_open=lo_open)
 
-    def integer(self, key: str, default: Any = _MISSING, *, lo: int | None = None, hi: int | None = None) -> int:
+    def integer(
+        self, key: str, default: Any = _MISSING, *, lo: int | None = None, hi: int | None = None
+    ) -> int:
         value = self.raw(key, default)
         if isinstance(value, bool) or not isinstance(value, int):
             raise self.error(key, f"must be an integer, got {_show(value)}")
@@ -84,15 +86,21 @@ class Fields:
             raise self.error(key, f"must be true or false, got {_show(value)}")
         return value
 
-    def string(self, key: str, default: Any = _MISSING, *, choices: Sequence[str] | None = None) -> str:
+    def string(
+        self, key: str, default: Any = _MISSING, *, choices: Sequence[str] | None = None
+    ) -> str:
         value = self.raw(key, default)
         if not isinstance(value, str):
             raise self.error(key, f"must be a string, got {_show(value)}")
         if choices is not None and value not in choices:
-            raise self.error(key, f"must be one of {', '.join(choices)}, got {value!r}{_suggest(value, choices)}")
+            raise self.error(
+                key, f"must be one of {', '.join(choices)}, got {value!r}{_suggest(value, choices)}"
+            )
         return value
 
-    def vector(self, key: str, default: Any = _MISSING, *, size: int = 3, nonzero: bool = False) -> np.ndarray:
+    def vector(
+        self, key: str, default: Any = _MISSING, *, size: int = 3, nonzero: bool = False
+    ) -> np.ndarray:
         value = self.raw(key, default)
         return check_vector(value, self.source, self.field(key), size=size, nonzero=nonzero)
 
@@ -141,10 +149,14 @@ def check_number(
     return value
 
 
-def check_vector(value: Any, source: str, field: str, *, size: int = 3, nonzero: bool = False) -> np.ndarray:
+def check_vector(
+    value: Any, source: str, field: str, *, size: int = 3, nonzero: bool = False
+) -> np.ndarray:
     if not isinstance(value, list | tuple) or len(value) != size:
         raise SceneError(source, field, f"must be a list of {size} numbers, got {_show(value)}")
-    out = np.array([check_number(v, source, f"{field}[{i}]") for i, v in enumerate(value)], dtype=np.float64)
+    out = np.array(
+        [check_number(v, source, f"{field}[{i}]") for i, v in enumerate(value)], dtype=np.float64
+    )
     if nonzero and not np.any(out):
         raise SceneError(source, field, f"must not be the zero vector, got {_show(value)}")
     return out

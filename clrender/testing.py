@@ -1,0 +1,47 @@
+"""A small harness for kernel-level tests: compile a test kernel that calls device functions
+from ``kernels/*.cl`` and run it over numpy arrays."""
+
+from __future__ import annotations
+
+import numpy as np
+import pyopencl as cl
+
+from .device import Device, get_device
+from .program import build
+
+
+def run_kernel(
+    source: str,
+    requires: list[str],
+    kernel: str,
+    arrays: list[np.ndarray],
+    n: int,
+    *,
+    defines: dict[str, object] | None = None,
+    device: Device | None = None,
+    scalars: list | None = None,
+) -> list[np.ndarray]:
+    """Build ``requires`` + ``source``, launch ``kernel`` over ``n`` work-items with one buffer
+    per array (arrays are copied in, and copied back out afterwards), return the arrays."""
+    device = device or get_device()
+    program = build(device, requires, defines or {}, extra_source=source)
+    k = program.kernel(kernel)
+    ctx, q = device.context, device.queue
+    host = [np.ascontiguousarray(a) for a in arrays]
+    bufs = [
+        cl.Buffer(ctx, cl.mem_flags.READ_WRITE | cl.mem_flags.COPY_HOST_PTR, hostbuf=a)
+        for a in host
+    ]
+    k.set_args(*bufs, *(scalars or []))
+    cl.enqueue_nd_range_kernel(q, k, (n,), None)
+    for a, b in zip(host, bufs, strict=True):
+        cl.enqueue_copy(q, a, b)
+    q.finish()
+    return host
+
+
+def float4(a: np.ndarray) -> np.ndarray:
+    """(N,3) -> (N,4) float32 with w = 0, the layout of float3/float4 buffers."""
+    out = np.zeros((len(a), 4), np.float32)
+    out[:, :3] = a
+    return out

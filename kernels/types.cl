@@ -1,6 +1,15 @@
 // Shared device types. Every other file requires this one.
 // Layouts of the __global structs are mirrored in clrender/device_scene.py.
 
+// No fused multiply-add contraction: the error bounds and the watertight edge functions rely on
+// a*b - c*d being rounded exactly as written (an fma makes the two triangles sharing an edge
+// disagree about which side a ray passes on).
+#pragma OPENCL FP_CONTRACT OFF
+
+#ifdef cl_khr_fp64
+#pragma OPENCL EXTENSION cl_khr_fp64 : enable
+#endif
+
 #ifndef INFINITY
 #define INFINITY (1.0f / 0.0f)
 #endif

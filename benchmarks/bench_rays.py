@@ -1,0 +1,192 @@
+"""Ray throughput, BVH build, compile times and the default Whitted render, in one table.
+
+    python benchmarks/bench_rays.py [--triangles 1000000] [--device D]
+
+With the ``bench`` extra installed (embreex), the same rays also go through Embree in the
+same run, and the ratio is printed. Numbers are medians over repeated launches.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pyopencl as cl
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_bvh_build import make_mesh  # noqa: E402
+
+import clrender  # noqa: E402
+from clrender.device_scene import upload  # noqa: E402
+from clrender.program import build  # noqa: E402
+from clrender.render import LOCAL_SIZE, Renderer  # noqa: E402
+from clrender.scene import Camera, Material, Mesh, Scene, Settings  # noqa: E402
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def mesh_scene(n_triangles: int) -> Scene:
+    verts, faces = make_mesh(n_triangles)
+    mat = Material("grey", np.full(3, 0.5), np.zeros(3), 1.0, np.zeros(3), np.zeros(3), 1.5, np.zeros(3))
+    cam = Camera(np.array([0.0, 0.3, 3.0]), np.zeros(3), np.array([0.0, 1.0, 0.0]), 45.0, 1024, 1024)
+    mesh = Mesh(verts[faces].astype(np.float64), None, None, 0, "shapes[0]")
+    return Scene("<bench>", cam, [mat], [], [], [mesh], [], Settings())
+
+
+def primary_rays(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
+    from clrender.camera import camera_record
+
+    rec = camera_record(scene.camera)
+    w, h = scene.camera.width, scene.camera.height
+    xs, ys = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
+    d = rec["corner"][0, :3] + xs[..., None] * rec["du"][0, :3] + ys[..., None] * rec["dv"][0, :3]
+    d = (d / np.linalg.norm(d, axis=-1, keepdims=True)).reshape(-1, 3).astype(np.float32)
+    o = np.broadcast_to(rec["eye"][0, :3], d.shape).astype(np.float32)
+    return o, d
+
+
+def random_rays(n: int, seed: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Origins scattered inside the mesh, directions uniform on the sphere: incoherent."""
+    rng = np.random.default_rng(seed)
+    o = (rng.uniform(-0.6, 0.6, (n, 3))).astype(np.float32)
+    d = rng.standard_normal((n, 3))
+    d = (d / np.linalg.norm(d, axis=1, keepdims=True)).astype(np.float32)
+    return o, d
+
+
+def median_time(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def pad4(a: np.ndarray) -> np.ndarray:
+    out = np.zeros((len(a), 4), np.float32)
+    out[:, :3] = a
+    return out
+
+
+def bench_clrender(device, dscene, rays: dict, repeats: int) -> dict:
+    program = build(device, ["trace_rays.cl"], dscene.defines)
+    kernel = program.kernel("trace_closest")
+    ctx, q = device.context, device.queue
+    out = {}
+    for name, (o, d) in rays.items():
+        n = len(o)
+        mf = cl.mem_flags
+        ob = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=pad4(o))
+        db = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=pad4(d))
+        hb = cl.Buffer(ctx, mf.WRITE_ONLY, n * 16)
+        kernel.set_args(*dscene.args, ob, db, np.int32(n), hb)
+        gsize = (-(-n // LOCAL_SIZE) * LOCAL_SIZE,)
+
+        def run(kernel=kernel, gsize=gsize):
+            cl.enqueue_nd_range_kernel(q, kernel, gsize, (LOCAL_SIZE,))
+            q.finish()
+
+        run()  # warm-up: PoCL specialises on the first launch
+        seconds = median_time(run, repeats)
+        hits = np.empty((n, 4), np.float32)
+        cl.enqueue_copy(q, hits, hb)
+        q.finish()
+        out[name] = (n / seconds / 1e6, hits)
+    return out
+
+
+def bench_embree(verts: np.ndarray, rays: dict, repeats: int) -> dict | None:
+    try:
+        from embreex import rtcore_scene as rtcs
+        from embreex.mesh_construction import TriangleMesh
+    except ImportError:
+        return None
+    t0 = time.perf_counter()
+    escene = rtcs.EmbreeScene()
+    TriangleMesh(escene, verts.astype(np.float32))
+    out = {"build": None}
+    for name, (o, d) in rays.items():
+        escene.run(o[:1024], d[:1024])  # first query builds Embree's BVH
+        if out["build"] is None:
+            out["build"] = time.perf_counter() - t0
+        seconds = median_time(lambda o=o, d=d: escene.run(o, d, output=1), repeats)
+        res = escene.run(o, d, output=1)
+        out[name] = (len(o) / seconds / 1e6, res)
+    return out
+
+
+def compile_times(device_spec: str | None) -> tuple[float, float]:
+    """Whitted program for the default scene, in fresh processes with an empty PoCL cache, twice."""
+    code = (
+        "import clrender, time; from clrender.render import Renderer;"
+        "s = clrender.load('scenes/cornell_whitted.toml');"
+        "r = Renderer(s, 'whitted', device=%r); print(r.program.build_seconds + r.warm_up())" % device_spec
+    )
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "POCL_CACHE_DIR": cache}
+        runs = [
+            float(subprocess.check_output([sys.executable, "-c", code], cwd=REPO, env=env, text=True).split()[-1])
+            for _ in range(2)
+        ]
+        cached_files = sum(len(f) for _, _, f in os.walk(cache))
+    return runs[0], runs[1], cached_files
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--triangles", type=int, default=1_000_000)
+    ap.add_argument("--device")
+    ap.add_argument("--repeats", type=int, default=5)
+    args = ap.parse_args()
+    device = clrender.get_device(args.device)
+    print(f"device: {device.describe()}")
+    scene = mesh_scene(args.triangles)
+    from clrender.device_scene import flatten
+
+    builds = []
+    for _ in range(3):
+        arrays = flatten(scene)
+        builds.append(arrays.build_seconds)
+    dscene = upload(device, scene, arrays)
+    n_tri = len(arrays.tri_pos)
+    rays = {"coherent": primary_rays(scene), "incoherent": random_rays(1 << 20)}
+    ours = bench_clrender(device, dscene, rays, args.repeats)
+    verts = arrays.tri_pos.reshape(-1, 3, 3)
+    embree = bench_embree(verts, rays, args.repeats)
+
+    rows = [("triangles", f"{n_tri:,}", ""), ("BVH build (median of 3)", f"{statistics.median(builds):.3f} s", "")]
+    if embree:
+        rows[-1] = (*rows[-1][:2], f"Embree build {embree['build']:.3f} s")
+    for name in rays:
+        mr, hits = ours[name]
+        cell = ""
+        if embree:
+            er, res = embree[name]
+            agree = np.mean((hits[:, 3].view(np.int32) >= 0) == (res["geomID"] >= 0))
+            cell = f"Embree {er:.2f} Mrays/s, ratio {mr / er:.2f}, hit agreement {agree:.5f}"
+        rows.append((f"closest hit, {name} ({len(rays[name][0]):,} rays)", f"{mr:.2f} Mrays/s", cell))
+    cold, warm, files = compile_times(args.device)
+    rows.append(("compile whitted (cold PoCL cache)", f"{cold:.3f} s", "build + first launch"))
+    rows.append(("compile whitted (warm PoCL cache)", f"{warm:.3f} s", f"{files} files in the cache"))
+    default = clrender.load(REPO / "scenes/cornell_whitted.toml")
+    r = Renderer(default, "whitted", device=device)
+    r.render(spp=1)
+    t = median_time(lambda: r.render(spp=1), 3)
+    rows.append(("whitted cornell_whitted 512x512, 1 spp", f"{t:.3f} s", f"{r.stats.rays_per_second / 1e6:.2f} Mrays/s"))
+    t4 = median_time(lambda: r.render(spp=4), 3)
+    rows.append(("whitted cornell_whitted 512x512, 4 spp", f"{t4:.3f} s", f"{r.stats.rays_per_second / 1e6:.2f} Mrays/s"))
+    print("\n| measurement | clrender | notes |\n|---|---|---|")
+    for row in rows:
+        print(f"| {' | '.join(row)} |")
+
+
+if __name__ == "__main__":
+    main()

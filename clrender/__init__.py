@@ -1,8 +1,8 @@
 """clrender: ray casting, Whitted ray tracing and more, with every hot loop in OpenCL.
 
-    scene = clrender.load("scenes/cornell_whitted.toml")
-    img = clrender.render(scene, method="whitted", spp=1, seed=0)
-    clrender.save(img, "out.png")
+scene = clrender.load("scenes/cornell_whitted.toml")
+img = clrender.render(scene, method="whitted", spp=1, seed=0)
+clrender.save(img, "out.png")
 """
 
 from .device import get_device, list_devices

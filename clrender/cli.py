@@ -11,9 +11,9 @@ import pyopencl as cl
 
 from .device import get_device, list_devices
 from .errors import ClrenderError
-from .imageio import save
+from .imageio import check_output_path, save
 from .render import Renderer
-from .scene import MAX_DEPTH_LIMIT, METHODS, Scene, load
+from .scene import MAX_DEPTH_LIMIT, MAX_IMAGE_SIZE, METHODS, Scene, load
 
 
 def _positive(text: str) -> int:
@@ -26,13 +26,18 @@ def _positive(text: str) -> int:
     return value
 
 
+def _size(text: str) -> int:
+    value = _positive(text)
+    if value > MAX_IMAGE_SIZE:
+        raise argparse.ArgumentTypeError(f"must be at most {MAX_IMAGE_SIZE}, got {text!r}")
+    return value
+
+
 def _depth(text: str) -> int:
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"must be an integer 0..{MAX_DEPTH_LIMIT}, got {text!r}"
-        ) from None
+        raise argparse.ArgumentTypeError(f"must be an integer 0..{MAX_DEPTH_LIMIT}, got {text!r}") from None
     if not 0 <= value <= MAX_DEPTH_LIMIT:
         raise argparse.ArgumentTypeError(f"must be an integer 0..{MAX_DEPTH_LIMIT}, got {text!r}")
     return value
@@ -53,12 +58,10 @@ def _parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("render", help="render a scene to an image")
     r.add_argument("scene", type=Path, help="scene file (.toml)")
-    r.add_argument(
-        "-o", "--output", type=Path, default=Path("out.png"), help="out.png, out.exr or out.pfm"
-    )
+    r.add_argument("-o", "--output", type=Path, default=Path("out.png"), help="out.png, out.jpg, out.exr or out.pfm")
     r.add_argument("--method", choices=METHODS, help="rendering method (default: the scene's)")
-    r.add_argument("--width", type=_positive)
-    r.add_argument("--height", type=_positive)
+    r.add_argument("--width", type=_size)
+    r.add_argument("--height", type=_size)
     r.add_argument("--spp", type=_positive, help="samples per pixel")
     r.add_argument("--max-depth", type=_depth, help="ray depth limit (secondary bounces)")
     r.add_argument("--seed", type=_seed)
@@ -80,6 +83,7 @@ def _resized(scene: Scene, width: int | None, height: int | None) -> Scene:
 
 
 def _render(args: argparse.Namespace) -> None:
+    check_output_path(args.output, args.exposure)
     scene = _resized(load(args.scene), args.width, args.height)
     for warning in scene.warnings:
         print(f"warning: {warning}", file=sys.stderr)
@@ -93,9 +97,7 @@ def _render(args: argparse.Namespace) -> None:
         f"method: {st.method}  size: {renderer.width}x{renderer.height}  spp: {st.spp}  "
         f"max_depth: {renderer.settings.max_depth}"
     )
-    print(
-        f"bvh build: {st.bvh_seconds:.3f} s  compile: {st.compile_seconds:.3f} s  render: {st.render_seconds:.3f} s"
-    )
+    print(f"bvh build: {st.bvh_seconds:.3f} s  compile: {st.compile_seconds:.3f} s  render: {st.render_seconds:.3f} s")
     print(f"rays: {st.rays}  ({st.rays_per_second / 1e6:.2f} Mrays/s)")
     if st.nonfinite:
         print(f"warning: {st.nonfinite} non-finite sample(s) replaced by black", file=sys.stderr)
@@ -109,9 +111,7 @@ def _render(args: argparse.Namespace) -> None:
 
 def _devices() -> None:
     for d in list_devices():
-        print(
-            f"{d.spec}  {d.kind:5s}  {d.name}  [{d.platform}]  {d.compute_units} CUs  {d.global_mem_mb} MiB"
-        )
+        print(f"{d.spec}  {d.kind:5s}  {d.name}  [{d.platform}]  {d.compute_units} CUs  {d.global_mem_mb} MiB")
     print(f"default: {get_device().describe()}")
 
 

@@ -11,12 +11,41 @@ from dataclasses import dataclass, field
 import numpy as np
 import pyopencl as cl
 
-from .bvh import BVH, build_bvh, pack_nodes
+from .bvh import BVH, build_bvh
 from .device import Device
 from .scene import Scene
 
 MATERIAL_DTYPE = np.dtype((np.float32, (5, 4)))  # kernels/types.cl Material
 LIGHT_KIND = {"point": 0, "directional": 1}
+
+
+def pack_bvh(bvh: BVH) -> np.ndarray:
+    """Device layout of kernels/bvh.cl: one record per inner node holding both children's boxes,
+    so traversal reads each box once. Per child: (lo, ref), (hi, count) where count > 0 marks a
+    leaf whose primitives start at prim_refs[ref], count == 0 an inner child at record ref,
+    and count < 0 an empty slot."""
+    first, count = bvh.node_first.astype(np.int64), bvh.node_count.astype(np.int64)
+    if len(count) == 1 or count[0] > 0:  # the whole tree is one leaf: a root with one child
+        rec = np.zeros((1, 2, 2, 4), np.float32)
+        rec[0, 0, 0, :3], rec[0, 0, 1, :3] = bvh.node_lo[0], bvh.node_hi[0]
+        rec[0, 0, 0, 3] = np.int32(0).view(np.float32)
+        rec[0, 0, 1, 3] = np.int32(count[0] if count[0] > 0 else -1).view(np.float32)
+        rec[0, 1, 0, :3], rec[0, 1, 1, :3] = np.inf, -np.inf
+        rec[0, 1, 1, 3] = np.int32(-1).view(np.float32)
+        return rec.reshape(-1, 4)
+    inner = np.flatnonzero(count == 0)
+    record = np.full(len(count), -1, np.int64)
+    record[inner] = np.arange(len(inner))
+    rec = np.zeros((len(inner), 2, 2, 4), np.float32)
+    for side in (0, 1):
+        child = first[inner] + side
+        leaf = count[child] > 0
+        ref = np.where(leaf, first[child], record[child]).astype(np.int32)
+        rec[:, side, 0, :3] = bvh.node_lo[child]
+        rec[:, side, 1, :3] = bvh.node_hi[child]
+        rec[:, side, 0, 3] = ref.view(np.float32)
+        rec[:, side, 1, 3] = count[child].astype(np.int32).view(np.float32)
+    return rec.reshape(-1, 4)
 
 
 def _outward(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -50,9 +79,7 @@ def flatten(scene: Scene) -> SceneArrays:
     """Pack the scene's primitives, materials and lights, and build the BVH."""
     if scene.meshes:
         tri_pos = np.concatenate([m.positions for m in scene.meshes]).astype(np.float32)
-        tri_mat = np.concatenate(
-            [np.full(len(m.positions), m.material, np.int32) for m in scene.meshes]
-        )
+        tri_mat = np.concatenate([np.full(len(m.positions), m.material, np.int32) for m in scene.meshes])
     else:
         tri_pos = np.zeros((0, 3, 3), np.float32)
         tri_mat = np.zeros(0, np.int32)
@@ -67,9 +94,7 @@ def flatten(scene: Scene) -> SceneArrays:
         tri_nrm = np.concatenate(parts).astype(np.float32)
     spheres = np.array([[*s.center, s.radius] for s in scene.spheres], np.float32).reshape(-1, 4)
     sphere_mat = np.array([s.material for s in scene.spheres], np.int32)
-    planes = np.array(
-        [[*p.normal, np.dot(p.normal, p.point)] for p in scene.planes], np.float32
-    ).reshape(-1, 4)
+    planes = np.array([[*p.normal, np.dot(p.normal, p.point)] for p in scene.planes], np.float32).reshape(-1, 4)
     plane_mat = np.array([p.material for p in scene.planes], np.int32)
 
     materials = np.zeros((max(len(scene.materials), 1), 5, 4), np.float32)
@@ -144,6 +169,14 @@ class DeviceScene:
     upload_seconds: float = 0.0
 
 
+def _as_float4(points: np.ndarray) -> np.ndarray:
+    """(..., 3) -> (N, 4) float32: float4 loads are aligned, float3 ones are not."""
+    flat = points.reshape(-1, 3)
+    out = np.zeros((len(flat), 4), np.float32)
+    out[:, :3] = flat
+    return out
+
+
 def _buffer(ctx: cl.Context, array: np.ndarray) -> cl.Buffer:
     data = np.ascontiguousarray(array)
     if data.nbytes == 0:  # OpenCL forbids empty buffers; the kernel never reads this one
@@ -158,7 +191,7 @@ def upload(device: Device, scene: Scene, arrays: SceneArrays | None = None) -> D
     ctx = device.context
     defines = feature_defines(arrays, scene)
     args = [
-        _buffer(ctx, pack_nodes(arrays.bvh)),
+        _buffer(ctx, pack_bvh(arrays.bvh)),
         _buffer(ctx, arrays.prim_refs),
         _buffer(ctx, arrays.materials),
         _buffer(ctx, arrays.lights),
@@ -166,7 +199,7 @@ def upload(device: Device, scene: Scene, arrays: SceneArrays | None = None) -> D
         np.int32(len(arrays.planes)),
     ]
     if defines["HAS_TRIANGLES"]:
-        args += [_buffer(ctx, arrays.tri_pos), _buffer(ctx, arrays.tri_mat)]
+        args += [_buffer(ctx, _as_float4(arrays.tri_pos)), _buffer(ctx, arrays.tri_mat)]
     if defines["HAS_VERTEX_NORMALS"]:
         args.append(_buffer(ctx, arrays.tri_nrm))
     if defines["HAS_SPHERES"]:

@@ -58,6 +58,24 @@ _SRGB8_TO_LINEAR = srgb_to_linear(np.arange(256, dtype=np.float64) / 255.0).asty
 # --------------------------------------------------------------------------- save
 
 
+def check_output_path(path: PathLike, exposure: float = 0.0) -> str:
+    """Fail early (before a long render) on an output path ``save`` could not write; returns
+    the lower-case extension."""
+    name = os.fspath(path)
+    p = Path(name)
+    ext = p.suffix.lower()
+    if ext not in _LDR_EXTS and ext not in (".exr", ".pfm"):
+        shown = f"'{p.suffix}'" if p.suffix else "(none)"
+        raise ClrenderError(f"{name}: unknown image format {shown} (use .png, .jpg, .exr or .pfm)")
+    parent = p.parent
+    if not parent.is_dir():
+        what = "is not a folder" if parent.exists() else "does not exist"
+        raise ClrenderError(f"{name}: cannot write: folder '{parent}' {what}")
+    if ext in _LDR_EXTS and not np.isfinite(float(exposure)):
+        raise ClrenderError(f"{name}: exposure must be finite, got {exposure}")
+    return ext
+
+
 def save(img: np.ndarray, path: PathLike, *, exposure: float = 0.0) -> None:
     """Write ``img`` (H×W×3 linear radiance; H×W grey and H×W×4 accepted) to ``path``.
 
@@ -66,22 +84,11 @@ def save(img: np.ndarray, path: PathLike, *, exposure: float = 0.0) -> None:
     ``.pfm`` store the linear values unchanged (``exposure`` is not applied).
     """
     name = os.fspath(path)
-    p = Path(name)
-    ext = p.suffix.lower()
-    if ext not in _LDR_EXTS and ext not in (".exr", ".pfm"):
-        shown = f"'{p.suffix}'" if p.suffix else "(none)"
-        raise ClrenderError(f"{name}: unknown image format {shown} (use .png, .exr or .pfm)")
-    parent = p.parent
-    if not parent.is_dir():
-        what = "is not a folder" if parent.exists() else "does not exist"
-        raise ClrenderError(f"{name}: cannot write: folder '{parent}' {what}")
+    ext = check_output_path(path, exposure)
     rgb = _to_rgb(img, name)
 
     if ext in _LDR_EXTS:
-        exposure = float(exposure)
-        if not np.isfinite(exposure):
-            raise ClrenderError(f"{name}: exposure must be finite, got {exposure}")
-        _write_ldr(rgb, name, exposure)
+        _write_ldr(rgb, name, float(exposure))
     elif ext == ".exr":
         _write_exr(rgb, name)
     else:
@@ -100,18 +107,14 @@ def _to_rgb(img: np.ndarray, name: str) -> np.ndarray:
     elif a.ndim == 3 and a.shape[2] in (3, 4):
         a = a[:, :, :3]
     else:
-        raise ClrenderError(
-            f"{name}: expected an H×W, H×W×3 or H×W×4 image, got shape {tuple(a.shape)}"
-        )
+        raise ClrenderError(f"{name}: expected an H×W, H×W×3 or H×W×4 image, got shape {tuple(a.shape)}")
     if a.shape[0] == 0 or a.shape[1] == 0:
         raise ClrenderError(f"{name}: image is empty (shape {tuple(a.shape)})")
     a = np.ascontiguousarray(a, dtype=np.float32)
     bad = a.size - int(np.count_nonzero(np.isfinite(a)))
     if bad:
         values = "value" if bad == 1 else "values"
-        raise ClrenderError(
-            f"{name}: image has {bad} non-finite {values} (NaN or Inf); not written"
-        )
+        raise ClrenderError(f"{name}: image has {bad} non-finite {values} (NaN or Inf); not written")
     return a
 
 
@@ -253,9 +256,7 @@ def _read_pfm(name: str) -> np.ndarray:
     except ValueError:
         scale = float("nan")
     if not np.isfinite(scale) or scale == 0.0:
-        raise ClrenderError(
-            f"{name}: corrupt PFM header: bad scale {m.group(4).decode(errors='replace')!r}"
-        )
+        raise ClrenderError(f"{name}: corrupt PFM header: bad scale {m.group(4).decode(errors='replace')!r}")
     if w == 0 or h == 0:
         raise ClrenderError(f"{name}: PFM image is empty ({w}×{h})")
     nch = 3 if kind == b"PF" else 1
@@ -263,8 +264,7 @@ def _read_pfm(name: str) -> np.ndarray:
     body = raw[m.end() :]
     if len(body) < expected:
         raise ClrenderError(
-            f"{name}: truncated PFM: expected {expected} bytes of pixels for {w}×{h}, "
-            f"found {len(body)}"
+            f"{name}: truncated PFM: expected {expected} bytes of pixels for {w}×{h}, found {len(body)}"
         )
     dtype = "<f4" if scale < 0 else ">f4"
     a = np.frombuffer(body, dtype=dtype, count=w * h * nch).reshape(h, w, nch)

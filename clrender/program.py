@@ -124,9 +124,7 @@ def build(
         program = cl.Program(device.context, source).build(options=options)
     except cl.RuntimeError as err:
         # pyopencl puts the device's build log into the message; #line markers name the files.
-        raise KernelBuildError(
-            f"OpenCL build failed for {', '.join(entries)}:\n{_map_log(str(err))}"
-        ) from None
+        raise KernelBuildError(f"OpenCL build failed for {', '.join(entries)}:\n{_map_log(str(err))}") from None
     built = Program(program, time.perf_counter() - start, options)
     device.programs[key] = built
     return built

@@ -69,9 +69,7 @@ class Renderer:
         self.width, self.height = cam.width, cam.height
         self.n_pixels = cam.width * cam.height
         flags = cl.mem_flags
-        self.camera_buf = cl.Buffer(
-            ctx, flags.READ_ONLY | flags.COPY_HOST_PTR, hostbuf=camera_record(cam)
-        )
+        self.camera_buf = cl.Buffer(ctx, flags.READ_ONLY | flags.COPY_HOST_PTR, hostbuf=camera_record(cam))
         world = np.zeros((2, 4), np.float32)
         world[0, :3] = settings.background
         world[1, :3] = settings.ambient

@@ -16,10 +16,13 @@ import numpy as np
 
 from . import transform as tf
 from .errors import SceneError
-from .validate import Fields, suggest
+from .validate import MAX_MAGNITUDE, Fields, magnitude_message, show, suggest
 
 METHODS = ("raycast", "whitted")
 MAX_DEPTH_LIMIT = 64
+MAX_IMAGE_SIZE = 16384
+# Smallest sphere radius (world units): r**2 must stay a normal float32 (> ~1.2e-38) on the device.
+MIN_RADIUS = 1e-18
 
 
 @dataclass
@@ -110,18 +113,24 @@ def _camera(f: Fields) -> Camera:
     eye = f.vector("eye")
     look_at = f.vector("look_at")
     up = f.vector("up", [0.0, 1.0, 0.0], nonzero=True)
-    if np.allclose(eye, look_at):
-        raise f.error("look_at", f"must differ from eye, both are {look_at.tolist()}")
     view = look_at - eye
-    if np.linalg.norm(np.cross(view, up)) <= 1e-9 * np.linalg.norm(view) * np.linalg.norm(up):
-        raise f.error("up", f"must not be parallel to the viewing direction, got {up.tolist()}")
+    if np.array_equal(eye, look_at):
+        raise f.error("look_at", f"must differ from eye, both are {look_at.tolist()}")
+    if np.linalg.norm(view) <= 1e-9 * max(np.linalg.norm(eye), np.linalg.norm(look_at)):
+        raise f.error("look_at", f"is too close to eye {eye.tolist()} to give a direction, got {look_at.tolist()}")
+    v, u = view / np.linalg.norm(view), up / np.linalg.norm(up)
+    if np.linalg.norm(np.cross(v, u)) <= 1e-9:
+        raise f.error(
+            "up",
+            f"must not be parallel to the viewing direction {view.tolist()}, got {up.tolist()}",
+        )
     cam = Camera(
         eye=eye,
         look_at=look_at,
         up=up,
         fov=f.number("fov", 40.0, lo=0.0, hi=179.0, lo_open=True),
-        width=f.integer("width", 512, lo=1, hi=16384),
-        height=f.integer("height", 512, lo=1, hi=16384),
+        width=f.integer("width", 512, lo=1, hi=MAX_IMAGE_SIZE),
+        height=f.integer("height", 512, lo=1, hi=MAX_IMAGE_SIZE),
     )
     f.done()
     return cam
@@ -166,13 +175,13 @@ class _Materials:
                 known = [k for k in self.index if not k.startswith("<")]
                 raise shape.error("material", f"unknown material {value!r}{suggest(value, known)}")
             return self.index[value]
+        if not isinstance(value, dict):
+            raise shape.error("material", f"must be a material name or an inline table, got {show(value)}")
         self.items.append(_material(shape.sub("material"), shape.field("material")))
         return len(self.items) - 1
 
 
-def _quad_triangles(
-    corner: np.ndarray, eu: np.ndarray, ev: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+def _quad_triangles(corner: np.ndarray, eu: np.ndarray, ev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     a, b, c, d = corner, corner + eu, corner + eu + ev, corner + ev
     pos = np.array([[a, b, c], [a, c, d]])
     uv = np.array([[[0, 0], [1, 0], [1, 1]], [[0, 0], [1, 1], [0, 1]]], dtype=np.float64)
@@ -194,12 +203,16 @@ def _box_triangles(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return np.concatenate([p for p, _ in parts]), np.concatenate([u for _, u in parts])
 
 
-def _mesh_arrays(
-    f: Fields, base_dir: Path
-) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+_INLINE_MESH_KEYS = ("vertices", "triangles", "normals", "uvs")
+
+
+def _mesh_arrays(f: Fields, base_dir: Path) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    present = [k for k in _INLINE_MESH_KEYS if f.has(k)]
     if f.has("filename"):
         from .obj import load_obj
 
+        if present:
+            raise f.error(present[0], "cannot be combined with filename (the OBJ file gives the geometry)")
         name = f.string("filename")
         path = (base_dir / name) if not Path(name).is_absolute() else Path(name)
         obj = load_obj(path, source=f.source, field=f.field("filename"))
@@ -211,52 +224,86 @@ def _mesh_arrays(
         if obj.uvs is not None and obj.face_uv is not None and (obj.face_uv >= 0).all():
             uv = obj.uvs[obj.face_uv]
         return pos, nrm, uv
-    vertices = _array(f, "vertices", 3, np.float64)
-    tris = _array(f, "triangles", 3, np.int64)
-    if len(tris) == 0:
-        raise f.error("triangles", "must hold at least one triangle")
-    bad = np.argwhere((tris < 0) | (tris >= len(vertices)))
-    if len(bad):
-        i, j = bad[0]
-        raise SceneError(
-            f.source,
-            f"{f.field('triangles')}[{i}][{j}]",
-            f"index {tris[i, j]} out of range (mesh has {len(vertices)} vertices)",
-        )
+    if not present:
+        f.done(allowed=("filename", *_INLINE_MESH_KEYS))  # a misspelt filename or vertices key
+        raise f.error("vertices", "is required (or give filename = an OBJ file)")
+    vertices = _array(f, "vertices", 3)
+    tris = _indices(f, "triangles", len(vertices))
     pos = vertices[tris]
     nrm = uv = None
     if f.has("normals"):
-        normals = _array(f, "normals", 3, np.float64)
+        normals = _array(f, "normals", 3)
         if len(normals) != len(vertices):
-            raise f.error(
-                "normals", f"needs one normal per vertex ({len(vertices)}), got {len(normals)}"
-            )
+            raise f.error("normals", f"needs one normal per vertex ({len(vertices)}), got {len(normals)}")
         nrm = normals[tris]
     if f.has("uvs"):
-        uvs = _array(f, "uvs", 2, np.float64)
+        uvs = _array(f, "uvs", 2)
         if len(uvs) != len(vertices):
             raise f.error("uvs", f"needs one uv per vertex ({len(vertices)}), got {len(uvs)}")
         uv = uvs[tris]
     return pos, nrm, uv
 
 
-def _array(f: Fields, key: str, width: int, dtype: type) -> np.ndarray:
+def _rows(f: Fields, key: str, width: int, integer: bool) -> list[Any]:
+    """The raw list of rows, each checked to hold ``width`` numbers (integers if asked)."""
     value = f.items(key)
+    what = "integers" if integer else "numbers"
+    if not value:
+        raise f.error(key, f"must hold at least one row of {width} {what}, got []")
+    ok = (int,) if integer else (int, float)
+    # Fast path: exact built-in types (what TOML gives); anything else is checked one by one.
+    if all(type(row) is list and len(row) == width and all(type(v) in ok for v in row) for row in value):
+        return value
+    for i, row in enumerate(value):
+        where = f"{f.field(key)}[{i}]"
+        if not isinstance(row, list | tuple) or len(row) != width:
+            raise SceneError(f.source, where, f"must be a list of {width} {what}, got {show(row)}")
+        for j, v in enumerate(row):
+            if integer:
+                if isinstance(v, bool | np.bool_) or not isinstance(v, int | np.integer):
+                    raise SceneError(f.source, f"{where}[{j}]", f"must be an integer index, got {show(v)}")
+            elif isinstance(v, bool | np.bool_) or not isinstance(v, int | float | np.integer | np.floating):
+                raise SceneError(f.source, f"{where}[{j}]", f"must be a number, got {show(v)}")
+    return value
+
+
+def _array(f: Fields, key: str, width: int) -> np.ndarray:
+    """A (N, width) float64 array of finite numbers within the float32-safe range."""
+    value = _rows(f, key, width, integer=False)
     try:
         arr = np.array(value, dtype=np.float64)
-    except (ValueError, TypeError):
-        raise f.error(key, f"must be a list of [{', '.join(['n'] * width)}] rows") from None
-    if arr.ndim != 2 or arr.shape[1] != width:
-        raise f.error(key, f"must be a list of rows of {width} numbers, got shape {arr.shape}")
-    bad = np.argwhere(~np.isfinite(arr))
+    except OverflowError:  # an integer beyond float64: report it like any too-large number
+        arr = np.array([[v if abs(v) <= MAX_MAGNITUDE else math.inf for v in row] for row in value])
+    bad = np.argwhere(~np.isfinite(arr) | (np.abs(arr) > MAX_MAGNITUDE))
     if len(bad):
         i, j = bad[0]
-        raise SceneError(f.source, f"{f.field(key)}[{i}][{j}]", f"must be finite, got {arr[i, j]}")
-    if dtype is np.int64:
-        if not np.array_equal(arr, np.round(arr)):
-            raise f.error(key, "indices must be integers")
-        return arr.astype(np.int64)
+        raw = value[i][j]
+        if isinstance(raw, int | np.integer):  # may be beyond float64: show it as written
+            msg = f"{magnitude_message()}, got {show(raw)}"
+        elif not math.isfinite(float(raw)):
+            msg = f"must be finite, got {float(raw)}"
+        else:
+            msg = f"{magnitude_message()}, got {float(raw):g}"
+        raise SceneError(f.source, f"{f.field(key)}[{i}][{j}]", msg)
     return arr
+
+
+def _indices(f: Fields, key: str, count: int) -> np.ndarray:
+    """A (N, 3) array of vertex indices, each in 0..count-1."""
+    value = _rows(f, key, 3, integer=True)
+    try:
+        tris = np.array(value, dtype=np.int64)
+    except OverflowError:  # an index beyond int64: certainly out of range
+        tris = np.array([[v if 0 <= v < count else -1 for v in row] for row in value], dtype=np.int64)
+    bad = np.argwhere((tris < 0) | (tris >= count))
+    if len(bad):
+        i, j = bad[0]
+        raise SceneError(
+            f.source,
+            f"{f.field(key)}[{i}][{j}]",
+            f"index {show(value[i][j])} out of range (mesh has {count} vertices: 0..{count - 1})",
+        )
+    return tris
 
 
 class _Builder:
@@ -266,38 +313,56 @@ class _Builder:
         self.spheres: list[Sphere] = []
         self.planes: list[Plane] = []
         self.meshes: list[Mesh] = []
-        self.degenerate = 0
+        self.degenerate: list[tuple[str, int]] = []  # (shape path, zero-area triangles dropped)
 
     def shape(self, f: Fields, materials: _Materials) -> None:
         kinds = ("sphere", "plane", "quad", "rectangle", "box", "mesh")
         kind = f.string("type", choices=kinds)
         material = materials.resolve(f)
-        m = (
-            tf.parse_transform(f.raw("transform"), f.source, f.field("transform"))
-            if f.has("transform")
-            else np.eye(4)
-        )
+        m = tf.parse_transform(f.raw("transform"), f.source, f.field("transform")) if f.has("transform") else np.eye(4)
         if kind == "sphere":
             center = f.vector("center", [0.0, 0.0, 0.0])
             radius = f.number("radius", 1.0, lo=0.0, lo_open=True)
             s = tf.uniform_scale(m)
             if s is None:
+                factors = tf.format_factors(tf.scale_factors(m))
                 raise f.error(
-                    "transform", "a sphere allows only uniform scaling (use a mesh for ellipsoids)"
+                    "transform",
+                    f"a sphere allows only uniform scaling, got scale factors {factors} (use a mesh for ellipsoids)",
                 )
-            self.spheres.append(Sphere(tf.apply_points(m, center), radius * s, material))
+            center, radius = tf.apply_points(m, center), radius * s
+            if radius < MIN_RADIUS:
+                raise f.error(
+                    "radius", f"must be >= {MIN_RADIUS:g} in world units (float32 on the device), got {radius:g}"
+                )
+            if not np.abs(center).max() + radius <= MAX_MAGNITUDE:
+                raise SceneError(
+                    self.source,
+                    f.path,
+                    f"sphere at {center.tolist()} with radius {radius:g} reaches beyond +-{MAX_MAGNITUDE:g}"
+                    " (the device computes in float32)",
+                )
+            self.spheres.append(Sphere(center, radius, material))
         elif kind == "plane":
             point = f.vector("point", [0.0, 0.0, 0.0])
             normal = f.vector("normal", [0.0, 1.0, 0.0], nonzero=True)
             normal = tf.apply_normals(m, normal / np.linalg.norm(normal))
-            self.planes.append(Plane(tf.apply_points(m, point), normal, material))
+            point = tf.apply_points(m, point)
+            if not np.abs(point).max() <= MAX_MAGNITUDE:
+                raise SceneError(
+                    self.source,
+                    f.path,
+                    f"point {point.tolist()} after the transform is beyond +-{MAX_MAGNITUDE:g}"
+                    " (the device computes in float32)",
+                )
+            self.planes.append(Plane(point, normal, material))
         elif kind in ("quad", "rectangle"):
             corner = f.vector("corner", [-1.0, -1.0, 0.0])
             eu = f.vector("edge_u", [2.0, 0.0, 0.0])
             ev = f.vector("edge_v", [0.0, 2.0, 0.0])
-            if np.linalg.norm(np.cross(eu, ev)) <= 1e-12 * np.linalg.norm(eu) * np.linalg.norm(
-                ev
-            ) or not (np.any(eu) and np.any(ev)):
+            if np.linalg.norm(np.cross(eu, ev)) <= 1e-12 * np.linalg.norm(eu) * np.linalg.norm(ev) or not (
+                np.any(eu) and np.any(ev)
+            ):
                 raise f.error("edge_v", f"edges {eu.tolist()} and {ev.tolist()} span zero area")
             pos, uv = _quad_triangles(corner, eu, ev)
             self.add_mesh(f, m, pos, None, uv, material)
@@ -305,9 +370,7 @@ class _Builder:
             lo = f.vector("min", [-1.0, -1.0, -1.0])
             hi = f.vector("max", [1.0, 1.0, 1.0])
             if (hi <= lo).any():
-                raise f.error(
-                    "max", f"must exceed min on every axis, got min {lo.tolist()} max {hi.tolist()}"
-                )
+                raise f.error("max", f"must exceed min on every axis, got min {lo.tolist()} max {hi.tolist()}")
             pos, uv = _box_triangles(lo, hi)
             self.add_mesh(f, m, pos, None, uv, material)
         else:
@@ -316,19 +379,31 @@ class _Builder:
         f.done()
 
     def add_mesh(self, f: Fields, m: np.ndarray, pos, nrm, uv, material: int) -> None:
-        pos = tf.apply_points(m, pos)
+        with np.errstate(over="ignore", invalid="ignore"):
+            pos = tf.apply_points(m, pos)
+        if not (np.abs(pos) <= MAX_MAGNITUDE).all():  # NaN fails too
+            worst = float(np.nan_to_num(np.abs(pos), nan=np.inf).max())
+            raise SceneError(
+                self.source,
+                f.path,
+                f"coordinates reach {worst:g} after the transform, beyond +-{MAX_MAGNITUDE:g}"
+                " (the device computes in float32)",
+            )
         if nrm is not None:
             nrm = tf.apply_normals(m, nrm)
-            nrm = np.nan_to_num(
-                nrm
-            )  # zero-length file normals fall back to geometric in the kernel
+            nrm = np.nan_to_num(nrm)  # zero-length file normals fall back to geometric in the kernel
         # Degenerate triangles can never be hit (the watertight test rejects them); dropping
         # them keeps them out of the BVH and is reported once per scene.
         area2 = np.linalg.norm(np.cross(pos[:, 1] - pos[:, 0], pos[:, 2] - pos[:, 0]), axis=1)
         keep = area2 > 0
-        self.degenerate += int((~keep).sum())
         if not keep.any():
-            raise SceneError(self.source, f.path, "every triangle of this shape has zero area")
+            raise SceneError(
+                self.source,
+                f.path,
+                f"all {len(keep)} triangle(s) of this shape have zero area: nothing to render",
+            )
+        if not keep.all():
+            self.degenerate.append((f.path, int((~keep).sum())))
         self.meshes.append(
             Mesh(
                 pos[keep],
@@ -372,10 +447,7 @@ def load_dict(data: dict[str, Any], *, source: str = "<dict>", base_dir: str | P
     builder = _Builder(source, Path(base_dir))
     for i, shape in enumerate(root.items("shapes", [])):
         builder.shape(Fields(shape, source, f"shapes[{i}]"), materials)
-    lights = [
-        _light(Fields(item, source, f"lights[{i}]"))
-        for i, item in enumerate(root.items("lights", []))
-    ]
+    lights = [_light(Fields(item, source, f"lights[{i}]")) for i, item in enumerate(root.items("lights", []))]
     settings = _settings(root.sub("render", {}))
     root.done()
     scene = Scene(
@@ -389,43 +461,34 @@ def load_dict(data: dict[str, Any], *, source: str = "<dict>", base_dir: str | P
         settings,
     )
     if builder.degenerate:
-        scene.warnings.append(f"{source}: skipped {builder.degenerate} zero-area triangle(s)")
-    _check_extent(scene)
+        total = sum(n for _, n in builder.degenerate)
+        where = ", ".join(f"{path}: {n}" for path, n in builder.degenerate)
+        scene.warnings.append(f"{source}: skipped {total} zero-area triangle(s) ({where})")
     return scene
-
-
-def _check_extent(scene: Scene) -> None:
-    """float32 on the device: coordinates beyond ~1e30 would overflow squared distances."""
-    limit = 1e18
-    for i, s in enumerate(scene.spheres):
-        if np.abs(s.center).max() + s.radius > limit:
-            raise SceneError(
-                scene.source, f"spheres[{i}]", f"extends beyond +-{limit:g}, too large for float32"
-            )
-    for mesh in scene.meshes:
-        if np.abs(mesh.positions).max() > limit:
-            raise SceneError(
-                scene.source, mesh.field, f"coordinates beyond +-{limit:g}, too large for float32"
-            )
 
 
 def load(path: str | Path) -> Scene:
     """Read and validate a TOML scene file; paths inside it are relative to its folder."""
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_bytes().decode("utf-8")  # TOML is UTF-8 whatever the locale says
     except FileNotFoundError:
         raise SceneError(str(path), "", "no such scene file") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise SceneError(str(path), "", f"cannot read ({err.__class__.__name__}: {err})") from None
+    except IsADirectoryError:
+        raise SceneError(str(path), "", "is a directory, not a scene file") from None
+    except OSError as err:
+        raise SceneError(str(path), "", f"cannot read scene file ({err.strerror or err})") from None
+    except UnicodeDecodeError as err:
+        raise SceneError(
+            str(path), "", f"not UTF-8 text (byte {err.start}: {err.reason}); TOML files are UTF-8"
+        ) from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
-        raise SceneError(str(path), "", f"invalid TOML: {err}") from None
+        reason = " ".join(str(err).split())  # one line whatever the parser says
+        raise SceneError(str(path), "", f"invalid TOML: {reason}") from None
     return load_dict(data, source=str(path), base_dir=path.parent)
 
 
 def horizontal_fov(camera: Camera) -> float:
-    return math.degrees(
-        2 * math.atan(math.tan(math.radians(camera.fov) / 2) * camera.width / camera.height)
-    )
+    return math.degrees(2 * math.atan(math.tan(math.radians(camera.fov) / 2) * camera.width / camera.height))

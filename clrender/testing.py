@@ -28,10 +28,7 @@ def run_kernel(
     k = program.kernel(kernel)
     ctx, q = device.context, device.queue
     host = [np.ascontiguousarray(a) for a in arrays]
-    bufs = [
-        cl.Buffer(ctx, cl.mem_flags.READ_WRITE | cl.mem_flags.COPY_HOST_PTR, hostbuf=a)
-        for a in host
-    ]
+    bufs = [cl.Buffer(ctx, cl.mem_flags.READ_WRITE | cl.mem_flags.COPY_HOST_PTR, hostbuf=a) for a in host]
     k.set_args(*bufs, *(scalars or []))
     cl.enqueue_nd_range_kernel(q, k, (n,), None)
     for a, b in zip(host, bufs, strict=True):

@@ -8,7 +8,9 @@ from typing import Any
 import numpy as np
 
 from .errors import SceneError
-from .validate import Fields, check_number, check_vector
+from .validate import Fields, check_number, check_vector, show, suggest
+
+STEPS = ("translate", "scale", "rotate", "matrix")
 
 
 def translate(v: np.ndarray) -> np.ndarray:
@@ -40,12 +42,18 @@ def rotate(axis: np.ndarray, degrees: float) -> np.ndarray:
 
 def _one(op: Any, source: str, field: str) -> np.ndarray:
     f = Fields(op, source, field)
-    keys = [k for k in ("translate", "scale", "rotate", "matrix") if f.has(k)]
-    if len(keys) != 1:
+    keys = [k for k in STEPS if f.has(k)]
+    if not keys:
+        for key in f.data:
+            if not str(key).startswith("_"):
+                raise f.error(key, f"unknown transform step{suggest(key, STEPS)}: use one of {', '.join(STEPS)}")
+        raise SceneError(source, field, f"needs one of {', '.join(STEPS)}, got an empty table")
+    if len(keys) > 1:
         raise SceneError(
             source,
             field,
-            "each transform step needs exactly one of translate, scale, rotate, matrix",
+            f"each transform step takes exactly one of {', '.join(STEPS)}, got {' and '.join(keys)}"
+            " (write a list of steps to combine them)",
         )
     kind = keys[0]
     if kind == "translate":
@@ -65,13 +73,8 @@ def _one(op: Any, source: str, field: str) -> np.ndarray:
     else:
         rows = f.raw("matrix")
         if not isinstance(rows, list) or len(rows) != 4:
-            raise SceneError(source, f.field("matrix"), "must be 4 rows of 4 numbers (row-major)")
-        m = np.stack(
-            [
-                check_vector(row, source, f"{f.field('matrix')}[{i}]", size=4)
-                for i, row in enumerate(rows)
-            ]
-        )
+            raise SceneError(source, f.field("matrix"), f"must be 4 rows of 4 numbers (row-major), got {show(rows)}")
+        m = np.stack([check_vector(row, source, f"{f.field('matrix')}[{i}]", size=4) for i, row in enumerate(rows)])
         if not np.allclose(m[3], [0, 0, 0, 1]):
             raise SceneError(
                 source,
@@ -88,13 +91,22 @@ def parse_transform(value: Any, source: str, field: str) -> np.ndarray:
     m = np.eye(4)
     for i, step in enumerate(steps):
         m = _one(step, source, f"{field}[{i}]" if isinstance(value, list) else field) @ m
-    linear = m[:3, :3]
-    size = np.abs(linear).max()
-    if not size > 0 or abs(np.linalg.det(linear)) <= 1e-12 * size**3:
+    if not np.isfinite(m).all():
+        raise SceneError(source, field, "transform overflows float64 (its steps multiply to huge values)")
+    sv = scale_factors(m)
+    if not sv[-1] > 1e-12 * sv[0]:
         raise SceneError(
-            source, field, "transform is not invertible (zero scale or a singular matrix)"
+            source,
+            field,
+            f"transform is not invertible (zero scale or a singular matrix): scale factors {format_factors(sv)}",
         )
     return m
+
+
+def format_factors(sv: np.ndarray) -> str:
+    """Scale factors for a message; round-off next to the largest one is shown as 0."""
+    tiny = 1e-12 * float(np.max(sv))
+    return "[" + ", ".join(f"{float(v) if v > tiny else 0.0:g}" for v in sv) + "]"
 
 
 def apply_points(m: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -104,10 +116,20 @@ def apply_points(m: np.ndarray, p: np.ndarray) -> np.ndarray:
 def apply_normals(m: np.ndarray, n: np.ndarray) -> np.ndarray:
     """Normals transform by the inverse transpose; the result is renormalised."""
     out = n @ np.linalg.inv(m[:3, :3])
-    return out / np.linalg.norm(out, axis=-1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):  # zero normals give NaN: callers decide
+        return out / np.linalg.norm(out, axis=-1, keepdims=True)
+
+
+def scale_factors(m: np.ndarray) -> np.ndarray:
+    """The singular values of the linear part, largest first: how much it stretches each axis."""
+    linear = m[:3, :3]
+    size = np.abs(linear).max()
+    if not size > 0:
+        return np.zeros(3)
+    return np.linalg.svd(linear / size, compute_uv=False) * size  # normalised: no overflow
 
 
 def uniform_scale(m: np.ndarray) -> float | None:
     """The scale factor when the linear part is a rotation times a uniform scale, else None."""
-    sv = np.linalg.svd(m[:3, :3], compute_uv=False)
+    sv = scale_factors(m)
     return float(sv[0]) if sv[0] - sv[-1] <= 1e-6 * sv[0] else None

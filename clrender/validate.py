@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import difflib
+import json
 import math
+import re
 from collections.abc import Iterable, Sequence
 from typing import Any
 
@@ -13,10 +15,22 @@ from .errors import SceneError
 
 _MISSING = object()
 
+# The device computes in float32 (max ~3.4e38): a coordinate beyond this could overflow a
+# squared distance, so every scene number is bounded by it before anything is uploaded.
+MAX_MAGNITUDE = 1e18
+
+_BARE_KEY = re.compile(r"[A-Za-z0-9_-]+")
+
 
 def _show(value: Any) -> str:
     text = repr(value)
     return text if len(text) <= 60 else text[:57] + "..."
+
+
+def key_text(key: Any) -> str:
+    """A table key as it appears in a field path: quoted (TOML style) unless it is a bare key."""
+    key = str(key)
+    return key if _BARE_KEY.fullmatch(key) else json.dumps(key)
 
 
 class Fields:
@@ -29,14 +43,17 @@ class Fields:
         self.source = source
         self.path = path
         self.used: set[str] = set()
+        self.known: set[str] = set()  # keys asked about with has(): candidates for did-you-mean
 
     def field(self, key: str) -> str:
+        key = key_text(key)
         return f"{self.path}.{key}" if self.path else key
 
     def error(self, key: str, message: str) -> SceneError:
         return SceneError(self.source, self.field(key), message)
 
     def has(self, key: str) -> bool:
+        self.known.add(key)
         return key in self.data
 
     def raw(self, key: str, default: Any = _MISSING) -> Any:
@@ -68,16 +85,14 @@ class Fields:
         value = self.raw(key, default)
         return check_number(value, self.source, self.field(key), lo=lo, hi=hi, lo_open=lo_open)
 
-    def integer(
-        self, key: str, default: Any = _MISSING, *, lo: int | None = None, hi: int | None = None
-    ) -> int:
+    def integer(self, key: str, default: Any = _MISSING, *, lo: int | None = None, hi: int | None = None) -> int:
         value = self.raw(key, default)
         if isinstance(value, bool) or not isinstance(value, int):
             raise self.error(key, f"must be an integer, got {_show(value)}")
         if lo is not None and value < lo:
-            raise self.error(key, f"must be >= {lo}, got {value}")
+            raise self.error(key, f"must be >= {lo}, got {_show(value)}")
         if hi is not None and value > hi:
-            raise self.error(key, f"must be <= {hi}, got {value}")
+            raise self.error(key, f"must be <= {hi}, got {_show(value)}")
         return value
 
     def boolean(self, key: str, default: Any = _MISSING) -> bool:
@@ -86,21 +101,15 @@ class Fields:
             raise self.error(key, f"must be true or false, got {_show(value)}")
         return value
 
-    def string(
-        self, key: str, default: Any = _MISSING, *, choices: Sequence[str] | None = None
-    ) -> str:
+    def string(self, key: str, default: Any = _MISSING, *, choices: Sequence[str] | None = None) -> str:
         value = self.raw(key, default)
         if not isinstance(value, str):
             raise self.error(key, f"must be a string, got {_show(value)}")
         if choices is not None and value not in choices:
-            raise self.error(
-                key, f"must be one of {', '.join(choices)}, got {value!r}{_suggest(value, choices)}"
-            )
+            raise self.error(key, f"must be one of {', '.join(choices)}, got {value!r}{_suggest(value, choices)}")
         return value
 
-    def vector(
-        self, key: str, default: Any = _MISSING, *, size: int = 3, nonzero: bool = False
-    ) -> np.ndarray:
+    def vector(self, key: str, default: Any = _MISSING, *, size: int = 3, nonzero: bool = False) -> np.ndarray:
         value = self.raw(key, default)
         return check_vector(value, self.source, self.field(key), size=size, nonzero=nonzero)
 
@@ -116,11 +125,16 @@ class Fields:
             raise self.error(key, f"channels must be <= {hi}, got {_show(value)}")
         return rgb
 
-    def done(self) -> None:
-        """Every key must have been read: unknown keys are typos until proven otherwise."""
+    def done(self, allowed: Iterable[str] = ()) -> None:
+        """Every key must have been read: unknown keys are typos until proven otherwise.
+
+        ``allowed`` names keys that may still be read later (only the others are reported).
+        """
+        allowed = set(allowed)
         for key in self.data:
-            if key not in self.used and not str(key).startswith("_"):
-                raise self.error(key, f"unknown key{_suggest(key, sorted(self.used))}")
+            if key not in self.used and key not in allowed and not str(key).startswith("_"):
+                candidates = sorted(self.used | self.known | allowed)
+                raise self.error(key, f"unknown key{_suggest(key, candidates)}")
 
 
 def _suggest(word: Any, choices: Iterable[str]) -> str:
@@ -139,27 +153,37 @@ def check_number(
 ) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise SceneError(source, field, f"must be a number, got {_show(value)}")
-    value = float(value)
+    try:
+        value = float(value)
+    except OverflowError:  # an integer beyond float64
+        raise SceneError(source, field, f"{magnitude_message()}, got {_show(value)}") from None
     if not math.isfinite(value):
         raise SceneError(source, field, f"must be finite, got {value}")
     if lo is not None and (value <= lo if lo_open else value < lo):
         raise SceneError(source, field, f"must be {'>' if lo_open else '>='} {lo:g}, got {value:g}")
     if hi is not None and value > hi:
         raise SceneError(source, field, f"must be <= {hi:g}, got {value:g}")
+    if abs(value) > MAX_MAGNITUDE:
+        raise SceneError(source, field, f"{magnitude_message()}, got {value:g}")
     return value
 
 
-def check_vector(
-    value: Any, source: str, field: str, *, size: int = 3, nonzero: bool = False
-) -> np.ndarray:
+def magnitude_message() -> str:
+    return f"must be within +-{MAX_MAGNITUDE:g} (the device computes in float32)"
+
+
+def check_vector(value: Any, source: str, field: str, *, size: int = 3, nonzero: bool = False) -> np.ndarray:
     if not isinstance(value, list | tuple) or len(value) != size:
         raise SceneError(source, field, f"must be a list of {size} numbers, got {_show(value)}")
-    out = np.array(
-        [check_number(v, source, f"{field}[{i}]") for i, v in enumerate(value)], dtype=np.float64
-    )
+    out = np.array([check_number(v, source, f"{field}[{i}]") for i, v in enumerate(value)], dtype=np.float64)
     if nonzero and not np.any(out):
         raise SceneError(source, field, f"must not be the zero vector, got {_show(value)}")
     return out
+
+
+def show(value: Any) -> str:
+    """``repr(value)``, shortened to fit in a one-line message."""
+    return _show(value)
 
 
 def suggest(word: Any, choices: Iterable[str]) -> str:

@@ -81,39 +81,47 @@ bool trace(const Scene* s, Ray* ray, int mode, Hit* hit, float3* transmit) {
 #if defined(HAS_TRIANGLES) || defined(HAS_SPHERES)
     RayShear shear = ray_shear(ray->d);
     float3 inv_d = 1.0f / ray->d;
-    int stack[BVH_STACK];
+    int stack_node[BVH_STACK];
+    float stack_t[BVH_STACK];  // entry distance: skipped once a closer hit is known
     int top = 0;
     int node = 0;
     for (;;) {
-        float4 n0 = s->bvh_nodes[2 * node];
-        float4 n1 = s->bvh_nodes[2 * node + 1];
-        int first = as_int(n0.w);
-        int count = as_int(n1.w);
-        if (count > 0) {
-            for (int k = first; k < first + count; ++k) {
-                if (!visit_primitive(s, s->prim_refs[k], ray, &shear, mode, hit, transmit))
-                    return false;
-            }
-        } else if (count == 0) {
-            // Inner node: visit the nearer child first, keep the other for later.
-            float4 a0 = s->bvh_nodes[2 * first], a1 = s->bvh_nodes[2 * first + 1];
-            float4 c0 = s->bvh_nodes[2 * first + 2], c1 = s->bvh_nodes[2 * first + 3];
-            float ta, tc;
-            bool hit_a = intersect_box(ray->o, inv_d, ray->tmax, a0.xyz, a1.xyz, &ta);
-            bool hit_c = intersect_box(ray->o, inv_d, ray->tmax, c0.xyz, c1.xyz, &tc);
-            if (hit_a && hit_c) {
-                int near = ta <= tc ? first : first + 1;
-                stack[top++] = ta <= tc ? first + 1 : first;
-                node = near;
-                continue;
-            }
-            if (hit_a || hit_c) {
-                node = hit_a ? first : first + 1;
-                continue;
-            }
+        // A record holds both children: (lo, ref), (hi, count) each; see pack_bvh().
+        float4 lo_a = s->bvh_nodes[4 * node], hi_a = s->bvh_nodes[4 * node + 1];
+        float4 lo_b = s->bvh_nodes[4 * node + 2], hi_b = s->bvh_nodes[4 * node + 3];
+        int count_a = as_int(hi_a.w), count_b = as_int(hi_b.w);
+        float ta, tb;
+        bool hit_a = count_a >= 0 && intersect_box(ray->o, inv_d, ray->tmax, lo_a.xyz, hi_a.xyz, &ta);
+        bool hit_b = count_b >= 0 && intersect_box(ray->o, inv_d, ray->tmax, lo_b.xyz, hi_b.xyz, &tb);
+        if (hit_a && count_a > 0) {
+            int first = as_int(lo_a.w);
+            for (int k = first; k < first + count_a; ++k)
+                if (!visit_primitive(s, s->prim_refs[k], ray, &shear, mode, hit, transmit)) return false;
+            hit_a = false;
         }
-        if (top == 0) break;
-        node = stack[--top];
+        if (hit_b && count_b > 0) {
+            int first = as_int(lo_b.w);
+            for (int k = first; k < first + count_b; ++k)
+                if (!visit_primitive(s, s->prim_refs[k], ray, &shear, mode, hit, transmit)) return false;
+            hit_b = false;
+        }
+        if (hit_a && hit_b) {  // visit the nearer child first, keep the other for later
+            bool a_first = ta <= tb;
+            stack_node[top] = a_first ? as_int(lo_b.w) : as_int(lo_a.w);
+            stack_t[top++] = a_first ? tb : ta;
+            node = a_first ? as_int(lo_a.w) : as_int(lo_b.w);
+            continue;
+        }
+        if (hit_a || hit_b) {
+            node = hit_a ? as_int(lo_a.w) : as_int(lo_b.w);
+            continue;
+        }
+        for (;;) {
+            if (top == 0) return mode == TRACE_TRANSMIT ? max3(*transmit) > 0.0f : hit->kind != PRIM_NONE;
+            --top;
+            if (stack_t[top] <= ray->tmax) break;
+        }
+        node = stack_node[top];
     }
 #endif
     return mode == TRACE_TRANSMIT ? max3(*transmit) > 0.0f : hit->kind != PRIM_NONE;

@@ -3,11 +3,31 @@
 
 // Both roots of |o + t d - c|^2 = r^2, t0 <= t1. The discriminant comes from the squared
 // distance of the centre to the ray line (Ray Tracing Gems ch. 7), not from b^2 - 4ac, and the
-// roots from q = b + sign(b) sqrt(.), so neither cancels: radius-1e5 walls and radius-1e-3
-// spheres stay exact. |f|^2 - r^2 decides on which side of the surface the origin lies; where
-// the device has doubles it is evaluated in double so that sign is always right for an origin
-// that offset_ray_origin moved off the surface.
+// roots from q = b + sign(b) sqrt(.), so neither cancels. That alone does not make float roots
+// exact: f = o - c rounds by eps |f|, and the discriminant inherits that error amplified by the
+// conditioning (for a radius-1e5 wall seen from 50 units inside it, t was off by thousands of
+// ulps and a re-spawned ray could miss the wall or hit it at ~0). Where the device has doubles
+// the whole evaluation is therefore done in double on the exact float inputs and rounded once,
+// so the roots are correct to one float rounding (what surface_at's error bound assumes) and
+// |f|^2 - r^2 always has the right sign for an origin that offset_ray_origin moved off the
+// surface.
 bool sphere_roots(float3 o, float3 d, float3 c, float radius, float* t0, float* t1) {
+#ifdef cl_khr_fp64
+    double3 f = convert_double3(o) - convert_double3(c);
+    double3 dd = convert_double3(d);
+    double r = (double)radius;
+    double a = dot(dd, dd);
+    double b = -dot(f, dd);
+    double3 perp = f + (b / a) * dd;
+    double disc = r * r - dot(perp, perp);
+    if (!(disc >= 0.0)) return false;
+    double q = b + copysign(sqrt(a * disc), b);
+    double cc = dot(f, f) - r * r;
+    double ta = (q != 0.0) ? cc / q : 0.0;
+    double tb = q / a;
+    *t0 = (float)fmin(ta, tb);
+    *t1 = (float)fmax(ta, tb);
+#else
     float3 f = o - c;
     float a = dot(d, d);
     float b = -dot(f, d);
@@ -15,16 +35,12 @@ bool sphere_roots(float3 o, float3 d, float3 c, float radius, float* t0, float* 
     float disc = radius * radius - dot(perp, perp);
     if (!(disc >= 0.0f)) return false;
     float q = b + copysign(sqrt(a * disc), b);
-#ifdef cl_khr_fp64
-    double3 fd = convert_double3(o) - convert_double3(c);
-    float cc = (float)(dot(fd, fd) - (double)radius * (double)radius);
-#else
     float cc = dot(f, f) - radius * radius;
-#endif
     float ta = (q != 0.0f) ? cc / q : 0.0f;
     float tb = q / a;
     *t0 = fmin(ta, tb);
     *t1 = fmax(ta, tb);
+#endif
     return true;
 }
 
@@ -57,6 +73,7 @@ bool intersect_sphere(float3 o, float3 d, float tmax, float4 sphere, float* t_hi
 // Per-ray constants of the watertight test (Woop, Benthin, Wald, JCGT 2013): the axis where
 // the direction is largest becomes z, and the shear maps the direction to (0, 0, 1).
 typedef struct {
+    uint4 perm;  // (kx, ky, kz, 3): one shuffle permutes a vertex
     int kx, ky, kz;
     float sx, sy, sz;
 } RayShear;
@@ -76,12 +93,11 @@ RayShear ray_shear(float3 d) {
     s.sx = comp3(d, s.kx) / dz;
     s.sy = comp3(d, s.ky) / dz;
     s.sz = 1.0f / dz;
+    s.perm = (uint4)(s.kx, s.ky, s.kz, 3);
     return s;
 }
 
-inline float3 permute3(float3 v, const RayShear* s) {
-    return (float3)(comp3(v, s->kx), comp3(v, s->ky), comp3(v, s->kz));
-}
+inline float3 permute3(float3 v, const RayShear* s) { return shuffle((float4)(v, 0.0f), s->perm).xyz; }
 
 // Watertight ray-triangle test. A ray through a shared edge or vertex hits at least one of the
 // triangles sharing it; degenerate triangles never hit. On a hit, *t, *b1, *b2 are set with

@@ -5,7 +5,7 @@
 // requires: types.cl numerics.cl
 
 #ifdef HAS_TRIANGLES
-#define TRI_PARAMS , __global const float* tri_pos, __global const int* tri_mat
+#define TRI_PARAMS , __global const float4* tri_pos, __global const int* tri_mat
 #define TRI_INIT s.tri_pos = tri_pos; s.tri_mat = tri_mat;
 #else
 #define TRI_PARAMS
@@ -54,7 +54,7 @@ typedef struct {
     int num_lights;
     int num_planes;
 #ifdef HAS_TRIANGLES
-    __global const float* tri_pos;  // 9 floats per triangle
+    __global const float4* tri_pos;  // 3 vertices per triangle, w unused (aligned loads)
     __global const int* tri_mat;
 #endif
 #ifdef HAS_VERTEX_NORMALS
@@ -72,9 +72,9 @@ typedef struct {
 
 #ifdef HAS_TRIANGLES
 inline void triangle_vertices(const Scene* s, int i, float3* p0, float3* p1, float3* p2) {
-    *p0 = vload3(3 * i + 0, s->tri_pos);
-    *p1 = vload3(3 * i + 1, s->tri_pos);
-    *p2 = vload3(3 * i + 2, s->tri_pos);
+    *p0 = s->tri_pos[3 * i + 0].xyz;
+    *p1 = s->tri_pos[3 * i + 1].xyz;
+    *p2 = s->tri_pos[3 * i + 2].xyz;
 }
 #endif
 

@@ -250,7 +250,7 @@ def test_unknown_extension(tmp_path) -> None:
     with pytest.raises(ClrenderError) as exc:
         save(np.zeros((2, 2, 3), np.float32), path)
     msg = str(exc.value)
-    assert msg == f"{path}: unknown image format '.xyz' (use .png, .exr or .pfm)"
+    assert msg == f"{path}: unknown image format '.xyz' (use .png, .jpg, .exr or .pfm)"
     assert not path.exists()
 
 

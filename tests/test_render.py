@@ -57,7 +57,13 @@ def shadow_scene(kt=0.0) -> dict:
     d["materials"]["blocker"] = {"kd": 0.3, "kt": kt, "ior": 1.0} if kt else {"kd": 0.3}
     d["lights"] = [{"type": "point", "position": [0.0, 2.0, 0.0], "intensity": 7.0}]
     d["shapes"].append(
-        {"type": "quad", "corner": [-0.3, 1.0, -0.3], "edge_u": [0.6, 0, 0], "edge_v": [0, 0, 0.6], "material": "blocker"}
+        {
+            "type": "quad",
+            "corner": [-0.3, 1.0, -0.3],
+            "edge_u": [0.6, 0, 0],
+            "edge_v": [0, 0, 0.6],
+            "material": "blocker",
+        }
     )
     return d
 

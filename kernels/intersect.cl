@@ -99,6 +99,26 @@ RayShear ray_shear(float3 d) {
 
 inline float3 permute3(float3 v, const RayShear* s) { return shuffle((float4)(v, 0.0f), s->perm).xyz; }
 
+// Zero-area corners (repeated or collinear) give an exactly zero cross product of the edges
+// when the edges are exact: in double they are (float differences fit in 53 bits), and equal
+// products then round equally. Without doubles this catches corners whose float differences
+// are exact, as pbrt-v4's check does.
+inline bool triangle_degenerate(float3 p0, float3 p1, float3 p2) {
+#ifdef cl_khr_fp64
+    double3 e1 = convert_double3(p1) - convert_double3(p0);
+    double3 e2 = convert_double3(p2) - convert_double3(p0);
+    double nx = e1.y * e2.z - e1.z * e2.y;
+    double ny = e1.z * e2.x - e1.x * e2.z;
+    double nz = e1.x * e2.y - e1.y * e2.x;
+#else
+    float3 e1 = p1 - p0, e2 = p2 - p0;
+    float nx = e1.y * e2.z - e1.z * e2.y;
+    float ny = e1.z * e2.x - e1.x * e2.z;
+    float nz = e1.x * e2.y - e1.y * e2.x;
+#endif
+    return nx == 0 && ny == 0 && nz == 0;
+}
+
 // Watertight ray-triangle test. A ray through a shared edge or vertex hits at least one of the
 // triangles sharing it; degenerate triangles never hit. On a hit, *t, *b1, *b2 are set with
 // p = (1 - b1 - b2) p0 + b1 p1 + b2 p2.
@@ -126,16 +146,34 @@ bool intersect_triangle(float3 o, float tmax, const RayShear* s, float3 p0, floa
         return false;
     float det = e0 + e1 + e2;
     if (det == 0.0f) return false;
+    // A degenerate triangle has det == 0 only in exact arithmetic: translating and shearing
+    // round collinear corners apart, so a ray aimed at the segment could pass the tests above
+    // with det as rounding noise. Rays that got this far check the corners themselves.
+    if (triangle_degenerate(p0, p1, p2)) return false;
     float az = s->sz * a.z, bz = s->sz * b.z, cz = s->sz * c.z;
     float tscaled = e0 * az + e1 * bz + e2 * cz;
     // Compare t against (0, tmax] scaled by det, without dividing.
     if (det < 0.0f && (tscaled >= 0.0f || tscaled < tmax * det)) return false;
     if (det > 0.0f && (tscaled <= 0.0f || tscaled > tmax * det)) return false;
     float inv = 1.0f / det;
+    // t must be positive beyond its own rounding error (pbrt-v4's bound for this test): an
+    // origin in the triangle's plane has t = 0 exactly, but the sheared coordinates round and
+    // t comes out as noise of either sign. offset_ray_origin leaves the origin in the plane
+    // where the hit point is exact (every hit on a quad at y = 0 has p.y == 0 and a zero error
+    // bound along its normal), and a quarter of the rays spawned there re-hit it at t ~ 1e-8.
+    float max_xt = fmax(fabs(ax), fmax(fabs(bx), fabs(cx)));
+    float max_yt = fmax(fabs(ay), fmax(fabs(by), fabs(cy)));
+    float max_zt = fmax(fabs(az), fmax(fabs(bz), fabs(cz)));
+    float max_e = fmax(fabs(e0), fmax(fabs(e1), fabs(e2)));
+    float delta_x = gamma_n(5) * (max_xt + max_zt);
+    float delta_y = gamma_n(5) * (max_yt + max_zt);
+    float delta_z = gamma_n(3) * max_zt;
+    float delta_e = 2.0f * (gamma_n(2) * max_xt * max_yt + delta_y * max_xt + delta_x * max_yt);
+    float delta_t = 3.0f * (gamma_n(3) * max_e * max_zt + delta_e * max_zt + delta_z * max_e) * fabs(inv);
     *t = tscaled * inv;
     *b1 = e1 * inv;
     *b2 = e2 * inv;
-    return *t > 0.0f;
+    return *t > delta_t;
 }
 
 // Infinite plane dot(n, x) = offset, n unit length.
@@ -149,11 +187,17 @@ bool intersect_plane(float3 o, float3 d, float tmax, float4 plane, float* t_hit)
 }
 
 // Slab test against [lo, hi]; inv_d may hold infinities (no fast-math: they are exact here).
-// fmin/fmax drop the NaN from 0 * inf when the origin lies on a slab plane.
 inline bool intersect_box(float3 o, float3 inv_d, float tmax, float3 lo, float3 hi, float* t_enter) {
     float3 t0 = (lo - o) * inv_d;
     float3 t1 = (hi - o) * inv_d;
     float3 tn = fmin(t0, t1), tf = fmax(t0, t1);
+    // A ray parallel to an axis (inv_d infinite) whose origin lies on one of that axis's two
+    // planes gets 0 * inf = NaN there, and fmin/fmax then return the other, infinite, bound:
+    // the slab would reject a ray lying in the box's face. The origin is inside the closed
+    // slab, so that axis does not constrain the ray.
+    int3 on_plane = isnan(t0) | isnan(t1);
+    tn = select(tn, (float3)(-INFINITY), on_plane);
+    tf = select(tf, (float3)(INFINITY), on_plane);
     float tnear = fmax(fmax(tn.x, tn.y), fmax(tn.z, 0.0f));
     // 1 + 2 gamma(3) keeps the test conservative against rounding in the slab distances.
     float tfar = fmin(fmin(tf.x, tf.y), fmin(tf.z, tmax)) * (1.0f + 2.0f * gamma_n(3));

@@ -41,7 +41,8 @@ Ray spawn_ray_to(const SurfaceHit* sh, float3 target) {
     return r;
 }
 
-// Replace non-finite or negative radiance by zero and report it, so no NaN reaches the image.
+// Replace non-finite radiance by zero (and count it) and clamp negative values to zero, so no NaN
+// or Inf reaches the image.
 inline float3 guard_radiance(float3 c, int* bad) {
     if (!(isfinite(c.x) && isfinite(c.y) && isfinite(c.z))) {
         *bad += 1;

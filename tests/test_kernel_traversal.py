@@ -1,0 +1,939 @@
+"""Scene-level device code: BVH traversal (kernels/bvh.cl: intersect_scene, transmittance)
+against brute force, and re-intersection of rays spawned from hits (kernels/scene.cl
+surface_at + kernels/numerics.cl spawn_ray) on spheres, triangles and planes.
+
+Also direct_light (kernels/lights.cl), the consumer of spawn_ray_to and transmittance.
+
+Scenes are built with clrender.scene.load_dict and uploaded with clrender.device_scene.upload;
+test kernels take SCENE_PARAMS first and call the scene functions, launched by run_scene()
+below. The brute-force kernels call the same intersect_* functions over every primitive, so
+hit or miss and t must agree bit for bit; only which of several primitives at the same t wins
+may differ.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pyopencl as cl
+import pytest
+
+from clrender.device_scene import upload
+from clrender.program import assemble, build, define_options
+from clrender.scene import load_dict
+from clrender.testing import float4
+
+EPS = 2.0**-24
+
+SRC = r"""
+__kernel void closest_k(SCENE_PARAMS, __global const float4* o, __global const float4* d,
+                        __global float* t_out, __global int* kind_out, __global int* idx_out) {
+    int i = get_global_id(0);
+    SCENE_INIT(s);
+    Ray r;
+    r.o = o[i].xyz;
+    r.d = d[i].xyz;
+    r.tmax = d[i].w;
+    Hit h;
+    bool hit = intersect_scene(&s, &r, &h);
+    t_out[i] = hit ? h.t : -1.0f;
+    kind_out[i] = hit ? h.kind : PRIM_NONE;
+    idx_out[i] = hit ? h.index : -1;
+}
+
+// Every primitive, no BVH: closest (first of equals) and, for (kind, index) in probe, that
+// primitive's own t.
+__kernel void brute_k(SCENE_PARAMS, __global const float4* o, __global const float4* d,
+                      __global const int2* probe, __global float* t_out, __global int* kind_out,
+                      __global int* idx_out, __global float* t_probe, int ntri, int nsph) {
+    int i = get_global_id(0);
+    SCENE_INIT(s);
+    float3 ro = o[i].xyz, rd = d[i].xyz;
+    float tmax = d[i].w;
+    float best = INFINITY;
+    int kind = PRIM_NONE, idx = -1;
+    float tp = -1.0f;
+#ifdef HAS_PLANES
+    for (int k = 0; k < s.num_planes; ++k) {
+        float t;
+        if (intersect_plane(ro, rd, tmax, s.planes[k], &t)) {
+            if (t < best) { best = t; kind = PRIM_PLANE; idx = k; }
+            if (probe[i].x == PRIM_PLANE && probe[i].y == k) tp = t;
+        }
+    }
+#endif
+#ifdef HAS_TRIANGLES
+    RayShear sh = ray_shear(rd);
+    for (int k = 0; k < ntri; ++k) {
+        float t, b1, b2;
+        float3 p0, p1, p2;
+        triangle_vertices(&s, k, &p0, &p1, &p2);
+        if (intersect_triangle(ro, tmax, &sh, p0, p1, p2, &t, &b1, &b2)) {
+            if (t < best) { best = t; kind = PRIM_TRIANGLE; idx = k; }
+            if (probe[i].x == PRIM_TRIANGLE && probe[i].y == k) tp = t;
+        }
+    }
+#endif
+#ifdef HAS_SPHERES
+    for (int k = 0; k < nsph; ++k) {
+        float t;
+        if (intersect_sphere(ro, rd, tmax, s.spheres[k], &t)) {
+            if (t < best) { best = t; kind = PRIM_SPHERE; idx = k; }
+            if (probe[i].x == PRIM_SPHERE && probe[i].y == k) tp = t;
+        }
+    }
+#endif
+    t_out[i] = kind != PRIM_NONE ? best : -1.0f;
+    kind_out[i] = kind;
+    idx_out[i] = idx;
+    t_probe[i] = tp;
+}
+
+__kernel void transmit_k(SCENE_PARAMS, __global const float4* o, __global const float4* d,
+                         __global float4* out) {
+    int i = get_global_id(0);
+    SCENE_INIT(s);
+    Ray r;
+    r.o = o[i].xyz;
+    r.d = d[i].xyz;
+    r.tmax = d[i].w;
+    out[i] = (float4)(transmittance(&s, r), 0.0f);
+}
+
+// Brute-force transmittance: every crossing of every primitive within (0, tmax].
+__kernel void brute_transmit_k(SCENE_PARAMS, __global const float4* o, __global const float4* d,
+                               __global float4* out, int ntri, int nsph) {
+    int i = get_global_id(0);
+    SCENE_INIT(s);
+    float3 ro = o[i].xyz, rd = d[i].xyz;
+    float tmax = d[i].w;
+    float3 tr = (float3)(1.0f);
+#ifdef HAS_PLANES
+    for (int k = 0; k < s.num_planes; ++k) {
+        float t;
+        if (intersect_plane(ro, rd, tmax, s.planes[k], &t)) tr *= s.materials[s.plane_mat[k]].kt.xyz;
+    }
+#endif
+#ifdef HAS_TRIANGLES
+    RayShear sh = ray_shear(rd);
+    for (int k = 0; k < ntri; ++k) {
+        float t, b1, b2;
+        float3 p0, p1, p2;
+        triangle_vertices(&s, k, &p0, &p1, &p2);
+        if (intersect_triangle(ro, tmax, &sh, p0, p1, p2, &t, &b1, &b2))
+            tr *= s.materials[s.tri_mat[k]].kt.xyz;
+    }
+#endif
+#ifdef HAS_SPHERES
+    for (int k = 0; k < nsph; ++k) {
+        float4 sp = s.spheres[k];
+        float t0, t1;
+        if (!sphere_roots(ro, rd, sp.xyz, sp.w, &t0, &t1)) continue;
+        float3 kt = s.materials[s.sphere_mat[k]].kt.xyz;
+        if (t0 > sphere_root_floor(ro, rd, sp.xyz, sp.w, t0) && t0 <= tmax) tr *= kt;
+        if (t1 > sphere_root_floor(ro, rd, sp.xyz, sp.w, t1) && t1 <= tmax) tr *= kt;
+    }
+#endif
+    out[i] = (float4)(tr, 0.0f);
+}
+
+// The SurfaceHit of each primary hit.
+__kernel void surface_k(SCENE_PARAMS, __global const float4* o, __global const float4* d,
+                        __global float4* p, __global float4* perr, __global float4* ng,
+                        __global float4* ns, __global float4* misc) {
+    int i = get_global_id(0);
+    SCENE_INIT(s);
+    Ray r;
+    r.o = o[i].xyz;
+    r.d = d[i].xyz;
+    r.tmax = INFINITY;
+    Hit h;
+    if (!intersect_scene(&s, &r, &h)) {
+        misc[i] = (float4)(0.0f, 0.0f, 0.0f, -1.0f);
+        return;
+    }
+    SurfaceHit sh = surface_at(&s, &r, &h);
+    p[i] = (float4)(sh.p, h.t);
+    perr[i] = (float4)(sh.perr, (float)h.kind);
+    ng[i] = (float4)(sh.ng, (float)h.index);
+    ns[i] = (float4)(sh.ns, sh.front ? 1.0f : 0.0f);
+    misc[i] = (float4)(sh.uv, h.b1, (float)sh.material);
+}
+
+// Primary ray -> hit -> SurfaceHit -> nw rays spawned in directions given in the hit's local
+// frame (z along the oriented geometric normal) -> closest hit of each.
+__kernel void respawn_k(SCENE_PARAMS, __global const float4* o, __global const float4* d,
+                        __global const float4* frame, int nw, __global int* kind0,
+                        __global float4* sp, __global float4* sng, __global float4* sperr,
+                        __global float4* o2, __global float4* w2, __global float* t2,
+                        __global int* kind2, __global int* idx2) {
+    int i = get_global_id(0);
+    SCENE_INIT(s);
+    Ray r;
+    r.o = o[i].xyz;
+    r.d = d[i].xyz;
+    r.tmax = INFINITY;
+    Hit h;
+    bool hit = intersect_scene(&s, &r, &h);
+    kind0[i] = hit ? h.kind : PRIM_NONE;
+    if (!hit) return;
+    SurfaceHit sh = surface_at(&s, &r, &h);
+    sp[i] = (float4)(sh.p, 0.0f);
+    sng[i] = (float4)(sh.ng, (float)h.index);
+    sperr[i] = (float4)(sh.perr, 0.0f);
+    float3 n = sh.ng;
+    float3 a = fabs(n.x) > 0.5f ? (float3)(0.0f, 1.0f, 0.0f) : (float3)(1.0f, 0.0f, 0.0f);
+    float3 u = normalize(cross(a, n));
+    float3 v = cross(n, u);
+    for (int k = 0; k < nw; ++k) {
+        float3 l = frame[k].xyz;
+        float3 w = l.x * u + l.y * v + l.z * n;
+        Ray r2 = spawn_ray(&sh, w);
+        Hit h2;
+        bool hit2 = intersect_scene(&s, &r2, &h2);
+        int j = i * nw + k;
+        o2[j] = (float4)(r2.o, 0.0f);
+        w2[j] = (float4)(w, 0.0f);
+        t2[j] = hit2 ? h2.t : -1.0f;
+        kind2[j] = hit2 ? h2.kind : PRIM_NONE;
+        idx2[j] = hit2 ? h2.index : -1;
+    }
+}
+"""
+
+LIGHT_SRC = r"""
+// Direct light (kernels/lights.cl) at the primary hit, with and without shadow rays.
+__kernel void direct_k(SCENE_PARAMS, __global const float4* o, __global const float4* d,
+                       __global float4* lit, __global float4* unshadowed, __global float4* p_out) {
+    int i = get_global_id(0);
+    SCENE_INIT(s);
+    Ray r;
+    r.o = o[i].xyz;
+    r.d = d[i].xyz;
+    r.tmax = INFINITY;
+    Hit h;
+    if (!intersect_scene(&s, &r, &h)) {
+        p_out[i] = (float4)(0.0f, 0.0f, 0.0f, -1.0f);
+        return;
+    }
+    SurfaceHit sh = surface_at(&s, &r, &h);
+    int rays = 0;
+    float3 wv = -normalize(r.d);
+    lit[i] = (float4)(direct_light(&s, &sh, wv, true, &rays), (float)rays);
+    unshadowed[i] = (float4)(direct_light(&s, &sh, wv, false, &rays), 0.0f);
+    p_out[i] = (float4)(sh.p, (float)(h.kind * 100000 + h.index));
+}
+"""
+
+CAMERA = {"eye": [0, 0, 10], "look_at": [0, 0, 0]}
+SHADING_DEFINES = ("HAS_REFLECTION", "HAS_REFRACTION")  # only used by the integrators
+
+
+_NOFP64: dict = {}
+
+
+def scene_kernel(device, ds, name, fp64=True):
+    """Kernel ``name`` (of SRC, over kernels/bvh.cl; direct_k of LIGHT_SRC, over lights.cl)
+    built with the scene's defines (those of the integrators aside, so more scenes share a
+    program). fp64=False builds with cl_khr_fp64 undefined: the code a device without doubles
+    runs."""
+    entry, source = (["lights.cl"], LIGHT_SRC) if name == "direct_k" else (["bvh.cl"], SRC)
+    defines = {k: v for k, v in ds.defines.items() if k not in SHADING_DEFINES}
+    if fp64:
+        return build(device, entry, defines, extra_source=source).kernel(name)
+    key = (id(device.context), entry[0], tuple(sorted(k for k, v in defines.items() if v)))
+    if key not in _NOFP64:
+        text = "#undef cl_khr_fp64\n" + assemble(entry, source)
+        options = [*define_options(defines), "-cl-std=CL1.2"]
+        program = cl.Program(device.context, text).build(options=options)
+        _NOFP64[key] = {k.function_name: k for k in program.all_kernels()}
+    return _NOFP64[key][name]
+
+
+def run_scene(device, ds, kernel, arrays, n, scalars=(), fp64=True):
+    """Launch ``kernel`` of SRC with the scene's buffers first, then ``arrays`` (copied in and
+    back out) and ``scalars``."""
+    k = scene_kernel(device, ds, kernel, fp64)
+    ctx, q = device.context, device.queue
+    host = [np.ascontiguousarray(a) for a in arrays]
+    mf = cl.mem_flags
+    bufs = [cl.Buffer(ctx, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=a) for a in host]
+    k.set_args(*ds.args, *bufs, *scalars)
+    cl.enqueue_nd_range_kernel(q, k, (n,), None)
+    for a, b in zip(host, bufs, strict=True):
+        cl.enqueue_copy(q, a, b)
+    q.finish()
+    return host
+
+
+@pytest.fixture(params=["fp64", "fp32"])
+def fp64(request, device):
+    if request.param == "fp64" and not device.has_fp64:
+        pytest.skip("device has no cl_khr_fp64")
+    return request.param == "fp64"
+
+
+def f32(a):
+    return np.asarray(a, np.float64).astype(np.float32)
+
+
+def f64(a):
+    return np.asarray(a).astype(np.float64)
+
+
+def unit(v):
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def rays(o, d, tmax=None):
+    """(N,4) origin and direction buffers, tmax in the direction's w."""
+    d4 = float4(f32(d))
+    d4[:, 3] = np.inf if tmax is None else f32(tmax)
+    return float4(f32(o)), d4
+
+
+def mesh(tris, material=None):
+    tris = np.asarray(tris, float)
+    shape = {
+        "type": "mesh",
+        "vertices": tris.reshape(-1, 3).tolist(),
+        "triangles": np.arange(3 * len(tris)).reshape(-1, 3).tolist(),
+    }
+    if material is not None:
+        shape["material"] = material
+    return shape
+
+
+def counts(ds):
+    return np.int32(len(ds.arrays.tri_pos)), np.int32(len(ds.arrays.spheres))
+
+
+# ------------------------------------------------------------------------------------------
+# closest hit: BVH vs brute force
+
+
+def closest_vs_brute(device, ds, o, d, tmax=None):
+    n = len(o)
+    o4, d4 = rays(o, d, tmax)
+    t, kind, idx = run_scene(
+        device, ds, "closest_k", [o4, d4, np.zeros(n, np.float32), np.zeros(n, np.int32), np.zeros(n, np.int32)], n
+    )[2:]
+    probe = np.stack([kind, idx], 1).astype(np.int32)
+    arrays = [o4, d4, probe, np.zeros(n, np.float32), np.zeros(n, np.int32), np.zeros(n, np.int32)]
+    arrays.append(np.zeros(n, np.float32))
+    bt, bkind, bidx, tprobe = run_scene(device, ds, "brute_k", arrays, n, counts(ds))[3:]
+    hit = kind != 0
+    np.testing.assert_array_equal(hit, bkind != 0, err_msg="BVH and brute force disagree on hit/miss")
+    # The BVH's primitive really is hit at the reported t ...
+    np.testing.assert_array_equal(t[hit], tprobe[hit])
+    # ... and it is the closest: t equal bit for bit, unless a near tie (a few ulps) let the
+    # conservative entry-distance culling keep the other one.
+    assert (t[hit] >= bt[hit]).all()
+    near_tie = t[hit] > bt[hit]
+    assert (f64(t[hit]) <= f64(bt[hit]) * (1 + 8 * EPS)).all()
+    same = (kind[hit] == bkind[hit]) & (idx[hit] == bidx[hit])
+    tie = (t[hit] == bt[hit]) & ~same  # two primitives at exactly the same t
+    assert (same | tie | near_tie).all()
+    return t, kind, idx, {"hits": int(hit.sum()), "ties": int(tie.sum()), "near": int(near_tie.sum())}
+
+
+def random_scene(rng, ntri=400, nsph=60, plane=True):
+    centres = rng.uniform(-8, 8, (ntri, 1, 3))
+    tris = centres + rng.uniform(-0.7, 0.7, (ntri, 3, 3))
+    shapes = [mesh(tris)]
+    for c, r in zip(rng.uniform(-8, 8, (nsph, 3)), 10 ** rng.uniform(-1.5, 0, nsph), strict=True):
+        shapes.append({"type": "sphere", "center": c.tolist(), "radius": float(r)})
+    shapes.append({"type": "box", "min": [-3, -3, -3], "max": [-2, -2, -2]})
+    if plane:
+        shapes.append({"type": "plane", "point": [0, -9, 0], "normal": [0.1, 1, 0.05]})
+    return load_dict({"camera": CAMERA, "shapes": shapes})
+
+
+def test_bvh_equals_brute_force_random_scene(device):
+    rng = np.random.default_rng(601)
+    ds = upload(device, random_scene(rng))
+    n = 8192
+    o = rng.uniform(-12, 12, (n, 3))
+    d = unit(rng.normal(size=(n, 3))) * 10 ** rng.uniform(-1, 1, (n, 1))
+    # a quarter aimed exactly at triangle vertices (shared-vertex ties, many hits)
+    tp = ds.arrays.tri_pos.reshape(-1, 3)
+    aim = tp[rng.integers(0, len(tp), n // 4)]
+    d[: n // 4] = aim - o[: n // 4]
+    tmax = np.where(rng.uniform(size=n) < 0.2, rng.uniform(0, 10, n), np.inf)
+    _, kind, _, stats = closest_vs_brute(device, ds, o, d, tmax)
+    assert stats["hits"] > n // 3
+    assert {1, 2, 3} <= set(np.unique(kind))
+
+
+def test_bvh_equals_brute_force_closed_mesh(device, icosphere):
+    """A closed jittered mesh (ties at shared edges) with spheres inside, shot from inside."""
+    rng = np.random.default_rng(602)
+    verts, faces = icosphere(3)
+    verts = verts * (1 + 0.05 * rng.uniform(-1, 1, (len(verts), 1))) * 5
+    shapes = [mesh(verts[faces])]
+    for c in rng.uniform(-2, 2, (20, 3)):
+        shapes.append({"type": "sphere", "center": c.tolist(), "radius": 0.3})
+    ds = upload(device, load_dict({"camera": CAMERA, "shapes": shapes}))
+    n = 8192
+    o = rng.uniform(-1, 1, (n, 3)) * 2.5
+    edges_mid = (verts[faces[:, 0]] + verts[faces[:, 1]]) / 2
+    d = unit(rng.normal(size=(n, 3)))
+    d[: n // 2] = edges_mid[rng.integers(0, len(faces), n // 2)] - o[: n // 2]
+    t, kind, _, stats = closest_vs_brute(device, ds, o, d)
+    assert (kind != 0).all()  # closed: everything hits something
+
+
+def test_bvh_axis_aligned_rays_on_box_faces(device):
+    """Axis-aligned boxes and rays with zero direction components lying exactly in their face
+    planes (box bounds equal the origin's coordinate): the slab test must not cull them."""
+    shapes = []
+    for i in range(4):
+        for j in range(4):
+            shapes.append({"type": "box", "min": [3 * i, 0, 3 * j], "max": [3 * i + 1, 1, 3 * j + 1]})
+    shapes.append({"type": "sphere", "center": [20, 5, 20], "radius": 1})
+    ds = upload(device, load_dict({"camera": CAMERA, "shapes": shapes}))
+    o, d = [], []
+    for y in (0.0, 1.0, 0.5):
+        for z in np.arange(4) * 3 + np.array([[0.0], [0.5], [1.0]]):
+            for zz in z:
+                o.append([-5, y, zz])
+                d.append([1, 0, 0])
+                o.append([20, y, zz])
+                d.append([-1, -0.0, 0])
+    o, d = np.array(o), np.array(d)
+    o = np.concatenate([o, o[:, [2, 1, 0]]])
+    d = np.concatenate([d, d[:, [2, 1, 0]]])
+    t, kind, _, _ = closest_vs_brute(device, ds, o, d)
+    assert (kind == 1).all()
+
+
+def test_bvh_equals_brute_force_awkward_scene(device):
+    """What stresses a builder and the traversal's culling: 50 copies of one sphere and of one
+    triangle (coincident centroids), a flat patch of coplanar triangles (zero-thickness boxes)
+    shot along its plane and through it, a cluster 1e5 away, tiny and huge primitives."""
+    rng = np.random.default_rng(607)
+    shapes = [{"type": "sphere", "center": [1, 2, 3], "radius": 0.5} for _ in range(50)]
+    tri = np.array([[0, 0, -4.0], [1, 0, -4], [0, 1, -4]])
+    shapes.append(mesh([tri] * 50))
+    flat = rng.uniform(-3, 3, (300, 1, 3)) + rng.uniform(-0.3, 0.3, (300, 3, 3))
+    flat[..., 2] = 0
+    shapes.append(mesh(flat))
+    far = np.array([1e5, -5e4, 2e4])
+    shapes.append(mesh(far + rng.uniform(-2, 2, (100, 1, 3)) + rng.uniform(-0.3, 0.3, (100, 3, 3))))
+    for c in far + rng.uniform(-2, 2, (30, 3)):
+        shapes.append({"type": "sphere", "center": c.tolist(), "radius": 0.2})
+    shapes.append({"type": "sphere", "center": [-4, 0, 0], "radius": 1e-3})
+    shapes.append({"type": "sphere", "center": [0, 0, 1e5 + 10], "radius": 1e5})
+    ds = upload(device, load_dict({"camera": CAMERA, "shapes": shapes}))
+    n = 4096
+    o = rng.uniform(-6, 6, (n, 3))
+    d = unit(rng.normal(size=(n, 3)))
+    k = n // 8
+    d[:k] = [1, 2, 3] + 0.6 * unit(rng.normal(size=(k, 3))) - o[:k]  # the stacked spheres
+    d[k : 2 * k] = [0.3, 0.3, -4] - o[k : 2 * k]  # the stacked triangles
+    o[2 * k : 3 * k, 2] = 0  # in the flat patch's plane, moving within it
+    d[2 * k : 3 * k, 2] = 0
+    d[3 * k : 4 * k] = np.c_[rng.uniform(-3, 3, (k, 2)), np.zeros(k)] - o[3 * k : 4 * k]
+    o[4 * k : 5 * k] = far + rng.uniform(-6, 6, (k, 3))
+    d[5 * k : 6 * k] = [-4, 0, 0] + 2e-3 * rng.uniform(-1, 1, (k, 3)) - o[5 * k : 6 * k]
+    _, kind, _, stats = closest_vs_brute(device, ds, o, d)
+    assert stats["ties"] > 0 and (kind != 0).mean() > 0.5
+
+
+# ------------------------------------------------------------------------------------------
+# transmittance
+
+
+def transmit_scene(rng):
+    mats = {
+        "glass": {"kt": [0.9, 0.8, 0.7]},
+        "tint": {"kt": [0.5, 0.9, 0.3]},
+        "faint": {"kt": 0.95},
+        "opaque": {"kd": 0.5},
+    }
+    shapes = []
+    for c, r, m in zip(
+        rng.uniform(-6, 6, (40, 3)),
+        rng.uniform(0.3, 1.2, 40),
+        rng.choice(["glass", "tint", "faint", "opaque"], 40, p=[0.3, 0.3, 0.3, 0.1]),
+        strict=True,
+    ):
+        shapes.append({"type": "sphere", "center": c.tolist(), "radius": float(r), "material": str(m)})
+    for _ in range(30):
+        corner = rng.uniform(-6, 6, 3)
+        eu, ev = rng.normal(size=3) * 1.5, rng.normal(size=3) * 1.5
+        m = str(rng.choice(["glass", "tint", "faint", "opaque"], p=[0.3, 0.3, 0.3, 0.1]))
+        shapes.append(
+            {"type": "quad", "corner": corner.tolist(), "edge_u": eu.tolist(), "edge_v": ev.tolist(), "material": m}
+        )
+    shapes.append({"type": "plane", "point": [0, 0.5, 0], "normal": [0.2, 1, 0.1], "material": "faint"})
+    return load_dict({"camera": CAMERA, "materials": mats, "shapes": shapes})
+
+
+def transmit_ref(ds, o, d, tmax, skip_triangles=()):
+    """float64 product of kt over every crossing in (0, tmax], and a flag for segments whose
+    crossings are numerically ambiguous (an end point, edge or tangency within 1e-5)."""
+    arrays = ds.arrays
+    o, d = f64(o), f64(d)
+    n = len(o)
+    kt = f64(f32([m.kt for m in ds.scene.materials]))
+    tr = np.ones((n, 3))
+    amb = np.zeros(n, bool)
+    dl = np.linalg.norm(d, axis=1)
+    for pl, m in zip(f64(arrays.planes), arrays.plane_mat, strict=True):
+        den = d @ pl[:3]
+        t = (pl[3] - o @ pl[:3]) / den
+        cross = (t > 0) & (t <= tmax)
+        amb |= (np.abs(t) * dl < 1e-5) | (np.abs(t - tmax) * dl < 1e-5)
+        tr[cross] *= kt[m]
+    for s, m in zip(f64(arrays.spheres), arrays.sphere_mat, strict=True):
+        f = o - s[:3]
+        a = (d * d).sum(1)
+        b = -(f * d).sum(1)
+        perp = f + (b / a)[:, None] * d
+        line_dist = np.linalg.norm(perp, axis=1)
+        through = line_dist < s[3]
+        amb |= np.abs(line_dist - s[3]) < 1e-5 * s[3]
+        disc = np.maximum(s[3] ** 2 - line_dist**2, 0)
+        for t in ((b - np.sqrt(a * disc)) / a, (b + np.sqrt(a * disc)) / a):
+            cross = through & (t > 0) & (t <= tmax)
+            amb |= through & ((np.abs(t) * dl < 1e-5) | (np.abs(t - tmax) * dl < 1e-5))
+            tr[cross] *= kt[m]
+    tri = f64(arrays.tri_pos)
+    for k, ((p0, p1, p2), m) in enumerate(zip(tri, arrays.tri_mat, strict=True)):
+        if k in skip_triangles:
+            continue
+        e1, e2 = p1 - p0, p2 - p0
+        pv = np.cross(d, e2)
+        det = pv @ e1
+        s = o - p0
+        b1 = (s * pv).sum(1) / det
+        q = np.cross(s, e1)
+        b2 = (d * q).sum(1) / det
+        t = (q @ e2) / det
+        bmin = np.minimum(np.minimum(b1, b2), 1 - b1 - b2)
+        cross = (bmin > 0) & (t > 0) & (t <= tmax)
+        amb |= (np.abs(bmin) < 1e-5) & (t > 0) & (t <= tmax)
+        amb |= (bmin > -1e-5) & ((np.abs(t) * dl < 1e-5) | (np.abs(t - tmax) * dl < 1e-5))
+        tr[cross] *= kt[m]
+    return tr, amb
+
+
+def test_transmittance_equals_brute_force(device):
+    """Shadow segments through semi-transparent spheres (two crossings each), quads and a
+    plane: the product of kt over all crossings; exactly 0 through anything opaque."""
+    rng = np.random.default_rng(603)
+    ds = upload(device, transmit_scene(rng))
+    n = 8192
+    a = rng.uniform(-8, 8, (n, 3))
+    b = rng.uniform(-8, 8, (n, 3))
+    o4, d4 = rays(a, b - a, np.ones(n))
+    tr = run_scene(device, ds, "transmit_k", [o4, d4, np.zeros((n, 4), np.float32)], n)[2][:, :3]
+    brute = run_scene(device, ds, "brute_transmit_k", [o4, d4, np.zeros((n, 4), np.float32)], n, counts(ds))[2][:, :3]
+    # Same crossings; the products may be formed in another order (a few roundings apart).
+    np.testing.assert_allclose(tr, brute, rtol=32 * EPS * 8, atol=0)
+    np.testing.assert_array_equal(tr == 0, brute == 0)
+    ref, amb = transmit_ref(ds, f64(o4[:, :3]), f64(d4[:, :3]), 1.0)
+    ok = ~amb
+    assert ok.mean() > 0.95
+    np.testing.assert_allclose(tr[ok], ref[ok], rtol=1e-5, atol=0)
+    blocked = (ref == 0).all(1)
+    assert 0.05 < blocked[ok].mean() < 0.95 and (tr[ok & blocked] == 0).all()
+    partial = (ref < 1).any(1) & ~blocked
+    assert partial[ok].mean() > 0.2
+    # tmax shorter than the segment only counts the crossings before it.
+    tm = rng.uniform(0, 1, n)
+    o4, d4 = rays(a, b - a, tm)
+    tr = run_scene(device, ds, "transmit_k", [o4, d4, np.zeros((n, 4), np.float32)], n)[2][:, :3]
+    ref, amb = transmit_ref(ds, f64(o4[:, :3]), f64(d4[:, :3]), f64(d4[:, 3]))
+    np.testing.assert_allclose(tr[~amb], ref[~amb], rtol=1e-5, atol=0)
+
+
+def test_direct_light_shadows(device):
+    """direct_light on a Lambertian floor lit by a point and a directional light, with an
+    opaque and a glass sphere and a tinted quad casting (coloured) shadows: the radiance is
+    sum over lights of kd / pi * E * cos * T, T the float64 product of kt along the shadow
+    segment (1 without shadow rays)."""
+    rng = np.random.default_rng(608)
+    mats = {
+        "floor": {"kd": [0.6, 0.5, 0.4]},
+        "opaque": {"kd": 0.5},
+        "glass": {"kt": [0.5, 0.7, 0.9]},
+        "tint": {"kt": [0.9, 0.3, 0.6]},
+    }
+    shapes = [
+        {"type": "quad", "corner": [-6, 0, 6], "edge_u": [12, 0, 0], "edge_v": [0, 0, -12], "material": "floor"},
+        {"type": "sphere", "center": [1.5, 1.5, 0], "radius": 0.5, "material": "opaque"},
+        {"type": "sphere", "center": [-1.5, 1.5, 0.5], "radius": 0.6, "material": "glass"},
+        {"type": "quad", "corner": [-1, 2.5, -4], "edge_u": [3, 0, 0], "edge_v": [0, 0, 3], "material": "tint"},
+    ]
+    lights = [
+        {"type": "point", "position": [0, 4, 0], "intensity": [10, 8, 6]},
+        {"type": "directional", "direction": [0.3, -1, 0.2], "irradiance": [0.5, 0.6, 0.7]},
+    ]
+    scene = load_dict({"camera": CAMERA, "materials": mats, "shapes": shapes, "lights": lights})
+    ds = upload(device, scene)
+    n = 4096
+    target = np.c_[rng.uniform(-5, 5, n), np.zeros(n), rng.uniform(-5, 5, n)]
+    o = target + [0.0, 10.0, 0.0] + rng.uniform(-1, 1, (n, 3)) * [1, 0, 1]
+    o4, d4 = rays(o, target - o)
+    zeros = [np.zeros((n, 4), np.float32) for _ in range(3)]
+    lit, unshadowed, p = run_scene(device, ds, "direct_k", [o4, d4, *zeros], n)[2:]
+    floor = p[:, 3] == 100000 * 1 + 0  # triangle 0 or 1 of the floor quad
+    floor |= p[:, 3] == 100000 * 1 + 1
+    assert floor.mean() > 0.8
+    pf = f64(p[floor, :3])
+    kd = f64(f32(scene.materials[0].kd))
+    expect = np.zeros((len(pf), 3))
+    expect_unshadowed = np.zeros((len(pf), 3))
+    amb = np.zeros(len(pf), bool)
+    for light in scene.lights:
+        if light.kind == "point":
+            to = light.vector - pf
+            dist2 = (to * to).sum(1)
+            wl = to / np.sqrt(dist2)[:, None]
+            e = light.power / dist2[:, None]
+            seg, tmax = to, 1 - 1e-4
+        else:
+            wl = np.tile(-light.vector / np.linalg.norm(light.vector), (len(pf), 1))
+            e = np.tile(light.power, (len(pf), 1))
+            seg, tmax = wl * 100, 1.0  # everything lies within 100 of the floor
+        cos = np.maximum(wl[:, 1], 0)
+        tr, a = transmit_ref(ds, pf, seg, tmax, skip_triangles=(0, 1))  # not the floor itself
+        amb |= a
+        expect += kd / np.pi * e * cos[:, None] * tr
+        expect_unshadowed += kd / np.pi * e * cos[:, None]
+    ok = ~amb
+    assert ok.mean() > 0.9
+    np.testing.assert_allclose(unshadowed[floor, :3], expect_unshadowed, rtol=1e-5)
+    np.testing.assert_allclose(lit[floor, :3][ok], expect[ok], rtol=1e-5, atol=1e-7)
+    # some points in full shadow of the opaque sphere, some behind coloured glass, most lit
+    shadowed = (expect < expect_unshadowed * 0.999).any(1)
+    assert 0.05 < shadowed[ok].mean() < 0.7
+    np.testing.assert_array_equal(lit[floor, 3], 2)  # one shadow ray per light
+
+
+def test_surface_at(device, icosphere):
+    """SurfaceHit fields against float64: p on the surface within its error bound (and at the
+    ray's hit point), unit normals facing the incoming ray, front = the ray hit the side the
+    surface normal (triangle winding, sphere outside, plane normal) points to, the shading
+    normal from the interpolated vertex normals on ng's side, uv, material."""
+    rng = np.random.default_rng(609)
+    verts, faces = icosphere(2)
+    verts = verts * 2 + [4.0, 0, 0]
+    normals = unit(verts - [4.0, 0, 0] + 0.3 * rng.normal(size=verts.shape))  # tilted
+    shapes = [
+        {
+            "type": "mesh",
+            "vertices": verts.tolist(),
+            "triangles": faces.tolist(),
+            "normals": normals.tolist(),
+            "material": {"kd": 0.1},
+        },
+        {"type": "sphere", "center": [-4, 0, 0], "radius": 1.5, "material": {"kd": 0.2}},
+        {"type": "plane", "point": [0, -3, 0], "normal": [0, 1, 0.2], "material": {"kd": 0.3}},
+    ]
+    scene = load_dict({"camera": CAMERA, "shapes": shapes})
+    ds = upload(device, scene)
+    n = 4096
+    which = np.arange(n) % 3
+    centre = np.array([[4.0, 0, 0], [-4, 0, 0], [0, -3, 0]])[which]
+    target = centre + rng.uniform(-1, 1, (n, 3)) * np.array([1.0, 0.9, 3.0])[which, None]
+    target[which == 2, 1] = -3 - 0.2 * target[which == 2, 2]
+    inside = (rng.uniform(size=n) < 0.3) & (which < 2)
+    o = np.where(inside[:, None], centre + 0.3 * rng.normal(size=(n, 3)), target + 8 * unit(rng.normal(size=(n, 3))))
+    o[which == 2] = target[which == 2] + rng.choice([-1, 1], (int((which == 2).sum()), 1)) * [0, 4, 0]
+    o4, d4 = rays(o, target - o)
+    outs = [np.zeros((n, 4), np.float32) for _ in range(5)]
+    p, perr, ng, ns, misc = run_scene(device, ds, "surface_k", [o4, d4, *outs], n)[2:]
+    hit = misc[:, 3] >= 0
+    assert hit.mean() > 0.95
+    kind = perr[:, 3].astype(int)
+    index = ng[:, 3].astype(int)
+    d64 = f64(d4[:, :3])
+    for a in (ng, ns):
+        assert (np.abs(np.linalg.norm(f64(a[hit, :3]), axis=1) - 1) < 4e-7).all()
+        assert ((f64(a[hit, :3]) * d64[hit]).sum(1) <= 0).all(), "normal facing away from the ray"
+    assert ((f64(ns[:, :3]) * f64(ng[:, :3])).sum(1)[hit] >= 0).all()
+    box = (np.abs(f64(ng[:, :3])) * f64(perr[:, :3])).sum(1)
+    front = ns[:, 3] == 1
+    mat = misc[:, 3].astype(int)
+    # the hit point agrees with the ray's: |o + t d - p| within the error bound and t's rounding
+    along = np.linalg.norm(f64(o4[:, :3]) + f64(p[:, 3:4]) * d64 - f64(p[:, :3]), axis=1)
+    reach = np.abs(f64(o4[:, :3])).max(1) + np.abs(f64(p[:, :3])).max(1)
+    # triangles
+    tri = hit & (kind == 1)
+    tp = f64(ds.arrays.tri_pos[index[tri]])
+    nrm_w = np.cross(tp[:, 1] - tp[:, 0], tp[:, 2] - tp[:, 0])
+    nrm_w /= np.linalg.norm(nrm_w, axis=1, keepdims=True)
+    dist = np.abs(((f64(p[tri, :3]) - tp[:, 0]) * nrm_w).sum(1))
+    assert (dist <= box[tri]).all()
+    np.testing.assert_allclose(np.abs((f64(ng[tri, :3]) * nrm_w).sum(1)), 1, atol=1e-6)
+    np.testing.assert_array_equal(front[tri], (d64[tri] * nrm_w).sum(1) < 0)
+    b1, b2 = f64(misc[tri, 0]), f64(misc[tri, 1])
+    np.testing.assert_array_equal(misc[tri, 0], misc[tri, 2])  # uv = (b1, b2)
+    bary = np.c_[1 - b1 - b2, b1, b2]
+    np.testing.assert_allclose(f64(p[tri, :3]), np.einsum("ni,nij->nj", bary, tp), atol=1e-5)
+    tn = f64(ds.arrays.tri_nrm[index[tri]])
+    interp = unit(np.einsum("ni,nij->nj", bary, tn))
+    interp *= np.where((interp * f64(ng[tri, :3])).sum(1) < 0, -1, 1)[:, None]
+    np.testing.assert_allclose(f64(ns[tri, :3]), interp, atol=1e-5)
+    assert (mat[tri] == 0).all()
+    # spheres
+    sph = hit & (kind == 2)
+    c, r = f64(ds.arrays.spheres[0, :3]), f64(ds.arrays.spheres[0, 3])
+    dist = np.abs(np.linalg.norm(f64(p[sph, :3]) - c, axis=1) - r)
+    assert (dist <= box[sph]).all()
+    outward = (f64(p[sph, :3]) - c) / r
+    np.testing.assert_allclose(np.abs((f64(ng[sph, :3]) * outward).sum(1)), 1, atol=1e-5)
+    np.testing.assert_array_equal(front[sph], (d64[sph] * outward).sum(1) < 0)
+    np.testing.assert_array_equal(front[sph], np.linalg.norm(f64(o4[sph, :3]) - c, axis=1) > r)
+    u_ref = 0.5 + np.arctan2(outward[:, 2], outward[:, 0]) / (2 * np.pi)
+    v_ref = np.arccos(np.clip(outward[:, 1], -1, 1)) / np.pi
+    seam = np.abs(np.abs(u_ref - 0.5) - 0.5) < 1e-4
+    np.testing.assert_allclose(misc[sph, 0][~seam], u_ref[~seam], atol=1e-5)
+    np.testing.assert_allclose(misc[sph, 1], v_ref, atol=1e-4)
+    assert (mat[sph] == 1).all()
+    # plane
+    pln = hit & (kind == 3)
+    pl = f64(ds.arrays.planes[0])
+    dist = np.abs(f64(p[pln, :3]) @ pl[:3] - pl[3]) / np.linalg.norm(pl[:3])
+    assert (dist <= box[pln]).all()
+    np.testing.assert_array_equal(front[pln], d64[pln] @ pl[:3] < 0)
+    assert (mat[pln] == 2).all()
+    assert tri.sum() > 500 and sph.sum() > 500 and pln.sum() > 500
+    assert (along[hit] <= 1e-5 * reach[hit]).all()
+
+
+# ------------------------------------------------------------------------------------------
+# re-intersection
+
+
+def local_directions(rng):
+    """Directions in a hit's local frame (z along the normal on the side the ray came from):
+    both hemispheres, cos down to 1e-6 either side of the tangent plane, and random."""
+    z = np.array([1, 0.7, 0.3, 0.1, 1e-2, 1e-3, 1e-4, 1e-5, 1e-6])
+    z = np.r_[z, -z, rng.uniform(-1, 1, 14)]
+    phi = rng.uniform(0, 2 * np.pi, len(z))
+    s = np.sqrt(1 - z**2)
+    return np.stack([s * np.cos(phi), s * np.sin(phi), z], 1)
+
+
+def run_respawn(device, ds, o, d, local, fp64=True):
+    n, nw = len(o), len(local)
+    o4, d4 = rays(o, d)
+    outs = [np.zeros(n, np.int32)] + [np.zeros((n, 4), np.float32) for _ in range(3)]
+    outs += [np.zeros((n * nw, 4), np.float32) for _ in range(2)]
+    outs += [np.zeros(n * nw, np.float32), np.zeros(n * nw, np.int32), np.zeros(n * nw, np.int32)]
+    k = scene_kernel(device, ds, "respawn_k", fp64)
+    ctx, q = device.context, device.queue
+    mf = cl.mem_flags
+    ins = [cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=a) for a in (o4, d4, float4(f32(local)))]
+    bufs = [cl.Buffer(ctx, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=a) for a in outs]
+    k.set_args(*ds.args, *ins, np.int32(nw), *bufs)
+    cl.enqueue_nd_range_kernel(q, k, (n,), None)
+    for a, b in zip(outs, bufs, strict=True):
+        cl.enqueue_copy(q, a, b)
+    q.finish()
+    kind0, sp, sng, sperr, o2, w2, t2, kind2, idx2 = outs
+    keep = kind0 != 0  # primary rays that hit the shape (a few may graze past it)
+    assert keep.mean() > 0.9
+    keep2 = np.repeat(keep, nw)
+    nk = int(keep.sum())
+    return {
+        "p": f64(sp[keep, :3]),
+        "ng": f64(sng[keep, :3]),
+        "perr": f64(sperr[keep, :3]),
+        "o2": f64(o2[keep2, :3]),
+        "w2": f64(w2[keep2, :3]),
+        "t2": f64(t2[keep2]),
+        "kind2": kind2[keep2],
+        "idx2": idx2[keep2],
+        "rep": lambda a: np.repeat(a, nw, 0),
+        "n": nk,
+    }
+
+
+def check_error_bound(r, signed_distance):
+    """surface_at's error bound covers the point: its float64 distance from the surface is at
+    most the error box's extent along the normal."""
+    box = (np.abs(r["ng"]) * r["perr"]).sum(1)
+    dist = np.abs(signed_distance(r["p"]))
+    bad = dist > box
+    assert not bad.any(), f"{bad.sum()} hit points farther from the surface than their error bound"
+
+
+SPHERES = [
+    ("r=1e-3", [0.3, -0.2, 0.5], 1e-3),
+    ("r=1", [1.0, 2.0, -3.0], 1.0),
+    ("r=1 far", [6e4, -8e4, 0.0], 1.0),
+    ("r=1e5 smallpt", [1e5 + 1, 40.8, 81.6], 1e5),
+]
+
+
+@pytest.mark.parametrize("name, centre, radius", SPHERES, ids=[s[0] for s in SPHERES])
+def test_sphere_reintersection(device, fp64, name, centre, radius):
+    """Rays spawned from sphere hits (hit from outside and from inside), in both hemispheres
+    and grazing: leaving the sphere they hit nothing; entering it they hit its far side where
+    the float64 root from the spawned origin is (the chord), never at ~0."""
+    rng = np.random.default_rng(604)
+    ds = upload(
+        device, load_dict({"camera": CAMERA, "shapes": [{"type": "sphere", "center": centre, "radius": radius}]})
+    )
+    c32, r32 = f64(ds.arrays.spheres[0, :3]), f64(ds.arrays.spheres[0, 3])
+    n = 512
+    surf = c32 + r32 * unit(rng.normal(size=(n, 3)))
+    if radius >= 1e5:  # inside smallpt's box, looking at the wall
+        o = rng.uniform([2, 2, 2], [98, 80, 168], (n, 3))
+        o[: n // 2] = np.array([50, 52, 295.6]) + rng.uniform(-1, 1, (n // 2, 3))
+        d = unit(rng.normal(size=(n, 3)))
+    else:
+        o = np.where(
+            (np.arange(n) % 2 == 0)[:, None],
+            c32 + r32 * rng.uniform(1.5, 20, (n, 1)) * unit(rng.normal(size=(n, 3))),  # outside
+            c32 + r32 * rng.uniform(0, 0.9, (n, 1)) * unit(rng.normal(size=(n, 3))),  # inside
+        )
+        d = surf - o
+    local = local_directions(rng)
+    r = run_respawn(device, ds, o, d, local, fp64)
+
+    def signed(x):
+        return np.linalg.norm(x - c32, axis=1) - r32
+
+    check_error_bound(r, signed)
+    ng, rep = r["ng"], r["rep"]
+    cos = (r["w2"] * rep(ng)).sum(1)
+    clear = np.abs(cos) > 1e-6
+    outward_normal = np.sign(((r["p"] - c32) * ng).sum(1))  # +1: ng points out of the sphere
+    leaving = rep(outward_normal) * np.sign(cos) > 0  # w goes to the outside
+    s_o = signed(r["o2"])
+    wrong_side = clear & ((leaving & (s_o <= 0)) | (~leaving & (s_o >= 0)))
+    assert not wrong_side.any(), f"{wrong_side.sum()} spawned origins on the wrong side"
+    # float64 hit of the spawned ray (po, w)
+    f = r["o2"] - c32
+    w = r["w2"]
+    a = (w * w).sum(1)
+    b = -(f * w).sum(1)
+    perp = f + (b / a)[:, None] * w
+    disc = (r32 - np.linalg.norm(perp, axis=1)) * (r32 + np.linalg.norm(perp, axis=1))
+    sq = np.sqrt(np.maximum(disc, 0) * a)
+    q = b + np.copysign(sq, b)
+    roots = np.sort(np.stack([((f * f).sum(1) - r32 * r32) / q, q / a], 1), axis=1)
+    t_ref = np.where(
+        disc < 0, np.nan, np.where(roots[:, 0] > 0, roots[:, 0], np.where(roots[:, 1] > 0, roots[:, 1], np.nan))
+    )
+    hit = r["kind2"] == 2
+    t2 = r["t2"]
+    # Inside after spawning: exactly one root ahead, the far side.
+    inside = s_o < 0
+    assert (~np.isnan(t_ref[inside])).all()
+    missed = inside & ~hit
+    assert not missed.any(), f"{missed.sum()} rays spawned into the sphere miss its far side"
+    f_len = np.linalg.norm(f, axis=1)
+    tol = 4 * EPS * t_ref + 64 * 2.0**-53 * (f_len + r32) / np.maximum(np.abs(cos), 1e-12)
+    if not fp64:  # float roots: error of a few EPS (|f| + r), amplified by 1 / cos
+        tol = 4 * EPS * t_ref + 16 * EPS * (f_len + r32) / np.maximum(np.abs(cos), 1e-3)
+    # Every hit is a real root of the spawned ray, to the t bound of the intersection tests
+    # (with doubles: 2 ulps plus the double's conditioning term): a re-hit of the surface just
+    # left at t ~ 0 has no float64 root there.
+    err = np.abs(t2 - t_ref)
+    bad = hit & ~(err <= tol)
+    assert not bad.any(), (
+        f"{bad.sum()} hits that are not the spawned ray's float64 root, e.g. t = {t2[bad][:3]}, "
+        f"float64 {t_ref[bad][:3]}"
+    )
+    # Outside after spawning, leaving: nothing to hit (the sphere is the only shape).
+    outside_leaving = ~inside & (s_o > 0) & leaving & clear
+    rehit = outside_leaving & hit
+    assert not rehit.any(), f"{rehit.sum()} rays leaving the sphere hit it again, t = {t2[rehit][:5]}"
+
+
+TRIANGLES = [
+    ("tilted", 1.0, 0.0, False),
+    ("tilted 1e-4", 1e-4, 0.0, False),
+    ("tilted 1e5", 1e5, 0.0, False),
+    ("tilted size 1 at 1e5", 1.0, 1e5, False),
+    ("floor y=0", 1.0, 0.0, True),
+    ("floor y=0 1e-4", 1e-4, 0.0, True),
+    ("floor y=0 1e5", 1e5, 0.0, True),
+]
+
+
+@pytest.mark.parametrize("name, scale, offset, floor", TRIANGLES, ids=[t[0] for t in TRIANGLES])
+def test_triangle_reintersection(device, fp64, name, scale, offset, floor):
+    """A tilted triangle, or a quad in the plane y = 0 (a floor: every hit point has p.y == 0
+    exactly, so its error bound along the normal is zero and the spawned origin stays in the
+    plane), hit from both sides: no spawned ray hits it again (a flat surface cannot be
+    re-entered once left), grazing directions included."""
+    rng = np.random.default_rng(605)
+    if floor:
+        shape = {
+            "type": "quad",
+            "corner": [-6 * scale, 0, 6 * scale],
+            "edge_u": [12 * scale, 0, 0],
+            "edge_v": [0, 0, -12 * scale],
+        }
+    else:
+        q = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+        tri = (np.array([[-1, -1, 0.0], [1.2, -0.8, 0], [0.1, 1.1, 0]]) @ q.T) * scale
+        shape = mesh([tri + offset * np.array([0.6, -0.8, 0.3])])
+    ds = upload(device, load_dict({"camera": CAMERA, "shapes": [shape]}))
+    p0, p1, p2 = f64(ds.arrays.tri_pos[0])
+    nrm = unit(np.cross(p1 - p0, p2 - p0))
+    n = 512
+    tri = f64(ds.arrays.tri_pos[rng.integers(0, len(ds.arrays.tri_pos), n)])
+    target = np.einsum("ni,nij->nj", rng.dirichlet([2, 2, 2], n), tri)
+    side = rng.choice([-1.0, 1.0], (n, 1))
+    o = target + side * scale * (nrm * rng.uniform(0.5, 5, (n, 1)) + rng.uniform(-2, 2, (n, 3)))
+    r = run_respawn(device, ds, o, target - o, local_directions(rng), fp64)
+
+    def signed(x):
+        return (x - p0) @ nrm
+
+    check_error_bound(r, signed)
+    cos = (r["w2"] * r["rep"](r["ng"])).sum(1)
+    clear = np.abs(cos) > 1e-6
+    s_o = signed(r["o2"])
+    w_side = np.sign(r["w2"] @ nrm)
+    # Strictly on w's side, or exactly in the plane where the hit point itself is exact.
+    exact = r["rep"]((np.abs(r["ng"]) * r["perr"]).sum(1) == 0)
+    assert (np.sign(s_o) * w_side >= 0)[clear].all(), "spawned origin on the wrong side"
+    assert ((s_o != 0) | exact)[clear].all(), "spawned origin left in the plane"
+    hit = r["kind2"] != 0
+    assert not (hit & clear).any(), f"{(hit & clear).sum()} of {clear.sum()} spawned rays re-hit the surface"
+    # within the rounding of the tangent plane a hit must at least be far from the origin
+    offset_len = np.linalg.norm(r["o2"] - r["rep"](r["p"]), axis=1)
+    assert not (hit & (r["t2"] <= 10 * offset_len)).any()
+
+
+PLANES = [
+    ("through origin", [0, 0, 0], [0.3, 1, -0.2]),
+    ("offset 1e5", [3e4, 1e5, -2e4], [0.3, 1, -0.2]),
+    ("offset 1e-3", [1e-3, 2e-3, -1e-3], [0, 0, 1]),
+]
+
+
+@pytest.mark.parametrize("name, point, normal", PLANES, ids=[p[0] for p in PLANES])
+def test_plane_reintersection(device, name, point, normal):
+    rng = np.random.default_rng(606)
+    ds = upload(device, load_dict({"camera": CAMERA, "shapes": [{"type": "plane", "point": point, "normal": normal}]}))
+    pl = f64(ds.arrays.planes[0])
+    n = 512
+    scale = max(1.0, float(np.abs(point).max()))
+    u = unit(np.cross(pl[:3], rng.normal(size=(n, 3))))
+    target = np.array(point) + u * scale * rng.uniform(0, 10, (n, 1))
+    side = rng.choice([-1.0, 1.0], (n, 1))
+    o = target + side * (pl[:3] * scale * rng.uniform(0.1, 5, (n, 1)) + scale * rng.uniform(-3, 3, (n, 3)))
+    r = run_respawn(device, ds, o, target - o, local_directions(rng))
+
+    def signed(x):
+        return (x @ pl[:3] - pl[3]) / np.linalg.norm(pl[:3])
+
+    check_error_bound(r, signed)
+    cos = (r["w2"] * r["rep"](r["ng"])).sum(1)
+    clear = np.abs(cos) > 1e-6
+    s_o = signed(r["o2"])
+    assert (np.sign(s_o)[clear] == np.sign(r["w2"] @ pl[:3])[clear]).all()
+    hit = r["kind2"] != 0
+    assert not (hit & clear).any(), f"{(hit & clear).sum()} spawned rays re-hit the plane"
+    offset_len = np.linalg.norm(r["o2"] - r["rep"](r["p"]), axis=1)
+    assert not (hit & (r["t2"] <= 10 * offset_len)).any()

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import sys
 from pathlib import Path
 
 import pyopencl as cl
 
+from . import progressive
 from .device import get_device, list_devices
 from .errors import ClrenderError
 from .imageio import check_output_path, save
@@ -67,7 +69,11 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--seed", type=_seed)
     r.add_argument("--device", help="gpu, cpu, P:D or part of a device name (default: GPU if any)")
     r.add_argument("--exposure", type=float, default=0.0, help="PNG exposure in stops")
+    progressive.add_arguments(r)  # --time --noise --progress --checkpoint --checkpoint-every --resume
     sub.add_parser("devices", help="list OpenCL devices")
+    from .compare import add_subcommands  # clrender compare, clrender reference
+
+    add_subcommands(sub, positive=_positive, size=_size, depth=_depth, seed=_seed)
     return p
 
 
@@ -82,16 +88,74 @@ def _resized(scene: Scene, width: int | None, height: int | None) -> Scene:
     return dataclasses.replace(scene, camera=dataclasses.replace(cam, width=width, height=height))
 
 
-def _render(args: argparse.Namespace) -> None:
+def _render(args: argparse.Namespace) -> int:
     check_output_path(args.output, args.exposure)
-    scene = _resized(load(args.scene), args.width, args.height)
+    if args.resume and args.checkpoint is None:
+        raise ClrenderError("--resume needs --checkpoint FILE")
+    resumed = meta = None
+    if args.resume:
+        resumed, meta = progressive.load_checkpoint(args.checkpoint)
+    width, height = args.width, args.height
+    if meta is not None and width is None and height is None:  # settings not given: the checkpoint's
+        width, height = meta["width"], meta["height"]
+    scene = _resized(load(args.scene), width, height)
     for warning in scene.warnings:
         print(f"warning: {warning}", file=sys.stderr)
     device = get_device(args.device)
     print(f"device: {device.describe()}")
-    renderer = Renderer(scene, args.method, max_depth=args.max_depth, device=device)
-    image = renderer.render(args.spp, args.seed)
+    method, max_depth, seed = args.method, args.max_depth, args.seed
+    if meta is not None:
+        method = method or meta["method"]
+        max_depth = meta["max_depth"] if max_depth is None else max_depth
+        seed = meta["seed"] if seed is None else seed
+    renderer = Renderer(scene, method, max_depth=max_depth, device=device)
+    seed = renderer.settings.seed if seed is None else seed
+    halts = progressive.halts_from(args, meta)
+    writer = None
+    if args.checkpoint is not None:
+        writer = progressive.CheckpointWriter(args.checkpoint, renderer, halts, str(args.scene))
+    if meta is not None and resumed is not None and writer is not None:
+        progressive.check_checkpoint(args.checkpoint, meta, writer.expected(seed))
+        if meta.get("kernel_hash") != writer.meta["kernel_hash"]:
+            print(
+                "warning: the kernels changed since the checkpoint: the image may differ in the last bits",
+                file=sys.stderr,
+            )
+        print(f"resumed: {resumed.spp} spp from {args.checkpoint}")
+        if halts.spp is not None and resumed.spp > halts.spp:
+            print(
+                f"warning: the checkpoint already holds {resumed.spp} spp, more than --spp {halts.spp}", file=sys.stderr
+            )
+    show = args.progress if args.progress is not None else sys.stderr.isatty()
+    target = (
+        halts.spp if halts.spp is not None else (None if halts.time_limit or halts.noise else renderer.settings.spp)
+    )
+    bar = progressive.ProgressBar(target, resumed.spp if resumed else 0, time_limit=halts.time_limit) if show else None
+    interrupts = progressive.deferred_interrupts() if writer is not None else contextlib.nullcontext(None)
+    try:
+        with interrupts as flag:
+            image = renderer.render_progressive(
+                halts.spp,
+                seed,
+                time_limit=halts.time_limit,
+                noise=halts.noise,
+                callback=bar,
+                resume=resumed,
+                checkpoint=writer,
+                checkpoint_every=args.checkpoint_every,
+                stop=flag,
+            )
+    finally:
+        if bar is not None:
+            bar.close()
     st = renderer.stats
+    if st.halt == progressive.HALT_INTERRUPTED and flag is not None:
+        print(
+            f"interrupted by {flag.name} at {st.spp} spp: checkpoint written to {args.checkpoint}; "
+            "continue with --resume",
+            file=sys.stderr,
+        )
+        return flag.exit_status
     save(image, args.output, exposure=args.exposure)
     print(
         f"method: {st.method}  size: {renderer.width}x{renderer.height}  spp: {st.spp}  "
@@ -99,6 +163,11 @@ def _render(args: argparse.Namespace) -> None:
     )
     print(f"bvh build: {st.bvh_seconds:.3f} s  compile: {st.compile_seconds:.3f} s  render: {st.render_seconds:.3f} s")
     print(f"rays: {st.rays}  ({st.rays_per_second / 1e6:.2f} Mrays/s)")
+    if halts.time_limit is not None or halts.noise is not None:
+        noise = "n/a" if st.noise is None else f"{st.noise:.4g}"
+        print(f"halted: {st.halt}  ({halts.describe()})  noise: {noise}  passes: {st.passes}")
+    if writer is not None:
+        print(f"checkpoint: {args.checkpoint}")
     if st.nonfinite:
         print(f"warning: {st.nonfinite} non-finite sample(s) replaced by black", file=sys.stderr)
     if st.stack_overflows:
@@ -107,6 +176,7 @@ def _render(args: argparse.Namespace) -> None:
             file=sys.stderr,
         )
     print(f"wrote {args.output}")
+    return 0
 
 
 def _devices() -> None:
@@ -119,7 +189,9 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         if args.command == "render":
-            _render(args)
+            return _render(args)
+        elif hasattr(args, "run"):  # subcommands that bring their own handler (compare, reference)
+            args.run(args)
         else:
             _devices()
     except ClrenderError as err:

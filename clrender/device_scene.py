@@ -15,8 +15,9 @@ from .bvh import BVH, build_bvh
 from .device import Device
 from .scene import Scene
 
-MATERIAL_DTYPE = np.dtype((np.float32, (5, 4)))  # kernels/types.cl Material
 LIGHT_KIND = {"point": 0, "directional": 1}
+LIGHT_AREA_TRIANGLES, LIGHT_AREA_SPHERE = 2, 3
+MAT_FRESNEL, MAT_TWO_SIDED = 1, 2  # kernels/types.cl
 
 
 def pack_bvh(bvh: BVH) -> np.ndarray:
@@ -68,11 +69,56 @@ class SceneArrays:
     sphere_mat: np.ndarray
     planes: np.ndarray  # (P,4) float32
     plane_mat: np.ndarray
-    materials: np.ndarray  # (M,5,4) float32
-    lights: np.ndarray  # (L,2,4) float32
+    materials: np.ndarray  # (M,6,4) float32
+    lights: np.ndarray  # (max(L,1),3,4) float32: point and directional lights, then area lights
+    num_lights: int
+    light_tris: np.ndarray  # (E,) int32 emissive triangles, grouped per area light
+    light_cdf: np.ndarray  # (E,) float32 per-light cumulative area fraction (last of a light = 1)
+    tri_light: np.ndarray  # (T,) int32 area light of each triangle, -1 if none
+    sphere_light: np.ndarray  # (S,) int32 area light of each sphere, -1 if none
     bvh: BVH
     prim_refs: np.ndarray  # (N,) int32: >= 0 triangle, < 0 sphere ~ref
     build_seconds: float
+
+    @property
+    def has_area_lights(self) -> bool:
+        return bool(len(self.light_tris)) or bool((self.sphere_light >= 0).any())
+
+
+def _lights(scene: Scene, tri_pos: np.ndarray, tri_mat: np.ndarray, sphere_mat: np.ndarray):
+    """Point and directional lights first, then one area light per emissive shape."""
+    records = [[[*light.vector, LIGHT_KIND[light.kind]], [*light.power, 0], [0, 0, 0, 0]] for light in scene.lights]
+    as_f = lambda v: np.int32(v).view(np.float32)  # noqa: E731
+    tri_light = np.full(len(tri_pos), -1, np.int32)
+    light_tris, light_cdf = [], []
+    first_tri = emissive = 0
+    for mesh in scene.meshes:
+        count = len(mesh.positions)
+        material = scene.materials[mesh.material]
+        if material.is_emitter:
+            idx = np.arange(first_tri, first_tri + count)
+            p = mesh.positions
+            area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+            total = area.sum()
+            cdf = np.cumsum(area) / total
+            cdf[-1] = 1.0
+            tri_light[idx] = len(records)
+            records.append(
+                [[0, 0, 0, LIGHT_AREA_TRIANGLES], [0, 0, 0, 0], [as_f(emissive), as_f(count), total, as_f(mesh.material)]]
+            )
+            light_tris.append(idx)
+            light_cdf.append(cdf)
+            emissive += count
+        first_tri += count
+    sphere_light = np.full(len(scene.spheres), -1, np.int32)
+    for i, sphere in enumerate(scene.spheres):
+        if scene.materials[sphere.material].is_emitter:
+            sphere_light[i] = len(records)
+            area = 4 * np.pi * sphere.radius**2
+            records.append([[0, 0, 0, LIGHT_AREA_SPHERE], [0, 0, 0, 0], [as_f(i), as_f(1), area, as_f(sphere.material)]])
+    lights = np.array(records, np.float32).reshape(-1, 3, 4) if records else np.zeros((1, 3, 4), np.float32)
+    cat = lambda parts, dt: np.concatenate(parts).astype(dt) if parts else np.zeros(0, dt)  # noqa: E731
+    return lights, len(records), cat(light_tris, np.int32), cat(light_cdf, np.float32), tri_light, sphere_light
 
 
 def flatten(scene: Scene) -> SceneArrays:
@@ -97,18 +143,18 @@ def flatten(scene: Scene) -> SceneArrays:
     planes = np.array([[*p.normal, np.dot(p.normal, p.point)] for p in scene.planes], np.float32).reshape(-1, 4)
     plane_mat = np.array([p.material for p in scene.planes], np.int32)
 
-    materials = np.zeros((max(len(scene.materials), 1), 5, 4), np.float32)
+    materials = np.zeros((max(len(scene.materials), 1), 6, 4), np.float32)
     for i, m in enumerate(scene.materials):
+        flags = (MAT_FRESNEL if m.fresnel else 0) | (MAT_TWO_SIDED if m.two_sided else 0)
         materials[i] = [
             [*m.kd, m.exponent],
             [*m.ks, m.ior],
             [*m.kr, 0],
             [*m.kt, 0],
             [*m.emission, 0],
+            [m.roughness, np.int32(flags).view(np.float32), 0, 0],
         ]
-    lights = np.zeros((max(len(scene.lights), 1), 2, 4), np.float32)
-    for i, light in enumerate(scene.lights):
-        lights[i] = [[*light.vector, LIGHT_KIND[light.kind]], [*light.power, 0]]
+    lights, num_lights, light_tris, light_cdf, tri_light, sphere_light = _lights(scene, tri_pos, tri_mat, sphere_mat)
 
     start = time.perf_counter()
     lo_parts, hi_parts = [], []
@@ -138,6 +184,11 @@ def flatten(scene: Scene) -> SceneArrays:
         plane_mat,
         materials,
         lights,
+        num_lights,
+        light_tris,
+        light_cdf,
+        tri_light,
+        sphere_light,
         bvh,
         prim_refs,
         time.perf_counter() - start,
@@ -155,6 +206,7 @@ def feature_defines(arrays: SceneArrays, scene: Scene) -> dict[str, object]:
         "HAS_VERTEX_NORMALS": arrays.tri_nrm is not None,
         "HAS_REFLECTION": kr or kt,  # total internal reflection needs the mirror path too
         "HAS_REFRACTION": kt,
+        "HAS_AREA_LIGHTS": arrays.has_area_lights,
     }
 
 
@@ -195,7 +247,7 @@ def upload(device: Device, scene: Scene, arrays: SceneArrays | None = None) -> D
         _buffer(ctx, arrays.prim_refs),
         _buffer(ctx, arrays.materials),
         _buffer(ctx, arrays.lights),
-        np.int32(len(scene.lights)),
+        np.int32(arrays.num_lights),
         np.int32(len(arrays.planes)),
     ]
     if defines["HAS_TRIANGLES"]:
@@ -206,4 +258,11 @@ def upload(device: Device, scene: Scene, arrays: SceneArrays | None = None) -> D
         args += [_buffer(ctx, arrays.spheres), _buffer(ctx, arrays.sphere_mat)]
     if defines["HAS_PLANES"]:
         args += [_buffer(ctx, arrays.planes), _buffer(ctx, arrays.plane_mat)]
+    if defines["HAS_AREA_LIGHTS"]:
+        args += [
+            _buffer(ctx, arrays.light_tris),
+            _buffer(ctx, arrays.light_cdf),
+            _buffer(ctx, arrays.tri_light),
+            _buffer(ctx, arrays.sphere_light),
+        ]
     return DeviceScene(scene, arrays, defines, args, time.perf_counter() - start)

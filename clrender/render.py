@@ -4,6 +4,7 @@ sample passes into compensated accumulation buffers on the device."""
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -15,7 +16,19 @@ from . import methods
 from .camera import camera_record
 from .device import Device, get_device
 from .device_scene import DeviceScene, upload
+from .errors import ClrenderError
 from .program import Program, build
+from .progressive import (
+    HALT_INTERRUPTED,
+    HALT_NOISE,
+    HALT_SPP,
+    HALT_TIME,
+    MAX_SPP,
+    MIN_NOISE_SPP,
+    FilmState,
+    Progress,
+    noise_estimate,
+)
 from .scene import Scene
 
 LOCAL_SIZE = 64  # pinned: PoCL recompiles a kernel for every new local size
@@ -34,6 +47,9 @@ class RenderStats:
     nonfinite: int = 0
     stack_overflows: int = 0
     passes: int = 0
+    halt: str = ""  # what stopped the last render: "spp", "time", "noise" or "interrupted"
+    noise: float | None = None  # relative noise estimate of the last render (two halves)
+    resumed_spp: int = 0  # samples the last render started from (a resumed checkpoint)
 
     @property
     def rays_per_second(self) -> float:
@@ -74,8 +90,9 @@ class Renderer:
         world[0, :3] = settings.background
         world[1, :3] = settings.ambient
         self.world_buf = cl.Buffer(ctx, flags.READ_ONLY | flags.COPY_HOST_PTR, hostbuf=world)
-        self.accum = cl.Buffer(ctx, flags.READ_WRITE, self.n_pixels * 16)
-        self.accum_comp = cl.Buffer(ctx, flags.READ_WRITE, self.n_pixels * 16)
+        # Two half-buffers (even and odd sample indices), see kernels/film.cl.
+        self.accum = cl.Buffer(ctx, flags.READ_WRITE, 2 * self.n_pixels * 16)
+        self.accum_comp = cl.Buffer(ctx, flags.READ_WRITE, 2 * self.n_pixels * 16)
         self.counters = cl.Buffer(ctx, flags.READ_WRITE, 16)
         self.global_size = (-(-self.n_pixels // LOCAL_SIZE) * LOCAL_SIZE,)
         self.stats = RenderStats(self.method_name, self.device.describe())
@@ -111,8 +128,8 @@ class Renderer:
     def _reset(self) -> None:
         q = self.device.queue
         zero = np.zeros(1, np.float32)
-        cl.enqueue_fill_buffer(q, self.accum, zero, 0, self.n_pixels * 16)
-        cl.enqueue_fill_buffer(q, self.accum_comp, zero, 0, self.n_pixels * 16)
+        cl.enqueue_fill_buffer(q, self.accum, zero, 0, 2 * self.n_pixels * 16)
+        cl.enqueue_fill_buffer(q, self.accum_comp, zero, 0, 2 * self.n_pixels * 16)
         cl.enqueue_fill_buffer(q, self.counters, np.zeros(1, np.int32), 0, 16)
 
     def render(
@@ -120,41 +137,182 @@ class Renderer:
         spp: int | None = None,
         seed: int | None = None,
         progress: Callable[[int, int], None] | None = None,
+        *,
+        time_limit: float | None = None,
+        noise: float | None = None,
     ) -> np.ndarray:
-        """Render spp samples per pixel; returns H x W x 3 float32 linear radiance."""
-        spp = spp or self.settings.spp
+        """Render spp samples per pixel; returns H x W x 3 float32 linear radiance.
+
+        ``progress(done, target)`` is called after each pass. ``time_limit`` / ``noise`` add
+        the halt conditions of :meth:`render_progressive` (which also reports more)."""
+        callback = None
+        if progress is not None:
+            callback = lambda p: progress(p.spp, p.target)  # noqa: E731
+        return self.render_progressive(spp, seed, time_limit=time_limit, noise=noise, callback=callback)
+
+    def render_progressive(
+        self,
+        spp: int | None = None,
+        seed: int | None = None,
+        *,
+        time_limit: float | None = None,
+        noise: float | None = None,
+        callback: Callable[[Progress], None] | None = None,
+        resume: FilmState | None = None,
+        checkpoint: Callable[[FilmState], None] | None = None,
+        checkpoint_every: float = 10.0,
+        stop: Callable[[], bool] | None = None,
+    ) -> np.ndarray:
+        """Sample passes of k spp each, k adapted so a launch takes about PASS_SECONDS, until
+        the first halt condition holds: ``spp`` samples per pixel in all, ``time_limit``
+        seconds of sampling (over all sessions of a resumed render), relative noise estimate
+        (see :mod:`clrender.progressive`) at most ``noise`` (checked from MIN_NOISE_SPP on), or
+        ``stop()`` true (checked between passes). With none of spp, time_limit and noise given
+        the scene's spp is the target; with only time_limit or noise there is no spp limit.
+
+        ``callback(Progress)`` after each pass; ``resume`` continues from a film state (its seed
+        must match; its samples count towards ``spp``); ``checkpoint(FilmState)`` every
+        ``checkpoint_every`` seconds and once at the end. Returns H x W x 3 float32 linear
+        radiance of the samples done; ``stats.halt`` says which condition stopped it."""
+        if not spp:  # None (or 0, as before): the scene's spp unless another halt is given
+            spp = MAX_SPP if (time_limit is not None or noise is not None) else self.settings.spp
+        if spp < 1:
+            raise ClrenderError(f"spp must be positive, got {spp}")
+        target = min(spp, MAX_SPP)
         seed = self.settings.seed if seed is None else seed
-        jitter = spp > 1
-        self.stats.compile_seconds += self.warm_up()
-        self._reset()
-        q = self.device.queue
-        counters = np.zeros(4, np.int32)
+        jitter = target > 1 or getattr(self.method, "ALWAYS_JITTER", False)
+        done = 0
+        prior_seconds = 0.0
         totals = np.zeros(4, np.int64)
-        done, per_pass, passes = 0, 1, 0
-        start = time.perf_counter()
-        while done < spp:
-            count = min(per_pass, spp - done)
+        if resume is not None:
+            if resume.sums.shape != (2, self.n_pixels, 4) or resume.comps.shape != resume.sums.shape:
+                raise ClrenderError(f"film state is for {resume.sums.shape[1]} pixels, not {self.n_pixels}")
+            if resume.seed != seed:
+                raise ClrenderError(f"film state was rendered with seed {resume.seed}, not {seed}")
+            if resume.spp > 0 and resume.spp < target and resume.jitter != jitter:
+                raise ClrenderError(
+                    f"film state holds {resume.spp} sample(s) without jitter; it cannot be extended to {target} spp"
+                )
+            jitter = resume.jitter if resume.spp > 0 else jitter
+            done, prior_seconds = resume.spp, resume.render_seconds
+            totals += resume.counters
+        q = self.device.queue
+        st = self.stats
+        st.spp, st.passes, st.halt, st.noise, st.resumed_spp = done, 0, "", None, done
+        st.rays = 0
+        if done < target:
+            st.compile_seconds += self.warm_up()
+        self._reset()
+        if resume is not None and done > 0:
+            cl.enqueue_copy(q, self.accum, np.ascontiguousarray(resume.sums, np.float32))
+            cl.enqueue_copy(q, self.accum_comp, np.ascontiguousarray(resume.comps, np.float32))
+        counters = np.zeros(4, np.int32)
+        session_rays = 0
+        per_pass, passes = 1, 0
+        sec_per_spp: float | None = None
+        noise_value: float | None = None
+        noise_cost, noise_at = 0.0, -math.inf
+        if noise is not None and done >= 2:  # a resumed film may already be quiet enough
+            noise_value = noise_estimate(*self._read_film(), done)
+        start = last_checkpoint = time.perf_counter()
+
+        def state() -> FilmState:
+            sums, comps = self._read_film()
+            seconds = prior_seconds + time.perf_counter() - start
+            return FilmState(sums, comps, done, seed, jitter, totals.copy(), seconds)
+
+        halt = ""
+        while True:
+            now = time.perf_counter()
+            elapsed = prior_seconds + now - start
+            if done >= target:
+                halt = HALT_SPP
+                break
+            if noise is not None and noise_value is not None and done >= MIN_NOISE_SPP and noise_value <= noise:
+                halt = HALT_NOISE
+                break
+            if time_limit is not None and elapsed >= time_limit:
+                halt = HALT_TIME
+                break
+            if stop is not None and stop():
+                halt = HALT_INTERRUPTED
+                break
+            count = min(per_pass, target - done)
+            if time_limit is not None and sec_per_spp is not None:
+                fit = int((time_limit - elapsed) / sec_per_spp + 0.5)  # end near the limit, not past it
+                if fit < 1:
+                    halt = HALT_TIME
+                    break
+                count = min(count, fit)
+            if noise is not None and noise_value is not None and noise_value > noise:
+                # Error ~ 1/sqrt(spp): aim at the spp that should reach the target, growing at
+                # least 1/8 per pass so the estimate's own noise cannot make passes tiny.
+                needed = math.ceil(done * (noise_value / noise) ** 2)
+                count = min(count, max(needed - done, done // 8, 1))
             t0 = time.perf_counter()
             self._launch(done, count, seed, jitter)
             # Counters are reset each pass so 32-bit device counts never overflow.
             cl.enqueue_copy(q, counters, self.counters)
             cl.enqueue_fill_buffer(q, self.counters, np.zeros(1, np.int32), 0, 16)
             q.finish()
-            totals += counters
             dt = time.perf_counter() - t0
+            totals += counters
+            session_rays += int(counters[0])
             done += count
             passes += 1
-            per_pass = max(1, min(4 * per_pass, int(per_pass * PASS_SECONDS / max(dt, 1e-6))))
-            if progress is not None:
-                progress(done, spp)
-        image = np.empty((self.n_pixels, 4), np.float32)
-        cl.enqueue_copy(q, image, self.accum)
-        q.finish()
+            # Size the next launch from this one's time per spp: about PASS_SECONDS, at most 4x.
+            sec_per_spp = max(dt, 1e-6) / count
+            per_pass = max(1, min(4 * count, int(PASS_SECONDS / sec_per_spp)))
+            now = time.perf_counter()
+            if noise is not None and done >= 2 and now - noise_at >= 10 * noise_cost:
+                # Reading the film back costs time: at most ~10 % of the sampling time.
+                sums, comps = self._read_film()
+                noise_value = noise_estimate(sums, comps, done)
+                noise_at = time.perf_counter()
+                noise_cost = noise_at - now
+            if checkpoint is not None and time.perf_counter() - last_checkpoint >= checkpoint_every:
+                checkpoint(state())
+                last_checkpoint = time.perf_counter()
+            if callback is not None:
+                session = time.perf_counter() - start
+                rate = (done - st.resumed_spp) * self.n_pixels / session if session > 0 else 0.0
+                callback(
+                    Progress(
+                        spp=done,
+                        target=None if target == MAX_SPP else target,
+                        elapsed=prior_seconds + session,
+                        samples_per_second=rate,
+                        noise=noise_value,
+                        passes=passes,
+                        pixels=self.n_pixels,
+                        time_limit=time_limit,
+                        noise_target=noise,
+                    )
+                )
+        final = state()
+        if checkpoint is not None and (passes > 0 or resume is None):
+            checkpoint(final)
         elapsed = time.perf_counter() - start
-        st = self.stats
-        st.spp, st.render_seconds, st.passes = spp, elapsed, passes
-        st.rays, st.nonfinite, st.stack_overflows = int(totals[0]), int(totals[1]), int(totals[2])
-        return (image[:, :3] / np.float32(spp)).reshape(self.height, self.width, 3)
+        st.spp, st.render_seconds, st.passes, st.halt = done, elapsed, passes, halt
+        st.noise = final.noise()
+        st.rays = session_rays
+        st.nonfinite, st.stack_overflows = int(totals[1]), int(totals[2])
+        return final.image(self.width, self.height)
+
+    def _read_film(self) -> tuple[np.ndarray, np.ndarray]:
+        """Both half-buffers' Kahan sums and compensations, each (2, n_pixels, 4) float32."""
+        q = self.device.queue
+        sums = np.empty((2, self.n_pixels, 4), np.float32)
+        comps = np.empty_like(sums)
+        cl.enqueue_copy(q, sums, self.accum)
+        cl.enqueue_copy(q, comps, self.accum_comp)
+        q.finish()
+        return sums, comps
+
+    def noise_estimate(self) -> float | None:
+        """Relative noise of the film as it is now (see :mod:`clrender.progressive`)."""
+        sums, comps = self._read_film()
+        return noise_estimate(sums, comps, self.stats.spp)
 
 
 def render(

@@ -18,7 +18,7 @@ from . import transform as tf
 from .errors import SceneError
 from .validate import MAX_MAGNITUDE, Fields, magnitude_message, show, suggest
 
-METHODS = ("raycast", "whitted")
+METHODS = ("raycast", "whitted", "path")
 MAX_DEPTH_LIMIT = 64
 MAX_IMAGE_SIZE = 16384
 # Smallest sphere radius (world units): r**2 must stay a normal float32 (> ~1.2e-38) on the device.
@@ -45,6 +45,13 @@ class Material:
     kt: np.ndarray
     ior: float
     emission: np.ndarray
+    roughness: float = 0.0  # 0: sharp mirror / refraction; > 0: GGX alpha of glossy lobes
+    fresnel: bool = False  # split kr / kt by the dielectric Fresnel term instead of fixed weights
+    two_sided: bool = True  # False: the back side reflects and emits nothing (Mitsuba's diffuse)
+
+    @property
+    def is_emitter(self) -> bool:
+        return bool(self.emission.max() > 0)
 
 
 @dataclass
@@ -87,6 +94,7 @@ class Settings:
     seed: int = 0
     background: np.ndarray = field(default_factory=lambda: np.zeros(3))
     ambient: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    rr_depth: int = 5  # path tracing: Russian roulette from this many segments on
 
 
 @dataclass
@@ -136,17 +144,44 @@ def _camera(f: Fields) -> Camera:
     return cam
 
 
+MATERIAL_TYPES = ("whitted", "diffuse", "conductor", "roughconductor", "dielectric", "roughdielectric")
+
+
 def _material(f: Fields, name: str) -> Material:
-    m = Material(
-        name=name,
-        kd=f.color("kd", 0.0, hi=1.0),
-        ks=f.color("ks", 0.0, hi=1.0),
-        exponent=f.number("exponent", 32.0, lo=0.0, hi=1e6),
-        kr=f.color("kr", 0.0, hi=1.0),
-        kt=f.color("kt", 0.0, hi=1.0),
-        ior=f.number("ior", 1.5, lo=0.0, hi=10.0, lo_open=True),
-        emission=f.color("emission", 0.0),
-    )
+    """Whitted's coefficients, or a Mitsuba-style type that sets them (see docs/scene-format.md)."""
+    kind = f.string("type", "whitted", choices=MATERIAL_TYPES)
+    emission = f.color("emission", 0.0)
+    if kind == "whitted":
+        m = Material(
+            name=name,
+            kd=f.color("kd", 0.0, hi=1.0),
+            ks=f.color("ks", 0.0, hi=1.0),
+            exponent=f.number("exponent", 32.0, lo=0.0, hi=1e6),
+            kr=f.color("kr", 0.0, hi=1.0),
+            kt=f.color("kt", 0.0, hi=1.0),
+            ior=f.number("ior", 1.5, lo=0.0, hi=10.0, lo_open=True),
+            emission=emission,
+            roughness=f.number("roughness", 0.0, lo=0.0, hi=1.0),
+            fresnel=f.boolean("fresnel", False),
+            two_sided=f.boolean("two_sided", True),
+        )
+    else:
+        zero = np.zeros(3)
+        m = Material(name, zero, zero, 1.0, zero, zero, 1.0, emission, two_sided=f.boolean("two_sided", False))
+        if kind == "diffuse":
+            m.kd = f.color("reflectance", 0.5, hi=1.0)
+        elif kind in ("conductor", "roughconductor"):
+            m.kr = f.color("specular_reflectance", 1.0, hi=1.0)
+        else:
+            int_ior = f.number("int_ior", 1.5, lo=0.0, hi=10.0, lo_open=True)
+            ext_ior = f.number("ext_ior", 1.0, lo=0.0, hi=10.0, lo_open=True)
+            m.ior = int_ior / ext_ior
+            m.kr = f.color("specular_reflectance", 1.0, hi=1.0)
+            m.kt = f.color("specular_transmittance", 1.0, hi=1.0)
+            m.fresnel = True
+            m.two_sided = True  # an interface has two sides by nature
+        if kind.startswith("rough"):
+            m.roughness = f.number("alpha", 0.1, lo=0.0, hi=1.0, lo_open=True)
     f.done()
     return m
 
@@ -434,6 +469,7 @@ def _settings(f: Fields) -> Settings:
         seed=f.integer("seed", 0, lo=0, hi=(1 << 32) - 1),
         background=f.color("background", 0.0),
         ambient=f.color("ambient", 0.0),
+        rr_depth=f.integer("rr_depth", 5, lo=1, hi=MAX_DEPTH_LIMIT),
     )
     f.done()
     return s

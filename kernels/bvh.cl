@@ -119,7 +119,8 @@ bool trace(const Scene* s, Ray* ray, int mode, Hit* hit, float3* transmit) {
         for (;;) {
             if (top == 0) return mode == TRACE_TRANSMIT ? max3(*transmit) > 0.0f : hit->kind != PRIM_NONE;
             --top;
-            if (stack_t[top] <= ray->tmax) break;
+            // Entry distances carry rounding: skip only when the node is surely beyond the hit.
+            if (stack_t[top] <= ray->tmax * (1.0f + 2.0f * gamma_n(3))) break;
         }
         node = stack_node[top];
     }

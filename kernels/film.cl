@@ -13,13 +13,17 @@ inline float2 pixel_sample(int pixel, uint index, uint seed, int jitter) {
     return (float2)(rand_unit(pixel, index, 0u, seed), rand_unit(pixel, index, 1u, seed));
 }
 
-// sum += value, with comp carrying the low-order bits lost by each addition.
-inline void film_add(__global float4* sum, __global float4* comp, int pixel, float3 value) {
-    float4 s = sum[pixel];
-    float4 y = (float4)(value, 0.0f) - comp[pixel];
+// Two half-buffers: samples with even and odd index accumulate apart, so their difference
+// estimates the noise; the image is their sum. Each is a Kahan sum (comp carries the low-order
+// bits lost by each addition) and sees its samples in index order whatever the pass sizes, so
+// an interrupted and resumed render is bit-identical to an uninterrupted one.
+inline void film_add(__global float4* sum, __global float4* comp, int pixel, int n_pixels, uint index, float3 value) {
+    int slot = pixel + (int)(index & 1u) * n_pixels;
+    float4 s = sum[slot];
+    float4 y = (float4)(value, 0.0f) - comp[slot];
     float4 t = s + y;
-    comp[pixel] = (t - s) - y;
-    sum[pixel] = t;
+    comp[slot] = (t - s) - y;
+    sum[slot] = t;
 }
 
 inline void report_counters(__global int* counters, int rays, int nonfinite, int overflow) {

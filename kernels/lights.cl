@@ -1,48 +1,141 @@
-// Lights: point lights (intensity in W/sr, inverse-square falloff) and directional lights
-// (irradiance in W/m^2). Direct illumination with or without shadow rays.
-// requires: types.cl numerics.cl scene.cl bvh.cl materials.cl
+// Lights: point lights (intensity in W/sr), directional lights (irradiance in W/m^2) and area
+// lights (emissive triangle sets and spheres). One sampling routine serves every method: Whitted
+// and ray casting take the fixed sample u = 1/2 (a light is one point to them), distributed ray
+// tracing jitters u for soft shadows, the path tracer uses it for next-event estimation.
+// requires: types.cl numerics.cl sampling.cl scene.cl bvh.cl materials.cl
 
-// Direction towards light i from p, its distance (INFINITY for directional lights) and the
-// irradiance it would deliver on a surface facing it.
-inline float3 light_incidence(const Light* l, float3 p, float3* wl, float* dist) {
-    if ((int)l->pos_type.w == LIGHT_DIRECTIONAL) {
-        *wl = -normalize(l->pos_type.xyz);
-        *dist = INFINITY;
-        return l->power.xyz;
+typedef struct {
+    float3 wi;     // unit direction from the shading point towards the light sample
+    float3 point;  // the sample on the light (unused for directional lights)
+    float3 li;     // incident radiance along wi; for delta lights intensity / d^2 or irradiance
+    float pdf;     // solid-angle density of wi (1 for delta lights), without the pick probability
+    bool delta;    // point or directional: cannot be hit by a BSDF-sampled ray
+    bool infinite; // directional: the shadow ray has no end point
+} LightSample;
+
+#ifdef HAS_AREA_LIGHTS
+// Index of the first cdf entry >= u among count entries (binary search, fixed iteration bound).
+inline int cdf_search(__global const float* cdf, int first, int count, float u) {
+    int lo = 0, hi = count - 1;
+    while (lo < hi) {
+        int mid = (lo + hi) >> 1;
+        if (cdf[first + mid] < u) lo = mid + 1;
+        else hi = mid;
     }
-    float3 to = l->pos_type.xyz - p;
-    float d2 = dot(to, to);
-    *dist = sqrt(d2);
-    *wl = to / *dist;
-    return l->power.xyz / d2;
+    return lo;
 }
 
-// Sum over lights of the local model. With shadows off every light facing the surface is
-// assumed visible (ray casting's simplification); with shadows on a shadow segment to each
-// light is attenuated by what it crosses.
+// Solid-angle density of reaching point x (unit normal nl) on area light l from p by light sampling.
+float area_light_pdf(const Scene* s, const Light* l, float3 p, float3 x, float3 nl) {
+    if ((int)l->pos_type.w == LIGHT_AREA_SPHERE) {
+#ifdef HAS_SPHERES
+        float4 sp = s->spheres[as_int(l->shape.x)];
+        return pdf_sphere_solid_angle_dir(p, sp.xyz, sp.w, normalize(x - p));
+#endif
+    }
+    float3 to = x - p;
+    float d2 = dot(to, to);
+    float cos_l = fabs(dot(nl, to)) / sqrt(d2);
+    return cos_l > 0.0f ? d2 / (cos_l * l->shape.z) : 0.0f;
+}
+#endif
+
+// Samples light i as seen from p (u in [0,1)^2).
+LightSample sample_one_light(const Scene* s, int i, float3 p, float2 u) {
+    Light l = s->lights[i];
+    int kind = (int)l.pos_type.w;
+    LightSample ls;
+    ls.delta = true;
+    ls.infinite = false;
+    ls.pdf = 1.0f;
+    if (kind == LIGHT_DIRECTIONAL) {
+        ls.wi = -normalize(l.pos_type.xyz);
+        ls.point = p + ls.wi;
+        ls.li = l.power.xyz;
+        ls.infinite = true;
+        return ls;
+    }
+    if (kind == LIGHT_POINT) {
+        float3 to = l.pos_type.xyz - p;
+        float d2 = dot(to, to);
+        ls.wi = to / sqrt(d2);
+        ls.point = l.pos_type.xyz;
+        ls.li = l.power.xyz / d2;
+        return ls;
+    }
+    ls.delta = false;
+    ls.li = (float3)(0.0f);
+    ls.pdf = 0.0f;
+#ifdef HAS_AREA_LIGHTS
+    __global const Material* m = &s->materials[as_int(l.shape.w)];
+    float3 x, nl;
+    if (kind == LIGHT_AREA_TRIANGLES) {
+#ifdef HAS_TRIANGLES
+        int first = as_int(l.shape.x), count = as_int(l.shape.y);
+        int k = cdf_search(s->light_cdf, first, count, u.x);
+        float c0 = k > 0 ? s->light_cdf[first + k - 1] : 0.0f;
+        float c1 = s->light_cdf[first + k];
+        u.x = clamp((u.x - c0) / fmax(c1 - c0, FLT_MIN), 0.0f, 0x1.fffffep-1f);  // reuse u.x inside the triangle
+        float3 p0, p1, p2;
+        triangle_vertices(s, s->light_tris[first + k], &p0, &p1, &p2);
+        float2 bary;
+        x = sample_triangle(u, p0, p1, p2, &bary);
+        nl = normalize(cross(p1 - p0, p2 - p0));
+#endif
+    } else {
+#ifdef HAS_SPHERES
+        float4 sp = s->spheres[as_int(l.shape.x)];
+        float pdf;
+        float3 w = sample_sphere_solid_angle(u, p, sp.xyz, sp.w, &pdf);
+        float t0, t1;
+        if (!sphere_roots(p, w, sp.xyz, sp.w, &t0, &t1)) return ls;
+        // From a point on the sphere itself (within rounding of its surface) the near root is
+        // that point: the light sample is where the ray leaves again.
+        float dc = length(p - sp.xyz);
+        bool on_or_inside = dc - sp.w <= gamma_n(16) * (dc + sp.w);
+        x = p + (on_or_inside || !(t0 > 0.0f) ? t1 : t0) * w;
+        nl = normalize(x - sp.xyz);
+#endif
+    }
+    float3 to = x - p;
+    float d2 = dot(to, to);
+    if (!(d2 > 0.0f)) return ls;
+    ls.wi = to / sqrt(d2);
+    ls.point = x;
+    bool front = dot(nl, ls.wi) < 0.0f;  // the light's normal faces the shading point
+    if (!material_active_side(m, front)) return ls;
+    ls.pdf = area_light_pdf(s, &l, p, x, nl);
+    if (ls.pdf > 0.0f) ls.li = m->emission.xyz;
+#endif
+    return ls;
+}
+
+// Shadow segment for a light sample: to its point, or along wi without end for directional lights.
+inline Ray shadow_ray(const SurfaceHit* sh, const LightSample* ls) {
+    return ls->infinite ? spawn_ray(sh, ls->wi) : spawn_ray_to(sh, ls->point);
+}
+
+// Whitted's and ray casting's local illumination: every light as the one sample u = 1/2 (an area
+// light is one point to them). With shadows off every light facing the surface is assumed visible
+// (ray casting's simplification); with shadows on a shadow segment to each light is attenuated
+// by the transmission colours it crosses.
 float3 direct_light(const Scene* s, const SurfaceHit* sh, float3 wv, bool shadows, int* rays) {
     float3 sum = (float3)(0.0f);
     __global const Material* m = &s->materials[sh->material];
+    if (!material_active_side(m, sh->front)) return sum;
     for (int i = 0; i < s->num_lights; ++i) {
-        Light l = s->lights[i];
-        float3 wl;
-        float dist;
-        float3 e = light_incidence(&l, sh->p, &wl, &dist);
-        float cos_l = dot(sh->ns, wl);
-        if (cos_l <= 0.0f || dot(sh->ng, wl) <= 0.0f) continue;
+        LightSample ls = sample_one_light(s, i, sh->p, (float2)(0.5f));
+        if (!(ls.pdf > 0.0f)) continue;
+        float cos_l = dot(sh->ns, ls.wi);
+        if (cos_l <= 0.0f || dot(sh->ng, ls.wi) <= 0.0f) continue;
+        float3 e = ls.li / ls.pdf;  // irradiance from the light's direction, per unit cosine
         if (shadows) {
-            Ray sr;
-            if (isinf(dist)) {
-                sr = spawn_ray(sh, wl);
-            } else {
-                sr = spawn_ray_to(sh, l.pos_type.xyz);
-            }
             *rays += 1;
-            float3 tr = transmittance(s, sr);
+            float3 tr = transmittance(s, shadow_ray(sh, &ls));
             if (max3(tr) <= 0.0f) continue;
             e *= tr;
         }
-        sum += local_brdf_times_irradiance(m, sh->ns, wl, wv, e * cos_l);
+        sum += local_brdf_times_irradiance(m, sh->ns, ls.wi, wv, e * cos_l);
     }
     return sum;
 }

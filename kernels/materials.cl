@@ -34,3 +34,14 @@ float3 local_brdf_times_irradiance(__global const Material* m, float3 ns, float3
     }
     return f * irradiance;
 }
+
+// Unpolarised Fresnel reflectance of a dielectric; eta = n_transmitted / n_incident.
+float fresnel_dielectric(float cos_i, float eta) {
+    cos_i = clamp(cos_i, 0.0f, 1.0f);
+    float sin2_t = (1.0f - cos_i * cos_i) / (eta * eta);
+    if (sin2_t >= 1.0f) return 1.0f;
+    float cos_t = sqrt(1.0f - sin2_t);
+    float r_par = (eta * cos_i - cos_t) / (eta * cos_i + cos_t);
+    float r_perp = (cos_i - eta * cos_t) / (cos_i + eta * cos_t);
+    return 0.5f * (r_par * r_par + r_perp * r_perp);
+}

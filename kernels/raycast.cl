@@ -8,6 +8,7 @@ float3 raycast_radiance(const Scene* s, Ray ray, float3 background, float3 ambie
     if (!intersect_scene(s, &ray, &h)) return background;
     SurfaceHit sh = surface_at(s, &ray, &h);
     __global const Material* m = &s->materials[sh.material];
+    if (!material_active_side(m, sh.front)) return (float3)(0.0f);
     float3 wv = -normalize(ray.d);
     return m->emission.xyz + ambient * m->kd_exponent.xyz + direct_light(s, &sh, wv, false, rays);
 }
@@ -23,7 +24,7 @@ __kernel void render_raycast(SCENE_PARAMS, FILM_PARAMS) {
         float2 j = pixel_sample(pixel, index, seed, jitter);
         Ray r = camera_ray(&cam, (pixel % width) + j.x, (pixel / width) + j.y);
         float3 L = raycast_radiance(&s, r, world[0].xyz, world[1].xyz, &rays);
-        film_add(accum, accum_comp, pixel, guard_radiance(L, &bad));
+        film_add(accum, accum_comp, pixel, width * height, index, guard_radiance(L, &bad));
     }
     report_counters(counters, rays, bad, 0);
 }

@@ -33,18 +33,27 @@
 #define PLN_INIT
 #endif
 
+#ifdef HAS_AREA_LIGHTS
+#define AREA_PARAMS , __global const int* light_tris, __global const float* light_cdf, \
+                      __global const int* tri_light, __global const int* sphere_light
+#define AREA_INIT s.light_tris = light_tris; s.light_cdf = light_cdf; s.tri_light = tri_light; s.sphere_light = sphere_light;
+#else
+#define AREA_PARAMS
+#define AREA_INIT
+#endif
+
 #define SCENE_PARAMS                                                                       \
     __global const float4* bvh_nodes, __global const int* prim_refs,                      \
     __global const Material* materials, __global const Light* lights,                     \
     int num_lights, int num_planes                                                         \
-    TRI_PARAMS NRM_PARAMS SPH_PARAMS PLN_PARAMS
+    TRI_PARAMS NRM_PARAMS SPH_PARAMS PLN_PARAMS AREA_PARAMS
 
 #define SCENE_INIT(s)                                                                      \
     Scene s;                                                                               \
     s.bvh_nodes = bvh_nodes; s.prim_refs = prim_refs;                                      \
     s.materials = materials; s.lights = lights;                                            \
     s.num_lights = num_lights; s.num_planes = num_planes;                                  \
-    TRI_INIT NRM_INIT SPH_INIT PLN_INIT
+    TRI_INIT NRM_INIT SPH_INIT PLN_INIT AREA_INIT
 
 typedef struct {
     __global const float4* bvh_nodes;  // two float4 per node: (lo, first), (hi, count)
@@ -67,6 +76,12 @@ typedef struct {
 #ifdef HAS_PLANES
     __global const float4* planes;  // unit normal n, offset w: dot(n, x) = w
     __global const int* plane_mat;
+#endif
+#ifdef HAS_AREA_LIGHTS
+    __global const int* light_tris;    // emissive triangles grouped per area light
+    __global const float* light_cdf;   // cumulative area fraction within each light
+    __global const int* tri_light;     // area light of each triangle or -1 (buffer of 1 if none)
+    __global const int* sphere_light;  // area light of each sphere or -1
 #endif
 } Scene;
 

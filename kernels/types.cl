@@ -45,23 +45,42 @@ typedef struct {
     int material;
 } SurfaceHit;
 
-// One material: Whitted's coefficients (see clrender/materials.py for the meaning).
+// One material: Whitted's coefficients plus what the Monte Carlo methods need
+// (see clrender/scene.py Material for the meaning of each field).
+#define MAT_FRESNEL 1    // kr / kt split by the dielectric Fresnel term
+#define MAT_TWO_SIDED 2  // the back side scatters and emits like the front
+
 typedef struct {
     float4 kd_exponent;  // diffuse reflectance rgb, Phong exponent
     float4 ks_ior;       // specular (Phong) reflectance rgb, index of refraction
     float4 kr;           // mirror reflection coefficient rgb
     float4 kt;           // transmission colour rgb
     float4 emission;     // emitted radiance rgb
+    float4 params;       // x: roughness (GGX alpha, 0 = smooth), y: MAT_* flags as int bits
 } Material;
 
+inline int material_flags(__global const Material* m) { return as_int(m->params.y); }
+inline float material_roughness(__global const Material* m) { return m->params.x; }
+
+// One-sided materials (Mitsuba's diffuse, conductors, area emitters) neither scatter nor emit
+// on their back side.
+inline bool material_active_side(__global const Material* m, bool front) {
+    return front || (material_flags(m) & MAT_TWO_SIDED);
+}
+
 // Point light: position and intensity (W/sr). Directional light: direction the light
-// travels and irradiance (W/m^2) on a surface facing it.
+// travels and irradiance (W/m^2) on a surface facing it. Area lights are emissive shapes:
+// a triangle set (light_tris[first .. first + count), sampled by area through light_cdf)
+// or one sphere; their radiance is the shape's material emission.
 #define LIGHT_POINT 0
 #define LIGHT_DIRECTIONAL 1
+#define LIGHT_AREA_TRIANGLES 2
+#define LIGHT_AREA_SPHERE 3
 
 typedef struct {
-    float4 pos_type;   // xyz position or direction, w = LIGHT_* as float
-    float4 power;      // rgb intensity or irradiance
+    float4 pos_type;  // xyz position or direction, w = LIGHT_* as float
+    float4 power;     // rgb intensity or irradiance (area lights: unused)
+    float4 shape;     // area lights: x first (int bits), y count (int bits), z total area, w material (int bits)
 } Light;
 
 inline float comp3(float3 v, int i) { return i == 0 ? v.x : (i == 1 ? v.y : v.z); }

@@ -60,8 +60,14 @@ float3 whitted_radiance(const Scene* s, Ray primary, float3 background, float3 a
         }
         SurfaceHit sh = surface_at(s, &e.ray, &h);
         __global const Material* m = &s->materials[sh.material];
+        if (!material_active_side(m, sh.front)) continue;  // back of a one-sided surface: black
         float3 d = normalize(e.ray.d);
         float3 kr = m->kr.xyz, kt = m->kt.xyz;
+        if (material_flags(m) & MAT_FRESNEL) {  // a dielectric: the Fresnel term splits kr and kt
+            float fr = fresnel_dielectric(-dot(d, sh.ns), sh.front ? m->ks_ior.w : 1.0f / m->ks_ior.w);
+            kr *= fr;
+            kt *= 1.0f - fr;
+        }
         float3 i_local = m->emission.xyz + ambient * m->kd_exponent.xyz + direct_light(s, &sh, -d, true, rays);
         L += e.weight * (1.0f - kr) * (1.0f - kt) * i_local;
         if (e.depth >= MAX_DEPTH) continue;
@@ -97,7 +103,7 @@ __kernel void render_whitted(SCENE_PARAMS, FILM_PARAMS) {
         float2 j = pixel_sample(pixel, index, seed, jitter);
         Ray r = camera_ray(&cam, (pixel % width) + j.x, (pixel / width) + j.y);
         float3 L = whitted_radiance(&s, r, world[0].xyz, world[1].xyz, &rays, &overflow);
-        film_add(accum, accum_comp, pixel, guard_radiance(L, &bad));
+        film_add(accum, accum_comp, pixel, width * height, index, guard_radiance(L, &bad));
     }
     report_counters(counters, rays, bad, overflow);
 }

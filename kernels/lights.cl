@@ -91,9 +91,8 @@ LightSample sample_one_light(const Scene* s, int i, float3 p, float2 u) {
         if (!sphere_roots(p, w, sp.xyz, sp.w, &t0, &t1)) return ls;
         // From a point on the sphere itself (within rounding of its surface) the near root is
         // that point: the light sample is where the ray leaves again.
-        float dc = length(p - sp.xyz);
-        bool on_or_inside = dc - sp.w <= gamma_n(16) * (dc + sp.w);
-        x = p + (on_or_inside || !(t0 > 0.0f) ? t1 : t0) * w;
+        bool outside = sphere_seen_from_outside(length(p - sp.xyz), sp.xyz, sp.w);  // the sampler's own test
+        x = p + (!outside || !(t0 > 0.0f) ? t1 : t0) * w;
         nl = normalize(x - sp.xyz);
 #endif
     }

@@ -42,7 +42,8 @@ inline float rand_unit(uint pixel, uint sample, uint dim, uint seed) {
 #define SAMPLING_2PI 6.28318530717958647693f
 #define SAMPLING_ONE_MINUS_EPS 0x1.fffffep-1f
 
-// Below this GGX roughness alpha^2 underflows the pdf arithmetic; the lobe is a delta anyway.
+// Roughness is clamped so alpha^4 (D's denominator at the peak) stays a normal float; a lobe
+// narrower than 1e-7 rad is beyond what float32 directions resolve anyway.
 #define GGX_ALPHA_MIN 1e-7f
 #define GGX_ALPHA_MAX 1e7f
 // Exponents beyond this overflow (n + 1) / (2 pi); such a lobe is a delta for float32 directions.

@@ -8,13 +8,13 @@ import numpy as np
 
 from .scene import Camera
 
-CAMERA_DTYPE = np.dtype([("eye", "4f4"), ("corner", "4f4"), ("du", "4f4"), ("dv", "4f4")])
+CAMERA_DTYPE = np.dtype([(name, "4f4") for name in ("eye", "corner", "du", "dv", "eye1", "corner1", "du1", "dv1")])
 
 
-def camera_record(cam: Camera) -> np.ndarray:
-    """The ``Camera`` struct of ``kernels/camera.cl``: image plane at distance 1 from the eye."""
-    forward = cam.look_at - cam.eye
-    forward /= np.linalg.norm(forward)
+def _frame(cam: Camera, eye: np.ndarray, look_at: np.ndarray) -> tuple[np.ndarray, ...]:
+    """eye, corner, du, dv of ``kernels/camera.cl`` for one pose: image plane at distance 1."""
+    forward = look_at - eye
+    forward = forward / np.linalg.norm(forward)
     right = np.cross(forward, cam.up)
     right /= np.linalg.norm(right)
     down = -np.cross(right, forward)
@@ -23,9 +23,22 @@ def camera_record(cam: Camera) -> np.ndarray:
     du = right * (2 * half_w / cam.width)
     dv = down * (2 * half_h / cam.height)
     corner = forward - right * half_w - down * half_h
+    return eye, corner, du, dv
+
+
+def camera_record(cam: Camera) -> np.ndarray:
+    """The ``Camera`` struct of ``kernels/camera.cl``, lens in the w components."""
+    start = _frame(cam, cam.eye, cam.look_at)
+    end_eye = cam.eye if cam.end_eye is None else cam.end_eye
+    end_look = cam.look_at if cam.end_look_at is None else cam.end_look_at
+    end = _frame(cam, end_eye, end_look)
     rec = np.zeros(1, CAMERA_DTYPE)
-    rec["eye"][0, :3] = cam.eye
-    rec["corner"][0, :3] = corner
-    rec["du"][0, :3] = du
-    rec["dv"][0, :3] = dv
+    for name, value in zip(CAMERA_DTYPE.names, (*start, *end), strict=True):
+        rec[name][0, :3] = value
+    rec["eye"][0, 3] = cam.aperture
+    rec["corner"][0, 3] = cam.focus_distance
     return rec
+
+
+def is_moving(cam: Camera) -> bool:
+    return cam.end_eye is not None or cam.end_look_at is not None

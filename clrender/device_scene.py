@@ -79,6 +79,13 @@ class SceneArrays:
     bvh: BVH
     prim_refs: np.ndarray  # (N,) int32: >= 0 triangle, < 0 sphere ~ref
     build_seconds: float
+    motions: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 4), np.float32))  # (K,3,4)
+    tri_motion: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))  # (T,) or -1
+    sphere_motion: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))  # (S,) or -1
+
+    @property
+    def has_motion(self) -> bool:
+        return len(self.motions) > 0
 
     @property
     def has_area_lights(self) -> bool:
@@ -104,7 +111,11 @@ def _lights(scene: Scene, tri_pos: np.ndarray, tri_mat: np.ndarray, sphere_mat: 
             cdf[-1] = 1.0
             tri_light[idx] = len(records)
             records.append(
-                [[0, 0, 0, LIGHT_AREA_TRIANGLES], [0, 0, 0, 0], [as_f(emissive), as_f(count), total, as_f(mesh.material)]]
+                [
+                    [0, 0, 0, LIGHT_AREA_TRIANGLES],
+                    [0, 0, 0, 0],
+                    [as_f(emissive), as_f(count), total, as_f(mesh.material)],
+                ]
             )
             light_tris.append(idx)
             light_cdf.append(cdf)
@@ -115,10 +126,62 @@ def _lights(scene: Scene, tri_pos: np.ndarray, tri_mat: np.ndarray, sphere_mat: 
         if scene.materials[sphere.material].is_emitter:
             sphere_light[i] = len(records)
             area = 4 * np.pi * sphere.radius**2
-            records.append([[0, 0, 0, LIGHT_AREA_SPHERE], [0, 0, 0, 0], [as_f(i), as_f(1), area, as_f(sphere.material)]])
+            records.append(
+                [[0, 0, 0, LIGHT_AREA_SPHERE], [0, 0, 0, 0], [as_f(i), as_f(1), area, as_f(sphere.material)]]
+            )
     lights = np.array(records, np.float32).reshape(-1, 3, 4) if records else np.zeros((1, 3, 4), np.float32)
     cat = lambda parts, dt: np.concatenate(parts).astype(dt) if parts else np.zeros(0, dt)  # noqa: E731
     return lights, len(records), cat(light_tris, np.int32), cat(light_cdf, np.float32), tri_light, sphere_light
+
+
+def _motions(scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Motion records of kernels/scene.cl and the motion index of every triangle and sphere."""
+    records = []
+    tri_motion = np.full(scene.triangle_count, -1, np.int32)
+    first = 0
+    for mesh in scene.meshes:
+        if mesh.motion is not None:
+            tri_motion[first : first + len(mesh.positions)] = len(records)
+            records.append(mesh.motion)
+        first += len(mesh.positions)
+    sphere_motion = np.full(len(scene.spheres), -1, np.int32)
+    for i, sphere in enumerate(scene.spheres):
+        if sphere.motion is not None:
+            sphere_motion[i] = len(records)
+            records.append(sphere.motion)
+    motions = np.zeros((len(records), 3, 4), np.float32)
+    for i, m in enumerate(records):
+        motions[i] = [[*m.pivot, m.angle], [*m.axis, 0], [*m.translate, 0]]
+    return motions, tri_motion, sphere_motion
+
+
+MOTION_STEPS = 16
+
+
+def _swept_boxes(scene: Scene, points: np.ndarray, motion_ids: np.ndarray, radius) -> tuple[np.ndarray, np.ndarray]:
+    """Boxes holding points (N,K,3) (plus radius) over the whole shutter interval: the union over
+    MOTION_STEPS + 1 instants, padded by how far a rotating point's arc bulges past its chords."""
+    records = [m.motion for m in scene.meshes if m.motion is not None] + [
+        s.motion for s in scene.spheres if s.motion is not None
+    ]
+    pts = points.astype(np.float64)
+    lo = np.full((len(pts), 3), np.inf)
+    hi = np.full((len(pts), 3), -np.inf)
+    for mid in np.unique(motion_ids):
+        sel = motion_ids == mid
+        m = records[mid]
+        p = pts[sel].reshape(-1, 3)
+        for t in np.linspace(0.0, 1.0, MOTION_STEPS + 1):
+            q = m.at(p, t).reshape(int(sel.sum()), -1, 3)
+            lo[sel] = np.minimum(lo[sel], q.min(axis=1))
+            hi[sel] = np.maximum(hi[sel], q.max(axis=1))
+        # A chord of an arc of angle a at distance d from the axis misses it by d (1 - cos(a/2)).
+        dist = np.linalg.norm(p - m.pivot, axis=1).reshape(int(sel.sum()), -1).max(axis=1)
+        bulge = dist * (1 - np.cos(abs(m.angle) / MOTION_STEPS / 2))
+        lo[sel] -= bulge[:, None]
+        hi[sel] += bulge[:, None]
+    r = np.broadcast_to(np.asarray(radius, np.float64).reshape(-1, 1) if np.ndim(radius) else radius, lo.shape)
+    return _outward(lo - r, hi + r)
 
 
 def flatten(scene: Scene) -> SceneArrays:
@@ -156,15 +219,23 @@ def flatten(scene: Scene) -> SceneArrays:
         ]
     lights, num_lights, light_tris, light_cdf, tri_light, sphere_light = _lights(scene, tri_pos, tri_mat, sphere_mat)
 
+    motions, tri_motion, sphere_motion = _motions(scene)
     start = time.perf_counter()
     lo_parts, hi_parts = [], []
     if len(tri_pos):
-        lo_parts.append(tri_pos.min(axis=1))
-        hi_parts.append(tri_pos.max(axis=1))
+        lo, hi = tri_pos.min(axis=1), tri_pos.max(axis=1)
+        moving = np.flatnonzero(tri_motion >= 0)
+        if len(moving):
+            lo[moving], hi[moving] = _swept_boxes(scene, tri_pos[moving], tri_motion[moving], 0.0)
+        lo_parts.append(lo)
+        hi_parts.append(hi)
     if len(spheres):
         c = spheres[:, :3].astype(np.float64)
         r = spheres[:, 3:].astype(np.float64)
         lo, hi = _outward(c - r, c + r)
+        moving = np.flatnonzero(sphere_motion >= 0)
+        if len(moving):
+            lo[moving], hi[moving] = _swept_boxes(scene, c[moving, None, :], sphere_motion[moving], r[moving])
         lo_parts.append(lo)
         hi_parts.append(hi)
     if lo_parts:
@@ -192,6 +263,9 @@ def flatten(scene: Scene) -> SceneArrays:
         bvh,
         prim_refs,
         time.perf_counter() - start,
+        motions,
+        tri_motion,
+        sphere_motion,
     )
 
 
@@ -207,6 +281,7 @@ def feature_defines(arrays: SceneArrays, scene: Scene) -> dict[str, object]:
         "HAS_REFLECTION": kr or kt,  # total internal reflection needs the mirror path too
         "HAS_REFRACTION": kt,
         "HAS_AREA_LIGHTS": arrays.has_area_lights,
+        "HAS_MOTION": arrays.has_motion,
     }
 
 
@@ -265,4 +340,6 @@ def upload(device: Device, scene: Scene, arrays: SceneArrays | None = None) -> D
             _buffer(ctx, arrays.tri_light),
             _buffer(ctx, arrays.sphere_light),
         ]
+    if defines["HAS_MOTION"]:
+        args += [_buffer(ctx, arrays.motions), _buffer(ctx, arrays.tri_motion), _buffer(ctx, arrays.sphere_motion)]
     return DeviceScene(scene, arrays, defines, args, time.perf_counter() - start)

@@ -29,7 +29,7 @@ from .progressive import (
     Progress,
     noise_estimate,
 )
-from .scene import Scene
+from .scene import SAMPLERS, Scene
 
 LOCAL_SIZE = 64  # pinned: PoCL recompiles a kernel for every new local size
 PASS_SECONDS = 0.2  # target duration of one launch: no GPU watchdog, smooth progress
@@ -99,7 +99,9 @@ class Renderer:
         self.stats.compile_seconds = self.program.build_seconds
         self.stats.bvh_seconds = self.dscene.arrays.build_seconds
 
-    def _launch(self, start: int, count: int, seed: int, jitter: bool) -> None:
+    def _launch(self, start: int, count: int, seed: int, jitter: bool, spp_total: int = 1) -> None:
+        # The film's sampler: -1 puts every sample at the pixel centre (kernels/film.cl).
+        sampler = SAMPLERS.index(self.settings.sampler) if jitter else -1
         args = [
             *self.dscene.args,
             self.camera_buf,
@@ -109,7 +111,8 @@ class Renderer:
             np.uint32(start),
             np.uint32(count),
             np.uint32(seed),
-            np.int32(jitter),
+            np.int32(sampler),
+            np.uint32(max(spp_total, 1)),
             self.accum,
             self.accum_comp,
             self.counters,
@@ -181,6 +184,9 @@ class Renderer:
         target = min(spp, MAX_SPP)
         seed = self.settings.seed if seed is None else seed
         jitter = target > 1 or getattr(self.method, "ALWAYS_JITTER", False)
+        # What stratified samplers spread their strata over: fixed for the whole render, so a
+        # resumed render keeps its checkpoint's (later samples fall back to independent ones).
+        spp_total = target
         done = 0
         prior_seconds = 0.0
         totals = np.zeros(4, np.int64)
@@ -194,6 +200,8 @@ class Renderer:
                     f"film state holds {resume.spp} sample(s) without jitter; it cannot be extended to {target} spp"
                 )
             jitter = resume.jitter if resume.spp > 0 else jitter
+            if resume.spp > 0 and resume.spp_total > 0:
+                spp_total = resume.spp_total
             done, prior_seconds = resume.spp, resume.render_seconds
             totals += resume.counters
         q = self.device.queue
@@ -219,7 +227,7 @@ class Renderer:
         def state() -> FilmState:
             sums, comps = self._read_film()
             seconds = prior_seconds + time.perf_counter() - start
-            return FilmState(sums, comps, done, seed, jitter, totals.copy(), seconds)
+            return FilmState(sums, comps, done, seed, jitter, totals.copy(), seconds, spp_total)
 
         halt = ""
         while True:
@@ -250,7 +258,7 @@ class Renderer:
                 needed = math.ceil(done * (noise_value / noise) ** 2)
                 count = min(count, max(needed - done, done // 8, 1))
             t0 = time.perf_counter()
-            self._launch(done, count, seed, jitter)
+            self._launch(done, count, seed, jitter, spp_total)
             # Counters are reset each pass so 32-bit device counts never overflow.
             cl.enqueue_copy(q, counters, self.counters)
             cl.enqueue_fill_buffer(q, self.counters, np.zeros(1, np.int32), 0, 16)

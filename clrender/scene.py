@@ -18,7 +18,8 @@ from . import transform as tf
 from .errors import SceneError
 from .validate import MAX_MAGNITUDE, Fields, magnitude_message, show, suggest
 
-METHODS = ("raycast", "whitted", "path")
+METHODS = ("raycast", "whitted", "distributed", "path")
+SAMPLERS = ("independent", "stratified", "sobol")  # kernels/sampling.cl SAMPLER_*
 MAX_DEPTH_LIMIT = 64
 MAX_IMAGE_SIZE = 16384
 # Smallest sphere radius (world units): r**2 must stay a normal float32 (> ~1.2e-38) on the device.
@@ -33,6 +34,25 @@ class Camera:
     fov: float  # vertical field of view, degrees
     width: int
     height: int
+    aperture: float = 0.0  # thin-lens radius; 0 is a pinhole
+    focus_distance: float = 1.0  # distance of the plane in focus
+    end_eye: np.ndarray | None = None  # pose at shutter close, for camera motion blur
+    end_look_at: np.ndarray | None = None
+
+
+@dataclass
+class Motion:
+    """Rigid motion over the shutter interval [0, 1): at time t a point p moves to
+    pivot + R(axis, t * angle) (p - pivot) + t * translate."""
+
+    translate: np.ndarray
+    axis: np.ndarray  # unit
+    angle: float  # radians over the whole interval
+    pivot: np.ndarray
+
+    def at(self, p: np.ndarray, t: float) -> np.ndarray:
+        r = tf.rotate(self.axis, np.degrees(self.angle * t))[:3, :3]
+        return (p - self.pivot) @ r.T + self.pivot + t * self.translate
 
 
 @dataclass
@@ -59,6 +79,7 @@ class Sphere:
     center: np.ndarray
     radius: float
     material: int
+    motion: Motion | None = None
 
 
 @dataclass
@@ -77,6 +98,7 @@ class Mesh:
     uvs: np.ndarray | None
     material: int
     field: str  # where it came from, for messages
+    motion: Motion | None = None
 
 
 @dataclass
@@ -95,6 +117,7 @@ class Settings:
     background: np.ndarray = field(default_factory=lambda: np.zeros(3))
     ambient: np.ndarray = field(default_factory=lambda: np.zeros(3))
     rr_depth: int = 5  # path tracing: Russian roulette from this many segments on
+    sampler: str = "independent"  # pixel, lens and light samples: independent, stratified or sobol
 
 
 @dataclass
@@ -139,9 +162,33 @@ def _camera(f: Fields) -> Camera:
         fov=f.number("fov", 40.0, lo=0.0, hi=179.0, lo_open=True),
         width=f.integer("width", 512, lo=1, hi=MAX_IMAGE_SIZE),
         height=f.integer("height", 512, lo=1, hi=MAX_IMAGE_SIZE),
+        aperture=f.number("aperture", 0.0, lo=0.0),
+        focus_distance=f.number("focus_distance", float(np.linalg.norm(view)), lo=0.0, lo_open=True),
     )
+    if f.has("motion"):
+        mf = f.sub("motion")
+        cam.end_eye = mf.vector("eye", list(eye))
+        cam.end_look_at = mf.vector("look_at", list(look_at))
+        if np.array_equal(cam.end_eye, cam.end_look_at):
+            raise mf.error("look_at", f"must differ from eye, both are {cam.end_eye.tolist()}")
+        mf.done()
     f.done()
     return cam
+
+
+def _motion(f: Fields, default_pivot: np.ndarray) -> Motion:
+    """A shape's motion over the shutter: translate and/or rotate (about pivot, default its centre)."""
+    translate = f.vector("translate", [0.0, 0.0, 0.0])
+    axis, angle = np.array([0.0, 1.0, 0.0]), 0.0
+    if f.has("rotate"):
+        r = f.sub("rotate")
+        axis = r.vector("axis", nonzero=True)
+        axis = axis / np.linalg.norm(axis)
+        angle = float(np.radians(r.number("angle")))
+        r.done()
+    pivot = f.vector("pivot", list(default_pivot))
+    f.done()
+    return Motion(translate, axis, angle, pivot)
 
 
 MATERIAL_TYPES = ("whitted", "diffuse", "conductor", "roughconductor", "dielectric", "roughdielectric")
@@ -377,7 +424,10 @@ class _Builder:
                     f"sphere at {center.tolist()} with radius {radius:g} reaches beyond +-{MAX_MAGNITUDE:g}"
                     " (the device computes in float32)",
                 )
-            self.spheres.append(Sphere(center, radius, material))
+            sphere = Sphere(center, radius, material)
+            if f.has("motion"):
+                sphere.motion = _motion(f.sub("motion"), center)
+            self.spheres.append(sphere)
         elif kind == "plane":
             point = f.vector("point", [0.0, 0.0, 0.0])
             normal = f.vector("normal", [0.0, 1.0, 0.0], nonzero=True)
@@ -439,15 +489,10 @@ class _Builder:
             )
         if not keep.all():
             self.degenerate.append((f.path, int((~keep).sum())))
-        self.meshes.append(
-            Mesh(
-                pos[keep],
-                None if nrm is None else nrm[keep],
-                None if uv is None else uv[keep],
-                material,
-                f.path,
-            )
-        )
+        mesh = Mesh(pos[keep], None if nrm is None else nrm[keep], None if uv is None else uv[keep], material, f.path)
+        if f.has("motion"):
+            mesh.motion = _motion(f.sub("motion"), mesh.positions.reshape(-1, 3).mean(axis=0))
+        self.meshes.append(mesh)
 
 
 def _light(f: Fields) -> Light:
@@ -470,6 +515,7 @@ def _settings(f: Fields) -> Settings:
         background=f.color("background", 0.0),
         ambient=f.color("ambient", 0.0),
         rr_depth=f.integer("rr_depth", 5, lo=1, hi=MAX_DEPTH_LIMIT),
+        sampler=f.string("sampler", "independent", choices=SAMPLERS),
     )
     f.done()
     return s

@@ -21,7 +21,7 @@ inline bool visit_primitive(const Scene* s, int ref, Ray* ray, const RayShear* s
 #ifdef HAS_TRIANGLES
     if (ref >= 0) {
         float3 p0, p1, p2;
-        triangle_vertices(s, ref, &p0, &p1, &p2);
+        triangle_vertices(s, ref, ray->time, &p0, &p1, &p2);
         float t, b1, b2;
         if (intersect_triangle(ray->o, ray->tmax, shear, p0, p1, p2, &t, &b1, &b2)) {
             if (mode == TRACE_TRANSMIT) return attenuate(s, s->tri_mat[ref], 1, transmit);
@@ -38,7 +38,7 @@ inline bool visit_primitive(const Scene* s, int ref, Ray* ray, const RayShear* s
 #ifdef HAS_SPHERES
     if (ref < 0) {
         int i = ~ref;
-        float4 sp = s->spheres[i];
+        float4 sp = sphere_at(s, i, ray->time);
         if (mode == TRACE_TRANSMIT) {
             float t0, t1;
             if (!sphere_roots(ray->o, ray->d, sp.xyz, sp.w, &t0, &t1)) return true;

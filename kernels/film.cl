@@ -1,16 +1,30 @@
 // Film: where each sample lands in its pixel, and compensated accumulation of samples, so a
 // pixel summed over millions of samples does not drift (Kahan summation in float32).
-// requires: types.cl sampling.cl
+// requires: types.cl sampling.cl camera.cl
 
 #define COUNTER_RAYS 0
 #define COUNTER_NONFINITE 1
 #define COUNTER_STACK_OVERFLOW 2
 
-// Sub-pixel position of sample `index`: the pixel centre when jitter is off (one sample per
-// pixel), else uniform in the pixel (box filter).
-inline float2 pixel_sample(int pixel, uint index, uint seed, int jitter) {
-    if (!jitter) return (float2)(0.5f, 0.5f);
-    return (float2)(rand_unit(pixel, index, 0u, seed), rand_unit(pixel, index, 1u, seed));
+// Random dimensions every camera sample uses first: pixel position, lens, time.
+#define DIM_PIXEL 0
+#define DIM_LENS 2
+#define DIM_TIME 4
+
+// Sub-pixel position of sample `index`: the pixel centre for sampler -1 (one sample per pixel),
+// else a SAMPLER_* point in the pixel (box filter; stratified and Sobol spread spp_total samples).
+inline float2 pixel_sample(int pixel, uint index, uint seed, int sampler, uint spp_total) {
+    if (sampler < 0) return (float2)(0.5f, 0.5f);
+    return sample_2d((uint)pixel, index, DIM_PIXEL, seed, sampler, spp_total);
+}
+
+// The camera ray of one sample: pixel position, lens position and time all drawn for it.
+inline Ray film_camera_ray(const Camera* cam, int pixel, int width, uint index, uint seed, int sampler, uint spp_total) {
+    float2 j = pixel_sample(pixel, index, seed, sampler, spp_total);
+    int smp = max(sampler, 0);
+    float2 lens = sample_2d((uint)pixel, index, DIM_LENS, seed, smp, spp_total);
+    float t = sample_1d((uint)pixel, index, DIM_TIME, seed, smp, spp_total);
+    return camera_ray(cam, (pixel % width) + j.x, (pixel / width) + j.y, lens, t);
 }
 
 // Two half-buffers: samples with even and odd index accumulate apart, so their difference
@@ -35,5 +49,5 @@ inline void report_counters(__global int* counters, int rays, int nonfinite, int
 // Kernel parameters every image method shares after the scene's.
 #define FILM_PARAMS                                                                         \
     __global const Camera* camera, __global const float4* world, int width, int height,   \
-    uint sample_start, uint sample_count, uint seed, int jitter,                         \
+    uint sample_start, uint sample_count, uint seed, int sampler, uint spp_total,        \
     __global float4* accum, __global float4* accum_comp, __global int* counters

@@ -26,10 +26,10 @@ inline int cdf_search(__global const float* cdf, int first, int count, float u) 
 }
 
 // Solid-angle density of reaching point x (unit normal nl) on area light l from p by light sampling.
-float area_light_pdf(const Scene* s, const Light* l, float3 p, float3 x, float3 nl) {
+float area_light_pdf(const Scene* s, const Light* l, float3 p, float3 x, float3 nl, float time) {
     if ((int)l->pos_type.w == LIGHT_AREA_SPHERE) {
 #ifdef HAS_SPHERES
-        float4 sp = s->spheres[as_int(l->shape.x)];
+        float4 sp = sphere_at(s, as_int(l->shape.x), time);
         return pdf_sphere_solid_angle_dir(p, sp.xyz, sp.w, normalize(x - p));
 #endif
     }
@@ -40,8 +40,8 @@ float area_light_pdf(const Scene* s, const Light* l, float3 p, float3 x, float3 
 }
 #endif
 
-// Samples light i as seen from p (u in [0,1)^2).
-LightSample sample_one_light(const Scene* s, int i, float3 p, float2 u) {
+// Samples light i as seen from p at time `time` (u in [0,1)^2).
+LightSample sample_one_light(const Scene* s, int i, float3 p, float2 u, float time) {
     Light l = s->lights[i];
     int kind = (int)l.pos_type.w;
     LightSample ls;
@@ -77,14 +77,14 @@ LightSample sample_one_light(const Scene* s, int i, float3 p, float2 u) {
         float c1 = s->light_cdf[first + k];
         u.x = clamp((u.x - c0) / fmax(c1 - c0, FLT_MIN), 0.0f, 0x1.fffffep-1f);  // reuse u.x inside the triangle
         float3 p0, p1, p2;
-        triangle_vertices(s, s->light_tris[first + k], &p0, &p1, &p2);
+        triangle_vertices(s, s->light_tris[first + k], time, &p0, &p1, &p2);
         float2 bary;
         x = sample_triangle(u, p0, p1, p2, &bary);
         nl = normalize(cross(p1 - p0, p2 - p0));
 #endif
     } else {
 #ifdef HAS_SPHERES
-        float4 sp = s->spheres[as_int(l.shape.x)];
+        float4 sp = sphere_at(s, as_int(l.shape.x), time);
         float pdf;
         float3 w = sample_sphere_solid_angle(u, p, sp.xyz, sp.w, &pdf);
         float t0, t1;
@@ -103,7 +103,7 @@ LightSample sample_one_light(const Scene* s, int i, float3 p, float2 u) {
     ls.point = x;
     bool front = dot(nl, ls.wi) < 0.0f;  // the light's normal faces the shading point
     if (!material_active_side(m, front)) return ls;
-    ls.pdf = area_light_pdf(s, &l, p, x, nl);
+    ls.pdf = area_light_pdf(s, &l, p, x, nl, time);
     if (ls.pdf > 0.0f) ls.li = m->emission.xyz;
 #endif
     return ls;
@@ -114,16 +114,17 @@ inline Ray shadow_ray(const SurfaceHit* sh, const LightSample* ls) {
     return ls->infinite ? spawn_ray(sh, ls->wi) : spawn_ray_to(sh, ls->point);
 }
 
-// Whitted's and ray casting's local illumination: every light as the one sample u = 1/2 (an area
-// light is one point to them). With shadows off every light facing the surface is assumed visible
-// (ray casting's simplification); with shadows on a shadow segment to each light is attenuated
-// by the transmission colours it crosses.
-float3 direct_light(const Scene* s, const SurfaceHit* sh, float3 wv, bool shadows, int* rays) {
+// Whitted's and ray casting's local illumination, each light sampled once at u: Whitted and ray
+// casting pass u = 1/2 (an area light is one point to them), distributed ray tracing a jittered u
+// (soft shadows). With shadows off every light facing the surface is assumed visible (ray
+// casting's simplification); with shadows on a shadow segment to each light is attenuated by
+// the transmission colours it crosses.
+float3 direct_light(const Scene* s, const SurfaceHit* sh, float3 wv, bool shadows, float2 u, int* rays) {
     float3 sum = (float3)(0.0f);
     __global const Material* m = &s->materials[sh->material];
     if (!material_active_side(m, sh->front)) return sum;
     for (int i = 0; i < s->num_lights; ++i) {
-        LightSample ls = sample_one_light(s, i, sh->p, (float2)(0.5f));
+        LightSample ls = sample_one_light(s, i, sh->p, u, sh->time);
         if (!(ls.pdf > 0.0f)) continue;
         float cos_l = dot(sh->ns, ls.wi);
         if (cos_l <= 0.0f || dot(sh->ng, ls.wi) <= 0.0f) continue;

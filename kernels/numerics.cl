@@ -28,6 +28,7 @@ Ray spawn_ray(const SurfaceHit* sh, float3 w) {
     r.o = offset_ray_origin(sh->p, sh->perr, sh->ng, w);
     r.d = w;
     r.tmax = INFINITY;
+    r.time = sh->time;
     return r;
 }
 
@@ -38,6 +39,7 @@ Ray spawn_ray_to(const SurfaceHit* sh, float3 target) {
     r.o = offset_ray_origin(sh->p, sh->perr, sh->ng, target - sh->p);
     r.d = target - r.o;
     r.tmax = 1.0f - 1e-4f;  // ShadowEpsilon, a fraction of the segment, scale-free
+    r.time = sh->time;
     return r;
 }
 

@@ -20,7 +20,7 @@ inline float power_heuristic(float a, float b) {
 
 // Random dimensions of one bounce: light pick, light uv, lobe, direction uv, roulette.
 #define DIMS_PER_BOUNCE 8
-#define DIM_FIRST_BOUNCE 4
+#define DIM_FIRST_BOUNCE 8  // after film.cl's pixel, lens and time dimensions
 
 inline float path_rand(uint pixel, uint index, uint seed, int depth, int k) {
     return rand_unit(pixel, index, (uint)(DIM_FIRST_BOUNCE + depth * DIMS_PER_BOUNCE + k), seed);
@@ -44,7 +44,7 @@ float hit_light_pdf(const Scene* s, const Hit* h, const SurfaceHit* sh, float3 f
 #endif
     if (light < 0) return 0.0f;
     Light l = s->lights[light];
-    return area_light_pdf(s, &l, from, sh->p, sh->ng) / (float)s->num_lights;
+    return area_light_pdf(s, &l, from, sh->p, sh->ng, sh->time) / (float)s->num_lights;
 }
 #endif
 
@@ -79,7 +79,7 @@ float3 path_radiance(const Scene* s, Ray ray, float3 background, uint pixel, uin
             float pick = path_rand(pixel, index, seed, depth, 0);
             int i = min((int)(pick * s->num_lights), s->num_lights - 1);
             float2 ul = (float2)(path_rand(pixel, index, seed, depth, 1), path_rand(pixel, index, seed, depth, 2));
-            LightSample ls = sample_one_light(s, i, sh.p, ul);
+            LightSample ls = sample_one_light(s, i, sh.p, ul, sh.time);
             if (ls.pdf > 0.0f && max3(ls.li) > 0.0f) {
                 float pdf_b;
                 float3 f = bsdf_eval(m, &sh, wo, ls.wi, &pdf_b);
@@ -123,8 +123,7 @@ __kernel void render_path(SCENE_PARAMS, FILM_PARAMS) {
     int rays = 0, bad = 0;
     for (uint k = 0; k < sample_count; ++k) {
         uint index = sample_start + k;
-        float2 j = pixel_sample(pixel, index, seed, jitter);
-        Ray r = camera_ray(&cam, (pixel % width) + j.x, (pixel / width) + j.y);
+        Ray r = film_camera_ray(&cam, pixel, width, index, seed, sampler, spp_total);
         float3 L = path_radiance(&s, r, world[0].xyz, (uint)pixel, index, seed, &rays);
         film_add(accum, accum_comp, pixel, width * height, index, guard_radiance(L, &bad));
     }

@@ -10,7 +10,7 @@ float3 raycast_radiance(const Scene* s, Ray ray, float3 background, float3 ambie
     __global const Material* m = &s->materials[sh.material];
     if (!material_active_side(m, sh.front)) return (float3)(0.0f);
     float3 wv = -normalize(ray.d);
-    return m->emission.xyz + ambient * m->kd_exponent.xyz + direct_light(s, &sh, wv, false, rays);
+    return m->emission.xyz + ambient * m->kd_exponent.xyz + direct_light(s, &sh, wv, false, (float2)(0.5f), rays);
 }
 
 __kernel void render_raycast(SCENE_PARAMS, FILM_PARAMS) {
@@ -21,8 +21,7 @@ __kernel void render_raycast(SCENE_PARAMS, FILM_PARAMS) {
     int rays = 0, bad = 0;
     for (uint k = 0; k < sample_count; ++k) {
         uint index = sample_start + k;
-        float2 j = pixel_sample(pixel, index, seed, jitter);
-        Ray r = camera_ray(&cam, (pixel % width) + j.x, (pixel / width) + j.y);
+        Ray r = film_camera_ray(&cam, pixel, width, index, seed, sampler, spp_total);
         float3 L = raycast_radiance(&s, r, world[0].xyz, world[1].xyz, &rays);
         film_add(accum, accum_comp, pixel, width * height, index, guard_radiance(L, &bad));
     }

@@ -42,18 +42,26 @@
 #define AREA_INIT
 #endif
 
+#ifdef HAS_MOTION
+#define MOTION_PARAMS , __global const float4* motions, __global const int* tri_motion, __global const int* sphere_motion
+#define MOTION_INIT s.motions = motions; s.tri_motion = tri_motion; s.sphere_motion = sphere_motion;
+#else
+#define MOTION_PARAMS
+#define MOTION_INIT
+#endif
+
 #define SCENE_PARAMS                                                                       \
     __global const float4* bvh_nodes, __global const int* prim_refs,                      \
     __global const Material* materials, __global const Light* lights,                     \
     int num_lights, int num_planes                                                         \
-    TRI_PARAMS NRM_PARAMS SPH_PARAMS PLN_PARAMS AREA_PARAMS
+    TRI_PARAMS NRM_PARAMS SPH_PARAMS PLN_PARAMS AREA_PARAMS MOTION_PARAMS
 
 #define SCENE_INIT(s)                                                                      \
     Scene s;                                                                               \
     s.bvh_nodes = bvh_nodes; s.prim_refs = prim_refs;                                      \
     s.materials = materials; s.lights = lights;                                            \
     s.num_lights = num_lights; s.num_planes = num_planes;                                  \
-    TRI_INIT NRM_INIT SPH_INIT PLN_INIT AREA_INIT
+    TRI_INIT NRM_INIT SPH_INIT PLN_INIT AREA_INIT MOTION_INIT
 
 typedef struct {
     __global const float4* bvh_nodes;  // two float4 per node: (lo, first), (hi, count)
@@ -83,13 +91,52 @@ typedef struct {
     __global const int* tri_light;     // area light of each triangle or -1 (buffer of 1 if none)
     __global const int* sphere_light;  // area light of each sphere or -1
 #endif
+#ifdef HAS_MOTION
+    __global const float4* motions;   // 3 per motion: (pivot, angle), (axis, 0), (translate, 0)
+    __global const int* tri_motion;   // motion of each triangle or -1
+    __global const int* sphere_motion;
+#endif
 } Scene;
 
+#ifdef HAS_MOTION
+// Where rigid motion `id` carries point p at time t (see clrender/scene.py Motion).
+float3 motion_apply(const Scene* s, int id, float3 p, float t) {
+    float4 pivot_angle = s->motions[3 * id];
+    float3 axis = s->motions[3 * id + 1].xyz;
+    float3 v = p - pivot_angle.xyz;
+    float a = pivot_angle.w * t;
+    float c = cos(a), sn = sin(a);
+    float3 r = v * c + cross(axis, v) * sn + axis * (dot(axis, v) * (1.0f - c));  // Rodrigues
+    return pivot_angle.xyz + r + t * s->motions[3 * id + 2].xyz;
+}
+#endif
+
+#ifdef HAS_SPHERES
+// Sphere i (centre, radius) at time t.
+inline float4 sphere_at(const Scene* s, int i, float t) {
+    float4 sp = s->spheres[i];
+#ifdef HAS_MOTION
+    int id = s->sphere_motion[i];
+    if (id >= 0) sp.xyz = motion_apply(s, id, sp.xyz, t);
+#endif
+    return sp;
+}
+#endif
+
 #ifdef HAS_TRIANGLES
-inline void triangle_vertices(const Scene* s, int i, float3* p0, float3* p1, float3* p2) {
+// Corners of triangle i at time t.
+inline void triangle_vertices(const Scene* s, int i, float t, float3* p0, float3* p1, float3* p2) {
     *p0 = s->tri_pos[3 * i + 0].xyz;
     *p1 = s->tri_pos[3 * i + 1].xyz;
     *p2 = s->tri_pos[3 * i + 2].xyz;
+#ifdef HAS_MOTION
+    int id = s->tri_motion[i];
+    if (id >= 0) {
+        *p0 = motion_apply(s, id, *p0, t);
+        *p1 = motion_apply(s, id, *p1, t);
+        *p2 = motion_apply(s, id, *p2, t);
+    }
+#endif
 }
 #endif
 
@@ -108,10 +155,11 @@ inline void orient_normals(SurfaceHit* sh, float3 d) {
 SurfaceHit surface_at(const Scene* s, const Ray* r, const Hit* h) {
     SurfaceHit sh;
     sh.uv = (float2)(0.0f);
+    sh.time = r->time;
 #ifdef HAS_TRIANGLES
     if (h->kind == PRIM_TRIANGLE) {
         float3 p0, p1, p2;
-        triangle_vertices(s, h->index, &p0, &p1, &p2);
+        triangle_vertices(s, h->index, r->time, &p0, &p1, &p2);
         float b0 = 1.0f - h->b1 - h->b2;
         sh.p = b0 * p0 + h->b1 * p1 + h->b2 * p2;
         sh.perr = gamma_n(7) * (fabs(b0 * p0) + fabs(h->b1 * p1) + fabs(h->b2 * p2));
@@ -132,7 +180,7 @@ SurfaceHit surface_at(const Scene* s, const Ray* r, const Hit* h) {
 #endif
 #ifdef HAS_SPHERES
     if (h->kind == PRIM_SPHERE) {
-        float4 sp = s->spheres[h->index];
+        float4 sp = sphere_at(s, h->index, r->time);
         // Two ways to the point: re-projected onto the sphere (error ~ eps (|c| + r), best for
         // small spheres far away) or o + t d (error ~ eps (|o| + t|d|), best for huge spheres
         // seen from near their surface). Keep whichever bound is tighter.

@@ -13,6 +13,7 @@ __kernel void trace_closest(SCENE_PARAMS, __global const float4* origins, __glob
     r.o = origins[i].xyz;
     r.d = dirs[i].xyz;
     r.tmax = INFINITY;
+    r.time = 0.0f;
     Hit h;
     int prim = -1;
     if (intersect_scene(&s, &r, &h)) {

@@ -18,6 +18,7 @@ typedef struct {
     float3 o;    // origin
     float3 d;    // direction (not necessarily unit length)
     float tmax;  // the segment is (0, tmax]
+    float time;  // in the shutter interval [0, 1): where moving shapes are
 } Ray;
 
 // Primitive references stored in BVH leaves: ref >= 0 is a triangle, ref < 0 the sphere ~ref.
@@ -43,6 +44,7 @@ typedef struct {
     float2 uv;
     bool front;    // the ray hit the side the surface's normal points to (entering)
     int material;
+    float time;    // of the ray that found it: rays spawned here share it
 } SurfaceHit;
 
 // One material: Whitted's coefficients plus what the Monte Carlo methods need

@@ -2,6 +2,10 @@
 // stack of pending (ray, weight, depth) entries. Each hit adds its local term and pushes the
 // reflected and transmitted rays, weighted by the enhanced illumination equation
 //     I = (1 - kr)(1 - kt) I_local + kr I_reflected + kt I_transmitted.
+// With DISTRIBUTED defined this is Cook's distributed ray tracing (slides 22-25) on the same
+// structure: each sample jitters its shadow rays over area lights (soft shadows) and its
+// reflected and refracted rays about GGX microfacet normals of the material's roughness (glossy
+// reflection, blurred refraction); the camera adds lens (depth of field) and time (motion blur).
 // requires: types.cl sampling.cl camera.cl scene.cl bvh.cl materials.cl lights.cl film.cl
 
 #ifndef MAX_DEPTH
@@ -44,8 +48,32 @@ int push_ray(PendingRay* stack, int* top, Ray ray, float3 weight, int depth) {
     return 1;
 }
 
-float3 whitted_radiance(const Scene* s, Ray primary, float3 background, float3 ambient, int* rays,
-                        int* overflow) {
+// Normal to mirror or refract about: the shading normal, or in distributed mode a GGX microfacet
+// normal drawn around it for rough materials.
+inline float3 scatter_normal(const SurfaceHit* sh, __global const Material* m, float3 d, float2 u) {
+#ifdef DISTRIBUTED
+    float alpha = material_roughness(m);
+    if (alpha > 0.0f) {
+        float pdf;
+        float3 h = sample_ggx_normal(u, sh->ns, alpha, &pdf);
+        if (dot(h, d) < 0.0f) return h;  // a facet the ray can see
+    }
+#endif
+    return sh->ns;
+}
+
+// Random dimensions of distributed ray tracing: each hit ("event") of a sample draws 6 numbers.
+#define DIM_FIRST_EVENT 8
+#define DIMS_PER_EVENT 6
+
+inline float2 event_rand2(uint pixel, uint index, uint seed, int event, int k) {
+    uint dim = (uint)(DIM_FIRST_EVENT + event * DIMS_PER_EVENT + k);
+    return (float2)(rand_unit(pixel, index, dim, seed), rand_unit(pixel, index, dim + 1, seed));
+}
+
+float3 whitted_radiance(const Scene* s, Ray primary, float3 background, float3 ambient, uint pixel, uint index,
+                        uint seed, int* rays, int* overflow) {
+    int event = 0;
     PendingRay stack[WHITTED_STACK];
     int top = 0;
     push_ray(stack, &top, primary, (float3)(1.0f), 0);
@@ -68,13 +96,21 @@ float3 whitted_radiance(const Scene* s, Ray primary, float3 background, float3 a
             kr *= fr;
             kt *= 1.0f - fr;
         }
-        float3 i_local = m->emission.xyz + ambient * m->kd_exponent.xyz + direct_light(s, &sh, -d, true, rays);
+#ifdef DISTRIBUTED
+        float2 u_light = event_rand2(pixel, index, seed, event, 0);
+        float2 u_reflect = event_rand2(pixel, index, seed, event, 2);
+        float2 u_refract = event_rand2(pixel, index, seed, event, 4);
+        ++event;
+#else
+        float2 u_light = (float2)(0.5f), u_reflect = (float2)(0.5f), u_refract = (float2)(0.5f);
+#endif
+        float3 i_local = m->emission.xyz + ambient * m->kd_exponent.xyz + direct_light(s, &sh, -d, true, u_light, rays);
         L += e.weight * (1.0f - kr) * (1.0f - kt) * i_local;
         if (e.depth >= MAX_DEPTH) continue;
 #ifdef HAS_REFLECTION
         if (max3(kr) > 0.0f) {
-            float3 wr = reflect_dir(d, sh.ns);
-            if (dot(wr, sh.ng) <= 0.0f) wr = reflect_dir(d, sh.ng);  // shading normal too tilted
+            float3 wr = reflect_dir(d, scatter_normal(&sh, m, d, u_reflect));
+            if (dot(wr, sh.ng) <= 0.0f) wr = reflect_dir(d, sh.ng);  // normal too tilted for this ray
             *overflow += push_ray(stack, &top, spawn_ray(&sh, wr), e.weight * kr, e.depth + 1);
         }
 #endif
@@ -83,8 +119,9 @@ float3 whitted_radiance(const Scene* s, Ray primary, float3 background, float3 a
             // Entering when the ray hit the front side: eta = n_outside / n_inside.
             float ior = m->ks_ior.w;
             float eta = sh.front ? 1.0f / ior : ior;
+            float3 n = scatter_normal(&sh, m, d, u_refract);
             float3 wt;
-            if (!refract_dir(d, sh.ns, eta, &wt)) wt = reflect_dir(d, sh.ns);  // total internal reflection
+            if (!refract_dir(d, n, eta, &wt)) wt = reflect_dir(d, n);  // total internal reflection
             *overflow += push_ray(stack, &top, spawn_ray(&sh, wt), e.weight * kt, e.depth + 1);
         }
 #endif
@@ -100,9 +137,8 @@ __kernel void render_whitted(SCENE_PARAMS, FILM_PARAMS) {
     int rays = 0, bad = 0, overflow = 0;
     for (uint k = 0; k < sample_count; ++k) {
         uint index = sample_start + k;
-        float2 j = pixel_sample(pixel, index, seed, jitter);
-        Ray r = camera_ray(&cam, (pixel % width) + j.x, (pixel / width) + j.y);
-        float3 L = whitted_radiance(&s, r, world[0].xyz, world[1].xyz, &rays, &overflow);
+        Ray r = film_camera_ray(&cam, pixel, width, index, seed, sampler, spp_total);
+        float3 L = whitted_radiance(&s, r, world[0].xyz, world[1].xyz, (uint)pixel, index, seed, &rays, &overflow);
         film_add(accum, accum_comp, pixel, width * height, index, guard_radiance(L, &bad));
     }
     report_counters(counters, rays, bad, overflow);

@@ -66,7 +66,7 @@ __kernel void brute_k(SCENE_PARAMS, __global const float4* o, __global const flo
     for (int k = 0; k < ntri; ++k) {
         float t, b1, b2;
         float3 p0, p1, p2;
-        triangle_vertices(&s, k, &p0, &p1, &p2);
+        triangle_vertices(&s, k, 0.0f, &p0, &p1, &p2);
         if (intersect_triangle(ro, tmax, &sh, p0, p1, p2, &t, &b1, &b2)) {
             if (t < best) { best = t; kind = PRIM_TRIANGLE; idx = k; }
             if (probe[i].x == PRIM_TRIANGLE && probe[i].y == k) tp = t;
@@ -118,7 +118,7 @@ __kernel void brute_transmit_k(SCENE_PARAMS, __global const float4* o, __global 
     for (int k = 0; k < ntri; ++k) {
         float t, b1, b2;
         float3 p0, p1, p2;
-        triangle_vertices(&s, k, &p0, &p1, &p2);
+        triangle_vertices(&s, k, 0.0f, &p0, &p1, &p2);
         if (intersect_triangle(ro, tmax, &sh, p0, p1, p2, &t, &b1, &b2))
             tr *= s.materials[s.tri_mat[k]].kt.xyz;
     }
@@ -218,8 +218,8 @@ __kernel void direct_k(SCENE_PARAMS, __global const float4* o, __global const fl
     SurfaceHit sh = surface_at(&s, &r, &h);
     int rays = 0;
     float3 wv = -normalize(r.d);
-    lit[i] = (float4)(direct_light(&s, &sh, wv, true, &rays), (float)rays);
-    unshadowed[i] = (float4)(direct_light(&s, &sh, wv, false, &rays), 0.0f);
+    lit[i] = (float4)(direct_light(&s, &sh, wv, true, (float2)(0.5f), &rays), (float)rays);
+    unshadowed[i] = (float4)(direct_light(&s, &sh, wv, false, (float2)(0.5f), &rays), 0.0f);
     p_out[i] = (float4)(sh.p, (float)(h.kind * 100000 + h.index));
 }
 """

@@ -88,7 +88,9 @@ def test_colour_bleeding_reaches_the_white_walls():
     assert right[1] / right[0] > left[1] / left[0]  # more green near the green (right) wall
 
 
-@pytest.mark.parametrize("material", [{"type": "dielectric", "int_ior": 1.5}, {"type": "roughdielectric", "alpha": 0.3}])
+@pytest.mark.parametrize(
+    "material", [{"type": "dielectric", "int_ior": 1.5}, {"type": "roughdielectric", "alpha": 0.3}]
+)
 def test_glass_in_furnace_never_gains_energy(material):
     # A dielectric sphere inside a uniformly emitting enclosure neither gains nor loses energy:
     # every pixel sees radiance Le whatever the glass does.

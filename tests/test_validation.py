@@ -18,6 +18,7 @@ import pytest
 
 import clrender
 from clrender import SceneError
+from clrender.scene import METHODS
 
 REPO = Path(__file__).resolve().parents[1]
 SCENES = sorted((REPO / "scenes").glob("*.toml"))
@@ -282,7 +283,7 @@ CASES: dict[str, tuple[Callable[[dict[str, Any]], None], str]] = {
     ),
     "unknown-method": (
         set_("render.method", "whited"),
-        "x.toml: render.method: must be one of raycast, whitted, got 'whited' (did you mean 'whitted'?)",
+        f"x.toml: render.method: must be one of {', '.join(METHODS)}, got 'whited' (did you mean 'whitted'?)",
     ),
     # --- geometry
     "quad-zero-area": (
@@ -697,7 +698,7 @@ def test_example_scene_loads(path: Path) -> None:
     scene = clrender.load(path)
     assert scene.warnings == []
     assert scene.spheres or scene.planes or scene.meshes
-    assert scene.lights
+    assert scene.lights or any(m.is_emitter for m in scene.materials)
 
 
 def test_example_scenes_exist() -> None:

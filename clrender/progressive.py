@@ -62,6 +62,7 @@ class FilmState:
     jitter: bool
     counters: np.ndarray = field(default_factory=lambda: np.zeros(4, np.int64))  # rays, nonfinite, overflow
     render_seconds: float = 0.0  # sampling time over every session of this render
+    spp_total: int = 0  # the sampler's planned spp (stratified strata); 0: unknown, use the target
 
     def halves(self) -> np.ndarray:
         """The exact per-half sums, (2, n_pixels, 3) float64."""
@@ -173,6 +174,7 @@ def scene_hash(scene: Scene, method: str, max_depth: int, arrays: Any | None = N
     add("background", np.asarray(s.background, np.float64))
     add("ambient", np.asarray(s.ambient, np.float64))
     add("rr_depth", np.int64(s.rr_depth))
+    h.update(f"sampler={getattr(s, 'sampler', 'independent')}".encode())
     add("max_depth", np.int64(max_depth))
     h.update(f"method={method}".encode())
     return h.hexdigest()
@@ -201,6 +203,7 @@ def save_checkpoint(path: str | os.PathLike[str], state: FilmState, meta: dict[s
         "seed": int(state.seed),
         "jitter": bool(state.jitter),
         "render_seconds": float(state.render_seconds),
+        "spp_total": int(state.spp_total),
     }
     tmp = None
     try:
@@ -254,6 +257,7 @@ def load_checkpoint(path: str | os.PathLike[str]) -> tuple[FilmState, dict[str, 
         jitter=bool(meta["jitter"]),
         counters=np.asarray(counters, np.int64).copy(),
         render_seconds=float(meta.get("render_seconds", 0.0)),
+        spp_total=int(meta.get("spp_total", 0)),
     )
     return state, meta
 
@@ -350,6 +354,9 @@ class ProgressBar:
         if p.noise is not None:
             shown = f"noise {p.noise:.4g}"
             parts.append(shown + (f"/{p.noise_target:g}" if p.noise_target else ""))
+            if p.noise_target and p.noise > p.noise_target and p.spp_per_second > 0:
+                needed = p.spp * (p.noise / p.noise_target) ** 2  # error ~ 1/sqrt(spp)
+                parts.append(f"ETA ~{(needed - p.spp) / p.spp_per_second:.0f}s")
         if p.time_limit is not None:
             parts.append(f"{max(0.0, p.time_limit - p.elapsed):.0f}s left")
         self.bar.set_postfix_str(", ".join(parts), refresh=False)

@@ -15,7 +15,7 @@ from .device import get_device, list_devices
 from .errors import ClrenderError
 from .imageio import check_output_path, save
 from .render import Renderer
-from .scene import MAX_DEPTH_LIMIT, MAX_IMAGE_SIZE, METHODS, Scene, load
+from .scene import MAX_DEPTH_LIMIT, MAX_IMAGE_SIZE, METHODS, SAMPLERS, Scene, load
 
 
 def _positive(text: str) -> int:
@@ -67,6 +67,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--spp", type=_positive, help="samples per pixel")
     r.add_argument("--max-depth", type=_depth, help="ray depth limit (secondary bounces)")
     r.add_argument("--seed", type=_seed)
+    r.add_argument("--sampler", choices=SAMPLERS, help="pixel/lens/time samples (default: the scene's)")
     r.add_argument("--device", help="gpu, cpu, P:D or part of a device name (default: GPU if any)")
     r.add_argument("--exposure", type=float, default=0.0, help="PNG exposure in stops")
     progressive.add_arguments(r)  # --time --noise --progress --checkpoint --checkpoint-every --resume
@@ -99,6 +100,8 @@ def _render(args: argparse.Namespace) -> int:
     if meta is not None and width is None and height is None:  # settings not given: the checkpoint's
         width, height = meta["width"], meta["height"]
     scene = _resized(load(args.scene), width, height)
+    if args.sampler is not None:
+        scene = dataclasses.replace(scene, settings=dataclasses.replace(scene.settings, sampler=args.sampler))
     for warning in scene.warnings:
         print(f"warning: {warning}", file=sys.stderr)
     device = get_device(args.device)

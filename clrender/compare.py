@@ -7,10 +7,11 @@ Reference (``render_reference``): a converged render with the unbiased path trac
 halves; ``REF.json`` records scene path, scene hash, spp, seeds, method and timings.
 
 Compare (``compare_methods``): every method gets its own ``Renderer`` (compiled and warmed up
-first; compile seconds are reported apart). A time budget of B seconds is spent as a doubling
-series of independent chunks (2, 4, 8, ... samples per pixel, each with its own seed) until the
-next chunk would overrun, then one chunk sized to the time left; their sample-weighted mean is
-the render. A budget written ``Nspp`` renders exactly N samples per pixel instead (``1spp`` is
+first; compile seconds are reported apart). A time budget of B seconds is one render with
+``time_limit=B`` (passes sized to end near the limit, samples accumulated on the device); for a
+renderer without ``time_limit`` it is a doubling series of independent chunks (2, 4, 8, ...
+samples per pixel, each with its own seed) until the next would overrun, then one chunk sized
+to the time left, averaged with weights spp. A budget written ``Nspp`` renders exactly N samples per pixel instead (``1spp`` is
 the pixel-centre, unjittered render: deterministic for ray casting and Whitted).
 
 Bias and variance (``clrender.metrics.bias_variance``): each (method, budget) is rendered K =
@@ -28,6 +29,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import hashlib
+import inspect
 import json
 import math
 import re
@@ -221,7 +223,10 @@ def render_reference(
     if method not in METHODS:
         raise ClrenderError(f"unknown method {method!r}: choose one of {', '.join(METHODS)}")
     dev = device if isinstance(device, Device) else get_device(device)
-    renderer = Renderer(scene, method, max_depth=max_depth, device=dev)
+    try:
+        renderer = Renderer(scene, method, max_depth=max_depth, device=dev)
+    except ImportError as err:  # a method listed before its code landed
+        raise ClrenderError(f"{method}: unavailable ({_first_line(err)})") from None
     compile_seconds = renderer.stats.compile_seconds + renderer.warm_up()
     n_a = spp // 2
     n_b = spp - n_a
@@ -313,6 +318,19 @@ def _size(img: np.ndarray) -> str:
     return f"{img.shape[1]}x{img.shape[0]}"
 
 
+def _first_line(err: BaseException) -> str:
+    text = str(err).strip()
+    return text.splitlines()[0] if text else type(err).__name__
+
+
+def _check_size(reference: Reference, scene: Scene) -> None:
+    h, w = scene.camera.height, scene.camera.width
+    if reference.image.shape != (h, w, 3):
+        raise ClrenderError(
+            f"reference is {_size(reference.image)} but the scene renders {w}x{h} (match it with --width/--height)"
+        )
+
+
 # --------------------------------------------------------------------------- budgets
 
 
@@ -348,6 +366,24 @@ def _render_chunks(renderer: Renderer, chunks: Sequence[int], seeds: Sequence[in
         done.append(k)
     spp = sum(done)
     return Run((total / spp).astype(np.float32), spp, seconds, rays, photons, nonfinite, done)
+
+
+def _timed_render(renderer: Renderer, budget: float, seeds: Callable[[int], int]) -> Run:
+    """``budget`` seconds of sampling: one time-limited render where the renderer supports it
+    (samples accumulate on the device), else ``_timed_schedule``."""
+    try:
+        timed = "time_limit" in inspect.signature(renderer.render).parameters
+    except (TypeError, ValueError):
+        timed = False
+    if not timed:
+        return _timed_schedule(renderer, budget, seeds)
+    img = renderer.render(spp=None, seed=seeds(0), time_limit=budget)
+    st = renderer.stats
+    if st.spp < 2:  # replays render exactly this many spp: 1 would be the unjittered centre sample
+        img = renderer.render(spp=2, seed=seeds(0))
+        st = renderer.stats
+    ph = getattr(st, "photons", None)
+    return Run(img, st.spp, st.render_seconds, st.rays, None if ph is None else int(ph), st.nonfinite, [st.spp])
 
 
 def _timed_schedule(renderer: Renderer, budget: float, seeds: Callable[[int], int]) -> Run:
@@ -458,18 +494,23 @@ def compare_methods(
         raise ClrenderError(f"--repeats: must be >= 1, got {repeats}")
     ref = reference.image
     h, w = scene.camera.height, scene.camera.width
-    if ref.shape != (h, w, 3):
-        raise ClrenderError(
-            f"reference is {_size(ref)} but the scene renders {w}x{h} (match it with --width/--height)"
-        )
+    _check_size(reference, scene)
     dev = device if isinstance(device, Device) else get_device(device)
     rows: list[CompareRow] = []
     images: dict[tuple[str, str], np.ndarray] = {}
     compile_seconds: dict[str, float] = {}
     notes: list[str] = []
     for method in methods:
-        renderer = Renderer(scene, method, max_depth=max_depth, device=dev)
-        compile_seconds[method] = renderer.stats.compile_seconds + renderer.warm_up()
+        try:
+            renderer = Renderer(scene, method, max_depth=max_depth, device=dev)
+            compile_seconds[method] = renderer.stats.compile_seconds + renderer.warm_up()
+        except (ImportError, ClrenderError) as err:  # a method listed before its code landed
+            if len(methods) == 1:
+                raise ClrenderError(f"{method}: unavailable ({_first_line(err)})") from None
+            notes.append(f"{method}: unavailable, skipped ({_first_line(err)})")
+            if progress is not None:
+                progress(f"{method:<12} unavailable, skipped ({_first_line(err)})")
+            continue
         for bi, budget in enumerate(budgets):
             runs: list[Run] = []
             for rep in range(repeats):
@@ -484,9 +525,10 @@ def compare_methods(
                     chunks = _spp_schedule(int(budget.value))
                     run = _render_chunks(renderer, chunks, [seeds(i) for i in range(len(chunks))])
                 else:
-                    run = _timed_schedule(renderer, budget.value, seeds)
+                    run = _timed_render(renderer, budget.value, seeds)
                 runs.append(run)
-            bv = metrics.bias_variance([r.image for r in runs], ref, reference.var)
+            deterministic = method in DETERMINISTIC_AT_1SPP and runs[0].spp == 1
+            bv = metrics.bias_variance([r.image for r in runs], ref, reference.var, deterministic=deterministic)
             seconds = float(np.mean([r.seconds for r in runs]))
             spp = runs[0].spp
             nonfinite = sum(r.nonfinite for r in runs)
@@ -761,10 +803,10 @@ def run_reference(args: Any) -> None:
 def run_compare(args: Any) -> None:
     methods = parse_methods(args.methods)
     budgets = parse_budgets(args.budgets)
-    if (args.reference is None) == (args.reference_spp is None):
-        raise ClrenderError("give exactly one of --reference REF.exr or --reference-spp N")
     if args.reference_method is not None and args.reference_spp is None:
         raise ClrenderError("--reference-method needs --reference-spp (it says how to render a new reference)")
+    if (args.reference is None) == (args.reference_spp is None):
+        raise ClrenderError("give exactly one of --reference REF.exr or --reference-spp N")
     if args.reference_spp is not None and args.reference_spp < 4:
         raise ClrenderError(f"--reference-spp: needs at least 4 samples per pixel, got {args.reference_spp}")
     if args.out.exists() and not args.out.is_dir():
@@ -775,6 +817,8 @@ def run_compare(args: Any) -> None:
         # Render at the reference's size unless told otherwise.
         width, height = reference.image.shape[1], reference.image.shape[0]
     scene = resized(_load_scene(args), width, height)
+    if reference is not None:
+        _check_size(reference, scene)
     device = get_device(args.device)
     print(f"device: {device.describe()}")
     if reference is None:

@@ -29,14 +29,21 @@ Noise estimates:
 The Z-test (``z_test``) is what Mitsuba 3's render tests do for unbiased integrators: render
 and reference each come with a per-pixel variance; z = (img - ref) / sqrt(img_var + ref_var)
 per channel, a pixel passes when every channel has |z| <= z_max, and the image passes when at
-least ``min_pass`` (99.7 %) of its pixels pass. Pixels where both variances are zero (black
-background, deterministic regions) must agree exactly up to float round-off.
+least ``min_pass`` (99.7 %) of its pixels pass. z_max is 4 for known variances; variances
+estimated from few independent batches are noisy and give heavier tails, so pass their degrees
+of freedom (``dof`` = batches - 1) and the bar becomes Student's t quantile at the same level
+(8.5 for dof 7, 4.6 for dof 31). Pixels where both variances are zero (black background,
+deterministic regions) must agree exactly up to float round-off. What the test cannot see:
+biases small against the per-pixel noise (average them with ``bias_variance`` instead), and
+rare features the render never sampled (its variance estimate is then 0) - the 0.3 % allowance
+is for those.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 from statistics import NormalDist
 
 import numpy as np
@@ -123,8 +130,13 @@ def bias_variance(
     renders: list[np.ndarray],
     ref: np.ndarray,
     ref_var: np.ndarray | None = None,
+    *,
+    deterministic: bool = False,
 ) -> BiasVariance:
-    """Estimate bias^2 and variance of a method from K independent renders at one budget."""
+    """Estimate bias^2 and variance of a method from K independent renders at one budget.
+
+    ``deterministic`` says the estimator uses no random numbers (variance 0 even for K = 1);
+    with K >= 2, renders that are all identical count as deterministic anyway."""
     if not renders:
         raise ValueError("need at least one render")
     stack = np.asarray(renders, dtype=np.float64)
@@ -137,13 +149,11 @@ def bias_variance(
     rel = [relative_mse(r, ref64) for r in stack]
     mean_img = stack.mean(axis=0)
     mean_mse = mse(mean_img, ref64)
-    identical = bool(np.all(stack == stack[0]))
-    if k >= 2:
-        variance = float(np.mean(stack.var(axis=0, ddof=1)))
+    if k >= 2 and not deterministic:
+        identical = bool(np.all(stack == stack[0]))  # exactly 0 then, not round-off
+        variance = 0.0 if identical else float(np.mean(stack.var(axis=0, ddof=1)))
     else:
-        variance = 0.0 if identical else math.nan
-    if identical and k >= 2:
-        variance = 0.0  # exactly: a deterministic estimator
+        variance = 0.0 if deterministic else math.nan
     bias2 = max(0.0, mean_mse - variance / k - ref_noise) if variance == variance else math.nan
     avg = float(np.mean(per))
     return BiasVariance(
@@ -158,9 +168,44 @@ def bias_variance(
     )
 
 
-def z_threshold(alpha: float) -> float:
-    """|z| above which a two-sided normal test at level alpha rejects."""
-    return NormalDist().inv_cdf(1.0 - alpha / 2.0)
+# The default per-channel level: a 4 sigma two-sided normal test (6.3e-5 false alarms).
+DEFAULT_ALPHA = 2.0 * (1.0 - NormalDist().cdf(4.0))
+
+
+def _t_tail(t: float, dof: float) -> float:
+    """P(|T| > t) for Student's t with ``dof`` degrees of freedom (Simpson's rule on the pdf,
+    in the variable u = atan(x / sqrt(dof)), where the integrand is smooth and bounded)."""
+    # With x = sqrt(dof) tan(u), pdf(x) dx = c cos(u)^(dof - 1) du, c = 1 / B(dof/2, 1/2).
+    c = math.exp(math.lgamma((dof + 1) / 2) - math.lgamma(dof / 2) - math.lgamma(0.5))
+    hi = math.atan(t / math.sqrt(dof))
+    n = 2000
+    h = hi / n
+    total = 0.0
+    for i in range(n + 1):
+        w = 1 if i in (0, n) else (4 if i % 2 else 2)
+        total += w * math.cos(i * h) ** (dof - 1)
+    return max(0.0, 1.0 - 2.0 * c * total * h / 3.0)
+
+
+@lru_cache(maxsize=256)
+def z_threshold(alpha: float = DEFAULT_ALPHA, dof: float | None = None) -> float:
+    """|z| above which a two-sided test at level ``alpha`` rejects: the normal quantile, or
+    Student's t quantile when the variance comes from an estimate with ``dof`` degrees of
+    freedom (K independent batches give dof = K - 1; heavier tails need a higher bar)."""
+    if not 0.0 < alpha < 1.0:
+        raise ValueError(f"alpha must be within (0, 1), got {alpha}")
+    z = NormalDist().inv_cdf(1.0 - alpha / 2.0)
+    if dof is None or math.isinf(dof):
+        return z
+    if dof < 1:
+        raise ValueError(f"dof must be >= 1, got {dof}")
+    lo, hi = z, z
+    while _t_tail(hi, dof) > alpha:
+        hi *= 2.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _t_tail(mid, dof) > alpha else (lo, mid)
+    return hi
 
 
 def z_test(
@@ -170,7 +215,9 @@ def z_test(
     ref_var: np.ndarray,
     min_pass: float = 0.997,
     *,
-    z_max: float = 4.0,
+    z_max: float | None = None,
+    dof: float | None = None,
+    alpha: float = DEFAULT_ALPHA,
     rtol: float = 1e-5,
     atol: float = 1e-7,
 ) -> tuple[bool, float, np.ndarray]:
@@ -179,11 +226,12 @@ def z_test(
     ``img_var`` and ``ref_var`` are per-pixel variances of ``img`` and ``ref`` (of the images
     themselves, i.e. of the means, not per sample). z = (img - ref) / sqrt(img_var + ref_var)
     per channel; the returned z image is H x W holding each pixel's largest |z| over its
-    channels (inf where the pixel fails outright). A pixel passes when that is <= ``z_max``
-    (default 4: a single-channel false alarm rate of 6e-5, leaving room for noisy variance
-    estimates); where both variances are zero it passes only when img and ref agree to
-    ``atol + rtol * |ref|``. Non-finite values in img or ref fail their pixel. ``ok`` is
-    fraction >= ``min_pass``.
+    channels (inf where the pixel fails outright). A pixel passes when that is <= ``z_max``,
+    by default ``z_threshold(alpha, dof)``: 4 for known variances (a per-channel false alarm
+    rate of 6.3e-5), higher when the variances are estimates with ``dof`` degrees of freedom
+    (pass the smaller of the two estimates' dof, e.g. batches - 1). Where both variances are
+    zero a pixel passes only when img and ref agree to ``atol + rtol * |ref|``. Non-finite
+    values fail their pixel. ``ok`` is fraction >= ``min_pass``.
     """
     a, b = _pair(img, ref)
     va, vb = _pair(img_var, ref_var)
@@ -202,6 +250,6 @@ def z_test(
     z = np.where(exact, np.where(close, 0.0, np.inf), z)
     z = np.where(np.isfinite(a) & np.isfinite(b) & np.isfinite(var), z, np.inf)
     pixel_z = z.max(axis=-1) if z.ndim == 3 else z
-    passed = pixel_z <= z_max
+    passed = pixel_z <= (z_threshold(alpha, dof) if z_max is None else z_max)
     fraction = float(np.mean(passed)) if passed.size else 1.0
     return fraction >= min_pass, fraction, pixel_z

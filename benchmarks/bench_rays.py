@@ -128,7 +128,7 @@ def compile_times(device_spec: str | None) -> tuple[float, float]:
     code = (
         "import clrender, time; from clrender.render import Renderer;"
         "s = clrender.load('scenes/cornell_whitted.toml');"
-        "r = Renderer(s, 'whitted', device=%r); print(r.program.build_seconds + r.warm_up())" % device_spec
+        f"r = Renderer(s, 'whitted', device={device_spec!r}); print(r.program.build_seconds + r.warm_up())"
     )
     with tempfile.TemporaryDirectory() as cache:
         env = {**os.environ, "POCL_CACHE_DIR": cache}
@@ -180,9 +180,13 @@ def main() -> None:
     r = Renderer(default, "whitted", device=device)
     r.render(spp=1)
     t = median_time(lambda: r.render(spp=1), 3)
-    rows.append(("whitted cornell_whitted 512x512, 1 spp", f"{t:.3f} s", f"{r.stats.rays_per_second / 1e6:.2f} Mrays/s"))
+    rows.append(
+        ("whitted cornell_whitted 512x512, 1 spp", f"{t:.3f} s", f"{r.stats.rays_per_second / 1e6:.2f} Mrays/s")
+    )
     t4 = median_time(lambda: r.render(spp=4), 3)
-    rows.append(("whitted cornell_whitted 512x512, 4 spp", f"{t4:.3f} s", f"{r.stats.rays_per_second / 1e6:.2f} Mrays/s"))
+    rows.append(
+        ("whitted cornell_whitted 512x512, 4 spp", f"{t4:.3f} s", f"{r.stats.rays_per_second / 1e6:.2f} Mrays/s")
+    )
     print("\n| measurement | clrender | notes |\n|---|---|---|")
     for row in rows:
         print(f"| {' | '.join(row)} |")

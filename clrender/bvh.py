@@ -1,13 +1,26 @@
 """Binned-SAH bounding volume hierarchy, built with vectorised numpy.
 
-The builder is level-synchronous: all nodes of one depth are split together, so the Python
-loop runs once per tree level (about 20 for a million primitives), never once per node.
-Primitives of the live nodes sit in flat column arrays, each node owning a contiguous run;
-binning is a handful of whole-array operations (``bincount`` and ``minimum.at`` on keys made
-from node and bin), and partitioning is one stable gather.
+The build is level-synchronous: every node of one depth is split in the same handful of
+whole-array operations, so the Python loop runs once per tree level (about 30 for a million
+primitives), never once per node.
+
+* Live items sit in flat column arrays, each node owning a contiguous run. Per level and
+  axis, one key per item (node, bin) feeds ``bincount`` (counts) and six ``minimum.at``
+  (bin boxes); per-bin prefix/suffix scans then give every candidate split's SAH cost, and
+  the partition is one stable gather of all columns.
+* The upper levels bin cells of an octree over the centroids instead of single primitives
+  (``_Octree``): a cell narrower than a fraction of its node lands in one bin anyway, and a
+  node of 100k triangles needs a few hundred cells, not 100k items, to place its split.
+  Cells are opened into their sub-cells as the nodes shrink, down to single primitives.
+* Nodes of at most four primitives get their optimal SAH subtree in one step
+  (``_Builder._treelets``) instead of being binned level after level.
+* Nodes binning cannot split (coincident centroids) and nodes nearing ``MAX_DEPTH`` are
+  split at the object median, which bounds the depth for any input.
 
 Layout (what ``kernels/bvh.cl`` expects): root is node 0, the two children of an inner node
 are adjacent (``first`` and ``first + 1``), leaves own ``prim_order[first:first + count]``.
+Node boxes are exact unions of their primitives' float32 boxes (float64 input is rounded
+outward first), so they are conservative.
 """
 
 from __future__ import annotations
@@ -21,13 +34,27 @@ __all__ = ["BVH", "MAX_DEPTH", "build_bvh", "pack_nodes", "refit", "sah_cost", "
 # Device traversal keeps a 64-entry stack; a few slots of headroom cost nothing.
 MAX_DEPTH = 60
 
-# Coordinates beyond this would overflow float32 when two are added for a centroid.
-_EXP: dict = {}
+# Coordinates from here on would overflow float32 when two are added for a centroid.
 _HALVE_ABOVE = np.float32(2.0**125)
-
-# Bin widths shrink by this factor so that the top bin index stays below ``nb`` after
-# float32 rounding, which removes a clip per primitive.
+# Bin scales shrink by this factor so that the top bin index stays below the bin count after
+# float32 rounding, which saves a clamp per item.
 _BIN_SHRINK = 1.0 - 2.0**-20
+# Bins per node: about one per this many primitives (a power of two, at most ``bins``).
+_PRIMS_PER_BIN = 4
+# Bin-count classes with fewer nodes than this are merged into the next larger class: their
+# per-bin work is mostly call overhead, and more bins only help.
+_MIN_CLASS = 2048
+# Nodes evaluated per block, so that the per-bin work arrays stay cache-sized.
+_EVAL_BLOCK = 8192
+# A cell is opened once its centroids may span more than 1/_CELL_FRACTION of its node.
+_CELL_FRACTION = 5
+# Nodes with at most this many primitives are binned over single primitives.
+_SMALL_NODE = 64
+# When fewer than 1/_OPEN_ALL of the items are still cells, all of them are opened at once.
+_OPEN_ALL = 4
+# Nodes with at most this many primitives get an optimal subtree at once (4-bit masks).
+_TREELET = 4
+_POPCOUNT = np.array([bin(i).count("1") for i in range(16)], np.int64)
 
 
 @dataclass
@@ -50,21 +77,19 @@ class BVH:
 
 
 def _round_down_f32(x: np.ndarray) -> np.ndarray:
-    y = x.astype(np.float32)
-    if x.dtype != np.float32:
-        bad = y.astype(x.dtype) > x
-        if bad.any():
-            y[bad] = np.nextafter(y[bad], np.float32(-np.inf))
-    return y
+    with np.errstate(over="ignore"):  # out-of-range values become inf and are rejected later
+        y = x.astype(np.float32)
+    if x.dtype == np.float32:
+        return y
+    return np.where(y > x, np.nextafter(y, np.float32(-np.inf)), y)  # compared exactly
 
 
 def _round_up_f32(x: np.ndarray) -> np.ndarray:
-    y = x.astype(np.float32)
-    if x.dtype != np.float32:
-        bad = y.astype(x.dtype) < x
-        if bad.any():
-            y[bad] = np.nextafter(y[bad], np.float32(np.inf))
-    return y
+    with np.errstate(over="ignore"):
+        y = x.astype(np.float32)
+    if x.dtype == np.float32:
+        return y
+    return np.where(y < x, np.nextafter(y, np.float32(np.inf)), y)
 
 
 def _prepare_boxes(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -79,10 +104,6 @@ def _prepare_boxes(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarr
         lo = lo.astype(np.float64)
     if hi.dtype.kind != "f" or hi.dtype.itemsize > 8:
         hi = hi.astype(np.float64)
-    if lo.dtype == np.float16:
-        lo = lo.astype(np.float32)
-    if hi.dtype == np.float16:
-        hi = hi.astype(np.float32)
     if np.isnan(lo).any() or np.isnan(hi).any():
         raise ValueError("primitive boxes contain NaN")
     lo32 = _round_down_f32(lo)
@@ -95,7 +116,17 @@ def _prepare_boxes(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 
 # ---------------------------------------------------------------------------------------------
-# builder
+# small helpers
+
+
+def _take(a: np.ndarray, idx: np.ndarray, out: np.ndarray | None = None, axis=None):
+    # Indices here are valid by construction; "clip" skips the checked, buffered path (2x).
+    return np.take(a, idx, axis=axis, out=out, mode="clip")
+
+
+def _area(dx: np.ndarray, dy: np.ndarray, dz: np.ndarray) -> np.ndarray:
+    # Half the surface area: SAH only ever compares ratios.
+    return dx * dy + dy * dz + dz * dx
 
 
 def _bin_classes(bins: int) -> np.ndarray:
@@ -109,13 +140,24 @@ def _bin_classes(bins: int) -> np.ndarray:
     return np.array(out, dtype=np.int64)
 
 
-def _area(dx: np.ndarray, dy: np.ndarray, dz: np.ndarray) -> np.ndarray:
-    # Half the surface area: SAH only ever compares ratios.
-    return dx * dy + dy * dz + dz * dx
+class _Scratch:
+    """Reusable work arrays: fresh multi-megabyte arrays every level cost more in page faults
+    than the arithmetic done on them."""
+
+    def __init__(self) -> None:
+        self._bufs: dict[str, np.ndarray] = {}
+
+    def get(self, name: str, n: int, dtype) -> np.ndarray:
+        buf = self._bufs.get(name)
+        if buf is None or buf.size < n or buf.dtype != dtype:
+            buf = np.empty(max(int(n * 1.25), 16), dtype)  # headroom: sizes creep up per level
+            self._bufs[name] = buf
+        return buf[:n]
 
 
-def _spread_bits(v: np.ndarray) -> np.ndarray:
-    v = v.astype(np.uint32)
+def _spread10() -> np.ndarray:
+    """Table of 10-bit integers with two zero bits inserted after every bit."""
+    v = np.arange(1024, dtype=np.uint32)
     v = (v | (v << 16)) & np.uint32(0x030000FF)
     v = (v | (v << 8)) & np.uint32(0x0300F00F)
     v = (v | (v << 4)) & np.uint32(0x030C30C3)
@@ -123,73 +165,91 @@ def _spread_bits(v: np.ndarray) -> np.ndarray:
     return v
 
 
+_SPREAD10 = _spread10()
+
+
 def _morton_sorted(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     """Primitive ids sorted along a 30-bit Morton curve of their centroids, the sorted codes,
     and the side of one grid cell in centroid units."""
-    c = lo.astype(np.float64) + hi
-    cmin = c.min(axis=0)
-    ext = float((c.max(axis=0) - cmin).max())
+    half = np.float32(0.5)
+    c = [lo[:, a] * half + hi[:, a] * half for a in range(3)]
+    cmin = [float(x.min()) for x in c]
+    ext = max(float(x.max()) - m for x, m in zip(c, cmin, strict=True))
     # one scale for all axes: cubic cells, so a cell's primitives are compact in space
     scale = 1023.0 / ext if ext > 0 else 0.0
-    q = ((c - cmin) * scale).astype(np.uint32)
-    code = (_spread_bits(q[:, 0]) << 2) | (_spread_bits(q[:, 1]) << 1) | _spread_bits(q[:, 2])
+    scale = np.float32(scale if scale < 1e30 else 0.0)  # subnormally thin: one cell for all
+    code = np.zeros(lo.shape[0], np.uint32)
+    wide = ext > 1e38  # differences would overflow float32
+    for a in range(3):
+        q = (c[a].astype(np.float64) if wide else c[a]) - cmin[a]
+        q *= scale
+        np.clip(q, 0, 1023, out=q)
+        code |= np.take(_SPREAD10, q.astype(np.int32), mode="clip") << np.uint32(2 - a)
     order = np.argsort(code)
-    return order, code[order], ext * 0.5 / 1023.0
+    return order, code[order], ext / 1023.0
 
 
 class _Octree:
     """Boxes of the occupied cells of an octree over centroids, level by level.
 
-    Level 0 holds single primitives in Morton order, level 1 the occupied cells of a 1024^3
-    grid, each further level the cells twice as wide, up to one cell holding everything. The
-    top of the tree is binned over cells ("items") instead of primitives: a big node needs only
-    cells smaller than a bin to place its split well, which makes the upper levels nearly free.
-    Cells are opened into their children as the nodes around them shrink.
+    Level 0 holds single primitives in Morton order; the levels above hold the occupied cells
+    of ever coarser grids (1024^3 cells, 512^3, ...) up to one cell holding everything,
+    leaving out fine grids that would hardly merge anything. Each level's items are runs of
+    the previous level's, so a cell opens into a contiguous range of sub-cells and a
+    contiguous range of primitives.
     """
-
-    LEVELS = 12
 
     def __init__(self, lo, hi, order: np.ndarray, code: np.ndarray, cell: float):
         n = order.size
-        self.cell = cell  # centroid span of a level-1 cell; level l spans cell * 2**(l-1)
-        boxes = [np.empty((6, n), np.float32)]
-        for a in range(3):
-            np.take(lo[:, a], order, out=boxes[0][a])
-            np.negative(np.take(hi[:, a], order), out=boxes[0][3 + a])
         # child[l][g]: first level-(l-1) item inside level-l item g (with an end sentinel)
         child = [np.arange(n + 1, dtype=np.int64)]
-        pstart = [np.arange(n + 1, dtype=np.int64)]
+        heads: list = [None]
+        sizes = [0.0]  # centroid span of a cell per level
         key = code
-        for lev in range(1, self.LEVELS):
-            if lev > 1:
-                key = key >> np.uint32(3)
-            m = key.size
-            head = np.empty(m, bool)
+        first_prim = child[0][:-1]  # first primitive of each item of the last stored level
+        for shift in range(11):  # grid of 1024 >> shift cells per side
+            head = np.empty(n, bool)
             head[0] = True
             np.not_equal(key[1:], key[:-1], out=head[1:])
-            starts = np.flatnonzero(head)
-            g = starts.size
-            ch = np.empty(g + 1, np.int64)
-            ch[:g] = starts
-            ch[g] = m
-            gid = np.cumsum(head) - 1
-            box = np.full((6, g), np.inf, np.float32)
-            prev = boxes[-1]
-            for j in range(6):
-                np.minimum.at(box[j], gid, prev[j])
-            boxes.append(box)
-            child.append(ch)
-            pstart.append(pstart[-1][ch])
-            key = key[starts]
-        self.lens = np.array([b.shape[1] for b in boxes], np.int64)
-        self.off = np.zeros(self.LEVELS, np.int64)
+            key = key >> np.uint32(3)
+            if np.count_nonzero(head) > n // 2 and shift < 10:
+                continue  # barely coarser than single primitives: not worth a level
+            # this grid's run heads, read at the last level's first primitives, group them
+            h = head[first_prim]
+            starts = np.flatnonzero(h)
+            child.append(np.append(starts, first_prim.size))
+            heads.append(h)
+            sizes.append(cell * 2.0**shift)
+            first_prim = first_prim[starts]
+        levels = len(child)
+        self.lens = np.array([c.size - 1 for c in child], np.int64)
+        self.off = np.zeros(levels, np.int64)
         np.cumsum(self.lens[:-1], out=self.off[1:])
-        self.box = np.concatenate(boxes, axis=1)
-        # child/pstart are stored with one sentinel per level, hence the shifted offsets
-        self.soff = self.off + np.arange(self.LEVELS)
+        # rows lo.xyz, -hi.xyz: every box reduction is then a minimum
+        box = np.empty((6, int(self.lens.sum())), np.float32)
+        for a in range(3):
+            np.take(lo[:, a], order, out=box[a, :n], mode="clip")
+            np.take(hi[:, a], order, out=box[3 + a, :n], mode="clip")
+            np.negative(box[3 + a, :n], out=box[3 + a, :n])
+        pstart = [child[0]]
+        for lev in range(1, levels):
+            o_prev, o = int(self.off[lev - 1]), int(self.off[lev])
+            prev = box[:, o_prev : o_prev + int(self.lens[lev - 1])]
+            cur = box[:, o : o + int(self.lens[lev])]
+            # a cell's box is its first child's, grown by the others
+            rest = np.flatnonzero(~heads[lev])
+            gid = np.cumsum(heads[lev])[rest] - 1
+            for j in range(6):
+                np.take(prev[j], child[lev][:-1], out=cur[j], mode="clip")
+                np.minimum.at(cur[j], gid, np.take(prev[j], rest, mode="clip"))
+            pstart.append(pstart[-1][child[lev]])
+        self.box = box
+        self.sizes = np.array(sizes)
+        # child/pstart keep one sentinel per level, hence the shifted offsets
+        self.soff = self.off + np.arange(levels)
         self.child = np.concatenate(child)
-        self.pstart = np.concatenate(pstart)
-        self.top = self.LEVELS - 1
+        self.pstart = np.concatenate(pstart)  # first primitive (Morton position) of each item
+        self.top = levels - 1
 
 
 class _Nodes:
@@ -203,33 +263,90 @@ class _Nodes:
         self.size = 1
 
 
-# A cell is opened while its box is wider than 1/_CELL_FRACTION of its node's widest side.
-_CELL_FRACTION = 16
-# Nodes with at most this many primitives are binned over single primitives.
-_SMALL_NODE = 64
+def _eval_axis(tb, cn, ntot, sc: _Scratch, best, split, lbox, rbox) -> None:
+    """Best split along one axis for nodes sharing one bin count.
+
+    tb (6 coords, nb bins, k nodes) holds bin boxes (rows lo.xyz, -hi.xyz), cn (nb, k) bin
+    counts, ntot (k,) the nodes' counts. Writes per node the cost n_l A_l + n_r A_r (inf where
+    nothing separates) to best (k,), the first right-hand bin to split (k,) and the child
+    boxes to lbox/rbox (6, k).
+    """
+    nb, k = tb.shape[1], tb.shape[2]
+    for c0 in range(0, k, _EVAL_BLOCK):
+        c1 = min(k, c0 + _EVAL_BLOCK)
+        w = c1 - c0
+        t = tb[:, :, c0:c1]
+        n = cn[:, c0:c1]
+        if nb == 2:
+            pre, suf = t[None, :, 0], t[None, :, 1]
+            nl = n[:1].copy()
+        else:
+            pre = sc.get("pre", (nb - 1) * 6 * w, np.float32).reshape(nb - 1, 6, w)
+            suf = sc.get("suf", (nb - 1) * 6 * w, np.float32).reshape(nb - 1, 6, w)
+            nl = sc.get("nl", (nb - 1) * w, np.float32).reshape(nb - 1, w)
+            # Scans go bin by bin over whole (coords, nodes) slabs: ufunc.accumulate along a
+            # short axis is about ten times slower.
+            pre[0] = t[:, 0]
+            suf[nb - 2] = t[:, nb - 1]
+            nl[0] = n[0]
+            for i in range(1, nb - 1):
+                np.minimum(pre[i - 1], t[:, i], out=pre[i])
+                np.minimum(suf[nb - 1 - i], t[:, nb - 1 - i], out=suf[nb - 2 - i])
+                np.add(nl[i - 1], n[i], out=nl[i])
+        with np.errstate(invalid="ignore", over="ignore"):
+            el = pre[:, 3:] + pre[:, :3]  # negated extents; the products do not care
+            er = suf[:, 3:] + suf[:, :3]
+            nr = ntot[c0:c1].astype(np.float32) - nl
+            # An empty side has an infinite box; a count of 1/2 instead of 0 keeps its term
+            # infinite (0 * inf would be nan) and leaves every real count alone.
+            np.maximum(nl, np.float32(0.5), out=nl)
+            np.maximum(nr, np.float32(0.5), out=nr)
+            cost = el[:, 0] * el[:, 1]
+            cost += el[:, 1] * el[:, 2]
+            cost += el[:, 2] * el[:, 0]
+            cost *= nl
+            right = er[:, 0] * er[:, 1]
+            right += er[:, 1] * er[:, 2]
+            right += er[:, 2] * er[:, 0]
+            right *= nr
+            cost += right
+        if nb == 2:
+            best[c0:c1] = cost[0]
+            split[c0:c1] = 1
+            lbox[:, c0:c1] = pre[0]
+            rbox[:, c0:c1] = suf[0]
+            continue
+        am = np.argmin(cost, axis=0)
+        ar = np.arange(w)
+        best[c0:c1] = cost[am, ar]
+        split[c0:c1] = am + 1
+        lbox[:, c0:c1] = pre[am, :, ar].T
+        rbox[:, c0:c1] = suf[am, :, ar].T
+
+
+# ---------------------------------------------------------------------------------------------
+# builder
 
 
 def build_bvh(lo: np.ndarray, hi: np.ndarray, *, max_leaf: int = 4, bins: int = 16) -> BVH:
     """Builds a binned-SAH BVH over per-primitive boxes ``lo``/``hi`` of shape (N, 3).
 
-    Every level bins all live nodes along all three axes (``bins`` bins over the node box for
-    large nodes, about one per two primitives for small ones) and takes the cheapest SAH split;
-    a node becomes a leaf when it has at most ``max_leaf`` primitives and SAH prefers that.
-    Large nodes are binned over compact runs of primitives along a Morton curve rather than
-    single primitives (see ``_Octree``). Nodes that binning cannot separate (coincident
-    centroids) and nodes that would get too deep are split at the object median, so leaves never
-    exceed ``max_leaf`` primitives and depth stays <= ``MAX_DEPTH``.
+    Every node is binned along all three axes (up to ``bins`` bins over the node box, about
+    one per four primitives for small nodes) and split where SAH (traversal and intersection
+    cost 1) is cheapest; it becomes a leaf when it holds at most ``max_leaf`` primitives and
+    SAH prefers that. See the module docstring for what makes it fast. Leaves never exceed
+    ``max_leaf`` primitives and the depth never exceeds ``MAX_DEPTH``, for any input.
 
-    N = 0 yields one leaf with count 0 and a zero box at the origin.
-    Raises ValueError on NaN, non-finite or inverted boxes and on bad shapes.
+    Input may be float32 or float64 (or integers); N = 0 yields one leaf with count 0 and a
+    zero box at the origin. Raises ValueError on NaN, infinite or inverted boxes, on values
+    beyond float32 range and on bad shapes or parameters.
     """
     if max_leaf < 1:
         raise ValueError("max_leaf must be at least 1")
-    if bins < 2:
-        raise ValueError("bins must be at least 2")
+    if not 2 <= bins <= 4096:
+        raise ValueError("bins must be between 2 and 4096")
     lo32, hi32 = _prepare_boxes(lo, hi)
-    n_prims = lo32.shape[0]
-    if n_prims == 0:
+    if lo32.shape[0] == 0:
         z = np.zeros((1, 3), np.float32)
         return BVH(z, z.copy(), np.zeros(1, np.int32), np.zeros(1, np.int32), np.zeros(0, np.int32))
     return _Builder(lo32, hi32, max_leaf, bins).run()
@@ -243,73 +360,140 @@ class _Builder:
         self.n = n
         self.max_leaf = max_leaf
         self.classes = _bin_classes(bins)
-        self.small = max(_EXP.get("small", _SMALL_NODE), 2 * max_leaf)
-        self.frac = _EXP.get("frac", _CELL_FRACTION)
+        self.small = max(_SMALL_NODE, 2 * max_leaf)
+        self.scratch = _Scratch()
         order, code, cell = _morton_sorted(lo, hi)
         self.morton = order.astype(np.int32)
         self.tree = _Octree(lo, hi, order, code, cell)
-        biggest = max(np.abs(lo).max(), np.abs(hi).max())
-        self.halve = bool(biggest >= _HALVE_ABOVE)
-        self.nodes = _Nodes(2 * n - 1)
+        self.halve = bool(max(np.abs(lo).max(), np.abs(hi).max()) >= _HALVE_ABOVE)
+        self.nodes = _Nodes(2 * n - 1)  # a binary tree with n non-empty leaves, at most
         self.nodes.lo[0] = lo.min(axis=0)
         self.nodes.hi[0] = hi.max(axis=0)
         self.prim_order = np.empty(n, np.int32)
-        # Live items: octree level and index within it, plus boxes as columns (not rows:
-        # minimum.at on contiguous data is twice as fast as strided). The max corner is stored
-        # negated so every box reduction is a minimum.
+        # Live items: octree level and index there, primitive count and box, as columns
+        # (minimum.at on contiguous data is twice as fast as on strided). The max corner is
+        # stored negated so every box reduction is a minimum. Once every item is a single
+        # primitive, lev and icnt are dropped.
         top = self.tree.top
-        self.lev = np.full(int(self.tree.lens[top]), top, np.int64)
-        self.idx = np.arange(int(self.tree.lens[top]), dtype=np.int64)
-        self.loc = np.zeros(self.idx.size, np.int64)
-        self._fetch()
+        m = int(self.tree.lens[top])
+        self.lev: np.ndarray | None = np.full(m, top, np.int8)
+        self.idx = np.arange(m, dtype=np.int64)
+        so = self.tree.soff[top] + self.idx
+        self.icnt: np.ndarray | None = self.tree.pstart[so + 1] - self.tree.pstart[so]
+        off = int(self.tree.off[top])
+        self.box = [self.tree.box[j, off : off + m].copy() for j in range(6)]
+        self.loc = np.zeros(m, np.int64)  # live node (index into the level) of each item
+        self.run_len = np.array([m])  # items per live node
+        self.coarse = True  # some items are still cells
+        self._bin_of: list[np.ndarray] = []
+        root_keep = self._keep(self.nodes.lo[:1], self.nodes.hi[:1], np.array([n]))
+        self._gather(np.arange(m), self.loc, np.array([m]), root_keep)
 
-    # -- items ------------------------------------------------------------------------------
+    # -- items ----------------------------------------------------------------------------------
 
-    def _fetch(self) -> None:
-        flat = self.tree.off[self.lev] + self.idx
-        self.box = [np.take(self.tree.box[j], flat) for j in range(6)]
-
-    def _expand(self, e: np.ndarray) -> None:
-        """Replaces item i by its descendants e[i] levels down, keeping node runs in order."""
-        tree = self.tree
-        lev = self.lev.copy()
-        first = self.idx.copy()
-        end = self.idx + 1
-        for step in range(int(e.max())):
-            m = np.flatnonzero(e > step)
-            so = tree.soff[lev[m]]
-            first[m] = np.take(tree.child, so + first[m])
-            end[m] = np.take(tree.child, so + end[m])
-            lev[m] -= 1
-        f = end - first
-        tot = int(f.sum())
-        start = np.cumsum(f) - f
-        self.idx = np.arange(tot, dtype=np.int64) - np.repeat(start - first, f)
-        self.lev = np.repeat(lev, f)
-        self.loc = np.repeat(self.loc, f)
-        self._fetch()
-
-    def _item_counts(self) -> np.ndarray:
-        so = self.tree.soff[self.lev] + self.idx
-        return np.take(self.tree.pstart, so + 1) - np.take(self.tree.pstart, so)
-
-    def _refine(self, cnt: np.ndarray, full: np.ndarray, blo, bhi) -> np.ndarray:
-        """Opens cells that are coarse for their node; returns items per node."""
-        k = cnt.size
-        if self.lev.size == 0 or self.lev.max() == 0:
-            return np.bincount(self.loc, minlength=k)
+    def _keep(self, blo, bhi, cnt) -> np.ndarray:
+        """Per node, the coarsest octree level its items may stay at."""
         # Items go to one side whole, by their centroid; a cell whose centroids span less than
-        # a bin would mostly land in one bin anyway, so it need not be opened yet.
-        limit = (bhi - blo).max(axis=1).astype(np.float64) / self.frac
-        with np.errstate(divide="ignore"):
-            keep = np.floor(np.log2(limit / self.tree.cell)) + 1
-        keep = np.clip(np.nan_to_num(keep, nan=0.0, neginf=0.0), 0, self.tree.top).astype(np.int64)
-        keep[(cnt <= self.small) | full] = 0
-        e = self.lev - np.take(keep, self.loc)
-        np.maximum(e, 0, out=e)
-        if e.any():
-            self._expand(e)
-        return np.bincount(self.loc, minlength=k)
+        # 1/_CELL_FRACTION of the node would mostly land in one bin anyway.
+        limit = (bhi.astype(np.float64) - blo).max(axis=1) / _CELL_FRACTION
+        keep = np.searchsorted(self.tree.sizes[1:], limit, side="right").astype(np.int8)
+        keep[cnt <= self.small] = 0
+        return keep
+
+    def _gather(self, perm: np.ndarray, loc: np.ndarray, run: np.ndarray, keep: np.ndarray | None) -> None:
+        """Makes items ``perm`` (in that order, owned by nodes ``loc``, ``run`` per node) the
+        live items, first opening every cell coarser than its node's ``keep`` level.
+
+        Cells holding a single primitive become that primitive (same box) straight away.
+        """
+        tree = self.tree
+        ex = np.zeros(0, np.int64)
+        if self.coarse and keep is not None:
+            lev_p = _take(self.lev, perm)
+            e = lev_p - _take(keep, loc)
+            np.maximum(e, 0, out=e)
+            if np.count_nonzero(lev_p) * _OPEN_ALL < lev_p.size:
+                self._open_all(perm, loc, lev_p)  # few cells left: all at once, not per level
+                self.run_len = np.bincount(self.loc, minlength=run.size)
+                return
+            ex = np.flatnonzero(e)
+        self.run_len = run
+        if ex.size == 0:
+            self.box = [_take(c, perm) for c in self.box]
+            self.idx = _take(self.idx, perm)
+            if self.coarse:
+                self.lev = _take(self.lev, perm)
+                self.icnt = _take(self.icnt, perm)
+            self.loc = loc
+            return
+        lev = lev_p[ex].astype(np.int64)
+        first = _take(self.idx, perm[ex])
+        ee = e[ex]
+        # straight to primitives: their range is known; otherwise walk down level by level
+        to_prims = ee == lev
+        so = tree.soff[lev] + first
+        end = np.where(to_prims, _take(tree.pstart, so + 1), first + 1)
+        first = np.where(to_prims, _take(tree.pstart, so), first)
+        ee = np.where(to_prims, 0, ee)
+        lev[to_prims] = 0
+        for step in range(int(ee.max())):
+            m = np.flatnonzero(ee > step)
+            so = tree.soff[lev[m]]
+            first[m] = _take(tree.child, so + first[m])
+            end[m] = _take(tree.child, so + end[m])
+            lev[m] -= 1
+        fe = end - first
+        nsub = int(fe.sum())
+        sub_k = np.arange(nsub, dtype=np.int64) - np.repeat(np.cumsum(fe) - fe, fe)
+        sub_idx = np.repeat(first, fe) + sub_k
+        sub_lev = np.repeat(lev, fe)
+        sub_cnt = np.ones(nsub, np.int64)
+        cells = np.flatnonzero(sub_lev)
+        if cells.size:
+            so = tree.soff[sub_lev[cells]] + sub_idx[cells]
+            p0 = _take(tree.pstart, so)
+            cc = _take(tree.pstart, so + 1) - p0
+            sub_cnt[cells] = cc
+            one = cells[cc == 1]
+            sub_lev[one] = 0
+            sub_idx[one] = p0[cc == 1]
+        # every item is repeated once per sub-item, then the sub-items are written over
+        f = np.ones(perm.size, np.int64)
+        f[ex] = fe
+        start = np.cumsum(f) - f
+        sub_pos = np.repeat(start[ex], fe) + sub_k
+        perm2 = np.repeat(perm, f)
+        self.box = [_take(c, perm2) for c in self.box]
+        self.idx = _take(self.idx, perm2)
+        self.lev = _take(self.lev, perm2)
+        self.icnt = _take(self.icnt, perm2)
+        self.loc = np.repeat(loc, f)
+        self.run_len = np.bincount(self.loc, minlength=run.size)
+        self.lev[sub_pos] = sub_lev
+        self.idx[sub_pos] = sub_idx
+        self.icnt[sub_pos] = sub_cnt
+        flat = tree.off[sub_lev] + sub_idx
+        for j in range(6):
+            self.box[j][sub_pos] = _take(tree.box[j], flat)
+        self.coarse = bool(self.lev.any())
+        if not self.coarse:
+            self.lev = self.icnt = None
+
+    def _open_all(self, perm: np.ndarray, loc: np.ndarray, lev_p: np.ndarray) -> None:
+        """Like ``_gather`` with every cell opened down to its primitives."""
+        tree = self.tree
+        first = _take(self.idx, perm)
+        cells = np.flatnonzero(lev_p)
+        so = _take(tree.soff, lev_p[cells]) + first[cells]
+        first[cells] = _take(tree.pstart, so)
+        f = _take(self.icnt, perm)
+        n = int(f.sum())
+        # consecutive primitives of each item: the item's first plus a running offset
+        self.idx = np.arange(n, dtype=np.int64) - np.repeat(np.cumsum(f) - f - first, f)
+        self.loc = np.repeat(loc, f)
+        self.box = [_take(tree.box[j], self.idx) for j in range(6)]  # level 0 comes first
+        self.lev = self.icnt = None
+        self.coarse = False
 
     # -- per level ------------------------------------------------------------------------------
 
@@ -318,7 +502,7 @@ class _Builder:
         cnt = np.array([self.n], np.int64)  # primitives per live node
         fst = np.zeros(1, np.int64)  # where each node's primitives land in prim_order
         dep = np.zeros(1, np.int64)
-        full = np.zeros(1, bool)  # node must be refined to single primitives first
+        full = np.zeros(1, bool)  # node must be opened to single primitives first
         while nid.size:
             nid, cnt, fst, dep, full = self._level(nid, cnt, fst, dep, full)
         nd = self.nodes
@@ -337,214 +521,366 @@ class _Builder:
         nodes = self.nodes
         blo = nodes.lo[nid]
         bhi = nodes.hi[nid]
-        run = self._refine(cnt, full, blo, bhi)
         loc = self.loc
-        prims_only = bool(self.lev.max() == 0) if self.lev.size else True
-        icnt = None if prims_only else self._item_counts()
-        seg = np.zeros(k, np.int64)
-        np.cumsum(run[:-1], out=seg[1:])
+        run = self.run_len  # items per node
+        icnt = self.icnt if self.coarse else None
 
         best, axis, split_bin, lbox, rbox = self._bin_and_eval(blo, bhi, cnt, loc, icnt)
 
-        ext = bhi - blo
-        area = _area(ext[:, 0], ext[:, 1], ext[:, 2]).astype(np.float64)
+        ext = bhi.astype(np.float64) - blo
+        area = _area(ext[:, 0], ext[:, 1], ext[:, 2])
         # SAH with c_trav = c_isect = 1, both sides scaled by the node area.
-        split_cost = area + best
         no_split = ~np.isfinite(best)
-        leaf = (cnt <= self.max_leaf) & ((cnt * area <= split_cost) | no_split)
+        leaf = (cnt <= self.max_leaf) & ((cnt * area <= area + best) | no_split)
         leaf |= cnt <= 1
         # d + ceil(log2 n) grows by at most one per SAH split and is unchanged by a median
         # split, so switching to medians before it passes MAX_DEPTH bounds every leaf's depth.
         need = dep + np.ceil(np.log2(np.maximum(cnt, 1))).astype(np.int64)
         median = ~leaf & ((need + 1 > MAX_DEPTH) | no_split)
         carry = np.zeros(k, bool)
-        if median.any() and not prims_only:
-            # a median needs single primitives: refine those nodes first, split next round
+        if median.any() and self.coarse:
+            # a median needs single primitives: open those nodes' cells, split next round
             coarse = np.bincount(loc, weights=self.lev > 0, minlength=k) > 0
             carry = median & coarse
             median &= ~coarse
         split = ~leaf & ~carry
 
-        lid = nid[leaf]
-        nodes.first[lid] = fst[leaf]
-        nodes.count[lid] = cnt[leaf]
-        if lid.size:
-            src = np.flatnonzero(np.take(leaf, loc))
-            dst = np.take(fst - seg, loc[src]) + src
-            self.prim_order[dst] = np.take(self.morton, self.idx[src])
+        if leaf.any():  # (their items are single primitives: see _keep)
+            items = np.flatnonzero(_take(leaf, loc))
+            rank = np.cumsum(leaf) - 1
+            self._finish_leaves(nid[leaf], cnt[leaf], fst[leaf], items, rank[loc[items]])
 
         goes_left = self._goes_left(axis, split_bin, loc)
         if median.any():
             self._median_split(median, run, loc, goes_left, lbox, rbox)
-        live = np.take(split, loc)
-        left_sel = goes_left & live
-        right_sel = ~goes_left & live
+        live = _take(split, loc)
+        sel = self.scratch.get("sel", loc.size, bool)
+        np.logical_and(goes_left, live, out=sel)
+        lp = np.flatnonzero(sel)
+        np.logical_not(goes_left, out=goes_left)
+        np.logical_and(goes_left, live, out=sel)
+        rp = np.flatnonzero(sel)
         s_idx = np.flatnonzero(split)
-        if prims_only:
-            nleft = np.bincount(loc[left_sel], minlength=k)
-            rleft = nleft
-        else:
-            rleft = np.bincount(loc[left_sel], minlength=k)
-            nleft = np.bincount(loc[left_sel], weights=icnt[left_sel], minlength=k)
-            nleft = nleft.astype(np.int64)
+        loc_l = _take(loc, lp)
+        rleft = np.bincount(loc_l, minlength=k)  # items; primitives below
+        nleft = rleft
+        if icnt is not None:
+            nleft = np.bincount(loc_l, weights=_take(icnt, lp), minlength=k).astype(np.int64)
 
         ns = s_idx.size
-        base = nodes.size
-        child_l = base + 2 * np.arange(ns, dtype=np.int64)
+        child_l = nodes.size + 2 * np.arange(ns, dtype=np.int64)
+        nodes.size += 2 * ns
         nodes.first[nid[s_idx]] = child_l
         nodes.count[nid[s_idx]] = 0
-        nodes.lo[child_l] = lbox[0][s_idx]
-        nodes.hi[child_l] = lbox[1][s_idx]
-        nodes.lo[child_l + 1] = rbox[0][s_idx]
-        nodes.hi[child_l + 1] = rbox[1][s_idx]
-        nodes.size = base + 2 * ns
+        lb = _take(lbox, s_idx, axis=1)
+        rb = _take(rbox, s_idx, axis=1)
+        nodes.lo[child_l] = lb[:3].T
+        nodes.hi[child_l] = -lb[3:].T
+        nodes.lo[child_l + 1] = rb[:3].T
+        nodes.hi[child_l + 1] = -rb[3:].T
 
-        # Stable partition: all left children's runs, then all right children's, then carried.
-        parts = [np.flatnonzero(left_sel), np.flatnonzero(right_sel)]
-        c_idx = np.flatnonzero(carry)
-        if c_idx.size:
-            parts.append(np.flatnonzero(np.take(carry, loc)))
-        perm = np.concatenate(parts)
-        self.box = [np.take(c, perm) for c in self.box]
-        self.idx = np.take(self.idx, perm)
-        self.lev = np.take(self.lev, perm)
-        rl = rleft[s_idx]
-        rr = run[s_idx] - rl
-        cl = np.arange(ns, dtype=np.int64)
-        self.loc = np.concatenate(
-            [np.repeat(cl, rl), np.repeat(cl + ns, rr), np.repeat(2 * ns + np.arange(c_idx.size), run[c_idx])]
-        )
-
+        # Next level, in item order: all left children's runs, then right children's, then
+        # carried nodes. Children of at most _TREELET primitives are finished here instead.
         nl = nleft[s_idx]
-        nr = cnt[s_idx] - nl
-        d1 = dep[s_idx] + 1
-        new_nid = np.concatenate([child_l, child_l + 1, nid[c_idx]])
-        new_cnt = np.concatenate([nl, nr, cnt[c_idx]])
-        new_fst = np.concatenate([fst[s_idx], fst[s_idx] + nl, fst[c_idx]])
-        new_dep = np.concatenate([d1, d1, dep[c_idx]])
-        new_full = np.concatenate([np.zeros(2 * ns, bool), np.ones(c_idx.size, bool)])
+        d_c = dep[s_idx] + 1
+        sides = []
+        for items, parent, n_c, r_c, f_c, c_id in (
+            (lp, loc_l, nl, rleft[s_idx], fst[s_idx], child_l),
+            (rp, None, cnt[s_idx] - nl, run[s_idx] - rleft[s_idx], fst[s_idx] + nl, child_l + 1),
+        ):
+            done = (n_c <= _TREELET) & (d_c + _TREELET - 1 <= MAX_DEPTH)  # may be a chain
+            if icnt is not None:
+                done &= r_c == n_c  # only nodes already down to single primitives
+            d = d_c
+            if done.any():
+                if parent is None:
+                    parent = _take(loc, items)
+                done_p = np.zeros(k, bool)  # by parent node
+                done_p[s_idx] = done
+                t_item = _take(done_p, parent)
+                self._treelets(c_id[done], n_c[done], f_c[done], items[t_item])
+                items = _take(items, np.flatnonzero(~t_item))
+                rest = np.flatnonzero(~done)
+                n_c, r_c, f_c = _take(n_c, rest), _take(r_c, rest), _take(f_c, rest)
+                c_id, d = _take(c_id, rest), _take(d_c, rest)
+            sides.append((items, n_c, r_c, f_c, c_id, d))
+        c_idx = np.flatnonzero(carry)
+        parts = [sides[0][0], sides[1][0]]
+        if c_idx.size:
+            parts.append(np.flatnonzero(_take(carry, loc)))
+        perm = np.concatenate(parts)
+        (_, n0, r0, f0, i0, d0), (_, n1, r1, f1, i1, d1) = sides
+        new_nid = np.concatenate([i0, i1, nid[c_idx]])
+        new_cnt = np.concatenate([n0, n1, cnt[c_idx]])
+        new_fst = np.concatenate([f0, f1, fst[c_idx]])
+        new_run = np.concatenate([r0, r1, run[c_idx]])
+        new_dep = np.concatenate([d0, d1, dep[c_idx]])
+        new_full = np.concatenate([np.zeros(i0.size + i1.size, bool), np.ones(c_idx.size, bool)])
+        new_loc = np.repeat(np.arange(new_run.size), new_run)
+        keep = None
+        if self.coarse:
+            keep = self._keep(nodes.lo[new_nid], nodes.hi[new_nid], new_cnt)
+            keep[new_full] = 0
+        self._gather(perm, new_loc, new_run, keep)
         return new_nid, new_cnt, new_fst, new_dep, new_full
 
-    def _centroids2(self, a: int) -> np.ndarray:
-        # Twice the centroid (saves a multiply); halved inputs keep huge boxes finite.
+    def _finish_leaves(self, nid, cnt, fst, items, item_node) -> None:
+        """Makes nodes ``nid`` leaves; ``items`` (single primitives, grouped by node in order)
+        are theirs, ``item_node`` giving the owner's index into ``nid``."""
+        self.nodes.first[nid] = fst
+        self.nodes.count[nid] = cnt
+        seg = np.cumsum(cnt) - cnt
+        dst = _take(fst - seg, item_node) + np.arange(items.size)
+        self.prim_order[dst] = _take(self.morton, _take(self.idx, items))
+
+    def _treelets(self, nid, n, fst, items) -> None:
+        """Builds the optimal SAH subtree of each node ``nid`` of 1 to 4 primitives.
+
+        ``items`` (single primitives) are grouped by node in order, ``n`` per node. Every
+        subset of a node's primitives gets its cheapest cost, leaf or best two-way split, from
+        its sub-subsets (dynamic programming over 4-bit masks); the winners are then emitted
+        top-down. Nodes this small are the majority near the bottom of a big tree, and this
+        is both cheaper and better than binning them level after level.
+        """
+        nodes = self.nodes
+        t = nid.size
+        # biggest first, so the subsets holding element j concern a prefix only
+        start = np.cumsum(n) - n  # runs in ``items``
+        order = np.argsort(-n, kind="stable")
+        nid, n, fst, start = nid[order], n[order], fst[order], start[order]
+        upto = [int(np.count_nonzero(n > j)) for j in range(4)]  # nodes having element j
+        slot = np.concatenate([_take(items, start + np.minimum(j, n - 1)) for j in range(4)])
+        box = np.stack([_take(c, slot).reshape(4, t) for c in self.box], axis=1)  # (4, 6, t)
+        prim = _take(self.morton, _take(self.idx, slot)).reshape(4, t)
+        sub_box = np.empty((16, 6, t), np.float32)
+        cost = np.empty((16, t), np.float32)
+        choice = np.zeros((16, t), np.int8)  # 0: leaf, else the left part's mask
+        ext = np.empty((3, t), np.float32)
+        tmp = np.empty(t, np.float32)
+        area = np.empty(t, np.float32)
+        cand = np.empty(t, np.float32)
+        better = np.empty(t, bool)
+        with np.errstate(over="ignore", invalid="ignore"):
+            for m in range(1, 16):
+                w = upto[m.bit_length() - 1]  # only nodes that have the mask's top element
+                if w == 0:
+                    continue
+                low = m & -m
+                j = low.bit_length() - 1
+                if m == low:
+                    sub_box[m, :, :w] = box[j, :, :w]
+                else:
+                    np.minimum(sub_box[m ^ low, :, :w], box[j, :, :w], out=sub_box[m, :, :w])
+                e, tm, ar = ext[:, :w], tmp[:w], area[:w]
+                np.add(sub_box[m, 3:, :w], sub_box[m, :3, :w], out=e)  # negated extents
+                np.multiply(e[0], e[1], out=ar)
+                np.multiply(e[1], e[2], out=tm)
+                ar += tm
+                np.multiply(e[2], e[0], out=tm)
+                ar += tm
+                pc = int(_POPCOUNT[m])
+                best, ch = cost[m, :w], choice[m, :w]
+                if pc <= self.max_leaf:
+                    np.multiply(ar, np.float32(pc), out=best)
+                    ch[:] = 0
+                else:  # must split; peeling one off stands in should every cost overflow
+                    best[:] = np.inf
+                    ch[:] = low
+                cd, bt = cand[:w], better[:w]
+                sub = (m - 1) & m
+                while sub:
+                    if sub & low:  # each split once: by the part holding the lowest element
+                        np.add(ar, cost[sub, :w], out=cd)
+                        cd += cost[m ^ sub, :w]
+                        np.less(cd, best, out=bt)
+                        np.fmin(best, cd, out=best)
+                        ch[bt] = sub
+                    sub = (sub - 1) & m
+        node, mask, first, tt = nid, (1 << n) - 1, fst, np.arange(t)
+        while node.size:
+            ch = choice[mask, tt].astype(np.int64)
+            leaf = np.flatnonzero(ch == 0)
+            if leaf.size:
+                lm, lf, lt = mask[leaf], first[leaf], tt[leaf]
+                nodes.first[node[leaf]] = lf
+                nodes.count[node[leaf]] = _POPCOUNT[lm]
+                for j in range(4):
+                    has = np.flatnonzero((lm >> j) & 1)
+                    rank = _POPCOUNT[lm[has] & ((1 << j) - 1)]
+                    self.prim_order[lf[has] + rank] = prim[j, lt[has]]
+            sp = np.flatnonzero(ch)
+            if not sp.size:
+                break
+            lm = ch[sp]
+            rm = mask[sp] ^ lm
+            st = tt[sp]
+            child = nodes.size + 2 * np.arange(sp.size, dtype=np.int64)
+            nodes.size += 2 * sp.size
+            nodes.first[node[sp]] = child
+            nodes.count[node[sp]] = 0
+            for side, sm in ((0, lm), (1, rm)):
+                b = sub_box[sm, :, st]  # (k, 6)
+                nodes.lo[child + side] = b[:, :3]
+                nodes.hi[child + side] = -b[:, 3:]
+            node = np.concatenate([child, child + 1])
+            mask = np.concatenate([lm, rm])
+            first = np.concatenate([first[sp], first[sp] + _POPCOUNT[lm]])
+            tt = np.concatenate([st, st])
+
+    # -- binning --------------------------------------------------------------------------------
+
+    def _centroids2(self, a: int, out: np.ndarray | None = None) -> np.ndarray:
+        # Twice the centroid (saves a multiply); for huge coordinates half of it, so that the
+        # difference to half the node's lower corner still fits in float32.
         if self.halve:
-            return self.box[a] * np.float32(0.5) - self.box[3 + a] * np.float32(0.5)
-        return self.box[a] - self.box[3 + a]
+            c = np.multiply(self.box[a], np.float32(0.25), out=out)
+            c -= self.box[3 + a] * np.float32(0.25)
+            return c
+        return np.subtract(self.box[a], self.box[3 + a], out=out)
 
     def _bin_and_eval(self, blo, bhi, cnt, loc, icnt):
         """Bins every live node on all axes and finds its cheapest SAH split.
 
-        Returns (cost, axis, split_bin, left box, right box) per node; cost is
-        n_l * A_l + n_r * A_r with half areas, inf where no split separates anything.
+        Returns per node the cost n_l A_l + n_r A_r with half areas (inf where no split
+        separates anything), the axis, the first bin of the right side and the two child
+        boxes as (6, k) rows lo.xyz, -hi.xyz.
         """
         k = cnt.size
         classes = self.classes
-        # Roughly one bin per two primitives, capped at ``bins``.
-        ci = np.searchsorted(classes, (cnt + 1) // 2, side="left")
-        ci = np.minimum(ci, classes.size - 1)
+        ci = np.searchsorted(classes, (cnt + _PRIMS_PER_BIN - 1) // _PRIMS_PER_BIN)
+        ci = np.minimum(ci, classes.size - 1).astype(np.int8)
+        kc_all = np.bincount(ci, minlength=classes.size)
+        merge = np.arange(classes.size)
+        for c_i in range(classes.size - 1):
+            if 0 < kc_all[c_i] < _MIN_CLASS:
+                merge[merge == c_i] = c_i + 1
+                kc_all[c_i + 1] += kc_all[c_i]
+                kc_all[c_i] = 0
+        if (merge != np.arange(classes.size)).any():
+            ci = merge.astype(np.int8)[ci]
         nb = classes[ci]
         # Bin tables are laid out class by class, bin-major inside a class, so a class
         # reshapes to (bins, nodes) and scans over bins work on whole rows.
-        order = np.argsort(ci, kind="stable")
-        kc_all = np.bincount(ci, minlength=classes.size)
+        order = np.argsort(ci, kind="stable")  # radix sort on small keys
         cstart = np.zeros(classes.size, np.int64)
         np.cumsum((kc_all * classes)[:-1], out=cstart[1:])
         first_of_class = np.zeros(classes.size, np.int64)
         np.cumsum(kc_all[:-1], out=first_of_class[1:])
         rank = np.empty(k, np.int64)
         rank[order] = np.arange(k) - first_of_class[ci[order]]
-        bbase = cstart[ci] + rank
-        stride = kc_all[ci]
         total = int((kc_all * classes).sum())
 
-        mult = 1.0 if self.halve else 2.0
-        lo_m = blo.astype(np.float64) * mult
-        ext_m = (bhi.astype(np.float64) - blo.astype(np.float64)) * mult
-        with np.errstate(divide="ignore"):
-            sc = np.where(ext_m > 0, nb[:, None] * _BIN_SHRINK / ext_m, 0.0)
-        sc32 = sc.astype(np.float32)
-        up = sc32.astype(np.float64) > sc
-        sc32[up] = np.nextafter(sc32[up], np.float32(0))
-        lo_m32 = lo_m.astype(np.float32)  # exact: blo is float32 and mult a power of two
+        # bin = floor((s - lo_m) * scale), s the scaled centroid: s - lo_m <= ext_m after
+        # rounding, and the shrunk scale keeps ext_m * scale below nb despite rounding, so the
+        # top bin needs no clamp
+        mult = np.float32(0.5 if self.halve else 2.0)
+        lo_m = blo * mult  # exact: mult is a power of two
+        ext_m = bhi * mult - lo_m
+        with np.errstate(divide="ignore", over="ignore"):
+            scale = (nb[:, None] * _BIN_SHRINK).astype(np.float32) / ext_m
+        # a zero or subnormally thin side cannot be binned: its nodes fall back to the median
+        scale[~(scale < 1e30)] = 0.0
 
-        bb_r = np.take(bbase, loc)
-        st_r = np.take(stride, loc)
-        counts = np.empty((3, total), np.float64 if icnt is not None else np.int64)
-        # tabs[axis, coord, bin]: coords are lo.xyz then -hi.xyz, all reduced with minimum
-        tabs = np.full((3, 6, total), np.inf, np.float32)
-        self._bin_of = []
+        sc = self.scratch
+        n_items = loc.size
+        geo = (
+            _take(cstart[ci] + rank, loc, out=sc.get("bb", n_items, np.int64)),
+            _take(kc_all[ci], loc, out=sc.get("st", n_items, np.int64)),
+            _take(nb - 1, loc) if self.halve else None,
+        )
+        per_axis = []
         for a in range(3):
-            s = self._centroids2(a)
-            s -= np.take(np.ascontiguousarray(lo_m32[:, a]), loc)
-            s *= np.take(np.ascontiguousarray(sc32[:, a]), loc)
-            b = s.astype(np.int64)
-            self._bin_of.append(b)
-            key = b * st_r
-            key += bb_r
-            counts[a] = np.bincount(key, weights=icnt, minlength=total)
+            keys = self._bin_keys(a, loc, lo_m[:, a], scale[:, a], geo)
+            best = np.full(k, np.inf, np.float32)
+            split = np.zeros(k, np.int64)
+            lb = np.zeros((6, k), np.float32)
+            rb = np.zeros((6, k), np.float32)
+            counts = np.bincount(keys, weights=icnt, minlength=total).astype(np.float32)
+            tabs = sc.get("tabs", 6 * total, np.float32).reshape(6, total)
+            tabs.fill(np.inf)
             for j in range(6):
-                np.minimum.at(tabs[a, j], key, self.box[j])
-
-        best = np.full(k, np.inf, np.float32)
+                np.minimum.at(tabs[j], keys, self.box[j])
+            cnt_s = cnt[order]
+            for c_i, nbc in enumerate(classes.tolist()):
+                kc = int(kc_all[c_i])
+                if kc == 0:
+                    continue
+                sl = slice(int(first_of_class[c_i]), int(first_of_class[c_i]) + kc)
+                t0 = int(cstart[c_i])
+                _eval_axis(
+                    tabs[:, t0 : t0 + kc * nbc].reshape(6, nbc, kc),
+                    counts[t0 : t0 + kc * nbc].reshape(nbc, kc),
+                    cnt_s[sl],
+                    sc,
+                    best[sl],
+                    split[sl],
+                    lb[:, sl],
+                    rb[:, sl],
+                )
+            per_axis.append((best, split, lb, rb))
+        best, split, lb, rb = per_axis[0]
         axis = np.zeros(k, np.int64)
-        split_bin = np.zeros(k, np.int64)
-        lbox = (np.zeros((k, 3), np.float32), np.zeros((k, 3), np.float32))
-        rbox = (np.zeros((k, 3), np.float32), np.zeros((k, 3), np.float32))
-        for c_i, nbc in enumerate(classes):
-            kc = int(kc_all[c_i])
-            if kc == 0:
-                continue
-            nbc = int(nbc)
-            idx = order[first_of_class[c_i] : first_of_class[c_i] + kc]
-            lo_, hi_ = int(cstart[c_i]), int(cstart[c_i]) + kc * nbc
-            cn = counts[:, lo_:hi_].reshape(3, nbc, kc)
-            tb = tabs[:, :, lo_:hi_].reshape(3, 6, nbc, kc)
-            nl = np.cumsum(cn, axis=1)[:, :-1]
-            nr = cnt[idx] - nl
-            # Prefix/suffix boxes by explicit loops: ufunc.accumulate is ~10x slower here.
-            pre = np.empty((3, 6, nbc - 1, kc), np.float32)
-            suf = np.empty((3, 6, nbc - 1, kc), np.float32)
-            pre[:, :, 0] = tb[:, :, 0]
-            suf[:, :, -1] = tb[:, :, -1]
-            for i in range(1, nbc - 1):
-                np.minimum(pre[:, :, i - 1], tb[:, :, i], out=pre[:, :, i])
-                j = nbc - 2 - i
-                np.minimum(suf[:, :, j + 1], tb[:, :, j + 1], out=suf[:, :, j])
-            with np.errstate(invalid="ignore", over="ignore"):
-                dl = pre[:, 3:] + pre[:, :3]  # = -(hi - lo)
-                dr = suf[:, 3:] + suf[:, :3]
-                cost = nl.astype(np.float32) * _area(dl[:, 0], dl[:, 1], dl[:, 2])
-                cost += nr.astype(np.float32) * _area(dr[:, 0], dr[:, 1], dr[:, 2])
-            cost[(nl == 0) | (nr == 0)] = np.inf
-            # (3, nbc-1, kc) -> per node, candidates ordered (axis, split)
-            flat = cost.reshape(3 * (nbc - 1), kc)
-            am = np.argmin(flat, axis=0)
-            ar = np.arange(kc)
-            best[idx] = flat[am, ar]
-            a = am // (nbc - 1)
-            kk = am % (nbc - 1)
-            axis[idx] = a
-            split_bin[idx] = kk + 1
-            lbox[0][idx] = pre[a, :3, kk, ar]
-            lbox[1][idx] = -pre[a, 3:, kk, ar]
-            rbox[0][idx] = suf[a, :3, kk, ar]
-            rbox[1][idx] = -suf[a, 3:, kk, ar]
-        return best, axis, split_bin, lbox, rbox
+        for a in (1, 2):
+            c, sp, l_, r_ = per_axis[a]
+            better = c < best  # ties go to the lower axis; np.where beats masked copyto 5x
+            best = np.where(better, c, best)
+            split = np.where(better, sp, split)
+            lb = np.where(better, l_, lb)
+            rb = np.where(better, r_, rb)
+            axis[better] = a
+        # results were kept in class order; back to node order
+        inv = np.empty(k, np.int64)
+        inv[order] = np.arange(k)
+        lb = _take(lb, inv, axis=1)
+        rb = _take(rb, inv, axis=1)
+        return _take(best, inv), _take(axis, inv), _take(split, inv), lb, rb
 
-    def _goes_left(self, axis, split_bin, loc):
-        gl = None
-        big = np.iinfo(np.int64).max
+    def _bin_keys(self, a, loc, lo_m, scale, geo) -> np.ndarray:
+        """Table key (class block + bin * class size + rank) of every item along axis ``a``;
+        also keeps the bare bin indices for the partition."""
+        base_r, stride_r, top_r = geo
+        sc = self.scratch
+        n_items = loc.size
+        s = self._centroids2(a, out=sc.get("s", n_items, np.float32))
+        t = sc.get("t", n_items, np.float32)
+        s -= _take(np.ascontiguousarray(lo_m), loc, out=t)
+        s *= _take(np.ascontiguousarray(scale), loc, out=t)
+        key = sc.get("key", n_items, np.int64)
+        np.copyto(key, s, casting="unsafe")  # truncation: s >= 0
+        if top_r is not None:  # huge or subnormal inputs: keep rounding from leaving the node
+            np.clip(key, 0, top_r, out=key)
+        b16 = sc.get(f"bin{a}", n_items, np.uint16)
+        np.copyto(b16, key, casting="unsafe")
+        if a == 0:
+            self._bin_of = []
+        self._bin_of.append(b16)
+        key *= stride_r
+        key += base_r
+        return key
+
+    def _goes_left(self, axis, split_bin, loc) -> np.ndarray:
+        sc = self.scratch
+        n_items = loc.size
+        gl = sc.get("gl", n_items, bool)
+        g = sc.get("g", n_items, bool)
+        thr_r = sc.get("thr", n_items, np.uint16)
         for a in range(3):
-            thr = np.where(axis == a, split_bin, big)
-            g = self._bin_of[a] < np.take(thr, loc)
-            gl = g if gl is None else (gl & g)
+            # the other axes get a threshold no bin reaches
+            thr = np.where(axis == a, split_bin, np.iinfo(np.uint16).max).astype(np.uint16)
+            _take(thr, loc, out=thr_r)
+            if a == 0:
+                np.less(self._bin_of[a], thr_r, out=gl)
+            else:
+                np.less(self._bin_of[a], thr_r, out=g)
+                gl &= g
         return gl
 
-    def _median_split(self, median, run, loc, goes_left, lbox, rbox):
-        """Object-median split along the widest centroid axis for the flagged nodes."""
+    def _median_split(self, median, run, loc, goes_left, lbox, rbox) -> None:
+        """Object-median split along the widest centroid axis for the flagged nodes (whose
+        items are single primitives); overwrites their goes_left and child boxes."""
         m_idx = np.flatnonzero(median)
         nm = m_idx.size
-        sub = np.flatnonzero(np.take(median, loc))
+        sub = np.flatnonzero(_take(median, loc))
         rank_of = np.full(median.size, -1, np.int64)
         rank_of[m_idx] = np.arange(nm)
         r = rank_of[loc[sub]]
@@ -567,10 +903,8 @@ class _Builder:
         box = np.full((6, 2 * nm), np.inf, np.float32)
         for j in range(6):
             np.minimum.at(box[j], child, self.box[j][sub])
-        lbox[0][m_idx] = box[:3, 0::2].T
-        lbox[1][m_idx] = -box[3:, 0::2].T
-        rbox[0][m_idx] = box[:3, 1::2].T
-        rbox[1][m_idx] = -box[3:, 1::2].T
+        lbox[:, m_idx] = box[:, 0::2]
+        rbox[:, m_idx] = box[:, 1::2]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -579,14 +913,14 @@ class _Builder:
 
 def _node_levels(bvh: BVH) -> list[np.ndarray]:
     """Inner-node ids grouped by depth, root level first."""
-    levels = []
+    levels: list[np.ndarray] = []
+    if bvh.prim_order.size == 0:  # the empty tree's lone node is a leaf despite count 0
+        return levels
     frontier = np.zeros(1, np.int64)
     count = bvh.node_count
     first = bvh.node_first.astype(np.int64)
     while frontier.size:
         inner = frontier[count[frontier] == 0]
-        if bvh.num_nodes == 1 and inner.size:  # the empty tree's lone node is a leaf
-            break
         if not inner.size:
             break
         levels.append(inner)
@@ -601,18 +935,33 @@ def tree_depth(bvh: BVH) -> int:
 
 
 def refit(bvh: BVH, lo: np.ndarray, hi: np.ndarray) -> None:
-    """Recomputes every node box in place for new primitive boxes, keeping the topology."""
+    """Recomputes every node box in place for new primitive boxes, keeping the topology.
+
+    Same rules as ``build_bvh``: float64 input is rounded outward, NaN raises ValueError.
+    """
     lo32, hi32 = _prepare_boxes(lo, hi)
     n = bvh.prim_order.shape[0]
     if lo32.shape[0] != n:
         raise ValueError(f"refit needs {n} primitive boxes, got {lo32.shape[0]}")
     if n == 0:
         return
+    # leaves tile prim_order; each slot's owner is the leaf starting at or before it
     leaves = np.flatnonzero(bvh.node_count > 0)
-    leaves = leaves[np.argsort(bvh.node_first[leaves], kind="stable")]
-    starts = bvh.node_first[leaves]
-    bvh.node_lo[leaves] = np.minimum.reduceat(lo32[bvh.prim_order], starts, axis=0)
-    bvh.node_hi[leaves] = np.maximum.reduceat(hi32[bvh.prim_order], starts, axis=0)
+    starts = bvh.node_first[leaves].astype(np.int64)
+    mark = np.zeros(n, np.int64)
+    mark[starts] = starts
+    owner_start = np.maximum.accumulate(mark)
+    rank = np.zeros(n, np.int64)
+    rank[starts] = np.arange(leaves.size)
+    owner = _take(rank, owner_start)
+    order = bvh.prim_order.astype(np.int64)
+    leaf_lo = np.full((3, leaves.size), np.inf, np.float32)
+    leaf_hi = np.full((3, leaves.size), -np.inf, np.float32)
+    for a in range(3):
+        np.minimum.at(leaf_lo[a], owner, _take(lo32[:, a], order))
+        np.maximum.at(leaf_hi[a], owner, _take(hi32[:, a], order))
+    bvh.node_lo[leaves] = leaf_lo.T
+    bvh.node_hi[leaves] = leaf_hi.T
     for inner in reversed(_node_levels(bvh)):
         f = bvh.node_first[inner]
         bvh.node_lo[inner] = np.minimum(bvh.node_lo[f], bvh.node_lo[f + 1])

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pyopencl as cl
 
-from . import progressive
+from . import methods, progressive
 from .device import get_device, list_devices
 from .errors import ClrenderError
 from .imageio import check_output_path, save
@@ -70,6 +70,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--sampler", choices=SAMPLERS, help="pixel/lens/time samples (default: the scene's)")
     r.add_argument("--device", help="gpu, cpu, P:D or part of a device name (default: GPU if any)")
     r.add_argument("--exposure", type=float, default=0.0, help="PNG exposure in stops")
+    r.add_argument("--affine", action="store_true", help="scanline, hybrid: no perspective-correct interpolation")
     progressive.add_arguments(r)  # --time --noise --progress --checkpoint --checkpoint-every --resume
     sub.add_parser("devices", help="list OpenCL devices")
     from .compare import add_subcommands  # clrender compare, clrender reference
@@ -111,7 +112,15 @@ def _render(args: argparse.Namespace) -> int:
         method = method or meta["method"]
         max_depth = meta["max_depth"] if max_depth is None else max_depth
         seed = meta["seed"] if seed is None else seed
-    renderer = Renderer(scene, method, max_depth=max_depth, device=device)
+    module = methods.get(method or scene.settings.method)
+    make = getattr(module, "make_renderer", None)  # methods with passes of their own (scanline, photon)
+    extra = {"affine": True} if args.affine else {}
+    if extra and (method or scene.settings.method) not in ("scanline", "hybrid"):
+        raise ClrenderError("--affine applies to the scanline and hybrid methods only")
+    if make is not None:
+        renderer = make(scene, method, max_depth=max_depth, device=device, **extra)
+    else:
+        renderer = Renderer(scene, method, max_depth=max_depth, device=device)
     seed = renderer.settings.seed if seed is None else seed
     halts = progressive.halts_from(args, meta)
     writer = None

@@ -14,6 +14,7 @@ import pyopencl as cl
 from .bvh import BVH, build_bvh
 from .device import Device
 from .scene import Scene
+from .textures import MapArrays, pack_maps
 
 LIGHT_KIND = {"point": 0, "directional": 1}
 LIGHT_AREA_TRIANGLES, LIGHT_AREA_SPHERE = 2, 3
@@ -21,31 +22,85 @@ MAT_FRESNEL, MAT_TWO_SIDED = 1, 2  # kernels/types.cl
 
 
 def pack_bvh(bvh: BVH) -> np.ndarray:
-    """Device layout of kernels/bvh.cl: one record per inner node holding both children's boxes,
-    so traversal reads each box once. Per child: (lo, ref), (hi, count) where count > 0 marks a
-    leaf whose primitives start at prim_refs[ref], count == 0 an inner child at record ref,
-    and count < 0 an empty slot."""
+    """Device layout of kernels/bvh.cl: a 4-wide BVH collapsed from the binary one, one record of
+    8 float4 per node holding its four children in SoA form, so the kernel tests the four boxes
+    with one float4 operation per step. Record rows: lo.x, hi.x, lo.y, hi.y, lo.z, hi.z (one lane
+    per child), ref, count (int bits). Per child: count > 0 a leaf whose primitives start at
+    prim_refs[ref], count == 0 an inner child at record ref, count < 0 an empty slot with an
+    inverted box (+inf, -inf) that no ray enters. Records are numbered breadth first, root 0.
+
+    Each record takes a binary inner node's two children, replaces each inner one by its two
+    children, and with one leaf child also opens the largest inner grandchild."""
+    bvh_stack = 96  # BVH_STACK in kernels/bvh.cl
+
+    def empty_records(n: int) -> np.ndarray:  # n records whose four slots are empty
+        rec = np.zeros((n, 8, 4), np.float32)
+        rec[:, 0:6:2] = np.inf
+        rec[:, 1:6:2] = -np.inf
+        rec[:, 7] = np.int32(-1).view(np.float32)
+        return rec
+
+    lo, hi = bvh.node_lo.astype(np.float32), bvh.node_hi.astype(np.float32)
     first, count = bvh.node_first.astype(np.int64), bvh.node_count.astype(np.int64)
-    if len(count) == 1 or count[0] > 0:  # the whole tree is one leaf: a root with one child
-        rec = np.zeros((1, 2, 2, 4), np.float32)
-        rec[0, 0, 0, :3], rec[0, 0, 1, :3] = bvh.node_lo[0], bvh.node_hi[0]
-        rec[0, 0, 0, 3] = np.int32(0).view(np.float32)
-        rec[0, 0, 1, 3] = np.int32(count[0] if count[0] > 0 else -1).view(np.float32)
-        rec[0, 1, 0, :3], rec[0, 1, 1, :3] = np.inf, -np.inf
-        rec[0, 1, 1, 3] = np.int32(-1).view(np.float32)
+    if len(count) == 1 or count[0] > 0:  # the whole tree is one leaf (or empty): one record
+        rec = empty_records(1)
+        rec[0, 0:6:2, 0], rec[0, 1:6:2, 0] = lo[0], hi[0]
+        rec[0, 6, 0] = np.int32(0).view(np.float32)
+        rec[0, 7, 0] = np.int32(count[0] if count[0] > 0 else -1).view(np.float32)
         return rec.reshape(-1, 4)
-    inner = np.flatnonzero(count == 0)
-    record = np.full(len(count), -1, np.int64)
-    record[inner] = np.arange(len(inner))
-    rec = np.zeros((len(inner), 2, 2, 4), np.float32)
-    for side in (0, 1):
-        child = first[inner] + side
-        leaf = count[child] > 0
-        ref = np.where(leaf, first[child], record[child]).astype(np.int32)
-        rec[:, side, 0, :3] = bvh.node_lo[child]
-        rec[:, side, 1, :3] = bvh.node_hi[child]
-        rec[:, side, 0, 3] = ref.view(np.float32)
-        rec[:, side, 1, 3] = count[child].astype(np.int32).view(np.float32)
+    ext = hi - lo
+    area = ext[:, 0] * ext[:, 1] + ext[:, 1] * ext[:, 2] + ext[:, 2] * ext[:, 0]
+    inner = count == 0
+    levels = []
+    frontier = np.zeros(1, np.int64)  # binary inner nodes that become records, this level
+    n_records = 0
+    depth = 0
+    while frontier.size:
+        f = frontier.size
+        slots = np.full((f, 4), -1, np.int64)
+        slots[:, 0], slots[:, 1] = first[frontier], first[frontier] + 1
+        # Open both children where inner, so that every record spans two binary levels (the
+        # 4-wide depth is then at most half the binary one, which bounds the device stack);
+        # with one leaf child, also open the largest inner grandchild.
+        used = np.full(f, 2, np.int64)
+        for j in (0, 1):
+            rows = np.flatnonzero(inner[slots[:, j]])
+            opened = slots[rows, j]
+            slots[rows, j] = first[opened]
+            slots[rows, used[rows]] = first[opened] + 1
+            used[rows] += 1
+        cand = np.where(slots >= 0, slots, 0)
+        score = np.where((slots >= 0) & inner[cand], area[cand], -np.inf)
+        j = np.argmax(score, axis=1)
+        rows = np.flatnonzero((used == 3) & np.isfinite(score[np.arange(f), j]))
+        opened = slots[rows, j[rows]]
+        slots[rows, j[rows]] = first[opened]
+        slots[rows, 3] = first[opened] + 1
+        valid = slots >= 0
+        cand = np.where(valid, slots, 0)
+        is_inner = valid & inner[cand]
+        child_record = np.full((f, 4), -1, np.int64)
+        child_record[is_inner] = n_records + f + np.arange(int(is_inner.sum()))
+        levels.append((slots, valid, is_inner, child_record))
+        n_records += f
+        frontier = slots[is_inner]
+        depth += 1
+    if 3 * depth + 3 > bvh_stack:
+        raise ValueError(f"BVH too deep for the device stack: 4-wide depth {depth}")
+    rec = empty_records(n_records)
+    start = 0
+    for slots, valid, is_inner, child_record in levels:
+        f = len(slots)
+        r = rec[start : start + f]
+        cand = np.where(valid, slots, 0)
+        for axis in range(3):
+            r[:, 2 * axis] = np.where(valid, lo[cand, axis], np.inf)
+            r[:, 2 * axis + 1] = np.where(valid, hi[cand, axis], -np.inf)
+        ref = np.where(is_inner, child_record, np.where(valid, first[cand], 0)).astype(np.int32)
+        cnt = np.where(valid, count[cand], -1).astype(np.int32)
+        r[:, 6] = ref.view(np.float32)
+        r[:, 7] = cnt.view(np.float32)
+        start += f
     return rec.reshape(-1, 4)
 
 
@@ -82,6 +137,7 @@ class SceneArrays:
     motions: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 4), np.float32))  # (K,3,4)
     tri_motion: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))  # (T,) or -1
     sphere_motion: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))  # (S,) or -1
+    maps: MapArrays | None = None  # textures, uvs, uv mappings, environment map (see scene_maps)
 
     @property
     def has_motion(self) -> bool:
@@ -269,6 +325,13 @@ def flatten(scene: Scene) -> SceneArrays:
     )
 
 
+def scene_maps(arrays: SceneArrays, scene: Scene) -> MapArrays:
+    """The scene's texture and environment buffers (kernels/maps.cl), packed once."""
+    if arrays.maps is None:
+        arrays.maps = pack_maps(scene, len(arrays.tri_pos))
+    return arrays.maps
+
+
 def feature_defines(arrays: SceneArrays, scene: Scene) -> dict[str, object]:
     """Which code paths this scene needs: kernels compile only those."""
     kr = any(m.kr.max() > 0 for m in scene.materials)
@@ -282,6 +345,7 @@ def feature_defines(arrays: SceneArrays, scene: Scene) -> dict[str, object]:
         "HAS_REFRACTION": kt,
         "HAS_AREA_LIGHTS": arrays.has_area_lights,
         "HAS_MOTION": arrays.has_motion,
+        **scene_maps(arrays, scene).defines,  # HAS_TEXTURES, HAS_UVS, HAS_UV_MAPPINGS, HAS_ENVMAP
     }
 
 
@@ -342,4 +406,5 @@ def upload(device: Device, scene: Scene, arrays: SceneArrays | None = None) -> D
         ]
     if defines["HAS_MOTION"]:
         args += [_buffer(ctx, arrays.motions), _buffer(ctx, arrays.tri_motion), _buffer(ctx, arrays.sphere_motion)]
+    args += [_buffer(ctx, a) for a in scene_maps(arrays, scene).buffers()]  # MAPS_PARAMS, last
     return DeviceScene(scene, arrays, defines, args, time.perf_counter() - start)

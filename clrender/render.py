@@ -333,4 +333,7 @@ def render(
     device: Device | str | None = None,
 ) -> np.ndarray:
     """Render a scene; returns an H x W x 3 float32 array of linear radiance."""
+    module = methods.get(method or scene.settings.method)
+    if hasattr(module, "make_renderer"):  # photon methods orchestrate their own passes (clrender/photon.py)
+        return module.make_renderer(scene, method, max_depth=max_depth, device=device).render(spp, seed)
     return Renderer(scene, method, max_depth=max_depth, device=device).render(spp, seed)

@@ -14,11 +14,14 @@ from typing import Any
 
 import numpy as np
 
+from . import textures as tx
 from . import transform as tf
 from .errors import SceneError
 from .validate import MAX_MAGNITUDE, Fields, magnitude_message, show, suggest
 
-METHODS = ("raycast", "whitted", "distributed", "path")
+METHODS = ("raycast", "whitted", "distributed", "path", "scanline", "hybrid", "photon", "sppm", "illumination-map")
+PHOTON_FILTERS = ("box", "cone", "epanechnikov")  # kernels/photon_gather.cl FILTER_*
+PHOTON_K_MAX = 64  # k-nearest estimates keep at most this many photons (kernels/photon_gather.cl)
 SAMPLERS = ("independent", "stratified", "sobol")  # kernels/sampling.cl SAMPLER_*
 MAX_DEPTH_LIMIT = 64
 MAX_IMAGE_SIZE = 16384
@@ -68,6 +71,8 @@ class Material:
     roughness: float = 0.0  # 0: sharp mirror / refraction; > 0: GGX alpha of glossy lobes
     fresnel: bool = False  # split kr / kt by the dielectric Fresnel term instead of fixed weights
     two_sided: bool = True  # False: the back side reflects and emits nothing (Mitsuba's diffuse)
+    # Channels (kd, ks, kr, emission) given by a texture; the colour field then holds its upper bound.
+    textures: dict[str, tx.TextureRef] = field(default_factory=dict)
 
     @property
     def is_emitter(self) -> bool:
@@ -80,6 +85,7 @@ class Sphere:
     radius: float
     material: int
     motion: Motion | None = None
+    uv_map: tx.UvMapping | None = None  # None: the sphere's own (s, t)
 
 
 @dataclass
@@ -87,6 +93,7 @@ class Plane:
     point: np.ndarray
     normal: np.ndarray  # unit
     material: int
+    uv_map: tx.UvMapping | None = None  # None: the plane's own (s, t)
 
 
 @dataclass
@@ -99,6 +106,7 @@ class Mesh:
     material: int
     field: str  # where it came from, for messages
     motion: Motion | None = None
+    uv_map: tx.UvMapping | None = None  # None: the per-corner uvs
 
 
 @dataclass
@@ -118,6 +126,18 @@ class Settings:
     ambient: np.ndarray = field(default_factory=lambda: np.zeros(3))
     rr_depth: int = 5  # path tracing: Russian roulette from this many segments on
     sampler: str = "independent"  # pixel, lens and light samples: independent, stratified or sobol
+    # Photon methods (photon, sppm, illumination-map: clrender/photon.py).
+    photons: int = 200_000  # photon paths a photon pass emits (photon: the maps; sppm: each iteration)
+    photons_stored: int = 0  # a pass also stops once this many photons are stored (0: no limit)
+    photons_escaped: int = 0  # ... or once this many left the scene (0: no limit)
+    radius: float = 0.0  # global-map lookup radius, sppm's initial radius; 0: from the scene's size
+    caustic_radius: float = 0.0  # caustic-map lookup radius; 0: half of radius
+    photon_k: int = 0  # > 0: k-nearest estimates (within the radius) instead of fixed-radius ones
+    photon_filter: str = "box"  # density-estimation kernel: box, cone or epanechnikov
+    final_gather: int = 0  # photon: final-gather rays per camera sample (0: read the global map directly)
+    fg_spacing: int = 0  # final gathering: FG-map points every this many pixels, interpolated (0: no FG map)
+    alpha: float = 2.0 / 3.0  # sppm: fraction of new photons kept per iteration (pbrt-v4's 2/3)
+    illum_res: int = 16  # illumination-map texels per unit length of surface
 
 
 @dataclass
@@ -131,6 +151,8 @@ class Scene:
     lights: list[Light]
     settings: Settings
     warnings: list[str] = field(default_factory=list)
+    environment: tx.Environment | None = None  # [environment]: background and reflection map
+    scanline: Any = None  # [scanline]: clrender.raster.ScanlineSettings
 
     @property
     def triangle_count(self) -> int:
@@ -194,17 +216,23 @@ def _motion(f: Fields, default_pivot: np.ndarray) -> Motion:
 MATERIAL_TYPES = ("whitted", "diffuse", "conductor", "roughconductor", "dielectric", "roughdielectric")
 
 
-def _material(f: Fields, name: str) -> Material:
-    """Whitted's coefficients, or a Mitsuba-style type that sets them (see docs/scene-format.md)."""
+def _material(f: Fields, name: str, base_dir: Path = Path(".")) -> Material:
+    """Whitted's coefficients, or a Mitsuba-style type that sets them (see docs/scene-format.md).
+    kd, ks, kr and emission (reflectance, specular_reflectance) may be textures (clrender/textures.py)."""
+    textures: dict[str, tx.TextureRef] = {}
+
+    def channel(key: str, default: Any, hi: float | None, slot: str) -> np.ndarray:
+        return tx.channel(f, key, default, hi=hi, base_dir=base_dir, into=textures, slot=slot)
+
     kind = f.string("type", "whitted", choices=MATERIAL_TYPES)
-    emission = f.color("emission", 0.0)
+    emission = channel("emission", 0.0, None, "emission")
     if kind == "whitted":
         m = Material(
             name=name,
-            kd=f.color("kd", 0.0, hi=1.0),
-            ks=f.color("ks", 0.0, hi=1.0),
+            kd=channel("kd", 0.0, 1.0, "kd"),
+            ks=channel("ks", 0.0, 1.0, "ks"),
             exponent=f.number("exponent", 32.0, lo=0.0, hi=1e6),
-            kr=f.color("kr", 0.0, hi=1.0),
+            kr=channel("kr", 0.0, 1.0, "kr"),
             kt=f.color("kt", 0.0, hi=1.0),
             ior=f.number("ior", 1.5, lo=0.0, hi=10.0, lo_open=True),
             emission=emission,
@@ -216,19 +244,20 @@ def _material(f: Fields, name: str) -> Material:
         zero = np.zeros(3)
         m = Material(name, zero, zero, 1.0, zero, zero, 1.0, emission, two_sided=f.boolean("two_sided", False))
         if kind == "diffuse":
-            m.kd = f.color("reflectance", 0.5, hi=1.0)
+            m.kd = channel("reflectance", 0.5, 1.0, "kd")
         elif kind in ("conductor", "roughconductor"):
-            m.kr = f.color("specular_reflectance", 1.0, hi=1.0)
+            m.kr = channel("specular_reflectance", 1.0, 1.0, "kr")
         else:
             int_ior = f.number("int_ior", 1.5, lo=0.0, hi=10.0, lo_open=True)
             ext_ior = f.number("ext_ior", 1.0, lo=0.0, hi=10.0, lo_open=True)
             m.ior = int_ior / ext_ior
-            m.kr = f.color("specular_reflectance", 1.0, hi=1.0)
+            m.kr = channel("specular_reflectance", 1.0, 1.0, "kr")
             m.kt = f.color("specular_transmittance", 1.0, hi=1.0)
             m.fresnel = True
             m.two_sided = True  # an interface has two sides by nature
         if kind.startswith("rough"):
             m.roughness = f.number("alpha", 0.1, lo=0.0, hi=1.0, lo_open=True)
+    m.textures = textures
     f.done()
     return m
 
@@ -236,13 +265,14 @@ def _material(f: Fields, name: str) -> Material:
 class _Materials:
     """Named materials plus the inline ones shapes declare, in one indexable list."""
 
-    def __init__(self, root: Fields) -> None:
+    def __init__(self, root: Fields, base_dir: Path = Path(".")) -> None:
         self.items: list[Material] = []
         self.index: dict[str, int] = {}
+        self.base_dir = base_dir  # texture files are relative to the scene's folder
         table = root.sub("materials", {})
         for name in table.data:
             self.index[name] = len(self.items)
-            self.items.append(_material(table.sub(name), name))
+            self.items.append(_material(table.sub(name), name, base_dir))
             table.used.add(name)
 
     def resolve(self, shape: Fields) -> int:
@@ -259,7 +289,7 @@ class _Materials:
             return self.index[value]
         if not isinstance(value, dict):
             raise shape.error("material", f"must be a material name or an inline table, got {show(value)}")
-        self.items.append(_material(shape.sub("material"), shape.field("material")))
+        self.items.append(_material(shape.sub("material"), shape.field("material"), self.base_dir))
         return len(self.items) - 1
 
 
@@ -402,6 +432,7 @@ class _Builder:
         kind = f.string("type", choices=kinds)
         material = materials.resolve(f)
         m = tf.parse_transform(f.raw("transform"), f.source, f.field("transform")) if f.has("transform") else np.eye(4)
+        uv_spec = tx.uv_mapping_spec(f)  # (kind, axis) or None for the shape's own (s, t)
         if kind == "sphere":
             center = f.vector("center", [0.0, 0.0, 0.0])
             radius = f.number("radius", 1.0, lo=0.0, lo_open=True)
@@ -412,6 +443,7 @@ class _Builder:
                     "transform",
                     f"a sphere allows only uniform scaling, got scale factors {factors} (use a mesh for ellipsoids)",
                 )
+            uv_map = tx.uv_mapping(uv_spec, m, center - radius, center + radius)
             center, radius = tf.apply_points(m, center), radius * s
             if radius < MIN_RADIUS:
                 raise f.error(
@@ -424,13 +456,14 @@ class _Builder:
                     f"sphere at {center.tolist()} with radius {radius:g} reaches beyond +-{MAX_MAGNITUDE:g}"
                     " (the device computes in float32)",
                 )
-            sphere = Sphere(center, radius, material)
+            sphere = Sphere(center, radius, material, uv_map=uv_map)
             if f.has("motion"):
                 sphere.motion = _motion(f.sub("motion"), center)
             self.spheres.append(sphere)
         elif kind == "plane":
             point = f.vector("point", [0.0, 0.0, 0.0])
             normal = f.vector("normal", [0.0, 1.0, 0.0], nonzero=True)
+            uv_map = tx.uv_mapping(uv_spec, m @ tf.translate(point), None, None)
             normal = tf.apply_normals(m, normal / np.linalg.norm(normal))
             point = tf.apply_points(m, point)
             if not np.abs(point).max() <= MAX_MAGNITUDE:
@@ -440,7 +473,7 @@ class _Builder:
                     f"point {point.tolist()} after the transform is beyond +-{MAX_MAGNITUDE:g}"
                     " (the device computes in float32)",
                 )
-            self.planes.append(Plane(point, normal, material))
+            self.planes.append(Plane(point, normal, material, uv_map=uv_map))
         elif kind in ("quad", "rectangle"):
             corner = f.vector("corner", [-1.0, -1.0, 0.0])
             eu = f.vector("edge_u", [2.0, 0.0, 0.0])
@@ -464,6 +497,8 @@ class _Builder:
         f.done()
 
     def add_mesh(self, f: Fields, m: np.ndarray, pos, nrm, uv, material: int) -> None:
+        uv_spec = tx.uv_mapping_spec(f)
+        uv_map = tx.uv_mapping(uv_spec, m, pos.reshape(-1, 3).min(axis=0), pos.reshape(-1, 3).max(axis=0))
         with np.errstate(over="ignore", invalid="ignore"):
             pos = tf.apply_points(m, pos)
         if not (np.abs(pos) <= MAX_MAGNITUDE).all():  # NaN fails too
@@ -492,6 +527,7 @@ class _Builder:
         mesh = Mesh(pos[keep], None if nrm is None else nrm[keep], None if uv is None else uv[keep], material, f.path)
         if f.has("motion"):
             mesh.motion = _motion(f.sub("motion"), mesh.positions.reshape(-1, 3).mean(axis=0))
+        mesh.uv_map = uv_map
         self.meshes.append(mesh)
 
 
@@ -516,6 +552,17 @@ def _settings(f: Fields) -> Settings:
         ambient=f.color("ambient", 0.0),
         rr_depth=f.integer("rr_depth", 5, lo=1, hi=MAX_DEPTH_LIMIT),
         sampler=f.string("sampler", "independent", choices=SAMPLERS),
+        photons=f.integer("photons", 200_000, lo=1, hi=1 << 30),
+        photons_stored=f.integer("photons_stored", 0, lo=0, hi=1 << 30),
+        photons_escaped=f.integer("photons_escaped", 0, lo=0, hi=1 << 30),
+        radius=f.number("radius", 0.0, lo=0.0),
+        caustic_radius=f.number("caustic_radius", 0.0, lo=0.0),
+        photon_k=f.integer("photon_k", 0, lo=0, hi=PHOTON_K_MAX),
+        photon_filter=f.string("photon_filter", "box", choices=PHOTON_FILTERS),
+        final_gather=f.integer("final_gather", 0, lo=0, hi=4096),
+        fg_spacing=f.integer("fg_spacing", 0, lo=0, hi=256),
+        alpha=f.number("alpha", 2.0 / 3.0, lo=0.0, hi=1.0, lo_open=True),
+        illum_res=f.integer("illum_res", 16, lo=1, hi=4096),
     )
     f.done()
     return s
@@ -525,12 +572,16 @@ def load_dict(data: dict[str, Any], *, source: str = "<dict>", base_dir: str | P
     """Validate a scene dictionary (the same schema as the TOML files) into a Scene."""
     root = Fields(data, source, "")
     camera = _camera(root.sub("camera"))
-    materials = _Materials(root)
+    materials = _Materials(root, Path(base_dir))
     builder = _Builder(source, Path(base_dir))
     for i, shape in enumerate(root.items("shapes", [])):
         builder.shape(Fields(shape, source, f"shapes[{i}]"), materials)
     lights = [_light(Fields(item, source, f"lights[{i}]")) for i, item in enumerate(root.items("lights", []))]
     settings = _settings(root.sub("render", {}))
+    environment = tx.parse_environment(root.sub("environment"), Path(base_dir)) if root.has("environment") else None
+    from .raster import parse_scanline_settings  # late: raster needs the device layer
+
+    scanline = parse_scanline_settings(root.sub("scanline", {}))
     root.done()
     scene = Scene(
         source,
@@ -541,6 +592,8 @@ def load_dict(data: dict[str, Any], *, source: str = "<dict>", base_dir: str | P
         builder.meshes,
         lights,
         settings,
+        environment=environment,
+        scanline=scanline,
     )
     if builder.degenerate:
         total = sum(n for _, n in builder.degenerate)

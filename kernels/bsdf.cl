@@ -28,9 +28,9 @@ typedef struct {
     float diffuse, glossy, reflect, transmit;  // selection probabilities, summing to 1 (or all 0)
 } LobeChoice;
 
-LobeChoice lobe_choice(__global const Material* m) {
+LobeChoice lobe_choice(__global const Material* m, const SurfaceHit* sh) {
     LobeChoice c;
-    float3 kr = m->kr.xyz, kt = m->kt.xyz;
+    float3 kr = material_kr(m, sh), kt = m->kt.xyz;
     if (material_flags(m) & MAT_FRESNEL) {
         c.diffuse = c.glossy = 0.0f;
         c.reflect = 0.5f;  // the split is decided per sample by the Fresnel term
@@ -38,8 +38,8 @@ LobeChoice lobe_choice(__global const Material* m) {
         return c;
     }
     float3 local_w = (1.0f - kr) * (1.0f - kt);
-    c.diffuse = max3(local_w * m->kd_exponent.xyz);
-    c.glossy = max3(local_w * m->ks_ior.xyz);
+    c.diffuse = max3(local_w * material_kd(m, sh));
+    c.glossy = max3(local_w * material_ks(m, sh));
     c.reflect = max3(kr);
     c.transmit = max3((1.0f - kr) * kt);
     float sum = c.diffuse + c.glossy + c.reflect + c.transmit;
@@ -83,21 +83,21 @@ float3 bsdf_eval(__global const Material* m, const SurfaceHit* sh, float3 wo, fl
     float3 n = sh->ns;
     float co = dot(n, wo), ci = dot(n, wi);
     if (co <= 0.0f) return f;
-    LobeChoice c = lobe_choice(m);
-    float3 kr = m->kr.xyz, kt = m->kt.xyz;
+    LobeChoice c = lobe_choice(m, sh);
+    float3 kr = material_kr(m, sh), kt = m->kt.xyz;
     bool fresnel = material_flags(m) & MAT_FRESNEL;
     bool reflection = ci > 0.0f && dot(sh->ng, wi) > 0.0f;
     if (reflection) {
         float3 local_w = (1.0f - kr) * (1.0f - kt);
         if (c.diffuse > 0.0f) {
-            f += local_w * m->kd_exponent.xyz * (1.0f / M_PI_F);
+            f += local_w * material_kd(m, sh) * (1.0f / M_PI_F);
             *pdf += c.diffuse * pdf_cosine_hemisphere(n, wi);
         }
         if (c.glossy > 0.0f) {
             float exponent = m->kd_exponent.w;
             float3 axis = reflect_dir(-wo, n);
             float cos_a = fmax(dot(axis, wi), 0.0f);
-            f += local_w * m->ks_ior.xyz * ((exponent + 2.0f) * (0.5f / M_PI_F) * pow(cos_a, exponent));
+            f += local_w * material_ks(m, sh) * ((exponent + 2.0f) * (0.5f / M_PI_F) * pow(cos_a, exponent));
             *pdf += c.glossy * pdf_phong_lobe(axis, exponent, wi);
         }
     }
@@ -138,11 +138,11 @@ BsdfSample bsdf_sample(__global const Material* m, const SurfaceHit* sh, float3 
     float3 n = sh->ns;
     float co = dot(n, wo);
     if (co <= 0.0f) return bs;
-    LobeChoice c = lobe_choice(m);
+    LobeChoice c = lobe_choice(m, sh);
     bool fresnel = material_flags(m) & MAT_FRESNEL;
     float alpha = material_roughness(m);
     float eta = relative_eta(m, sh->front);
-    float3 kr = m->kr.xyz, kt = m->kt.xyz;
+    float3 kr = material_kr(m, sh), kt = m->kt.xyz;
     float2 uv = u.yz;
     if (fresnel && alpha == 0.0f) {
         // Smooth dielectric: reflect with probability F, else refract; both delta.
@@ -222,7 +222,7 @@ BsdfSample bsdf_sample(__global const Material* m, const SurfaceHit* sh, float3 
 }
 
 // True when the material has no lobe light sampling can reach (pure mirrors and smooth glass).
-inline bool bsdf_is_delta(__global const Material* m) {
-    LobeChoice c = lobe_choice(m);
+inline bool bsdf_is_delta(__global const Material* m, const SurfaceHit* sh) {
+    LobeChoice c = lobe_choice(m, sh);
     return is_smooth(m) && c.diffuse == 0.0f && c.glossy == 0.0f;
 }

@@ -3,7 +3,19 @@
 // colours of everything it crosses, zero at the first opaque surface).
 // requires: types.cl numerics.cl intersect.cl scene.cl
 
-#define BVH_STACK 64  // the builder guarantees depth < 64
+// Node records (pack_bvh in clrender/device_scene.py): a 4-wide BVH collapsed from the binary
+// one, 8 float4 per node, the four children's boxes in SoA form so that one slab test covers
+// all four (slab_test_x4):
+//   [0] lo.x  [1] hi.x  [2] lo.y  [3] hi.y  [4] lo.z  [5] hi.z    one lane per child
+//   [6] ref (int bits): an inner child's node index, or a leaf's first index into prim_refs
+//   [7] count (int bits): > 0 a leaf of that many primitives, 0 an inner child, < 0 an empty
+//       slot, whose box is inverted (lo = +inf, hi = -inf) and so never entered.
+// No float lane carries int bits: small ints read as floats are denormals, and arithmetic on
+// them (even in an unused lane) costs a microcode assist of ~100 cycles on x86.
+#define BVH_NODE_SIZE 8
+// A visit pushes at most 3 children, and the 4-wide tree is at most 30 deep (the binary one
+// at most 60, bvh.py MAX_DEPTH); pack_bvh checks 3 * depth + 3 <= BVH_STACK.
+#define BVH_STACK 96
 #define TRACE_CLOSEST 0
 #define TRACE_TRANSMIT 1
 
@@ -14,16 +26,48 @@ inline bool attenuate(const Scene* s, int material, int crossings, float3* trans
     return max3(*transmit) > 0.0f;
 }
 
+#ifdef HAS_TRIANGLES
+// Corners of triangle ref with their coordinates permuted for the ray's shear (see
+// intersect_triangle_permuted): three scalar loads per corner at the permuted offsets.
+inline void triangle_permuted(const Scene* s, int ref, const Ray* ray, const RayShear* shear, float3* q0,
+                              float3* q1, float3* q2) {
+#ifdef HAS_MOTION
+    float3 p0, p1, p2;
+    triangle_vertices(s, ref, ray->time, &p0, &p1, &p2);
+    *q0 = permute3(p0, shear);
+    *q1 = permute3(p1, shear);
+    *q2 = permute3(p2, shear);
+#else
+    __global const float* v = (__global const float*)(s->tri_pos + 3 * ref);
+    *q0 = (float3)(v[shear->kx], v[shear->ky], v[shear->kz]);
+    *q1 = (float3)(v[4 + shear->kx], v[4 + shear->ky], v[4 + shear->kz]);
+    *q2 = (float3)(v[8 + shear->kx], v[8 + shear->ky], v[8 + shear->kz]);
+#endif
+}
+#endif
+
+#ifdef HAS_SPHERES
+inline float4 bvh_sphere(const Scene* s, int i, const Ray* ray) {
+#ifdef HAS_MOTION
+    return sphere_at(s, i, ray->time);
+#else
+    return s->spheres[i];
+#endif
+}
+#endif
+
 // Tests one BVH primitive; in closest mode it shortens ray->tmax and fills *hit.
 // In transmit mode it returns false once the segment is fully blocked.
-inline bool visit_primitive(const Scene* s, int ref, Ray* ray, const RayShear* shear, int mode,
-                            Hit* hit, float3* transmit) {
+// `mode` is a constant wherever this is inlined, so each mode compiles without the other.
+inline __attribute__((always_inline)) bool visit_primitive(const Scene* s, int ref, Ray* ray,
+                                                           const RayShear* shear, float3 op, const int mode,
+                                                           Hit* hit, float3* transmit) {
 #ifdef HAS_TRIANGLES
     if (ref >= 0) {
-        float3 p0, p1, p2;
-        triangle_vertices(s, ref, ray->time, &p0, &p1, &p2);
+        float3 q0, q1, q2;
+        triangle_permuted(s, ref, ray, shear, &q0, &q1, &q2);
         float t, b1, b2;
-        if (intersect_triangle(ray->o, ray->tmax, shear, p0, p1, p2, &t, &b1, &b2)) {
+        if (intersect_triangle_permuted(op, ray->tmax, shear, q0, q1, q2, &t, &b1, &b2)) {
             if (mode == TRACE_TRANSMIT) return attenuate(s, s->tri_mat[ref], 1, transmit);
             ray->tmax = t;
             hit->t = t;
@@ -38,7 +82,7 @@ inline bool visit_primitive(const Scene* s, int ref, Ray* ray, const RayShear* s
 #ifdef HAS_SPHERES
     if (ref < 0) {
         int i = ~ref;
-        float4 sp = sphere_at(s, i, ray->time);
+        float4 sp = bvh_sphere(s, i, ray);
         if (mode == TRACE_TRANSMIT) {
             float t0, t1;
             if (!sphere_roots(ray->o, ray->d, sp.xyz, sp.w, &t0, &t1)) return true;
@@ -59,9 +103,113 @@ inline bool visit_primitive(const Scene* s, int ref, Ray* ray, const RayShear* s
     return true;
 }
 
+
+// Lane `lane` of v (a run-time index into a vector would go through memory).
+inline int lane_of(int4 v, int lane) { return lane == 0 ? v.x : (lane == 1 ? v.y : (lane == 2 ? v.z : v.w)); }
+inline float lane_of_f(float4 v, int lane) { return as_float(lane_of(as_int4(v), lane)); }
+
+// One corner of four triangles (rows a..d: xyz and an unused w = 0) in SoA form, its axes
+// permuted for the shear.
+inline float4 axis4(float4 x, float4 y, float4 z, int k) { return k == 0 ? x : (k == 1 ? y : z); }
+inline vec3x4 corners4(float4 a, float4 b, float4 c, float4 d, int kx, int ky, int kz) {
+    float4 x = (float4)(a.x, b.x, c.x, d.x), y = (float4)(a.y, b.y, c.y, d.y), z = (float4)(a.z, b.z, c.z, d.z);
+    vec3x4 q = {axis4(x, y, z, kx), axis4(x, y, z, ky), axis4(x, y, z, kz)};
+    return q;
+}
+
+// Leaves with fewer primitives are tested one by one: the scalar test's early exits beat a
+// mostly empty 4-wide test there.
+#ifndef LEAF_WIDE_MIN
+#define LEAF_WIDE_MIN 3
+#endif
+
+// Tests the primitives prim_refs[first .. first + count) of a leaf, like visit_primitive for
+// each. Triangles go four at a time through the 4-wide watertight test (one lane per
+// triangle, bit for bit the scalar test), which also issues all their loads at once.
+inline __attribute__((always_inline)) bool visit_leaf(const Scene* s, int first, int count, Ray* ray,
+                                                      const RayShear* shear, float3 op, const int mode, Hit* hit,
+                                                      float3* transmit) {
+#if defined(HAS_TRIANGLES) && !defined(HAS_MOTION)
+    if (count < LEAF_WIDE_MIN) {
+        for (int k = first; k < first + count; ++k)
+            if (!visit_primitive(s, s->prim_refs[k], ray, shear, op, mode, hit, transmit)) return false;
+        return true;
+    }
+    const int4 lanes = (int4)(0, 1, 2, 3);
+    vec3x4 o4 = {(float4)(op.x), (float4)(op.y), (float4)(op.z)};
+    vec3x4 sh4 = {(float4)(shear->sx), (float4)(shear->sy), (float4)(shear->sz)};
+    int kx = shear->kx, ky = shear->ky, kz = shear->kz;
+    for (int k = first; k < first + count; k += 4) {
+        int n = first + count - k;  // primitives left; lanes >= n are unused
+        // Unconditional loads: lanes past the end repeat the last primitive, then go unused.
+        int4 refs = (int4)(s->prim_refs[k], s->prim_refs[k + (n > 1)], s->prim_refs[k + (n > 2 ? 2 : n - 1)],
+                           s->prim_refs[k + (n > 3 ? 3 : n - 1)]);
+        int4 used = lanes < n;
+        int4 tri = used && refs >= 0;
+        int4 idx = tri ? refs : (int4)(0);  // lanes without a triangle read triangle 0, unused
+        __global const float4* r0 = s->tri_pos + 3 * idx.x;
+        __global const float4* r1 = s->tri_pos + 3 * idx.y;
+        __global const float4* r2 = s->tri_pos + 3 * idx.z;
+        __global const float4* r3 = s->tri_pos + 3 * idx.w;
+        vec3x4 q0 = corners4(r0[0], r1[0], r2[0], r3[0], kx, ky, kz);
+        vec3x4 q1 = corners4(r0[1], r1[1], r2[1], r3[1], kx, ky, kz);
+        vec3x4 q2 = corners4(r0[2], r1[2], r2[2], r3[2], kx, ky, kz);
+        float4 t4, b14, b24;
+        int4 h = intersect_triangle_x4(o4, sh4, (float4)(ray->tmax), q0, q1, q2, tri, &t4, &b14, &b24);
+        if (ANY_4(h)) {
+            if (mode == TRACE_TRANSMIT) {
+                for (int j = 0; j < 4; ++j)
+                    if (lane_of(h, j) && !attenuate(s, s->tri_mat[lane_of(refs, j)], 1, transmit)) return false;
+            } else {
+                // The nearest of the lanes hit (all were tested against the same tmax).
+                float4 th = h ? t4 : (float4)(INFINITY);
+                float2 m2 = th.xy < th.zw ? th.xy : th.zw;
+                float m = m2.x < m2.y ? m2.x : m2.y;
+                int j = th.x == m ? 0 : (th.y == m ? 1 : (th.z == m ? 2 : 3));
+                ray->tmax = m;
+                hit->t = m;
+                hit->b1 = lane_of_f(b14, j);
+                hit->b2 = lane_of_f(b24, j);
+                hit->kind = PRIM_TRIANGLE;
+                hit->index = lane_of(refs, j);
+            }
+        }
+#ifdef HAS_SPHERES
+        int4 sph = used && refs < 0;
+        if (ANY_4(sph))
+            for (int j = 0; j < 4; ++j)
+                if (lane_of(sph, j) && !visit_primitive(s, lane_of(refs, j), ray, shear, op, mode, hit, transmit))
+                    return false;
+#endif
+    }
+#else
+    for (int k = first; k < first + count; ++k)
+        if (!visit_primitive(s, s->prim_refs[k], ray, shear, op, mode, hit, transmit)) return false;
+#endif
+    return true;
+}
+
+// Sorts four ints ascending (a sorting network on swizzles: no shuffle() calls).
+inline int4 sort4(int4 k) {
+    int4 o = k.yxwz;
+    int4 lo = k < o ? k : o, hi = k < o ? o : k;
+    k = (int4)(lo.x, hi.y, lo.z, hi.w);  // (0,1) and (2,3) in order
+    o = k.zwxy;
+    lo = k < o ? k : o;
+    hi = k < o ? o : k;
+    k = (int4)(lo.x, lo.y, hi.z, hi.w);  // (0,2) and (1,3)
+    o = k.xzyw;
+    lo = k < o ? k : o;
+    hi = k < o ? o : k;
+    return (int4)(k.x, lo.y, hi.z, k.w);  // (1,2)
+}
+
 // Walks planes and the BVH. Closest mode: returns whether anything was hit (hit filled, ray->tmax
 // shortened). Transmit mode: returns whether any light gets through (*transmit holds how much).
-bool trace(const Scene* s, Ray* ray, int mode, Hit* hit, float3* transmit) {
+// Inlined into one function per mode (trace_closest_hit, trace_transmit), so the mode tests
+// fold away.
+inline __attribute__((always_inline)) bool trace_body(const Scene* s, Ray* ray, const int mode, Hit* hit,
+                                                      float3* transmit) {
     hit->kind = PRIM_NONE;
 #ifdef HAS_PLANES
     for (int i = 0; i < s->num_planes; ++i) {
@@ -80,64 +228,87 @@ bool trace(const Scene* s, Ray* ray, int mode, Hit* hit, float3* transmit) {
 #endif
 #if defined(HAS_TRIANGLES) || defined(HAS_SPHERES)
     RayShear shear = ray_shear(ray->d);
+    float3 op = permute3(ray->o, &shear);
     float3 inv_d = 1.0f / ray->d;
-    int stack_node[BVH_STACK];
-    float stack_t[BVH_STACK];  // entry distance: skipped once a closer hit is known
+    bool parallel = any_parallel(inv_d);
+    vec3x4 o4 = splat3x4(ray->o), inv4 = splat3x4(inv_d);
+    // Near plane of each axis: row 0/2/4 (lo) for a positive direction, 1/3/5 (hi) otherwise.
+    int nx = inv_d.x < 0.0f, ny = 2 + (inv_d.y < 0.0f), nz = 4 + (inv_d.z < 0.0f);
+    const float slack = 1.0f + 2.0f * gamma_n(3);  // entry distances carry rounding
+    const int4 lanes = (int4)(0, 1, 2, 3);
+    __global const int* node_ints = (__global const int*)s->bvh_nodes;
+    // Stack entries: an inner node's index, or ~(4 * node + lane) for the leaf in that slot,
+    // with the entry distance, skipped once a closer hit is known.
+    int stack_code[BVH_STACK];
+    float stack_t[BVH_STACK];
     int top = 0;
-    int node = 0;
+    int code = 0;  // the root record
     for (;;) {
-        // A record holds both children: (lo, ref), (hi, count) each; see pack_bvh().
-        float4 lo_a = s->bvh_nodes[4 * node], hi_a = s->bvh_nodes[4 * node + 1];
-        float4 lo_b = s->bvh_nodes[4 * node + 2], hi_b = s->bvh_nodes[4 * node + 3];
-        int count_a = as_int(hi_a.w), count_b = as_int(hi_b.w);
-        float ta, tb;
-        bool hit_a = count_a >= 0 && intersect_box(ray->o, inv_d, ray->tmax, lo_a.xyz, hi_a.xyz, &ta);
-        bool hit_b = count_b >= 0 && intersect_box(ray->o, inv_d, ray->tmax, lo_b.xyz, hi_b.xyz, &tb);
-        if (hit_a && count_a > 0) {
-            int first = as_int(lo_a.w);
-            for (int k = first; k < first + count_a; ++k)
-                if (!visit_primitive(s, s->prim_refs[k], ray, &shear, mode, hit, transmit)) return false;
-            hit_a = false;
-        }
-        if (hit_b && count_b > 0) {
-            int first = as_int(lo_b.w);
-            for (int k = first; k < first + count_b; ++k)
-                if (!visit_primitive(s, s->prim_refs[k], ray, &shear, mode, hit, transmit)) return false;
-            hit_b = false;
-        }
-        if (hit_a && hit_b) {  // visit the nearer child first, keep the other for later
-            bool a_first = ta <= tb;
-            stack_node[top] = a_first ? as_int(lo_b.w) : as_int(lo_a.w);
-            stack_t[top++] = a_first ? tb : ta;
-            node = a_first ? as_int(lo_a.w) : as_int(lo_b.w);
-            continue;
-        }
-        if (hit_a || hit_b) {
-            node = hit_a ? as_int(lo_a.w) : as_int(lo_b.w);
-            continue;
+        if (code >= 0) {
+            __global const float4* n = s->bvh_nodes + BVH_NODE_SIZE * code;
+            vec3x4 near = {n[nx], n[ny], n[nz]}, far = {n[nx ^ 1], n[ny ^ 1], n[nz ^ 1]};
+            float4 tn;
+            int4 hit4 = slab_test_x4(near, far, o4, inv4, (float4)(ray->tmax), parallel, &tn);
+            int nhit = -(hit4.x + hit4.y + hit4.z + hit4.w);
+            if (nhit > 0) {
+                int4 count = as_int4(n[7]);
+                int4 child = count > 0 ? ~(4 * code + lanes) : as_int4(n[6]);
+                // Sort the hit children by entry distance: key = distance bits (ordered like
+                // the floats, tn >= +0) with the lane in the two low bits; misses sort last.
+                // The distance put on the stack loses those bits, rounding it down (still a
+                // conservative bound for the skip test).
+                int4 key = hit4 ? ((as_int4(tn) & ~3) | lanes) : (int4)(INT_MAX);
+                key = sort4(key);
+                if (nhit > 1) {
+                    // Nearest child next; the others onto the stack, farthest first.
+                    int e0 = nhit == 4 ? key.w : (nhit == 3 ? key.z : key.y);
+                    int e1 = nhit == 4 ? key.z : key.y;
+                    int e2 = key.y;
+                    stack_code[top] = lane_of(child, e0 & 3);
+                    stack_t[top] = as_float(e0 & ~3);
+                    stack_code[top + 1] = lane_of(child, e1 & 3);
+                    stack_t[top + 1] = as_float(e1 & ~3);
+                    stack_code[top + 2] = lane_of(child, e2 & 3);
+                    stack_t[top + 2] = as_float(e2 & ~3);
+                    top += nhit - 1;
+                }
+                code = lane_of(child, key.x & 3);
+                continue;
+            }
+        } else {
+            int slot = ~code;
+            int rec = (slot >> 2) * (4 * BVH_NODE_SIZE) + (slot & 3);
+            int first = node_ints[rec + 24], count = node_ints[rec + 28];
+            if (!visit_leaf(s, first, count, ray, &shear, op, mode, hit, transmit)) return false;
         }
         for (;;) {
             if (top == 0) return mode == TRACE_TRANSMIT ? max3(*transmit) > 0.0f : hit->kind != PRIM_NONE;
             --top;
-            // Entry distances carry rounding: skip only when the node is surely beyond the hit.
-            if (stack_t[top] <= ray->tmax * (1.0f + 2.0f * gamma_n(3))) break;
+            // Skip only nodes surely beyond the hit (transmit mode keeps tmax: nothing to skip).
+            if (mode == TRACE_TRANSMIT || stack_t[top] <= ray->tmax * slack) break;
         }
-        node = stack_node[top];
+        code = stack_code[top];
     }
 #endif
     return mode == TRACE_TRANSMIT ? max3(*transmit) > 0.0f : hit->kind != PRIM_NONE;
 }
 
-// Closest hit along the ray.
-inline bool intersect_scene(const Scene* s, Ray* ray, Hit* hit) {
+bool trace_closest_hit(const Scene* s, Ray* ray, Hit* hit) {
     float3 unused = (float3)(1.0f);
-    return trace(s, ray, TRACE_CLOSEST, hit, &unused);
+    return trace_body(s, ray, TRACE_CLOSEST, hit, &unused);
 }
+
+bool trace_transmit(const Scene* s, Ray* ray, float3* transmit) {
+    Hit unused;
+    return trace_body(s, ray, TRACE_TRANSMIT, &unused, transmit);
+}
+
+// Closest hit along the ray.
+inline bool intersect_scene(const Scene* s, Ray* ray, Hit* hit) { return trace_closest_hit(s, ray, hit); }
 
 // Fraction of light passing along the segment: 0 if anything opaque lies on it, otherwise the
 // product of the transmission colours crossed (coloured shadows, slides 19-20 of the notes).
 inline float3 transmittance(const Scene* s, Ray ray) {
-    Hit unused;
     float3 transmit = (float3)(1.0f);
-    return trace(s, &ray, TRACE_TRANSMIT, &unused, &transmit) ? transmit : (float3)(0.0f);
+    return trace_transmit(s, &ray, &transmit) ? transmit : (float3)(0.0f);
 }

@@ -99,81 +99,180 @@ RayShear ray_shear(float3 d) {
 
 inline float3 permute3(float3 v, const RayShear* s) { return shuffle((float4)(v, 0.0f), s->perm).xyz; }
 
+// The watertight test below is written once and instantiated for several widths W of float
+// vectors: W empty (scalar: one ray, one triangle), 4 (one ray against the four triangles of a
+// leaf) and 8 or 16 (a packet of rays against one triangle, kernels/packet.cl). Each lane is an
+// independent (ray, triangle) pair and computes exactly what the scalar test computes, with
+// the same operations in the same order, so all widths agree bit for bit. Vector ops stay
+// operators: PoCL compiles builtins (fmin, fabs, select, any, convert_*) to calls.
+// Lane masks are what comparisons return: 1/0 for scalars, -1/0 for vectors; logical && || !
+// combine both kinds alike, and cond ? a : b selects per lane.
+#define ANY_(m) (m)
+#define ANY_4(m) ((m).x | (m).y | (m).z | (m).w)
+#define ANY_8(m) ANY_4((m).lo | (m).hi)
+#define ANY_16(m) ANY_4((m).s0123 | (m).s4567 | (m).s89ab | (m).scdef)
+// float -> double and back without the convert_* calls where the compiler allows it.
+#if defined(__has_builtin)
+#if __has_builtin(__builtin_convertvector)
+#define TO_DOUBLE4(x) __builtin_convertvector((x), double4)
+#define TO_DOUBLE8(x) __builtin_convertvector((x), double8)
+#define TO_DOUBLE16(x) __builtin_convertvector((x), double16)
+#define TO_FLOAT4(x) __builtin_convertvector((x), float4)
+#define TO_FLOAT8(x) __builtin_convertvector((x), float8)
+#define TO_FLOAT16(x) __builtin_convertvector((x), float16)
+#define TO_INT4(x) __builtin_convertvector((x), int4)
+#define TO_INT8(x) __builtin_convertvector((x), int8)
+#define TO_INT16(x) __builtin_convertvector((x), int16)
+#endif
+#endif
+#ifndef TO_DOUBLE4
+#define TO_DOUBLE4(x) convert_double4(x)
+#define TO_DOUBLE8(x) convert_double8(x)
+#define TO_DOUBLE16(x) convert_double16(x)
+#define TO_FLOAT4(x) convert_float4(x)
+#define TO_FLOAT8(x) convert_float8(x)
+#define TO_FLOAT16(x) convert_float16(x)
+#define TO_INT4(x) convert_int4(x)
+#define TO_INT8(x) convert_int8(x)
+#define TO_INT16(x) convert_int16(x)
+#endif
+#define TO_INT(x) (x)
+#define TO_DOUBLE(x) ((double)(x))
+#define TO_FLOAT(x) ((float)(x))
+
+// Three coordinates, each a W-wide vector (structure of arrays).
+#define DEFINE_VEC3(W) \
+    typedef struct {   \
+        float##W x, y, z; \
+    } vec3x##W;
+DEFINE_VEC3()
+DEFINE_VEC3(4)
+DEFINE_VEC3(8)
+DEFINE_VEC3(16)
+
 // Zero-area corners (repeated or collinear) give an exactly zero cross product of the edges
 // when the edges are exact: in double they are (float differences fit in 53 bits), and equal
 // products then round equally. Without doubles this catches corners whose float differences
-// are exact, as pbrt-v4's check does.
-inline bool triangle_degenerate(float3 p0, float3 p1, float3 p2) {
+// are exact, as pbrt-v4's check does. Permuting the axes only permutes (and maybe negates) the
+// cross product, so the corners may come permuted.
 #ifdef cl_khr_fp64
-    double3 e1 = convert_double3(p1) - convert_double3(p0);
-    double3 e2 = convert_double3(p2) - convert_double3(p0);
-    double nx = e1.y * e2.z - e1.z * e2.y;
-    double ny = e1.z * e2.x - e1.x * e2.z;
-    double nz = e1.x * e2.y - e1.y * e2.x;
+#define DEGENERATE_MASK(W, m) TO_INT##W(m)  // double comparisons give long lanes
+#define DEGENERATE_BODY(W)                                                                         \
+    double##W e1x = TO_DOUBLE##W(q1.x) - TO_DOUBLE##W(q0.x), e1y = TO_DOUBLE##W(q1.y) - TO_DOUBLE##W(q0.y); \
+    double##W e1z = TO_DOUBLE##W(q1.z) - TO_DOUBLE##W(q0.z), e2x = TO_DOUBLE##W(q2.x) - TO_DOUBLE##W(q0.x); \
+    double##W e2y = TO_DOUBLE##W(q2.y) - TO_DOUBLE##W(q0.y), e2z = TO_DOUBLE##W(q2.z) - TO_DOUBLE##W(q0.z);
 #else
-    float3 e1 = p1 - p0, e2 = p2 - p0;
-    float nx = e1.y * e2.z - e1.z * e2.y;
-    float ny = e1.z * e2.x - e1.x * e2.z;
-    float nz = e1.x * e2.y - e1.y * e2.x;
+#define DEGENERATE_MASK(W, m) (m)
+#define DEGENERATE_BODY(W)                                          \
+    float##W e1x = q1.x - q0.x, e1y = q1.y - q0.y, e1z = q1.z - q0.z; \
+    float##W e2x = q2.x - q0.x, e2y = q2.y - q0.y, e2z = q2.z - q0.z;
 #endif
-    return nx == 0 && ny == 0 && nz == 0;
+#define DEFINE_DEGENERATE(W)                                                                   \
+    inline int##W triangle_degenerate_x##W(vec3x##W q0, vec3x##W q1, vec3x##W q2) {            \
+        DEGENERATE_BODY(W)                                                                     \
+        return DEGENERATE_MASK(W, (e1y * e2z - e1z * e2y == 0) && (e1z * e2x - e1x * e2z == 0) &&      \
+                                      (e1x * e2y - e1y * e2x == 0));                               \
+    }
+DEFINE_DEGENERATE()
+DEFINE_DEGENERATE(4)
+DEFINE_DEGENERATE(8)
+DEFINE_DEGENERATE(16)
+
+inline bool triangle_degenerate(float3 p0, float3 p1, float3 p2) {
+    vec3x q0 = {p0.x, p0.y, p0.z}, q1 = {p1.x, p1.y, p1.z}, q2 = {p2.x, p2.y, p2.z};
+    return triangle_degenerate_x(q0, q1, q2);
 }
 
-// Watertight ray-triangle test. A ray through a shared edge or vertex hits at least one of the
-// triangles sharing it; degenerate triangles never hit. On a hit, *t, *b1, *b2 are set with
-// p = (1 - b1 - b2) p0 + b1 p1 + b2 p2.
+// An edge function that rounds to exactly zero is re-evaluated in double, so a ray through an
+// edge is decided consistently by both triangles sharing it (lanes with a zero edge only).
+#ifdef cl_khr_fp64
+#define EDGE_REEVALUATE(W)                                                                         \
+    int##W zero = (e0 == 0.0f) || (e1 == 0.0f) || (e2 == 0.0f);                                    \
+    if (ANY_##W(zero && active)) {                                                                 \
+        double##W dax = TO_DOUBLE##W(ax), day = TO_DOUBLE##W(ay), dbx = TO_DOUBLE##W(bx);          \
+        double##W dby = TO_DOUBLE##W(by), dcx = TO_DOUBLE##W(cx), dcy = TO_DOUBLE##W(cy);          \
+        e0 = zero ? TO_FLOAT##W(dbx * dcy - dby * dcx) : e0;                                       \
+        e1 = zero ? TO_FLOAT##W(dcx * day - dcy * dax) : e1;                                       \
+        e2 = zero ? TO_FLOAT##W(dax * dby - day * dbx) : e2;                                       \
+    }
+#else
+#define EDGE_REEVALUATE(W)
+#endif
+
+// Watertight ray-triangle test (Woop, Benthin, Wald, JCGT 2013) on vertices whose coordinates
+// are already permuted by the ray's shear (kx, ky, kz), as is the origin o (permuting commutes
+// with translating). sx, sy, sz: the shear (RayShear). Lanes outside `active` are ignored.
+// Returns the lanes hit, with t, b1, b2 set there (p = (1 - b1 - b2) p0 + b1 p1 + b2 p2).
+// A ray through a shared edge or vertex hits at least one of the triangles sharing it;
+// degenerate triangles never hit.
+#define DEFINE_TRIANGLE_TEST(W)                                                                    \
+    inline int##W intersect_triangle_x##W(vec3x##W o, vec3x##W shear, float##W tmax, vec3x##W q0,  \
+                                          vec3x##W q1, vec3x##W q2, int##W active, float##W* t,    \
+                                          float##W* b1, float##W* b2) {                            \
+        float##W a_z = q0.z - o.z, b_z = q1.z - o.z, c_z = q2.z - o.z;                             \
+        float##W ax = (q0.x - o.x) - shear.x * a_z, ay = (q0.y - o.y) - shear.y * a_z;             \
+        float##W bx = (q1.x - o.x) - shear.x * b_z, by = (q1.y - o.y) - shear.y * b_z;             \
+        float##W cx = (q2.x - o.x) - shear.x * c_z, cy = (q2.y - o.y) - shear.y * c_z;             \
+        float##W e0 = bx * cy - by * cx;                                                           \
+        float##W e1 = cx * ay - cy * ax;                                                           \
+        float##W e2 = ax * by - ay * bx;                                                           \
+        EDGE_REEVALUATE(W)                                                                         \
+        int##W ok = active && !((e0 < 0.0f || e1 < 0.0f || e2 < 0.0f) && (e0 > 0.0f || e1 > 0.0f || e2 > 0.0f)); \
+        float##W det = e0 + e1 + e2;                                                               \
+        ok = ok && det != 0.0f;                                                                    \
+        if (!ANY_##W(ok)) return ok;                                                               \
+        float##W az = shear.z * a_z, bz = shear.z * b_z, cz = shear.z * c_z;                       \
+        float##W tscaled = e0 * az + e1 * bz + e2 * cz;                                            \
+        /* Compare t against (0, tmax] scaled by det, without dividing. */                         \
+        float##W tdet = tmax * det;                                                                \
+        ok = ok && (det < 0.0f ? !(tscaled >= 0.0f || tscaled < tdet) : !(tscaled <= 0.0f || tscaled > tdet)); \
+        if (!ANY_##W(ok)) return ok;                                                               \
+        /* A degenerate triangle has det == 0 only in exact arithmetic: translating and shearing  \
+           round collinear corners apart, so a ray aimed at the segment could pass the tests      \
+           above with det as rounding noise. Rays that got this far check the corners. */        \
+        ok = ok && !triangle_degenerate_x##W(q0, q1, q2);                                          \
+        float##W inv = 1.0f / det;                                                                 \
+        /* t must be positive beyond its own rounding error (pbrt-v4's bound for this test): an   \
+           origin in the triangle's plane has t = 0 exactly, but the sheared coordinates round    \
+           and t comes out as noise of either sign. offset_ray_origin leaves the origin in the    \
+           plane where the hit point is exact (every hit on a quad at y = 0 has p.y == 0 and a    \
+           zero error bound along its normal), and a quarter of the rays spawned there re-hit it  \
+           at t ~ 1e-8. abs and max as below equal fabs and fmax (NaN rule included). */          \
+        float##W max_xt = MAX_F(W, ABS_F(W, ax), MAX_F(W, ABS_F(W, bx), ABS_F(W, cx)));            \
+        float##W max_yt = MAX_F(W, ABS_F(W, ay), MAX_F(W, ABS_F(W, by), ABS_F(W, cy)));            \
+        float##W max_zt = MAX_F(W, ABS_F(W, az), MAX_F(W, ABS_F(W, bz), ABS_F(W, cz)));            \
+        float##W max_e = MAX_F(W, ABS_F(W, e0), MAX_F(W, ABS_F(W, e1), ABS_F(W, e2)));             \
+        float##W delta_x = gamma_n(5) * (max_xt + max_zt);                                         \
+        float##W delta_y = gamma_n(5) * (max_yt + max_zt);                                         \
+        float##W delta_z = gamma_n(3) * max_zt;                                                    \
+        float##W delta_e = 2.0f * (gamma_n(2) * max_xt * max_yt + delta_y * max_xt + delta_x * max_yt); \
+        float##W delta_t =                                                                         \
+            3.0f * (gamma_n(3) * max_e * max_zt + delta_e * max_zt + delta_z * max_e) * ABS_F(W, inv); \
+        *t = tscaled * inv;                                                                        \
+        *b1 = e1 * inv;                                                                            \
+        *b2 = e2 * inv;                                                                            \
+        return ok && *t > delta_t;                                                                 \
+    }
+#define ABS_F(W, x) as_float##W(as_int##W(x) & 0x7fffffff)
+#define MAX_F(W, a, b) (((a) > (b) || (b) != (b)) ? (a) : (b))
+DEFINE_TRIANGLE_TEST()
+DEFINE_TRIANGLE_TEST(4)
+DEFINE_TRIANGLE_TEST(8)
+DEFINE_TRIANGLE_TEST(16)
+
+// Scalar forms: the origin and corners permuted by s (intersect_triangle_permuted, used by
+// traversal, which loads permuted coordinates straight from memory) or not.
+inline bool intersect_triangle_permuted(float3 op, float tmax, const RayShear* s, float3 q0, float3 q1, float3 q2,
+                                        float* t, float* b1, float* b2) {
+    vec3x o = {op.x, op.y, op.z}, sh = {s->sx, s->sy, s->sz};
+    vec3x v0 = {q0.x, q0.y, q0.z}, v1 = {q1.x, q1.y, q1.z}, v2 = {q2.x, q2.y, q2.z};
+    return intersect_triangle_x(o, sh, tmax, v0, v1, v2, 1, t, b1, b2);
+}
+
 bool intersect_triangle(float3 o, float tmax, const RayShear* s, float3 p0, float3 p1, float3 p2,
                         float* t, float* b1, float* b2) {
-    float3 a = permute3(p0 - o, s);
-    float3 b = permute3(p1 - o, s);
-    float3 c = permute3(p2 - o, s);
-    float ax = a.x - s->sx * a.z, ay = a.y - s->sy * a.z;
-    float bx = b.x - s->sx * b.z, by = b.y - s->sy * b.z;
-    float cx = c.x - s->sx * c.z, cy = c.y - s->sy * c.z;
-    float e0 = bx * cy - by * cx;
-    float e1 = cx * ay - cy * ax;
-    float e2 = ax * by - ay * bx;
-#ifdef cl_khr_fp64
-    // An edge function that rounds to exactly zero is re-evaluated in double, so a ray through
-    // an edge is decided consistently by both triangles sharing it.
-    if (e0 == 0.0f || e1 == 0.0f || e2 == 0.0f) {
-        e0 = (float)((double)bx * (double)cy - (double)by * (double)cx);
-        e1 = (float)((double)cx * (double)ay - (double)cy * (double)ax);
-        e2 = (float)((double)ax * (double)by - (double)ay * (double)bx);
-    }
-#endif
-    if ((e0 < 0.0f || e1 < 0.0f || e2 < 0.0f) && (e0 > 0.0f || e1 > 0.0f || e2 > 0.0f))
-        return false;
-    float det = e0 + e1 + e2;
-    if (det == 0.0f) return false;
-    // A degenerate triangle has det == 0 only in exact arithmetic: translating and shearing
-    // round collinear corners apart, so a ray aimed at the segment could pass the tests above
-    // with det as rounding noise. Rays that got this far check the corners themselves.
-    if (triangle_degenerate(p0, p1, p2)) return false;
-    float az = s->sz * a.z, bz = s->sz * b.z, cz = s->sz * c.z;
-    float tscaled = e0 * az + e1 * bz + e2 * cz;
-    // Compare t against (0, tmax] scaled by det, without dividing.
-    if (det < 0.0f && (tscaled >= 0.0f || tscaled < tmax * det)) return false;
-    if (det > 0.0f && (tscaled <= 0.0f || tscaled > tmax * det)) return false;
-    float inv = 1.0f / det;
-    // t must be positive beyond its own rounding error (pbrt-v4's bound for this test): an
-    // origin in the triangle's plane has t = 0 exactly, but the sheared coordinates round and
-    // t comes out as noise of either sign. offset_ray_origin leaves the origin in the plane
-    // where the hit point is exact (every hit on a quad at y = 0 has p.y == 0 and a zero error
-    // bound along its normal), and a quarter of the rays spawned there re-hit it at t ~ 1e-8.
-    float max_xt = fmax(fabs(ax), fmax(fabs(bx), fabs(cx)));
-    float max_yt = fmax(fabs(ay), fmax(fabs(by), fabs(cy)));
-    float max_zt = fmax(fabs(az), fmax(fabs(bz), fabs(cz)));
-    float max_e = fmax(fabs(e0), fmax(fabs(e1), fabs(e2)));
-    float delta_x = gamma_n(5) * (max_xt + max_zt);
-    float delta_y = gamma_n(5) * (max_yt + max_zt);
-    float delta_z = gamma_n(3) * max_zt;
-    float delta_e = 2.0f * (gamma_n(2) * max_xt * max_yt + delta_y * max_xt + delta_x * max_yt);
-    float delta_t = 3.0f * (gamma_n(3) * max_e * max_zt + delta_e * max_zt + delta_z * max_e) * fabs(inv);
-    *t = tscaled * inv;
-    *b1 = e1 * inv;
-    *b2 = e2 * inv;
-    return *t > delta_t;
+    return intersect_triangle_permuted(permute3(o, s), tmax, s, permute3(p0, s), permute3(p1, s), permute3(p2, s),
+                                       t, b1, b2);
 }
 
 // Infinite plane dot(n, x) = offset, n unit length.
@@ -186,21 +285,67 @@ bool intersect_plane(float3 o, float3 d, float tmax, float4 plane, float* t_hit)
     return true;
 }
 
-// Slab test against [lo, hi]; inv_d may hold infinities (no fast-math: they are exact here).
+// Slab test, one (ray, box) pair per lane of W-wide vectors: one ray against the four children
+// of a 4-wide BVH node (W = 4, kernels/bvh.cl) or a packet of rays against one box (W = 8, 16,
+// kernels/packet.cl). The caller picks each axis's near and far planes by the sign of the
+// direction (near = lo where inv_d >= 0), which orders the two slab distances without
+// min/max: lo - o <= hi - o survives rounding, and so does the product with inv_d. inv_d may
+// hold infinities (no fast-math: they are exact here). Boxes with lo = +inf, hi = -inf (empty
+// slots) are never entered. Returns the lanes hit, with their entry distances in *t_enter.
+#define DEFINE_SLAB_TEST(W)                                                                        \
+    inline int##W slab_test_x##W(vec3x##W near, vec3x##W far, vec3x##W o, vec3x##W inv_d, float##W tmax, \
+                                 bool parallel, float##W* t_enter) {                               \
+        float##W tnx = (near.x - o.x) * inv_d.x, tfx = (far.x - o.x) * inv_d.x;                    \
+        float##W tny = (near.y - o.y) * inv_d.y, tfy = (far.y - o.y) * inv_d.y;                    \
+        float##W tnz = (near.z - o.z) * inv_d.z, tfz = (far.z - o.z) * inv_d.z;                    \
+        if (parallel) {                                                                            \
+            /* A ray parallel to an axis (inv_d infinite) whose origin lies on one of that axis's \
+               two planes gets 0 * inf = NaN there. The origin is inside the closed slab, so that \
+               axis does not constrain the ray. Only rays with an infinite inv_d make NaNs. */    \
+            int##W nan_x = (tnx != tnx) || (tfx != tfx);                                           \
+            int##W nan_y = (tny != tny) || (tfy != tfy);                                           \
+            int##W nan_z = (tnz != tnz) || (tfz != tfz);                                           \
+            tnx = nan_x ? (float##W)(-INFINITY) : tnx;                                             \
+            tfx = nan_x ? (float##W)(INFINITY) : tfx;                                              \
+            tny = nan_y ? (float##W)(-INFINITY) : tny;                                             \
+            tfy = nan_y ? (float##W)(INFINITY) : tfy;                                              \
+            tnz = nan_z ? (float##W)(-INFINITY) : tnz;                                             \
+            tfz = nan_z ? (float##W)(INFINITY) : tfz;                                              \
+        }                                                                                          \
+        /* Max and min as comparisons (fmin/fmax are calls on PoCL; no NaN is left here). */      \
+        float##W tnear = tnx > tny ? tnx : tny;                                                    \
+        float##W tnz0 = tnz > 0.0f ? tnz : (float##W)(0.0f);                                       \
+        tnear = tnear > tnz0 ? tnear : tnz0;                                                       \
+        float##W tfar = tfx < tfy ? tfx : tfy;                                                     \
+        float##W tfzm = tfz < tmax ? tfz : tmax;                                                   \
+        tfar = tfar < tfzm ? tfar : tfzm;                                                          \
+        /* 1 + 2 gamma(3) keeps the test conservative against rounding in the slab distances. */ \
+        tfar *= 1.0f + 2.0f * gamma_n(3);                                                          \
+        *t_enter = tnear;                                                                          \
+        return tnear <= tfar;                                                                      \
+    }
+DEFINE_SLAB_TEST(4)
+DEFINE_SLAB_TEST(8)
+DEFINE_SLAB_TEST(16)
+
+// True when some component of inv_d is infinite (the slab test's `parallel`).
+inline bool any_parallel(float3 inv_d) {
+    float3 a = fabs(inv_d);
+    return a.x == INFINITY || a.y == INFINITY || a.z == INFINITY;
+}
+
+// x, y, z broadcast to every lane.
+inline vec3x4 splat3x4(float3 v) {
+    vec3x4 r = {(float4)(v.x), (float4)(v.y), (float4)(v.z)};
+    return r;
+}
+
+// Slab test against [lo, hi].
 inline bool intersect_box(float3 o, float3 inv_d, float tmax, float3 lo, float3 hi, float* t_enter) {
-    float3 t0 = (lo - o) * inv_d;
-    float3 t1 = (hi - o) * inv_d;
-    float3 tn = fmin(t0, t1), tf = fmax(t0, t1);
-    // A ray parallel to an axis (inv_d infinite) whose origin lies on one of that axis's two
-    // planes gets 0 * inf = NaN there, and fmin/fmax then return the other, infinite, bound:
-    // the slab would reject a ray lying in the box's face. The origin is inside the closed
-    // slab, so that axis does not constrain the ray.
-    int3 on_plane = isnan(t0) | isnan(t1);
-    tn = select(tn, (float3)(-INFINITY), on_plane);
-    tf = select(tf, (float3)(INFINITY), on_plane);
-    float tnear = fmax(fmax(tn.x, tn.y), fmax(tn.z, 0.0f));
-    // 1 + 2 gamma(3) keeps the test conservative against rounding in the slab distances.
-    float tfar = fmin(fmin(tf.x, tf.y), fmin(tf.z, tmax)) * (1.0f + 2.0f * gamma_n(3));
-    *t_enter = tnear;
-    return tnear <= tfar;
+    float3 n = select(lo, hi, inv_d < 0.0f), f = select(hi, lo, inv_d < 0.0f);
+    float4 te;
+    int4 hit = slab_test_x4(splat3x4(n), splat3x4(f), splat3x4(o), splat3x4(inv_d), (float4)(tmax),
+                            any_parallel(inv_d), &te);
+    *t_enter = te.x;
+    return hit.x != 0;
 }

@@ -69,6 +69,8 @@ LightSample sample_one_light(const Scene* s, int i, float3 p, float2 u, float ti
 #ifdef HAS_AREA_LIGHTS
     __global const Material* m = &s->materials[as_int(l.shape.w)];
     float3 x, nl;
+    Hit on_light;  // which primitive the sample lies on (textured emission looks it up)
+    on_light.kind = PRIM_NONE;
     if (kind == LIGHT_AREA_TRIANGLES) {
 #ifdef HAS_TRIANGLES
         int first = as_int(l.shape.x), count = as_int(l.shape.y);
@@ -81,6 +83,10 @@ LightSample sample_one_light(const Scene* s, int i, float3 p, float2 u, float ti
         float2 bary;
         x = sample_triangle(u, p0, p1, p2, &bary);
         nl = normalize(cross(p1 - p0, p2 - p0));
+        on_light.kind = PRIM_TRIANGLE;
+        on_light.index = s->light_tris[first + k];
+        on_light.b1 = bary.x;
+        on_light.b2 = bary.y;
 #endif
     } else {
 #ifdef HAS_SPHERES
@@ -94,6 +100,8 @@ LightSample sample_one_light(const Scene* s, int i, float3 p, float2 u, float ti
         bool outside = sphere_seen_from_outside(length(p - sp.xyz), sp.xyz, sp.w);  // the sampler's own test
         x = p + (!outside || !(t0 > 0.0f) ? t1 : t0) * w;
         nl = normalize(x - sp.xyz);
+        on_light.kind = PRIM_SPHERE;
+        on_light.index = as_int(l.shape.x);
 #endif
     }
     float3 to = x - p;
@@ -105,6 +113,16 @@ LightSample sample_one_light(const Scene* s, int i, float3 p, float2 u, float ti
     if (!material_active_side(m, front)) return ls;
     ls.pdf = area_light_pdf(s, &l, p, x, nl, time);
     if (ls.pdf > 0.0f) ls.li = m->emission.xyz;
+#ifdef HAS_TEXTURES
+    if (ls.pdf > 0.0f && on_light.kind != PRIM_NONE) {  // textured emission at the sample point
+        SurfaceHit at;
+        at.p = x;
+        at.ng = nl;
+        at.material = as_int(l.shape.w);
+        texture_surface(&s->maps, m, &on_light, &at);
+        ls.li = at.emission;
+    }
+#endif
 #endif
     return ls;
 }
@@ -130,12 +148,91 @@ float3 direct_light(const Scene* s, const SurfaceHit* sh, float3 wv, bool shadow
         if (cos_l <= 0.0f || dot(sh->ng, ls.wi) <= 0.0f) continue;
         float3 e = ls.li / ls.pdf;  // irradiance from the light's direction, per unit cosine
         if (shadows) {
+#ifdef HAS_SHADOW_MAPS
+            float3 tr = (float3)(scene_shadow_visibility(s, i, sh, ls.wi, ls.point));  // scanline: shadow maps
+#else
             *rays += 1;
             float3 tr = transmittance(s, shadow_ray(sh, &ls));
+#endif
             if (max3(tr) <= 0.0f) continue;
             e *= tr;
         }
-        sum += local_brdf_times_irradiance(m, sh->ns, ls.wi, wv, e * cos_l);
+        sum += local_brdf_kd_ks(material_kd(m, sh), material_ks(m, sh), m->kd_exponent.w, sh->ns, ls.wi, wv, e * cos_l);
     }
     return sum;
+}
+
+// Photon emission (kernels/photon.cl; clrender/photon.py light_powers computes the same powers on
+// the host for the power-proportional light pick). One photon ray leaves light i: u.xy picks the
+// point on the light, u.zw the direction. *power is the light's whole emitted power in W (rgb):
+// point 4 pi I, directional E pi R^2 over the disk of the scene's bounding sphere (bounds = centre,
+// radius), area lights pi Le A per emitting side, so with the point uniform by area and the
+// direction cosine-distributed every photon of a light carries the same share. Emission textures
+// are not applied. *origin is already offset off the light's surface; false when nothing leaves.
+bool sample_light_emission(const Scene* s, int i, float4 u, float time, float4 bounds, float3* origin, float3* dir,
+                           float3* power) {
+    Light l = s->lights[i];
+    int kind = (int)l.pos_type.w;
+    *power = (float3)(0.0f);
+    if (kind == LIGHT_POINT) {
+        *origin = l.pos_type.xyz;
+        *dir = sample_uniform_sphere(u.zw);
+        *power = (4.0f * M_PI_F) * l.power.xyz;
+        return true;
+    }
+    if (kind == LIGHT_DIRECTIONAL) {
+        float3 d = normalize(l.pos_type.xyz);
+        float2 disk = sample_concentric_disk(u.xy) * bounds.w;
+        *origin = bounds.xyz + frame_to_world(d, (float3)(disk, -bounds.w));  // a disk behind the scene
+        *dir = d;
+        *power = (M_PI_F * bounds.w * bounds.w) * l.power.xyz;
+        return true;
+    }
+#ifdef HAS_AREA_LIGHTS
+    __global const Material* m = &s->materials[as_int(l.shape.w)];
+    bool two_sided = (material_flags(m) & MAT_TWO_SIDED) != 0;
+    float3 x, n, perr;
+    if (kind == LIGHT_AREA_TRIANGLES) {
+#ifdef HAS_TRIANGLES
+        int first = as_int(l.shape.x), count = as_int(l.shape.y);
+        float ux = u.x;
+        int k = cdf_search(s->light_cdf, first, count, ux);
+        float c0 = k > 0 ? s->light_cdf[first + k - 1] : 0.0f;
+        float c1 = s->light_cdf[first + k];
+        ux = clamp((ux - c0) / fmax(c1 - c0, FLT_MIN), 0.0f, 0x1.fffffep-1f);
+        float3 p0, p1, p2;
+        triangle_vertices(s, s->light_tris[first + k], time, &p0, &p1, &p2);
+        float2 bary;
+        x = sample_triangle((float2)(ux, u.y), p0, p1, p2, &bary);
+        float b0 = 1.0f - bary.x - bary.y;
+        perr = gamma_n(7) * (fabs(b0 * p0) + fabs(bary.x * p1) + fabs(bary.y * p2));
+        n = normalize(cross(p1 - p0, p2 - p0));
+#else
+        return false;
+#endif
+    } else {
+#ifdef HAS_SPHERES
+        float4 sp = sphere_at(s, as_int(l.shape.x), time);
+        n = sample_uniform_sphere(u.xy);
+        x = sp.xyz + sp.w * n;
+        perr = gamma_n(6) * (fabs(sp.xyz) + fabs(x - sp.xyz));
+#else
+        return false;
+#endif
+    }
+    float2 uw = u.zw;
+    if (two_sided) {  // each side emits: pick one, reusing u.z
+        bool back = uw.x < 0.5f;
+        uw.x = back ? 2.0f * uw.x : 2.0f * uw.x - 1.0f;
+        if (back) n = -n;
+    }
+    float pdf;
+    *dir = sample_cosine_hemisphere(uw, n, &pdf);
+    if (!(pdf > 0.0f)) return false;
+    *origin = offset_ray_origin(x, perr, n, *dir);
+    *power = (M_PI_F * l.shape.z * (two_sided ? 2.0f : 1.0f)) * m->emission.xyz;
+    return true;
+#else
+    return false;
+#endif
 }

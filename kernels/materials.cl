@@ -23,16 +23,20 @@ bool refract_dir(float3 d, float3 n, float eta, float3* t) {
 // Local reflection of light arriving from unit direction wl with irradiance E (already
 // including the cosine), seen from unit direction wv: Lambert kd/pi plus normalised Phong
 // ks (n+2)/(2 pi) cos^n of the angle between the mirrored light direction and the viewer.
-float3 local_brdf_times_irradiance(__global const Material* m, float3 ns, float3 wl, float3 wv,
-                                   float3 irradiance) {
-    float3 f = m->kd_exponent.xyz * (1.0f / M_PI_F);
-    float3 ks = m->ks_ior.xyz;
+// kd and ks are given (textures may vary them over the surface, see material_kd in types.cl).
+float3 local_brdf_kd_ks(float3 kd, float3 ks, float exponent, float3 ns, float3 wl, float3 wv, float3 irradiance) {
+    float3 f = kd * (1.0f / M_PI_F);
     if (max3(ks) > 0.0f) {
-        float exponent = m->kd_exponent.w;
         float cos_a = dot(reflect_dir(-wl, ns), wv);
         if (cos_a > 0.0f) f += ks * ((exponent + 2.0f) * (0.5f / M_PI_F) * pow(cos_a, exponent));
     }
     return f * irradiance;
+}
+
+// The same with the material's constant kd and ks.
+float3 local_brdf_times_irradiance(__global const Material* m, float3 ns, float3 wl, float3 wv,
+                                   float3 irradiance) {
+    return local_brdf_kd_ks(m->kd_exponent.xyz, m->ks_ior.xyz, m->kd_exponent.w, ns, wl, wv, irradiance);
 }
 
 // Unpolarised Fresnel reflectance of a dielectric; eta = n_transmitted / n_incident.

@@ -29,7 +29,7 @@ inline float path_rand(uint pixel, uint index, uint seed, int depth, int k) {
 // Emitted radiance of a hit towards the viewer, zero on the back of one-sided emitters.
 inline float3 emitted(const Scene* s, const SurfaceHit* sh) {
     __global const Material* m = &s->materials[sh->material];
-    return material_active_side(m, sh->front) ? m->emission.xyz : (float3)(0.0f);
+    return material_active_side(m, sh->front) ? material_emission(m, sh) : (float3)(0.0f);
 }
 
 #ifdef HAS_AREA_LIGHTS
@@ -58,7 +58,7 @@ float3 path_radiance(const Scene* s, Ray ray, float3 background, uint pixel, uin
         Hit h;
         *rays += 1;
         if (!intersect_scene(s, &ray, &h)) {
-            L += beta * background;
+            L += beta * scene_background(s, ray.d, background);
             break;
         }
         SurfaceHit sh = surface_at(s, &ray, &h);
@@ -75,7 +75,7 @@ float3 path_radiance(const Scene* s, Ray ray, float3 background, uint pixel, uin
         float3 wo = -normalize(ray.d);
 
         // Next-event estimation: one light, chosen uniformly.
-        if (s->num_lights > 0 && !bsdf_is_delta(m)) {
+        if (s->num_lights > 0 && !bsdf_is_delta(m, &sh)) {
             float pick = path_rand(pixel, index, seed, depth, 0);
             int i = min((int)(pick * s->num_lights), s->num_lights - 1);
             float2 ul = (float2)(path_rand(pixel, index, seed, depth, 1), path_rand(pixel, index, seed, depth, 2));

@@ -5,12 +5,12 @@
 float3 raycast_radiance(const Scene* s, Ray ray, float3 background, float3 ambient, int* rays) {
     Hit h;
     *rays += 1;
-    if (!intersect_scene(s, &ray, &h)) return background;
+    if (!intersect_scene(s, &ray, &h)) return scene_background(s, ray.d, background);
     SurfaceHit sh = surface_at(s, &ray, &h);
     __global const Material* m = &s->materials[sh.material];
     if (!material_active_side(m, sh.front)) return (float3)(0.0f);
     float3 wv = -normalize(ray.d);
-    return m->emission.xyz + ambient * m->kd_exponent.xyz + direct_light(s, &sh, wv, false, (float2)(0.5f), rays);
+    return material_emission(m, &sh) + ambient * material_kd(m, &sh) + direct_light(s, &sh, wv, false, (float2)(0.5f), rays);
 }
 
 __kernel void render_raycast(SCENE_PARAMS, FILM_PARAMS) {

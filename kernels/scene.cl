@@ -2,7 +2,7 @@
 // (HAS_TRIANGLES, HAS_SPHERES, HAS_PLANES, HAS_VERTEX_NORMALS). SCENE_PARAMS spells the kernel
 // parameters and SCENE_ARGS rebuilds the Scene from them; clrender/device_scene.py passes the
 // buffers in exactly this order.
-// requires: types.cl numerics.cl
+// requires: types.cl numerics.cl maps.cl
 
 #ifdef HAS_TRIANGLES
 #define TRI_PARAMS , __global const float4* tri_pos, __global const int* tri_mat
@@ -54,14 +54,14 @@
     __global const float4* bvh_nodes, __global const int* prim_refs,                      \
     __global const Material* materials, __global const Light* lights,                     \
     int num_lights, int num_planes                                                         \
-    TRI_PARAMS NRM_PARAMS SPH_PARAMS PLN_PARAMS AREA_PARAMS MOTION_PARAMS
+    TRI_PARAMS NRM_PARAMS SPH_PARAMS PLN_PARAMS AREA_PARAMS MOTION_PARAMS MAPS_PARAMS
 
 #define SCENE_INIT(s)                                                                      \
     Scene s;                                                                               \
     s.bvh_nodes = bvh_nodes; s.prim_refs = prim_refs;                                      \
     s.materials = materials; s.lights = lights;                                            \
     s.num_lights = num_lights; s.num_planes = num_planes;                                  \
-    TRI_INIT NRM_INIT SPH_INIT PLN_INIT AREA_INIT MOTION_INIT
+    TRI_INIT NRM_INIT SPH_INIT PLN_INIT AREA_INIT MOTION_INIT MAPS_INIT(s)
 
 typedef struct {
     __global const float4* bvh_nodes;  // two float4 per node: (lo, first), (hi, count)
@@ -95,6 +95,9 @@ typedef struct {
     __global const float4* motions;   // 3 per motion: (pivot, angle), (axis, 0), (translate, 0)
     __global const int* tri_motion;   // motion of each triangle or -1
     __global const int* sphere_motion;
+#endif
+#ifdef HAS_MAPS
+    SceneMaps maps;  // textures, environment and shadow maps (kernels/maps.cl)
 #endif
 } Scene;
 
@@ -213,6 +216,9 @@ SurfaceHit surface_at(const Scene* s, const Ray* r, const Hit* h) {
         sh.ns = sh.ng;
         sh.material = s->plane_mat[h->index];
     }
+#endif
+#ifdef HAS_TEXTURES
+    texture_surface(&s->maps, &s->materials[sh.material], h, &sh);
 #endif
     orient_normals(&sh, r->d);
     return sh;

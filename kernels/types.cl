@@ -45,6 +45,9 @@ typedef struct {
     bool front;    // the ray hit the side the surface's normal points to (entering)
     int material;
     float time;    // of the ray that found it: rays spawned here share it
+#ifdef HAS_TEXTURES
+    float3 kd, ks, kr, emission;  // the material's coefficients here, textures applied (texture.cl)
+#endif
 } SurfaceHit;
 
 // One material: Whitted's coefficients plus what the Monte Carlo methods need
@@ -69,6 +72,20 @@ inline float material_roughness(__global const Material* m) { return m->params.x
 inline bool material_active_side(__global const Material* m, bool front) {
     return front || (material_flags(m) & MAT_TWO_SIDED);
 }
+
+// A material's coefficients at a surface point: with textures (kernels/texture.cl) the values
+// surface_at stored in the hit, else the material's constants. Shading reads them only so.
+#ifdef HAS_TEXTURES
+inline float3 material_kd(__global const Material* m, const SurfaceHit* sh) { return sh->kd; }
+inline float3 material_ks(__global const Material* m, const SurfaceHit* sh) { return sh->ks; }
+inline float3 material_kr(__global const Material* m, const SurfaceHit* sh) { return sh->kr; }
+inline float3 material_emission(__global const Material* m, const SurfaceHit* sh) { return sh->emission; }
+#else
+inline float3 material_kd(__global const Material* m, const SurfaceHit* sh) { return m->kd_exponent.xyz; }
+inline float3 material_ks(__global const Material* m, const SurfaceHit* sh) { return m->ks_ior.xyz; }
+inline float3 material_kr(__global const Material* m, const SurfaceHit* sh) { return m->kr.xyz; }
+inline float3 material_emission(__global const Material* m, const SurfaceHit* sh) { return m->emission.xyz; }
+#endif
 
 // Point light: position and intensity (W/sr). Directional light: direction the light
 // travels and irradiance (W/m^2) on a surface facing it. Area lights are emissive shapes:

@@ -71,8 +71,10 @@ inline float2 event_rand2(uint pixel, uint index, uint seed, int event, int k) {
     return (float2)(rand_unit(pixel, index, dim, seed), rand_unit(pixel, index, dim + 1, seed));
 }
 
-float3 whitted_radiance(const Scene* s, Ray primary, float3 background, float3 ambient, uint pixel, uint index,
-                        uint seed, int* rays, int* overflow) {
+// `first`, when not null, is the primary ray's hit found another way (the hybrid method's
+// rasterised G-buffer, kernels/hybrid.cl); PRIM_NONE there means the ray left the scene.
+float3 whitted_radiance_from(const Scene* s, Ray primary, const Hit* first, float3 background, float3 ambient,
+                             uint pixel, uint index, uint seed, int* rays, int* overflow) {
     int event = 0;
     PendingRay stack[WHITTED_STACK];
     int top = 0;
@@ -81,16 +83,23 @@ float3 whitted_radiance(const Scene* s, Ray primary, float3 background, float3 a
     while (top > 0) {
         PendingRay e = stack[--top];
         Hit h;
-        *rays += 1;
-        if (!intersect_scene(s, &e.ray, &h)) {
-            L += e.weight * background;
+        bool found;
+        if (first != 0 && e.depth == 0) {
+            h = *first;
+            found = h.kind != PRIM_NONE;
+        } else {
+            *rays += 1;
+            found = intersect_scene(s, &e.ray, &h);
+        }
+        if (!found) {
+            L += e.weight * scene_background(s, e.ray.d, background);
             continue;
         }
         SurfaceHit sh = surface_at(s, &e.ray, &h);
         __global const Material* m = &s->materials[sh.material];
         if (!material_active_side(m, sh.front)) continue;  // back of a one-sided surface: black
         float3 d = normalize(e.ray.d);
-        float3 kr = m->kr.xyz, kt = m->kt.xyz;
+        float3 kr = material_kr(m, &sh), kt = m->kt.xyz;
         if (material_flags(m) & MAT_FRESNEL) {  // a dielectric: the Fresnel term splits kr and kt
             float fr = fresnel_dielectric(-dot(d, sh.ns), sh.front ? m->ks_ior.w : 1.0f / m->ks_ior.w);
             kr *= fr;
@@ -104,7 +113,7 @@ float3 whitted_radiance(const Scene* s, Ray primary, float3 background, float3 a
 #else
         float2 u_light = (float2)(0.5f), u_reflect = (float2)(0.5f), u_refract = (float2)(0.5f);
 #endif
-        float3 i_local = m->emission.xyz + ambient * m->kd_exponent.xyz + direct_light(s, &sh, -d, true, u_light, rays);
+        float3 i_local = material_emission(m, &sh) + ambient * material_kd(m, &sh) + direct_light(s, &sh, -d, true, u_light, rays);
         L += e.weight * (1.0f - kr) * (1.0f - kt) * i_local;
         if (e.depth >= MAX_DEPTH) continue;
 #ifdef HAS_REFLECTION
@@ -127,6 +136,11 @@ float3 whitted_radiance(const Scene* s, Ray primary, float3 background, float3 a
 #endif
     }
     return L;
+}
+
+float3 whitted_radiance(const Scene* s, Ray primary, float3 background, float3 ambient, uint pixel, uint index,
+                        uint seed, int* rays, int* overflow) {
+    return whitted_radiance_from(s, primary, 0, background, ambient, pixel, index, seed, rays, overflow);
 }
 
 __kernel void render_whitted(SCENE_PARAMS, FILM_PARAMS) {

@@ -12,4 +12,4 @@ from ..scene import METHODS
 def get(name: str) -> ModuleType:
     if name not in METHODS:
         raise ClrenderError(f"unknown method {name!r}: choose one of {', '.join(METHODS)}")
-    return importlib.import_module(f"{__name__}.{name}")
+    return importlib.import_module(f"{__name__}.{name.replace('-', '_')}")  # illumination-map

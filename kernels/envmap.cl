@@ -1,0 +1,66 @@
+// Environment maps (slides 37-38): the radiance arriving from every direction, as seen from the
+// scene's centre and assumed infinitely far away. Cube maps hold six views (one per face of a
+// cube), sphere maps one image: a mirror ball (what an orthographic camera sees in a mirrored
+// sphere) or a latitude-longitude panorama. The scanline renderer uses them as reflection and
+// refraction maps, the ray and path tracers as the background of rays that leave the scene.
+//
+// Directions are turned into the map's frame (rot) first. Conventions (docs/scene-format.md):
+// - cube face k in +x, -x, +y, -y, +z, -z order is the image clrender's camera renders from the
+//   centre looking along that axis with a 90 degree field of view, up +y for the side faces, up -z
+//   looking up (+y) and up +z looking down (-y);
+// - mirror ball: the ball seen from +z, image up = +y;
+// - lat-long: the centre column looks along +z, columns run towards -x (to the right, seen from
+//   inside), the top row is +y.
+// requires: types.cl texture.cl
+
+#define ENV_CUBE 0
+#define ENV_MIRROR_BALL 1
+#define ENV_LATLONG 2
+
+typedef struct {
+    int4 info;     // x: ENV_*, y: FILTER_*
+    int4 face[6];  // per face (sphere maps: face[0]): (TEX_IMAGE, first texel, C, R)
+    float4 rot[3]; // rows: world direction -> map frame
+    float4 scale;  // rgb radiance multiplier
+} Environment;
+
+// Forward, up and right (= forward x up, the camera's right) of cube face k.
+inline void cube_face_frame(int k, float3* f, float3* u, float3* r) {
+    int axis = k >> 1;
+    float sign = (k & 1) ? -1.0f : 1.0f;
+    *f = axis == 0 ? (float3)(sign, 0.0f, 0.0f) : (axis == 1 ? (float3)(0.0f, sign, 0.0f) : (float3)(0.0f, 0.0f, sign));
+    *u = axis == 1 ? (float3)(0.0f, 0.0f, -sign) : (float3)(0.0f, 1.0f, 0.0f);
+    *r = cross(*f, *u);
+}
+
+// Cube face and its (s, t) (t from the bottom row) for direction d.
+inline int cube_face_st(float3 d, float2* st) {
+    float3 a = fabs(d);
+    int k = a.x >= a.y && a.x >= a.z ? (d.x >= 0.0f ? 0 : 1) : (a.y >= a.z ? (d.y >= 0.0f ? 2 : 3) : (d.z >= 0.0f ? 4 : 5));
+    float3 f, u, r;
+    cube_face_frame(k, &f, &u, &r);
+    float ma = dot(d, f);
+    *st = (float2)(0.5f * (dot(d, r) / ma + 1.0f), 0.5f * (dot(d, u) / ma + 1.0f));
+    return k;
+}
+
+// Radiance arriving along direction -d, i.e. seen looking along d (any length).
+float3 environment_lookup(__global const Environment* env, __global const float4* texels, float3 d) {
+    d = (float3)(dot(env->rot[0].xyz, d), dot(env->rot[1].xyz, d), dot(env->rot[2].xyz, d));
+    d = normalize(d);
+    int kind = env->info.x, filter = env->info.y;
+    int4 img = env->face[0];
+    float2 st;
+    int wrap = WRAP_CLAMP;
+    if (kind == ENV_CUBE) {
+        img = env->face[cube_face_st(d, &st)];
+    } else if (kind == ENV_MIRROR_BALL) {
+        float m = 2.0f * sqrt(d.x * d.x + d.y * d.y + (d.z + 1.0f) * (d.z + 1.0f));
+        st = m > 0.0f ? (float2)(d.x / m + 0.5f, d.y / m + 0.5f) : (float2)(0.5f, 0.0f);
+    } else {
+        st = (float2)(0.5f - 0.5f * atan2pi(d.x, d.z), 1.0f - acospi(clamp(d.y, -1.0f, 1.0f)));
+        wrap = WRAP_REPEAT;  // longitude wraps around; latitude stays inside [0, 1] anyway
+    }
+    float4 c = filter == FILTER_NEAREST ? image_nearest(texels, img, wrap, st) : image_bilinear(texels, img, wrap, st);
+    return c.xyz * env->scale.xyz;
+}

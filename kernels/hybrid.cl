@@ -1,0 +1,24 @@
+// Hybrid rendering: primary visibility is rasterised into a G-buffer (kernels/raster.cl; spheres
+// and planes resolved exactly per pixel), then Whitted's shadow, reflection and refraction rays
+// are traced from those hits by the Whitted code itself (whitted_radiance_from), so the image is
+// Whitted's up to the float rounding of the rasterised barycentrics.
+// requires: types.cl sampling.cl camera.cl scene.cl bvh.cl materials.cl lights.cl film.cl whitted.cl raster.cl
+
+__kernel void render_hybrid(SCENE_PARAMS, FILM_PARAMS, __global const View* view, __global const int4* gbuf,
+                            __global const float* gdepth) {
+    int pixel = get_global_id(0);
+    if (pixel >= width * height) return;
+    SCENE_INIT(s);
+    Camera cam = *camera;
+    cam.eye.w = 0.0f;  // a pinhole: the rasteriser projects through the eye point
+    int rays = 0, bad = 0, overflow = 0;
+    for (uint k = 0; k < sample_count; ++k) {
+        uint index = sample_start + k;
+        float2 j = pixel_sample(pixel, index, seed, sampler, spp_total);
+        Ray r = camera_ray(&cam, (pixel % width) + j.x, (pixel / width) + j.y, (float2)(0.5f), 0.0f);
+        Hit h = gbuffer_hit(view, gbuf[pixel], gdepth[pixel], &r, true);
+        float3 L = whitted_radiance_from(&s, r, &h, world[0].xyz, world[1].xyz, (uint)pixel, index, seed, &rays, &overflow);
+        film_add(accum, accum_comp, pixel, width * height, index, guard_radiance(L, &bad));
+    }
+    report_counters(counters, rays, bad, overflow);
+}

@@ -1,0 +1,233 @@
+// Ray packets for CPU devices: one work-item traces RAY_PACKET rays (8 or 16) together, one
+// ray per lane of float8/float16 vectors, through the same 4-wide BVH as bvh.cl, with one
+// shared stack and a mask of the rays still in play. PoCL does not vectorise across
+// work-items when the kernel has loops (traversal is one), so a single ray per work-item runs
+// as scalar code; a packet puts the vector units to work whenever its rays visit the same
+// nodes and triangles (camera rays, shadow rays to one light). GPUs should keep bvh.cl's one
+// ray per work-item. Selected with -DRAY_PACKET=16 (or 8); used by trace_rays.cl.
+//
+// Per lane, every test is the scalar one (same operations, same order: slab_test_x<W> and
+// intersect_triangle_x<W> are the instances of one source), so a packet finds the hits that
+// intersect_scene finds; only which of several primitives at exactly the same distance wins
+// may differ, since the visiting order differs.
+// Scenes with spheres, planes or moving shapes trace each ray of the packet alone (bvh.cl).
+// requires: types.cl numerics.cl intersect.cl scene.cl bvh.cl
+
+#ifdef RAY_PACKET
+#if RAY_PACKET != 8 && RAY_PACKET != 16
+#error "RAY_PACKET must be 8 or 16"
+#endif
+
+#define PCAT_(a, b) a##b
+#define PCAT(a, b) PCAT_(a, b)
+#define floatP PCAT(float, RAY_PACKET)
+#define intP PCAT(int, RAY_PACKET)
+#define vec3xP PCAT(vec3x, RAY_PACKET)
+#define ANY_P PCAT(ANY_, RAY_PACKET)
+#define slab_test_xP PCAT(slab_test_x, RAY_PACKET)
+#define intersect_triangle_xP PCAT(intersect_triangle_x, RAY_PACKET)
+#define ABS_P(x) PCAT(as_float, RAY_PACKET)(PCAT(as_int, RAY_PACKET)(x) & 0x7fffffff)
+
+#if RAY_PACKET == 16
+#define LANE_BITS (int16)(1, 2, 4, 8, 16, 32, 64, 128, 256, 512, 1024, 2048, 4096, 8192, 16384, 32768)
+#define LANE_IDS (int16)(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15)
+// Horizontal reductions by halves (swizzles, no builtin calls).
+inline float hmin_p(float16 v) {
+    float8 a = v.lo < v.hi ? v.lo : v.hi;
+    float4 b = a.lo < a.hi ? a.lo : a.hi;
+    float2 c = b.lo < b.hi ? b.lo : b.hi;
+    return c.x < c.y ? c.x : c.y;
+}
+inline float hmax_p(float16 v) {
+    float8 a = v.lo > v.hi ? v.lo : v.hi;
+    float4 b = a.lo > a.hi ? a.lo : a.hi;
+    float2 c = b.lo > b.hi ? b.lo : b.hi;
+    return c.x > c.y ? c.x : c.y;
+}
+inline int hor_p(int16 v) {
+    int8 a = v.lo | v.hi;
+    int4 b = a.lo | a.hi;
+    int2 c = b.lo | b.hi;
+    return c.x | c.y;
+}
+#else
+#define LANE_BITS (int8)(1, 2, 4, 8, 16, 32, 64, 128)
+#define LANE_IDS (int8)(0, 1, 2, 3, 4, 5, 6, 7)
+inline float hmin_p(float8 v) {
+    float4 b = v.lo < v.hi ? v.lo : v.hi;
+    float2 c = b.lo < b.hi ? b.lo : b.hi;
+    return c.x < c.y ? c.x : c.y;
+}
+inline float hmax_p(float8 v) {
+    float4 b = v.lo > v.hi ? v.lo : v.hi;
+    float2 c = b.lo > b.hi ? b.lo : b.hi;
+    return c.x > c.y ? c.x : c.y;
+}
+inline int hor_p(int8 v) {
+    int4 b = v.lo | v.hi;
+    int2 c = b.lo | b.hi;
+    return c.x | c.y;
+}
+#endif
+
+// Lane masks (-1/0 per lane) <-> bit masks (bit j = lane j), for the stack.
+inline int lane_bits(intP m) { return hor_p(m & LANE_BITS); }
+inline intP lane_mask(int bits) { return ((intP)(bits) & LANE_BITS) != 0; }
+
+// Component k (per lane: 0, 1, 2) of v.
+inline floatP pick_axis(vec3xP v, intP k) { return k == 0 ? v.x : (k == 1 ? v.y : v.z); }
+
+// One corner, broadcast and permuted per lane for each ray's shear.
+inline vec3xP permute_corner(float4 p, intP kx, intP ky, intP kz) {
+    vec3xP v = {(floatP)(p.x), (floatP)(p.y), (floatP)(p.z)};
+    vec3xP q = {pick_axis(v, kx), pick_axis(v, ky), pick_axis(v, kz)};
+    return q;
+}
+
+typedef struct {
+    vec3xP o, d;   // origins and directions
+    floatP tmax;   // segments (0, tmax]; closest mode shortens them
+} RayPacket;
+
+// Closest hit (mode TRACE_CLOSEST: per lane *b1, *b2 and *prim, the triangle hit or -1, with
+// r->tmax its distance) or transmittance (TRACE_TRANSMIT: *tr, zero once blocked) of the rays in
+// the lanes of `alive`. Triangles only (the caller falls back to bvh.cl otherwise).
+inline __attribute__((always_inline)) void trace_packet_body(const Scene* s, RayPacket* r, intP alive,
+                                                             const int mode, floatP* b1, floatP* b2, intP* prim,
+                                                             vec3xP* tr) {
+    // The shear of each lane's ray, exactly as ray_shear computes it.
+    vec3xP ad = {ABS_P(r->d.x), ABS_P(r->d.y), ABS_P(r->d.z)};
+    intP kz = ad.x > ad.y ? (ad.x > ad.z ? (intP)(0) : (intP)(2)) : (ad.y > ad.z ? (intP)(1) : (intP)(2));
+    intP kx = kz == 2 ? (intP)(0) : kz + 1;
+    intP ky = kx == 2 ? (intP)(0) : kx + 1;
+    floatP dz = pick_axis(r->d, kz);
+    intP flip = dz < 0.0f;  // keep the winding
+    intP tmp = kx;
+    kx = flip ? ky : kx;
+    ky = flip ? tmp : ky;
+    vec3xP shear = {pick_axis(r->d, kx) / dz, pick_axis(r->d, ky) / dz, 1.0f / dz};
+    vec3xP op = {pick_axis(r->o, kx), pick_axis(r->o, ky), pick_axis(r->o, kz)};
+    vec3xP inv_d = {1.0f / r->d.x, 1.0f / r->d.y, 1.0f / r->d.z};
+    bool parallel = ANY_P(ABS_P(inv_d.x) == INFINITY || ABS_P(inv_d.y) == INFINITY ||
+                          ABS_P(inv_d.z) == INFINITY);
+    intP neg_x = inv_d.x < 0.0f, neg_y = inv_d.y < 0.0f, neg_z = inv_d.z < 0.0f;
+    const float slack = 1.0f + 2.0f * gamma_n(3);
+    __global const int* node_ints = (__global const int*)s->bvh_nodes;
+
+    // Stack entries as in bvh.cl, plus the bit mask of the rays that entered the box; the
+    // entry distance is the smallest over those rays.
+    int stack_code[BVH_STACK], stack_bits[BVH_STACK];
+    float stack_t[BVH_STACK];
+    int top = 0;
+    int code = 0, bits = lane_bits(alive);
+    for (;;) {
+        intP m = lane_mask(bits) && alive;
+        if (code >= 0) {
+            __global const float* nf = (__global const float*)(s->bvh_nodes + BVH_NODE_SIZE * code);
+            int keys[4], child_bits[4];
+            int nhit = 0;
+            for (int c = 0; c < 4; ++c) {
+                // Child c's box (lane c of rows 0-5) against every ray; near plane per ray.
+                float lx = nf[c], hx = nf[4 + c], ly = nf[8 + c], hy = nf[12 + c], lz = nf[16 + c], hz = nf[20 + c];
+                vec3xP near = {neg_x ? (floatP)(hx) : (floatP)(lx), neg_y ? (floatP)(hy) : (floatP)(ly),
+                               neg_z ? (floatP)(hz) : (floatP)(lz)};
+                vec3xP far = {neg_x ? (floatP)(lx) : (floatP)(hx), neg_y ? (floatP)(ly) : (floatP)(hy),
+                              neg_z ? (floatP)(lz) : (floatP)(hz)};
+                floatP tn;
+                intP h = slab_test_xP(near, far, r->o, inv_d, r->tmax, parallel, &tn) && m;
+                child_bits[c] = lane_bits(h);
+                // Sort key as in bvh.cl, from the nearest entry over the rays: distance bits
+                // (>= +0) with the child in the two low bits; boxes no ray entered sort last.
+                float t = hmin_p(h ? tn : (floatP)(INFINITY));
+                keys[c] = child_bits[c] ? (as_int(t) & ~3) | c : INT_MAX;
+                nhit += child_bits[c] != 0;
+            }
+            if (nhit > 0) {
+                int4 count = as_int4(s->bvh_nodes[BVH_NODE_SIZE * code + 7]);
+                int4 child = count > 0 ? ~(4 * code + (int4)(0, 1, 2, 3)) : as_int4(s->bvh_nodes[BVH_NODE_SIZE * code + 6]);
+                int4 key = sort4((int4)(keys[0], keys[1], keys[2], keys[3]));
+                int4 cbits = (int4)(child_bits[0], child_bits[1], child_bits[2], child_bits[3]);
+                // Nearest child next, the others onto the stack, farthest first.
+                for (int j = nhit - 1; j > 0; --j) {
+                    int e = lane_of(key, j);
+                    stack_code[top] = lane_of(child, e & 3);
+                    stack_bits[top] = lane_of(cbits, e & 3);
+                    stack_t[top] = as_float(e & ~3);
+                    ++top;
+                }
+                code = lane_of(child, key.x & 3);
+                bits = lane_of(cbits, key.x & 3);
+                continue;
+            }
+        } else {
+            int slot = ~code;
+            int rec = (slot >> 2) * (4 * BVH_NODE_SIZE) + (slot & 3);
+            int first = node_ints[rec + 24], count = node_ints[rec + 28];
+            for (int k = first; k < first + count; ++k) {
+                int ref = s->prim_refs[k];
+                __global const float4* v = s->tri_pos + 3 * ref;
+                vec3xP q0 = permute_corner(v[0], kx, ky, kz);
+                vec3xP q1 = permute_corner(v[1], kx, ky, kz);
+                vec3xP q2 = permute_corner(v[2], kx, ky, kz);
+                floatP t, tb1, tb2;
+                intP h = intersect_triangle_xP(op, shear, r->tmax, q0, q1, q2, m, &t, &tb1, &tb2);
+                if (!ANY_P(h)) continue;
+                if (mode == TRACE_TRANSMIT) {
+                    float3 kt = s->materials[s->tri_mat[ref]].kt.xyz;
+                    tr->x = h ? tr->x * kt.x : tr->x;
+                    tr->y = h ? tr->y * kt.y : tr->y;
+                    tr->z = h ? tr->z * kt.z : tr->z;
+                    // Rays with nothing left to transmit are done.
+                    alive = alive && !(h && tr->x <= 0.0f && tr->y <= 0.0f && tr->z <= 0.0f);
+                    if (!ANY_P(alive)) return;
+                    m = m && alive;
+                } else {
+                    r->tmax = h ? t : r->tmax;
+                    *b1 = h ? tb1 : *b1;
+                    *b2 = h ? tb2 : *b2;
+                    *prim = h ? (intP)(ref) : *prim;
+                }
+            }
+        }
+        for (;;) {
+            if (top == 0) return;
+            --top;
+            bits = stack_bits[top] & lane_bits(alive);
+            if (!bits) continue;
+            if (mode == TRACE_TRANSMIT) break;
+            // Skip a box that every ray which entered it has passed: the nearest entry beyond
+            // the farthest of their hits (with the rounding slack of bvh.cl).
+            float reach = hmax_p(lane_mask(bits) ? r->tmax : (floatP)(-INFINITY));
+            if (stack_t[top] <= reach * slack) break;
+        }
+        code = stack_code[top];
+    }
+}
+
+// The packet of rays first .. first + RAY_PACKET - 1 of the buffers (lanes past count unused).
+inline RayPacket load_packet(__global const float4* origins, __global const float4* dirs, int first, int count,
+                             bool with_tmax, intP* alive) {
+    RayPacket r;
+    float* ox = (float*)&r.o.x;
+    float* oy = (float*)&r.o.y;
+    float* oz = (float*)&r.o.z;
+    float* dx = (float*)&r.d.x;
+    float* dy = (float*)&r.d.y;
+    float* dz = (float*)&r.d.z;
+    float* tm = (float*)&r.tmax;
+    for (int j = 0; j < RAY_PACKET; ++j) {
+        int i = first + j < count ? first + j : count - 1;  // repeat the last ray, unused
+        float4 o = origins[i], d = dirs[i];
+        ox[j] = o.x;
+        oy[j] = o.y;
+        oz[j] = o.z;
+        dx[j] = d.x;
+        dy[j] = d.y;
+        dz[j] = d.z;
+        tm[j] = with_tmax ? d.w : INFINITY;
+    }
+    *alive = first + LANE_IDS < count;
+    return r;
+}
+
+#endif  // RAY_PACKET

@@ -1,0 +1,131 @@
+// Stochastic progressive photon mapping (Hachisuka & Jensen 2009, pbrt-v4's SppmIntegrator),
+// consistent: each iteration
+//   1. sppm_camera: one camera path per pixel follows delta lobes to a non-specular event, adds
+//      emission on the way and direct light there (shadow ray), and leaves a visible point
+//      (position, normals, wo, material, throughput beta);
+//   2. a photon pass (photon.cl) whose photons after the first bounce go into a photon map;
+//   3. sppm_update: every pixel gathers the photons within its radius R (M of them, Phi = sum
+//      of f * flux) and updates (facts.md)
+//          N' = N + alpha M,  R' = R sqrt((N + alpha M) / (N + M)),  tau' = (tau + beta Phi) R'^2 / R^2.
+// The image is Ld / iterations + tau / (pi R^2 N_emitted) (clrender/photon.py reads it back).
+// At a material with both delta and non-delta lobes the path records its visible point with the
+// probability p of the non-delta lobes (beta / p) and otherwise follows a delta lobe, so one
+// visible point per pixel and iteration suffices.
+// requires: photon_gather.cl
+
+__kernel void sppm_camera(SCENE_PARAMS, FILM_PARAMS, __global float4* vp_p, __global float4* vp_ns,
+                          __global float4* vp_ng, __global float4* vp_wo, __global float4* vp_beta,
+                          __global int* vp_mat, __global float4* vp_tex) {
+    int pixel = get_global_id(0);
+    if (pixel >= width * height) return;
+    SCENE_INIT(s);
+    Camera cam = *camera;
+    int rays = 0, bad = 0;
+    uint index = sample_start;
+    Ray ray = film_camera_ray(&cam, pixel, width, index, seed, sampler, spp_total);
+    float3 L = (float3)(0.0f), beta = (float3)(1.0f);
+    bool recorded = false;
+    for (int depth = 0; depth < MAX_DEPTH; ++depth) {
+        Hit h;
+        ++rays;
+        if (!intersect_scene(&s, &ray, &h)) {
+            L += beta * scene_background(&s, ray.d, world[0].xyz);
+            break;
+        }
+        SurfaceHit sh = surface_at(&s, &ray, &h);
+        __global const Material* m = &s.materials[sh.material];
+        L += beta * surface_emission(&s, &sh);
+        if (!material_active_side(m, sh.front)) break;
+        float3 wo = -normalize(ray.d);
+        uint dim = PHOTON_DIM_FIRST + (uint)depth * PHOTON_DIMS_PER_BOUNCE;
+        float pick = pgather_rand(pixel, index, seed, dim + 3);
+        float p_nd = has_nondelta_lobe(m, &sh) ? nondelta_probability(m, &sh) : 0.0f;
+        if (pick < p_nd) {
+            float3 b = beta / p_nd;
+            float3 ul = (float3)(pgather_rand(pixel, index, seed, dim), pgather_rand(pixel, index, seed, dim + 1),
+                                 pgather_rand(pixel, index, seed, dim + 2));
+            L += b * direct_shadow_ray(&s, m, &sh, wo, ul, &rays);
+            vp_p[pixel] = (float4)(sh.p, 0.0f);
+            vp_ns[pixel] = (float4)(sh.ns, sh.front ? 1.0f : 0.0f);
+            vp_ng[pixel] = (float4)(sh.ng, 0.0f);
+            vp_wo[pixel] = (float4)(wo, 0.0f);
+            vp_beta[pixel] = (float4)(b, 1.0f);
+            vp_mat[pixel] = sh.material;
+#ifdef HAS_TEXTURES
+            vp_tex[3 * pixel] = (float4)(sh.kd, 0.0f);  // the textured coefficients bsdf_eval reads
+            vp_tex[3 * pixel + 1] = (float4)(sh.ks, 0.0f);
+            vp_tex[3 * pixel + 2] = (float4)(sh.kr, 0.0f);
+#endif
+            recorded = true;
+            break;
+        }
+        // pick >= p_nd selects a delta lobe in bsdf_sample (its lobes come after the others).
+        float3 u = (float3)(pick, pgather_rand(pixel, index, seed, dim + 4), pgather_rand(pixel, index, seed, dim + 5));
+        BsdfSample bs = bsdf_sample(m, &sh, wo, u);
+        if (!bs.delta || !(max3(bs.weight) > 0.0f)) break;
+        beta *= bs.weight;
+        ray = spawn_ray(&sh, bs.wi);
+        if (depth + 1 >= RR_DEPTH) {
+            float q = fmin(max3(beta), 0.95f);
+            if (pgather_rand(pixel, index, seed, dim + 6) >= q) break;
+            beta /= q;
+        }
+    }
+    if (!recorded) vp_beta[pixel] = (float4)(0.0f);
+    film_add(accum, accum_comp, pixel, width * height, index, guard_radiance(L, &bad));
+    report_counters(counters, rays, bad, 0);
+}
+
+// state_tau: (tau rgb in W of path flux, N); state_r: R. Pixels without a visible point keep theirs.
+__kernel void sppm_update(__global const Material* materials, PHOTON_MAP_PARAMS(pm), int n_pixels, float alpha,
+                          __global const float4* vp_p, __global const float4* vp_ns, __global const float4* vp_ng,
+                          __global const float4* vp_wo, __global const float4* vp_beta, __global const int* vp_mat,
+                          __global const float4* vp_tex, __global float4* state_tau, __global float* state_r, __global int* found) {
+    int pixel = get_global_id(0);
+    if (pixel >= n_pixels) return;
+    float4 b = vp_beta[pixel];
+    if (!(b.w > 0.0f)) return;
+    PHOTON_MAP_INIT(map, pm);
+    SurfaceHit sh;
+    sh.p = vp_p[pixel].xyz;
+    float4 ns = vp_ns[pixel];
+    sh.ns = ns.xyz;
+    sh.front = ns.w > 0.5f;
+    sh.ng = vp_ng[pixel].xyz;
+    sh.material = vp_mat[pixel];
+    sh.perr = (float3)(0.0f);
+    sh.uv = (float2)(0.0f);
+    sh.time = 0.0f;
+#ifdef HAS_TEXTURES
+    sh.kd = vp_tex[3 * pixel].xyz;
+    sh.ks = vp_tex[3 * pixel + 1].xyz;
+    sh.kr = vp_tex[3 * pixel + 2].xyz;
+    sh.emission = (float3)(0.0f);
+#endif
+    __global const Material* m = &materials[sh.material];
+    float3 wo = vp_wo[pixel].xyz;
+    float r = state_r[pixel];
+    float r2 = r * r;
+    PhotonBsdf pb = photon_bsdf_prepare(m, &sh);
+    GridIter it;
+    grid_begin(&map, sh.p, r, &it);
+    uint i;
+    int M = 0;
+    float3 phi = (float3)(0.0f);
+    while (grid_next(&map, &it, &i)) {
+        float3 q = photon_position(&map, i);
+        if (photon_dist2(q, sh.p) > r2 || !photon_on_surface(&map, i, q, &sh, r)) continue;
+        float4 fl = vload_half4(i, map.flux);
+        ++M;
+        phi += photon_bsdf(&pb, m, &sh, wo, oct_decode(map.dir[i])) * fl.xyz;
+    }
+    if (M == 0) return;
+    atomic_add(found, M);
+    float4 st = state_tau[pixel];
+    float n_new = st.w + alpha * (float)M;
+    float r_new = r * sqrt(n_new / (st.w + (float)M));
+    float shrink = (r_new * r_new) / r2;
+    float3 tau = (st.xyz + b.xyz * phi * map.scale) * shrink;
+    state_tau[pixel] = (float4)(tau, n_new);
+    state_r[pixel] = r_new;
+}

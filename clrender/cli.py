@@ -175,6 +175,8 @@ def _render(args: argparse.Namespace) -> int:
     )
     print(f"bvh build: {st.bvh_seconds:.3f} s  compile: {st.compile_seconds:.3f} s  render: {st.render_seconds:.3f} s")
     print(f"rays: {st.rays}  ({st.rays_per_second / 1e6:.2f} Mrays/s)")
+    if hasattr(renderer, "raster_summary"):  # scanline, hybrid
+        print(renderer.raster_summary())
     if halts.time_limit is not None or halts.noise is not None:
         noise = "n/a" if st.noise is None else f"{st.noise:.4g}"
         print(f"halted: {st.halt}  ({halts.describe()})  noise: {noise}  passes: {st.passes}")

@@ -498,17 +498,30 @@ class ScanlineRenderer(Renderer):
         ctx = self.device.context
         self.gbuf = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, self.n_pixels * 16)
         self.gdepth = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, self.n_pixels * 4)
-        self.raster_seconds = 0.0  # binning and rasterising, last render
-        self.rasterised = 0  # triangles set up for the camera view (after clipping), last binning
+        self.prepare_seconds = 0.0  # binning the camera view and rendering shadow maps, in all
+        self.rasterised = 0  # primitives set up for the camera view (triangles after clipping)
 
     def prepare(self) -> None:
         """Bins the camera view and renders the shadow maps that are not current."""
+        start = time.perf_counter()
         if self.binned is None:
             self.binned = self.geometry.bin(self.view)
             self.rasterised = self.binned.n_prims
         if self.shadow_maps is not None:
             a = self.dscene.arrays
             self.shadow_maps.update(a.lights, a.num_lights, self.options)
+        self.prepare_seconds += time.perf_counter() - start
+
+    def raster_summary(self) -> str:
+        """One line for the CLI: what was rasterised, and the shadow maps."""
+        b = self.binned
+        text = f"raster: {self.geometry.n_triangles} triangles, {self.rasterised} primitives after clipping"
+        if b is not None:
+            text += f", {b.n_refs} tile references"
+        if self.shadow_maps is not None:
+            size = self.options.shadow_map_size
+            text += f"  shadow maps: {self.shadow_maps.rendered} of {size}^2 in {self.shadow_maps.seconds:.3f} s"
+        return text
 
     def _launch(self, start: int, count: int, seed: int, jitter: bool, spp_total: int = 1) -> None:
         self.prepare()

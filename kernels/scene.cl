@@ -165,7 +165,9 @@ SurfaceHit surface_at(const Scene* s, const Ray* r, const Hit* h) {
         triangle_vertices(s, h->index, r->time, &p0, &p1, &p2);
         float b0 = 1.0f - h->b1 - h->b2;
         sh.p = b0 * p0 + h->b1 * p1 + h->b2 * p2;
-        sh.perr = gamma_n(7) * (fabs(b0 * p0) + fabs(h->b1 * p1) + fabs(h->b2 * p2));
+        // Isotropic: the intersection tests mix every coordinate (translation, shear), so a point
+        // exactly on an axis-aligned plane (p.y == 0) still needs an offset of its magnitude.
+        sh.perr = (float3)(gamma_n(7) * max3(fabs(b0 * p0) + fabs(h->b1 * p1) + fabs(h->b2 * p2)));
         sh.ng = normalize(cross(p1 - p0, p2 - p0));
         sh.ns = sh.ng;
 #ifdef HAS_VERTEX_NORMALS

@@ -283,7 +283,7 @@ def test_scanline_shading_is_the_ray_casters_where_visibility_agrees(tmp_path):
 # --------------------------------------------------------------------------- shadow maps
 
 
-def shadow_scene(light: dict, size: int, **scanline) -> clrender.Scene:
+def shadow_scene(light: dict | list, size: int, **scanline) -> clrender.Scene:
     d = {
         "camera": camera([0.0, 3.0, 3.5], [0, 0, 0], 96, 72, fov=55),
         "materials": {"floor": {"kd": 0.6}, "box": {"kd": 0.4}},
@@ -292,7 +292,7 @@ def shadow_scene(light: dict, size: int, **scanline) -> clrender.Scene:
             {"type": "box", "min": [-0.5, 0.3, -0.4], "max": [0.3, 0.8, 0.4], "material": "box"},
             {"type": "sphere", "center": [0.9, 0.5, 0.6], "radius": 0.35, "material": "box"},
         ],
-        "lights": [light],
+        "lights": light if isinstance(light, list) else [light],
         "scanline": {"shadow_map_size": size, "sphere_segments": 96, **scanline},
     }
     return clrender.load_dict(d)
@@ -303,9 +303,7 @@ def floor_shadow_masks(scene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     r = make_renderer(scene, "scanline")
     mapped = r.render(1)
     g, _ = r.gbuffer()
-    tg = geometry_of(scene)
     floor = (g[..., 0] == PRIM_TRIANGLE) & (g[..., 1] < 2)  # the floor quad's two triangles
-    del tg
     return floor, traced.max(-1) <= 1e-7, mapped.max(-1) <= 1e-7
 
 
@@ -361,32 +359,28 @@ def test_acne_at_zero_bias_disappears_with_bias():
     assert constant_only > default  # at grazing light the slope-scaled part matters
 
 
-def test_shadow_maps_are_reused_until_a_light_moves():
+def test_shadow_maps_are_reused_until_a_light_or_an_object_moves():
     lights = [
         {"type": "point", "position": [0.6, 2.5, 0.9], "intensity": 4.0},
         {"type": "directional", "direction": [0.4, -1.0, -0.3], "irradiance": 0.5},
     ]
-    base = shadow_scene(lights[0], 128)
-    scene = dataclasses.replace(
-        base, lights=[*base.lights, clrender.load_dict({**_dict_of_lights(lights[1])}).lights[0]]
-    )
+    scene = shadow_scene(lights, 128)
     r = ScanlineRenderer(scene)
     first = r.render(1)
     assert r.shadow_maps.rendered == 7  # a cube for the point light, one map for the directional
     again = r.render(1)
     np.testing.assert_array_equal(first, again)
-    assert r.shadow_maps.rendered == 7
-    moved = dataclasses.replace(
-        scene.lights[1], vector=np.array([-0.4, -1.0, -0.3]) / np.linalg.norm([-0.4, -1.0, -0.3])
-    )
-    r.update_scene(dataclasses.replace(scene, lights=[scene.lights[0], moved]))
+    assert r.shadow_maps.rendered == 7  # the next frame reuses them
+    turned = np.array([-0.4, -1.0, -0.3]) / np.linalg.norm([-0.4, -1.0, -0.3])
+    moved_light = dataclasses.replace(scene.lights[1], vector=turned)
+    r.update_scene(dataclasses.replace(scene, lights=[scene.lights[0], moved_light]))
     third = r.render(1)
     assert r.shadow_maps.rendered == 8  # only the directional light's map again
     assert np.abs(third - first).max() > 1e-3
-
-
-def _dict_of_lights(light: dict) -> dict:
-    return {"camera": camera([0, 0, 1], [0, 0, 0]), "lights": [light]}
+    ball = dataclasses.replace(scene.spheres[0], center=scene.spheres[0].center + [0.0, 0.3, 0.0])
+    r.update_scene(dataclasses.replace(scene, lights=[scene.lights[0], moved_light], spheres=[ball]))
+    r.render(1)
+    assert r.shadow_maps.rendered == 15  # the geometry moved: every map again
 
 
 def test_area_lights_are_not_shadow_mapped_but_still_light():
@@ -606,3 +600,26 @@ def test_scanline_settings_are_validated():
         clrender.load_dict(
             {"camera": camera([0, 0, 1], [0, 0, 0]), "environment": {"type": "cube", "faces": faces}}, base_dir=TEXTURES
         )
+
+
+def test_environment_maps_load_from_exr(tmp_path):
+    clrender.save(clrender.load_image(TEXTURES / "sky_latlong.png"), tmp_path / "sky.exr")
+    d = {"camera": camera([0, 0, 0], [0.2, 0.1, -1.0], 24, 18, fov=80), "environment": ENVS["latlong"]}
+    png = clrender.render(clrender.load_dict(d, base_dir=TEXTURES), method="raycast")
+    d["environment"] = {"type": "latlong", "file": "sky.exr"}
+    exr = clrender.render(clrender.load_dict(d, base_dir=tmp_path), method="raycast")
+    np.testing.assert_allclose(exr, png, rtol=1e-6, atol=1e-7)
+
+
+def test_render_and_cli_dispatch_the_raster_methods(tmp_path, capsys):
+    from clrender.cli import main
+
+    scene = clrender.load(SCENES / "checker_floor.toml")
+    small = dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, width=32, height=24))
+    np.testing.assert_array_equal(clrender.render(small, method="scanline"), make_renderer(small, "scanline").render())
+    out = tmp_path / "a.png"
+    assert main(["render", str(SCENES / "checker_floor.toml"), "-o", str(out), "--width", "32", "--affine"]) == 0
+    assert out.exists() and "method: scanline" in capsys.readouterr().out
+    args = ["render", str(SCENES / "checker_floor.toml"), "-o", str(out), "--width", "32", "--affine"]
+    assert main([*args, "--method", "whitted"]) == 2
+    assert "--affine applies to the scanline and hybrid methods only" in capsys.readouterr().err

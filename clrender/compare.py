@@ -46,7 +46,7 @@ from . import metrics
 from .device import Device, get_device
 from .errors import ClrenderError
 from .imageio import check_output_path, load_image, save
-from .render import Renderer
+from .render import Renderer, make_renderer
 from .scene import METHODS, Scene
 
 # Unbiased estimators of the full light transport; everything else (ray casting, Whitted,
@@ -224,7 +224,7 @@ def render_reference(
         raise ClrenderError(f"unknown method {method!r}: choose one of {', '.join(METHODS)}")
     dev = device if isinstance(device, Device) else get_device(device)
     try:
-        renderer = Renderer(scene, method, max_depth=max_depth, device=dev)
+        renderer = make_renderer(scene, method, max_depth=max_depth, device=dev)
     except ImportError as err:  # a method listed before its code landed
         raise ClrenderError(f"{method}: unavailable ({_first_line(err)})") from None
     compile_seconds = renderer.stats.compile_seconds + renderer.warm_up()
@@ -502,7 +502,7 @@ def compare_methods(
     notes: list[str] = []
     for method in methods:
         try:
-            renderer = Renderer(scene, method, max_depth=max_depth, device=dev)
+            renderer = make_renderer(scene, method, max_depth=max_depth, device=dev)
             compile_seconds[method] = renderer.stats.compile_seconds + renderer.warm_up()
         except (ImportError, ClrenderError) as err:  # a method listed before its code landed
             if len(methods) == 1:

@@ -333,7 +333,13 @@ def render(
     device: Device | str | None = None,
 ) -> np.ndarray:
     """Render a scene; returns an H x W x 3 float32 array of linear radiance."""
+    return make_renderer(scene, method, max_depth=max_depth, device=device).render(spp, seed)
+
+
+def make_renderer(scene: Scene, method: str | None = None, **options):
+    """The renderer of any method: ``Renderer`` for the one-kernel image methods, the method
+    module's own (``make_renderer``) where it orchestrates passes of its own (scanline, photon)."""
     module = methods.get(method or scene.settings.method)
-    if hasattr(module, "make_renderer"):  # photon methods orchestrate their own passes (clrender/photon.py)
-        return module.make_renderer(scene, method, max_depth=max_depth, device=device).render(spp, seed)
-    return Renderer(scene, method, max_depth=max_depth, device=device).render(spp, seed)
+    if hasattr(module, "make_renderer"):
+        return module.make_renderer(scene, method, **options)
+    return Renderer(scene, method, **options)

@@ -103,8 +103,7 @@ inline __attribute__((always_inline)) bool visit_primitive(const Scene* s, int r
     return true;
 }
 
-
-// Lane `lane` of v (a run-time index into a vector would go through memory).
+// Lane `lane` of v, for the leaf's rare hit lanes (the node loop picks lanes through memory).
 inline int lane_of(int4 v, int lane) { return lane == 0 ? v.x : (lane == 1 ? v.y : (lane == 2 ? v.z : v.w)); }
 inline float lane_of_f(float4 v, int lane) { return as_float(lane_of(as_int4(v), lane)); }
 
@@ -259,20 +258,23 @@ inline __attribute__((always_inline)) bool trace_body(const Scene* s, Ray* ray, 
                 // conservative bound for the skip test).
                 int4 key = hit4 ? ((as_int4(tn) & ~3) | lanes) : (int4)(INT_MAX);
                 key = sort4(key);
+                // The child of a sorted key's lane, through memory: a select chain on the
+                // run-time lane becomes jumps that incoherent rays mispredict (11-19% slower).
+                int childs[4] = {child.x, child.y, child.z, child.w};
                 if (nhit > 1) {
                     // Nearest child next; the others onto the stack, farthest first.
                     int e0 = nhit == 4 ? key.w : (nhit == 3 ? key.z : key.y);
                     int e1 = nhit == 4 ? key.z : key.y;
                     int e2 = key.y;
-                    stack_code[top] = lane_of(child, e0 & 3);
+                    stack_code[top] = childs[e0 & 3];
                     stack_t[top] = as_float(e0 & ~3);
-                    stack_code[top + 1] = lane_of(child, e1 & 3);
+                    stack_code[top + 1] = childs[e1 & 3];
                     stack_t[top + 1] = as_float(e1 & ~3);
-                    stack_code[top + 2] = lane_of(child, e2 & 3);
+                    stack_code[top + 2] = childs[e2 & 3];
                     stack_t[top + 2] = as_float(e2 & ~3);
                     top += nhit - 1;
                 }
-                code = lane_of(child, key.x & 3);
+                code = childs[key.x & 3];
                 continue;
             }
         } else {

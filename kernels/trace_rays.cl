@@ -1,5 +1,7 @@
-// Ray queries over arbitrary ray buffers: closest hit per ray. Used by benchmarks (the same
-// rays go through Embree) and by tests that compare traversal with brute force.
+// Ray queries over arbitrary ray buffers: closest hit and transmittance per ray, one ray per
+// work-item, and with -DRAY_PACKET=8/16 the same queries for packets of rays (kernels/packet.cl).
+// Used by benchmarks (the same rays go through Embree) and by tests that compare traversal
+// with brute force.
 // requires: types.cl scene.cl bvh.cl packet.cl
 
 // hits[i] = (t, b1, b2, as_float(prim)) with prim = -1 on a miss, else the BVH reference
@@ -35,6 +37,7 @@ __kernel void trace_transmittance(SCENE_PARAMS, __global const float4* origins, 
     r.o = origins[i].xyz;
     r.d = dirs[i].xyz;
     r.tmax = dirs[i].w;
+    r.time = 0.0f;
     out[i] = (float4)(transmittance(&s, r), 0.0f);
 }
 
@@ -57,6 +60,7 @@ __kernel void trace_closest_packet(SCENE_PARAMS, __global const float4* origins,
         r.o = origins[i].xyz;
         r.d = dirs[i].xyz;
         r.tmax = INFINITY;
+        r.time = 0.0f;
         Hit h;
         int prim = -1;
         if (intersect_scene(&s, &r, &h)) {
@@ -94,6 +98,7 @@ __kernel void trace_transmittance_packet(SCENE_PARAMS, __global const float4* or
         r.o = origins[i].xyz;
         r.d = dirs[i].xyz;
         r.tmax = dirs[i].w;
+        r.time = 0.0f;
         out[i] = (float4)(transmittance(&s, r), 0.0f);
     }
 #else

@@ -232,26 +232,14 @@ inline bool triangle_degenerate(float3 p0, float3 p1, float3 p2) {
            above with det as rounding noise. Rays that got this far check the corners. */        \
         ok = ok && !triangle_degenerate_x##W(q0, q1, q2);                                          \
         float##W inv = 1.0f / det;                                                                 \
-        /* t must be positive beyond its own rounding error (pbrt-v4's bound for this test): an   \
-           origin in the triangle's plane has t = 0 exactly, but the sheared coordinates round    \
-           and t comes out as noise of either sign. offset_ray_origin leaves the origin in the    \
-           plane where the hit point is exact (every hit on a quad at y = 0 has p.y == 0 and a    \
-           zero error bound along its normal), and a quarter of the rays spawned there re-hit it  \
-           at t ~ 1e-8. abs and max as below equal fabs and fmax (NaN rule included). */          \
-        float##W max_xt = MAX_F(W, ABS_F(W, ax), MAX_F(W, ABS_F(W, bx), ABS_F(W, cx)));            \
-        float##W max_yt = MAX_F(W, ABS_F(W, ay), MAX_F(W, ABS_F(W, by), ABS_F(W, cy)));            \
-        float##W max_zt = MAX_F(W, ABS_F(W, az), MAX_F(W, ABS_F(W, bz), ABS_F(W, cz)));            \
-        float##W max_e = MAX_F(W, ABS_F(W, e0), MAX_F(W, ABS_F(W, e1), ABS_F(W, e2)));             \
-        float##W delta_x = gamma_n(5) * (max_xt + max_zt);                                         \
-        float##W delta_y = gamma_n(5) * (max_yt + max_zt);                                         \
-        float##W delta_z = gamma_n(3) * max_zt;                                                    \
-        float##W delta_e = 2.0f * (gamma_n(2) * max_xt * max_yt + delta_y * max_xt + delta_x * max_yt); \
-        float##W delta_t =                                                                         \
-            3.0f * (gamma_n(3) * max_e * max_zt + delta_e * max_zt + delta_z * max_e) * ABS_F(W, inv); \
         *t = tscaled * inv;                                                                        \
         *b1 = e1 * inv;                                                                            \
         *b2 = e2 * inv;                                                                            \
-        return ok && *t > delta_t;                                                                 \
+        /* No t-epsilon: surface_at's error bound is isotropic (the sheared coordinates here mix  \
+           every axis), so offset_ray_origin moves a spawned origin off the plane by more than    \
+           this test's rounding, even for points exactly on an axis-aligned plane. (pbrt-v4's     \
+           delta_t bound grows like 1/det and dropped grazing hits on sliver triangles.) */       \
+        return ok;                                                                                 \
     }
 #define ABS_F(W, x) as_float##W(as_int##W(x) & 0x7fffffff)
 #define MAX_F(W, a, b) (((a) > (b) || (b) != (b)) ? (a) : (b))

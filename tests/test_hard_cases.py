@@ -341,12 +341,6 @@ def test_sliver_fan_floor_seen_at_a_moderate_angle_has_no_holes():
     assert floor > 1000 and holes == 0
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG kernels/intersect.cl intersect_triangle: pbrt-v4's t error bound delta_t grows like "
-    "1/det; for a grazing ray through a sliver triangle it exceeds the true t (e.g. t = 1.0, "
-    "delta_t = 8.1), so the hit is discarded: holes in the floor (about 1276 of 2048 pixels here)",
-)
 def test_sliver_fan_floor_seen_at_grazing_angle_has_no_holes():
     floor, holes = fan_holes(fan_floor(200, 1e-3))
     assert floor > 1000

@@ -371,13 +371,17 @@ class PhotonTracer:
         ctx = device.context
         self.cdf = cl.Buffer(ctx, _MF.READ_ONLY | _MF.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(cdf, np.float32))
         self.depth = int(self.program_defines().get("PHOTON_MAX_DEPTH", 8))
-        self.batch = (1 << 17) if device.is_cpu else (1 << 20)
+        # Paths per batch: their slots (PHOTON_MAX_DEPTH records each, 28 bytes a record) stay
+        # within 2^22 records (117 MB) on a CPU, 2^24 on a GPU.
+        slot_cap = (1 << 22) if device.is_cpu else (1 << 24)
+        self.batch = max(1024, min((1 << 17) if device.is_cpu else (1 << 20), slot_cap // self.depth))
         slots = self.batch * self.depth
         self.slot_pos, self.slot_flux = _buf(ctx, 12 * slots), _buf(ctx, 8 * slots)
         self.slot_dir, self.slot_nrm = _buf(ctx, 4 * slots), _buf(ctx, 4 * slots)
         self.path_info = _buf(ctx, 4 * self.batch)
         self.counts = _buf(ctx, 4 * self.batch)
         self.counters = _buf(ctx, 4 * PCOUNT_SIZE)
+        self.extra_args: list = []  # after the counters: the illumination map's texel layout (ILLUM_MAP)
         self.k_trace = program.kernel("trace_photons")
         self.k_count = program.kernel("photon_count")
         self.k_compact = program.kernel("photon_compact")
@@ -434,6 +438,7 @@ class PhotonTracer:
                 self.slot_nrm,
                 self.path_info,
                 self.counters,
+                *self.extra_args,
             )
             cl.enqueue_copy(q, counters, self.counters)
             c = counters.astype(np.int64)
@@ -606,6 +611,10 @@ def _render_stats_type():
             return self.photons_emitted / self.trace_seconds if self.trace_seconds > 0 else 0.0
 
         @property
+        def photons(self) -> int:  # what clrender.compare reports
+            return self.photons_emitted
+
+        @property
         def bytes_per_photon(self) -> float:
             return self.map_bytes / self.map_photons if self.map_photons else 0.0
 
@@ -614,6 +623,8 @@ def _render_stats_type():
 
 class _PhotonRendererBase:
     """Scene, device, program, film buffers and photon tracer shared by the photon methods."""
+
+    EXTRA_DEFINES: dict[str, object] = {}
 
     def __init__(
         self,
@@ -636,7 +647,7 @@ class _PhotonRendererBase:
         self.method_name = method or settings.method
         self.scene, self.settings = scene, settings
         self.dscene = device_scene or upload(self.device, scene)
-        defines = {**self.dscene.defines, **photon_defines(settings)}
+        defines = {**self.dscene.defines, **photon_defines(settings), **self.EXTRA_DEFINES}
         self.program = build(self.device, [PROGRAM_ENTRY], defines)
         self.grid = GridBuilder(self.device, self.program)
         self.tracer = PhotonTracer(self.device, self.dscene, settings, self.program, self.grid)
@@ -705,6 +716,94 @@ class _PhotonRendererBase:
         cam = self.scene.camera
         dist = float(np.linalg.norm(np.asarray(cam.look_at) - np.asarray(cam.eye)))
         return 2 * math.tan(math.radians(cam.fov) / 2) * dist / cam.height
+
+    def _reset_stats(self) -> None:
+        st = self.stats
+        for name in ("photons_emitted", "photons_stored", "photons_escaped", "photon_rays", "rays", "nonfinite"):
+            setattr(st, name, 0)
+        st.trace_seconds = 0.0
+
+    def _prepare(self, seed: int) -> None:
+        """The photon pass of a render (maps): the subclass's."""
+
+    def _launch(self, start: int, count: int, seed: int, spp_total: int) -> None:
+        raise NotImplementedError
+
+    def _camera_passes(self, spp: int, seed: int, time_limit, stop, callback, t0: float) -> np.ndarray:
+        """Camera passes of about PASS_SECONDS into the film until spp samples, the time limit
+        (counted from t0, the photon pass included) or stop(); returns the mean image."""
+        from .progressive import HALT_INTERRUPTED, HALT_SPP, HALT_TIME, Progress
+
+        st = self.stats
+        self._reset_film()
+        done, per_pass, passes, halt = 0, 1, 0, HALT_SPP
+        while done < spp:
+            elapsed = time.perf_counter() - t0
+            if time_limit is not None and elapsed >= time_limit and done > 0:
+                halt = HALT_TIME
+                break
+            if stop is not None and done > 0 and stop():
+                halt = HALT_INTERRUPTED
+                break
+            count = min(per_pass, spp - done)
+            t1 = time.perf_counter()
+            self._launch(done, count, seed, spp)
+            c = self._read_counters()
+            self.device.queue.finish()
+            dt = time.perf_counter() - t1
+            st.rays += int(c[0])
+            st.nonfinite += int(c[1])
+            done += count
+            passes += 1
+            per_pass = max(1, min(4 * count, int(PASS_SECONDS * count / max(dt, 1e-6))))
+            if callback is not None:
+                el = time.perf_counter() - t0
+                rate = done * self.n_pixels / el if el > 0 else 0.0
+                callback(Progress(done, spp, el, rate, None, passes, self.n_pixels, time_limit, None))
+        image = self._film_mean(done).astype(np.float32)
+        st.spp, st.passes, st.halt = done, passes, halt
+        st.render_seconds = time.perf_counter() - t0
+        return image
+
+    def render(self, spp: int | None = None, seed: int | None = None, progress=None) -> np.ndarray:
+        """The photon pass, then spp camera samples per pixel; H x W x 3 float32 radiance."""
+        callback = None
+        if progress is not None:
+            callback = lambda p: progress(p.spp, p.target)  # noqa: E731
+        return self.render_progressive(spp, seed, callback=callback)
+
+    def render_progressive(
+        self,
+        spp: int | None = None,
+        seed: int | None = None,
+        *,
+        time_limit: float | None = None,
+        noise: float | None = None,
+        callback=None,
+        resume=None,
+        checkpoint=None,
+        checkpoint_every: float = 10.0,
+        stop=None,
+    ) -> np.ndarray:
+        """Renderer.render_progressive's interface (what the CLI calls): spp, time_limit and
+        stop halts; checkpoints and the noise halt are not supported by the photon methods."""
+        from .errors import ClrenderError
+
+        if resume is not None or checkpoint is not None:
+            raise ClrenderError(f"{self.method_name}: checkpoints are not supported by the photon methods")
+        if noise is not None:
+            raise ClrenderError(f"{self.method_name}: the noise halt is not supported by the photon methods")
+        spp = spp or (self.settings.spp if time_limit is None else 1 << 24)
+        seed = self.settings.seed if seed is None else seed
+        if not getattr(self, "_warm", False):  # first launches compile on PoCL: keep them out of the timing
+            seconds = self.warm_up()  # replaces self.stats
+            self.stats.compile_seconds += seconds
+        self._reset_stats()
+        t0 = time.perf_counter()
+        self._prepare(seed)
+        image = self._camera_passes(spp, seed, time_limit, stop, callback, t0)
+        self.stats.rays += self.stats.photon_rays  # camera, shadow and photon rays together
+        return image
 
     def _note_pass(self, st: PhotonPassStats) -> None:
         s = self.stats
@@ -813,6 +912,7 @@ class PhotonRenderer(_PhotonRendererBase):
             self.settings = saved
         self.stats = _render_stats_type()(self.method_name, self.device.describe())
         self.stats.compile_seconds = self.program.build_seconds
+        self._warm = True
         return time.perf_counter() - t0
 
     def _launch(self, start: int, count: int, seed: int, spp_total: int) -> None:
@@ -832,36 +932,8 @@ class PhotonRenderer(_PhotonRendererBase):
             np.int32(self.settings.final_gather),
         )
 
-    def render(self, spp: int | None = None, seed: int | None = None, progress=None) -> np.ndarray:
-        """Photon pass (maps), then spp camera samples per pixel; H x W x 3 float32 radiance."""
-        spp = spp or self.settings.spp
-        seed = self.settings.seed if seed is None else seed
-        st = self.stats
-        for name in ("photons_emitted", "photons_stored", "photons_escaped", "photon_rays", "rays", "nonfinite"):
-            setattr(st, name, 0)
-        st.trace_seconds = 0.0
-        t0 = time.perf_counter()
+    def _prepare(self, seed: int) -> None:
         self.build_maps(seed)
-        self._reset_film()
-        done, per_pass, passes = 0, 1, 0
-        while done < spp:
-            count = min(per_pass, spp - done)
-            t1 = time.perf_counter()
-            self._launch(done, count, seed, spp)
-            c = self._read_counters()
-            self.device.queue.finish()
-            dt = time.perf_counter() - t1
-            st.rays += int(c[0])
-            st.nonfinite += int(c[1])
-            done += count
-            passes += 1
-            per_pass = max(1, min(4 * count, int(PASS_SECONDS * count / max(dt, 1e-6))))
-            if progress is not None:
-                progress(done, spp)
-        image = self._film_mean(done).astype(np.float32)
-        st.spp, st.passes, st.halt = done, passes, "spp"
-        st.render_seconds = time.perf_counter() - t0
-        return image
 
 
 class SPPMRenderer(_PhotonRendererBase):
@@ -907,6 +979,7 @@ class SPPMRenderer(_PhotonRendererBase):
         self.reset()
         self.stats = _render_stats_type()(self.method_name, self.device.describe())
         self.stats.compile_seconds = self.program.build_seconds
+        self._warm = True
         return time.perf_counter() - t0
 
     def iterate(self, seed: int) -> None:
@@ -982,31 +1055,79 @@ class SPPMRenderer(_PhotonRendererBase):
     def render(self, spp: int | None = None, seed: int | None = None, progress=None, *, callback=None) -> np.ndarray:
         """spp iterations from scratch; ``callback(renderer, elapsed)`` after each (its own time
         is not counted; a true result stops the render there)."""
+        if not getattr(self, "_warm", False):
+            seconds = self.warm_up()  # replaces self.stats
+            self.stats.compile_seconds += seconds
+        return self._iterations(spp, seed, None, None, progress, callback)
+
+    def render_progressive(
+        self,
+        spp: int | None = None,
+        seed: int | None = None,
+        *,
+        time_limit: float | None = None,
+        noise: float | None = None,
+        callback=None,
+        resume=None,
+        checkpoint=None,
+        checkpoint_every: float = 10.0,
+        stop=None,
+    ) -> np.ndarray:
+        """Renderer.render_progressive's interface: iterations until spp, time_limit or stop()."""
+        from .errors import ClrenderError
+        from .progressive import Progress
+
+        if resume is not None or checkpoint is not None:
+            raise ClrenderError("sppm: checkpoints are not supported")
+        if noise is not None:
+            raise ClrenderError("sppm: the noise halt is not supported")
+        progress = None
+        if callback is not None:
+
+            def progress(done: int, target: int) -> None:
+                el = time.perf_counter() - self._t0
+                rate = done * self.n_pixels / el if el > 0 else 0.0
+                callback(Progress(done, target, el, rate, None, done, self.n_pixels, time_limit, None))
+
+        spp = spp or (self.settings.spp if time_limit is None else 1 << 24)
+        if not getattr(self, "_warm", False):  # first launches compile on PoCL: keep them out of the timing
+            seconds = self.warm_up()  # replaces self.stats
+            self.stats.compile_seconds += seconds
+        return self._iterations(spp, seed, time_limit, stop, progress, None)
+
+    def _iterations(self, spp, seed, time_limit, stop, progress, callback) -> np.ndarray:
+        from .progressive import HALT_INTERRUPTED, HALT_SPP, HALT_TIME
+
         spp = spp or self.settings.spp
         seed = self.settings.seed if seed is None else seed
         st = self.stats
-        for name in ("photons_emitted", "photons_stored", "photons_escaped", "photon_rays", "rays", "nonfinite"):
-            setattr(st, name, 0)
-        st.trace_seconds = 0.0
+        self._reset_stats()
         self.reset()
-        t0 = time.perf_counter()
+        t0 = self._t0 = time.perf_counter()
         paused = 0.0
+        halt = HALT_SPP
         for k in range(spp):
+            if k > 0 and time_limit is not None and time.perf_counter() - t0 - paused >= time_limit:
+                halt = HALT_TIME
+                break
+            if k > 0 and stop is not None and stop():
+                halt = HALT_INTERRUPTED
+                break
             self.iterate(seed)
             if callback is not None or progress is not None:
                 self.device.queue.finish()
                 c0 = time.perf_counter()
-                stop = callback is not None and callback(self, c0 - t0 - paused)
+                done = callback is not None and callback(self, c0 - t0 - paused)
                 if progress is not None:
                     progress(k + 1, spp)
                 paused += time.perf_counter() - c0
-                if stop:
+                if done:
                     break
         image = self.image()
         c = self._read_counters()
-        st.rays, st.nonfinite = int(c[0]), int(c[1])
+        st.rays, st.nonfinite = int(c[0]) + st.photon_rays, int(c[1])
         st.spp = st.iterations = self.iterations
-        st.passes, st.halt = self.iterations, "spp"
+        st.passes, st.halt = self.iterations, halt
         st.render_seconds = time.perf_counter() - t0 - paused
         st.photon_seconds = st.trace_seconds
         return image

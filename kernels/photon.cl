@@ -65,6 +65,55 @@ inline int pick_light(__global const float* cdf, int n, float u, float* prob) {
     return lo;
 }
 
+#ifdef ILLUM_MAP
+// Illumination maps (slide 29, clrender/methods/illumination_map.py): texels over each surface's
+// parameterisation, twice (front and back side). Triangle i: an n x n grid over its barycentrics
+// (b1, b2), n = tri_n[i]; sphere i: a (u, v) = (longitude, colatitude) grid of sph_res[i] texels.
+#define ILLUM_PARAMS                                                                           \
+    , __global const int *tri_tex_first, __global const int *tri_tex_n, __global const int *sph_tex_first, \
+        __global const int2 *sph_tex_res
+#define ILLUM_INIT(L)                                                                          \
+    IllumLayout L;                                                                             \
+    L.tri_first = tri_tex_first;                                                               \
+    L.tri_n = tri_tex_n;                                                                       \
+    L.sph_first = sph_tex_first;                                                               \
+    L.sph_res = sph_tex_res;
+#define ILLUM_NONE 0xffffffffu
+
+typedef struct {
+    __global const int* tri_first;
+    __global const int* tri_n;
+    __global const int* sph_first;
+    __global const int2* sph_res;
+} IllumLayout;
+
+// The texel a hit falls in (ILLUM_NONE on planes, which have no parameterisation of finite area).
+uint illum_texel(const Scene* s, const IllumLayout* L, const Hit* h, const SurfaceHit* sh) {
+    uint id = ILLUM_NONE;
+#ifdef HAS_TRIANGLES
+    if (h->kind == PRIM_TRIANGLE) {
+        int n = L->tri_n[h->index];
+        int i = clamp((int)(h->b1 * n), 0, n - 1), j = clamp((int)(h->b2 * n), 0, n - 1);
+        id = (uint)(L->tri_first[h->index] + i * n + j);
+    }
+#endif
+#ifdef HAS_SPHERES
+    if (h->kind == PRIM_SPHERE) {
+        float4 sp = sphere_at(s, h->index, sh->time);
+        float3 n = normalize(sh->p - sp.xyz);
+        float u = 0.5f + atan2pi(n.z, n.x) * 0.5f, v = acospi(clamp(n.y, -1.0f, 1.0f));
+        int2 r = L->sph_res[h->index];
+        int iu = clamp((int)(u * r.x), 0, r.x - 1), iv = clamp((int)(v * r.y), 0, r.y - 1);
+        id = (uint)(L->sph_first[h->index] + iv * r.x + iu);
+    }
+#endif
+    return id == ILLUM_NONE ? id : 2u * id + (sh->front ? 0u : 1u);
+}
+#else
+#define ILLUM_PARAMS
+#define ILLUM_INIT(L)
+#endif
+
 // Records the photon in slot `slot` of the slot arrays.
 inline void photon_write(__global float* pos, __global half* flux, __global uint* dir, __global uint* nrm, uint slot,
                          float3 p, float3 f, int type, float3 wi, float3 ng) {
@@ -80,10 +129,11 @@ inline void photon_write(__global float* pos, __global half* flux, __global uint
 __kernel void trace_photons(SCENE_PARAMS, __global const float* light_cdf_power, float4 bounds, float inv_scale,
                             uint first_path, uint n_paths, uint seed, int store_mask, __global float* slot_pos,
                             __global half* slot_flux, __global uint* slot_dir, __global uint* slot_nrm,
-                            __global uint* path_info, __global int* counters) {
+                            __global uint* path_info, __global int* counters ILLUM_PARAMS) {
     uint gid = get_global_id(0);
     if (gid >= n_paths) return;
     SCENE_INIT(s);
+    ILLUM_INIT(layout);
     uint path = first_path + gid;
     uint base = gid * PHOTON_MAX_DEPTH;
     int stored = 0, rays = 0, escaped = 0, absorbed = 0, limit = 0, bad = 0;
@@ -119,8 +169,17 @@ __kernel void trace_photons(SCENE_PARAMS, __global const float* light_cdf_power,
         if (material_active_side(m, sh.front) && has_nondelta_lobe(m, &sh)) {
             int type = depth == 0 ? PHOTON_DIRECT : (specular_only ? PHOTON_CAUSTIC : PHOTON_INDIRECT);
             if (store_mask & (1 << type)) {
+#ifdef ILLUM_MAP
+                uint texel = illum_texel(&s, &layout, &h, &sh);  // the nrm slot holds the texel instead
+                if (texel != ILLUM_NONE) {
+                    photon_write(slot_pos, slot_flux, slot_dir, slot_nrm, base + stored, sh.p, flux, type, wo, sh.ng);
+                    slot_nrm[base + stored] = texel;
+                    ++stored;
+                }
+#else
                 photon_write(slot_pos, slot_flux, slot_dir, slot_nrm, base + stored, sh.p, flux, type, wo, sh.ng);
                 ++stored;
+#endif
             }
         }
         uint b = (uint)depth + 1u;
@@ -196,3 +255,17 @@ __kernel void photon_compact(__global const uint* path_info, __global const floa
         ++at;
     }
 }
+
+#ifdef ILLUM_MAP
+// texel_flux[key] += the flux of the records of that texel (keys sorted; the first record of each
+// run of equal keys sums the run, so every texel is written by one work-item, in record order).
+__kernel void illum_accumulate(__global const uint* keys, __global const uint* vals, uint n, __global const half* flux,
+                               __global float4* texel_flux) {
+    uint i = get_global_id(0);
+    if (i >= n || (i > 0 && keys[i - 1] == keys[i])) return;
+    uint key = keys[i];
+    float3 sum = (float3)(0.0f);
+    for (uint j = i; j < n && keys[j] == key; ++j) sum += vload_half4(vals[j], flux).xyz;
+    texel_flux[key] += (float4)(sum, 0.0f);
+}
+#endif

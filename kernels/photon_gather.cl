@@ -388,3 +388,59 @@ __kernel void fg_map_points(SCENE_PARAMS, __global const Camera* camera, int wid
     }
     atomic_add(&counters[0], rays);
 }
+
+#ifdef ILLUM_MAP
+// The illumination-map method's camera pass (slide 29, step 2): Whitted's structure, shadow rays
+// for direct light and specular (delta) bounces, with the indirect light of the first
+// non-specular surface read from its texel of the illumination map (irradiance texel_E, applied
+// to the diffuse lobe).
+__kernel void render_illum(SCENE_PARAMS, FILM_PARAMS ILLUM_PARAMS, __global const float4* texel_E) {
+    int pixel = get_global_id(0);
+    if (pixel >= width * height) return;
+    SCENE_INIT(s);
+    ILLUM_INIT(layout);
+    Camera cam = *camera;
+    int rays = 0, bad = 0;
+    for (uint k = 0; k < sample_count; ++k) {
+        uint index = sample_start + k;
+        Ray ray = film_camera_ray(&cam, pixel, width, index, seed, sampler, spp_total);
+        float3 L = (float3)(0.0f), beta = (float3)(1.0f);
+        for (int depth = 0; depth < MAX_DEPTH; ++depth) {
+            Hit h;
+            ++rays;
+            if (!intersect_scene(&s, &ray, &h)) {
+                L += beta * scene_background(&s, ray.d, world[0].xyz);
+                break;
+            }
+            SurfaceHit sh = surface_at(&s, &ray, &h);
+            __global const Material* m = &s.materials[sh.material];
+            L += beta * surface_emission(&s, &sh);
+            if (!material_active_side(m, sh.front)) break;
+            float3 wo = -normalize(ray.d);
+            uint dim = PHOTON_DIM_FIRST + (uint)depth * PHOTON_DIMS_PER_BOUNCE;
+            if (has_nondelta_lobe(m, &sh)) {
+                float3 ul = (float3)(pgather_rand(pixel, index, seed, dim), pgather_rand(pixel, index, seed, dim + 1),
+                                     pgather_rand(pixel, index, seed, dim + 2));
+                float3 e = direct_shadow_ray(&s, m, &sh, wo, ul, &rays);
+                uint texel = illum_texel(&s, &layout, &h, &sh);
+                if (texel != ILLUM_NONE) e += photon_bsdf_prepare(m, &sh).f * texel_E[texel].xyz;
+                L += beta * e;
+            }
+            if (nondelta_probability(m, &sh) >= 1.0f) break;
+            float3 u = (float3)(pgather_rand(pixel, index, seed, dim + 3), pgather_rand(pixel, index, seed, dim + 4),
+                                pgather_rand(pixel, index, seed, dim + 5));
+            BsdfSample bs = bsdf_sample(m, &sh, wo, u);
+            if (!bs.delta || !(max3(bs.weight) > 0.0f)) break;
+            beta *= bs.weight;
+            ray = spawn_ray(&sh, bs.wi);
+            if (depth + 1 >= RR_DEPTH) {
+                float q = fmin(max3(beta), 0.95f);
+                if (pgather_rand(pixel, index, seed, dim + 6) >= q) break;
+                beta /= q;
+            }
+        }
+        film_add(accum, accum_comp, pixel, width * height, index, guard_radiance(L, &bad));
+    }
+    report_counters(counters, rays, bad, 0);
+}
+#endif

@@ -345,6 +345,28 @@ def test_sppm_agrees_with_path_tracing_through_a_mirror():
     assert _blur_rmse(img, ref) < 0.02
 
 
+def test_illumination_map_conserves_energy_and_trades_blur_for_grain():
+    # pbrt's analytic sphere (L = 1 with global illumination): every resolution gets the energy
+    # right; finer texels hold fewer photons each, so the image grows grainier.
+    scene = sphere_furnace([0.5] * 3, intensity=np.pi, max_depth=64, photons=200_000, res=16)
+    spread = []
+    for res in (2, 8, 32):
+        s = dataclasses.replace(scene, settings=dataclasses.replace(scene.settings, illum_res=res))
+        img = clrender.render(s, "illumination-map", spp=8, seed=1)
+        assert abs(img.mean() - 1.0) < 0.01, (res, img.mean())
+        spread.append(img.std())
+    assert spread[0] < spread[1] < spread[2], spread
+
+
+def test_illumination_map_agrees_with_the_path_tracer(cornell_reference):
+    scene, ref = cornell_reference
+    settings = dataclasses.replace(scene.settings, photons=400_000, illum_res=8)
+    img = clrender.render(dataclasses.replace(scene, settings=settings), "illumination-map", spp=32, seed=2)
+    lit = ref.max(axis=2) < 1.0
+    assert abs(img[lit].mean() - ref[lit].mean()) < 0.02 * ref[lit].mean()
+    assert _blur_rmse(img, ref) < 0.03
+
+
 # ---------------------------------------------------------------------------------------------
 # Robustness
 
@@ -377,7 +399,9 @@ def test_no_nan_with_empty_cells_no_lights_and_lights_inside_geometry():
             ("photon", {}),
             ("photon", {"photon_k": 8}),
             ("photon", {"final_gather": 2}),
+            ("photon", {"final_gather": 2, "fg_spacing": 2}),
             ("sppm", {}),
+            ("illumination-map", {}),
         ):
             s = dataclasses.replace(scene, settings=dataclasses.replace(scene.settings, **settings))
             img = clrender.render(s, method, spp=3, seed=1)

@@ -95,6 +95,7 @@ class Renderer:
         self.accum_comp = cl.Buffer(ctx, flags.READ_WRITE, 2 * self.n_pixels * 16)
         self.counters = cl.Buffer(ctx, flags.READ_WRITE, 16)
         self.global_size = (-(-self.n_pixels // LOCAL_SIZE) * LOCAL_SIZE,)
+        self._warm = False
         self.stats = RenderStats(self.method_name, self.device.describe())
         self.stats.compile_seconds = self.program.build_seconds
         self.stats.bvh_seconds = self.dscene.arrays.build_seconds
@@ -121,11 +122,15 @@ class Renderer:
         cl.enqueue_nd_range_kernel(self.device.queue, self.kernel, self.global_size, (LOCAL_SIZE,))
 
     def warm_up(self) -> float:
-        """First launch compiles for the pinned local size on PoCL; keep it out of timings."""
+        """First launch compiles for the pinned local size on PoCL; keep it out of timings.
+        Returns the seconds it took (0 once warm)."""
+        if self._warm:
+            return 0.0
         start = time.perf_counter()
         self._reset()
         self._launch(0, 1, 0, False)
         self.device.queue.finish()
+        self._warm = True
         return time.perf_counter() - start
 
     def _reset(self) -> None:

@@ -564,6 +564,7 @@ def photon_defines(settings) -> dict[str, object]:
 
 AUTO_NEIGHBOURS = 40  # automatic radius: about this many photons expected within it on a surface
 SPPM_AUTO_NEIGHBOURS = 12  # sppm's initial radius, from the first pass's photon density
+CAMERA_SAMPLE_PHOTONS = 0.2  # sppm: a camera sample per pixel and iteration per 0.2 photons a pixel (cap 32)
 FG_MAP_RADIUS_PIXELS = 1.5  # automatic FG-map interpolation radius, in units of the point spacing
 
 
@@ -940,8 +941,12 @@ class SPPMRenderer(_PhotonRendererBase):
     """``method="sppm"``: stochastic progressive photon mapping; ``render(spp)`` runs spp
     iterations (one camera sample per pixel and one photon pass of ``photons`` paths each)."""
 
-    def __init__(self, scene, method: str | None = "sppm", **kw) -> None:
+    def __init__(self, scene, method: str | None = "sppm", *, camera_samples: int | None = None, **kw) -> None:
         super().__init__(scene, method or "sppm", **kw)
+        # Camera samples per pixel and iteration (all add direct light, the first leaves the
+        # visible point): by default about as many camera rays as photon rays per iteration.
+        auto = round(self.settings.photons / (CAMERA_SAMPLE_PHOTONS * self.n_pixels))
+        self.camera_samples = int(camera_samples or min(max(1, auto), 32))
         self.k_camera = self.program.kernel("sppm_camera")
         self.k_update = self.program.kernel("sppm_update")
         ctx = self.device.context
@@ -991,7 +996,7 @@ class SPPMRenderer(_PhotonRendererBase):
             self.k_camera,
             self.n_pixels,
             *self.dscene.args,
-            *self._film_args(it, 1, seed, 1 << 20),
+            *self._film_args(it * self.camera_samples, self.camera_samples, seed, 1 << 20),
             *self.vp,
             self.vp_mat,
             self.vp_tex,
@@ -1040,14 +1045,14 @@ class SPPMRenderer(_PhotonRendererBase):
         self.stats.map_photons = max(self.stats.map_photons, pmap.count)
 
     def image(self) -> np.ndarray:
-        """The current estimate: Ld / iterations + tau / (pi R^2 N_emitted)."""
+        """The current estimate: Ld / camera samples + tau / (pi R^2 N_emitted)."""
         q = self.device.queue
         tau = np.empty((self.n_pixels, 4), np.float32)
         rad = np.empty(self.n_pixels, np.float32)
         cl.enqueue_copy(q, tau, self.tau)
         cl.enqueue_copy(q, rad, self.rad)
         q.finish()
-        direct = self._film_mean(self.iterations).reshape(-1, 3)
+        direct = self._film_mean(self.iterations * self.camera_samples).reshape(-1, 3)
         denom = np.pi * rad.astype(np.float64) ** 2 * max(self.emitted, 1)
         indirect = tau[:, :3].astype(np.float64) / denom[:, None]
         return (direct + indirect).reshape(self.height, self.width, 3).astype(np.float32)

@@ -7,7 +7,10 @@
 //   3. sppm_update: every pixel gathers the photons within its radius R (M of them, Phi = sum
 //      of f * flux) and updates (facts.md)
 //          N' = N + alpha M,  R' = R sqrt((N + alpha M) / (N + M)),  tau' = (tau + beta Phi) R'^2 / R^2.
-// The image is Ld / iterations + tau / (pi R^2 N_emitted) (clrender/photon.py reads it back).
+// The image is Ld / camera samples + tau / (pi R^2 N_emitted) (clrender/photon.py reads it
+// back). An iteration may take several camera samples per pixel (sample_count): all of them add
+// to Ld (emission and direct light: antialiasing and soft shadows converge faster), the first
+// one leaves the visible point.
 // At a material with both delta and non-delta lobes the path records its visible point with the
 // probability p of the non-delta lobes (beta / p) and otherwise follows a delta lobe, so one
 // visible point per pixel and iteration suffices.
@@ -21,58 +24,61 @@ __kernel void sppm_camera(SCENE_PARAMS, FILM_PARAMS, __global float4* vp_p, __gl
     SCENE_INIT(s);
     Camera cam = *camera;
     int rays = 0, bad = 0;
-    uint index = sample_start;
-    Ray ray = film_camera_ray(&cam, pixel, width, index, seed, sampler, spp_total);
-    float3 L = (float3)(0.0f), beta = (float3)(1.0f);
     bool recorded = false;
-    for (int depth = 0; depth < MAX_DEPTH; ++depth) {
-        Hit h;
-        ++rays;
-        if (!intersect_scene(&s, &ray, &h)) {
-            L += beta * scene_background(&s, ray.d, world[0].xyz);
-            break;
+    for (uint k = 0; k < sample_count; ++k) {  // the first sample leaves the visible point
+        uint index = sample_start + k;
+        Ray ray = film_camera_ray(&cam, pixel, width, index, seed, sampler, spp_total);
+        float3 L = (float3)(0.0f), beta = (float3)(1.0f);
+        for (int depth = 0; depth < MAX_DEPTH; ++depth) {
+            Hit h;
+            ++rays;
+            if (!intersect_scene(&s, &ray, &h)) {
+                L += beta * scene_background(&s, ray.d, world[0].xyz);
+                break;
+            }
+            SurfaceHit sh = surface_at(&s, &ray, &h);
+            __global const Material* m = &s.materials[sh.material];
+            L += beta * surface_emission(&s, &sh);
+            if (!material_active_side(m, sh.front)) break;
+            float3 wo = -normalize(ray.d);
+            uint dim = PHOTON_DIM_FIRST + (uint)depth * PHOTON_DIMS_PER_BOUNCE;
+            float pick = pgather_rand(pixel, index, seed, dim + 3);
+            float p_nd = has_nondelta_lobe(m, &sh) ? nondelta_probability(m, &sh) : 0.0f;
+            if (pick < p_nd) {
+                float3 b = beta / p_nd;
+                float3 ul = (float3)(pgather_rand(pixel, index, seed, dim), pgather_rand(pixel, index, seed, dim + 1),
+                                     pgather_rand(pixel, index, seed, dim + 2));
+                L += b * direct_shadow_ray(&s, m, &sh, wo, ul, &rays);
+                if (k > 0) break;
+                vp_p[pixel] = (float4)(sh.p, 0.0f);
+                vp_ns[pixel] = (float4)(sh.ns, sh.front ? 1.0f : 0.0f);
+                vp_ng[pixel] = (float4)(sh.ng, 0.0f);
+                vp_wo[pixel] = (float4)(wo, 0.0f);
+                vp_beta[pixel] = (float4)(b, 1.0f);
+                vp_mat[pixel] = sh.material;
+    #ifdef HAS_TEXTURES
+                vp_tex[3 * pixel] = (float4)(sh.kd, 0.0f);  // the textured coefficients bsdf_eval reads
+                vp_tex[3 * pixel + 1] = (float4)(sh.ks, 0.0f);
+                vp_tex[3 * pixel + 2] = (float4)(sh.kr, 0.0f);
+    #endif
+                recorded = true;
+                break;
+            }
+            // pick >= p_nd selects a delta lobe in bsdf_sample (its lobes come after the others).
+            float3 u = (float3)(pick, pgather_rand(pixel, index, seed, dim + 4), pgather_rand(pixel, index, seed, dim + 5));
+            BsdfSample bs = bsdf_sample(m, &sh, wo, u);
+            if (!bs.delta || !(max3(bs.weight) > 0.0f)) break;
+            beta *= bs.weight;
+            ray = spawn_ray(&sh, bs.wi);
+            if (depth + 1 >= RR_DEPTH) {
+                float q = fmin(max3(beta), 0.95f);
+                if (pgather_rand(pixel, index, seed, dim + 6) >= q) break;
+                beta /= q;
+            }
         }
-        SurfaceHit sh = surface_at(&s, &ray, &h);
-        __global const Material* m = &s.materials[sh.material];
-        L += beta * surface_emission(&s, &sh);
-        if (!material_active_side(m, sh.front)) break;
-        float3 wo = -normalize(ray.d);
-        uint dim = PHOTON_DIM_FIRST + (uint)depth * PHOTON_DIMS_PER_BOUNCE;
-        float pick = pgather_rand(pixel, index, seed, dim + 3);
-        float p_nd = has_nondelta_lobe(m, &sh) ? nondelta_probability(m, &sh) : 0.0f;
-        if (pick < p_nd) {
-            float3 b = beta / p_nd;
-            float3 ul = (float3)(pgather_rand(pixel, index, seed, dim), pgather_rand(pixel, index, seed, dim + 1),
-                                 pgather_rand(pixel, index, seed, dim + 2));
-            L += b * direct_shadow_ray(&s, m, &sh, wo, ul, &rays);
-            vp_p[pixel] = (float4)(sh.p, 0.0f);
-            vp_ns[pixel] = (float4)(sh.ns, sh.front ? 1.0f : 0.0f);
-            vp_ng[pixel] = (float4)(sh.ng, 0.0f);
-            vp_wo[pixel] = (float4)(wo, 0.0f);
-            vp_beta[pixel] = (float4)(b, 1.0f);
-            vp_mat[pixel] = sh.material;
-#ifdef HAS_TEXTURES
-            vp_tex[3 * pixel] = (float4)(sh.kd, 0.0f);  // the textured coefficients bsdf_eval reads
-            vp_tex[3 * pixel + 1] = (float4)(sh.ks, 0.0f);
-            vp_tex[3 * pixel + 2] = (float4)(sh.kr, 0.0f);
-#endif
-            recorded = true;
-            break;
-        }
-        // pick >= p_nd selects a delta lobe in bsdf_sample (its lobes come after the others).
-        float3 u = (float3)(pick, pgather_rand(pixel, index, seed, dim + 4), pgather_rand(pixel, index, seed, dim + 5));
-        BsdfSample bs = bsdf_sample(m, &sh, wo, u);
-        if (!bs.delta || !(max3(bs.weight) > 0.0f)) break;
-        beta *= bs.weight;
-        ray = spawn_ray(&sh, bs.wi);
-        if (depth + 1 >= RR_DEPTH) {
-            float q = fmin(max3(beta), 0.95f);
-            if (pgather_rand(pixel, index, seed, dim + 6) >= q) break;
-            beta /= q;
-        }
+        film_add(accum, accum_comp, pixel, width * height, index, guard_radiance(L, &bad));
     }
     if (!recorded) vp_beta[pixel] = (float4)(0.0f);
-    film_add(accum, accum_comp, pixel, width * height, index, guard_radiance(L, &bad));
     report_counters(counters, rays, bad, 0);
 }
 

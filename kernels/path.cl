@@ -86,7 +86,11 @@ float3 path_radiance(const Scene* s, Ray ray, float3 background, uint pixel, uin
                 float cos_i = fabs(dot(sh.ns, ls.wi));
                 if (max3(f) > 0.0f) {
                     *rays += 1;
-                    float3 tr = transmittance(s, shadow_ray(&sh, &ls));
+                    // Every surface blocks a path tracer's shadow ray: light through glass arrives
+                    // by BSDF sampling (refraction), and Whitted's kt-tinted shadows would count it twice.
+                    Ray sr = shadow_ray(&sh, &ls);
+                    Hit blocker;
+                    float3 tr = intersect_scene(s, &sr, &blocker) ? (float3)(0.0f) : (float3)(1.0f);
                     float pdf_l = ls.pdf / (float)s->num_lights;
                     float w = ls.delta ? 1.0f : power_heuristic(pdf_l, pdf_b);
                     L += beta * tr * f * ls.li * (cos_i * w / pdf_l);

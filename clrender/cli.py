@@ -28,6 +28,16 @@ def _positive(text: str) -> int:
     return value
 
 
+def _count(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer 0..4096, got {text!r}") from None
+    if not 0 <= value <= 4096:
+        raise argparse.ArgumentTypeError(f"must be an integer 0..4096, got {text!r}")
+    return value
+
+
 def _size(text: str) -> int:
     value = _positive(text)
     if value > MAX_IMAGE_SIZE:
@@ -68,6 +78,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--max-depth", type=_depth, help="ray depth limit (secondary bounces)")
     r.add_argument("--seed", type=_seed)
     r.add_argument("--sampler", choices=SAMPLERS, help="pixel/lens/time samples (default: the scene's)")
+    r.add_argument("--final-gather", type=_count, metavar="N", help="photon: final-gather rays per camera sample")
     r.add_argument("--device", help="gpu, cpu, P:D or part of a device name (default: GPU if any)")
     r.add_argument("--exposure", type=float, default=0.0, help="PNG exposure in stops")
     r.add_argument("--affine", action="store_true", help="scanline, hybrid: no perspective-correct interpolation")
@@ -103,6 +114,8 @@ def _render(args: argparse.Namespace) -> int:
     scene = _resized(load(args.scene), width, height)
     if args.sampler is not None:
         scene = dataclasses.replace(scene, settings=dataclasses.replace(scene.settings, sampler=args.sampler))
+    if args.final_gather is not None:
+        scene = dataclasses.replace(scene, settings=dataclasses.replace(scene.settings, final_gather=args.final_gather))
     for warning in scene.warnings:
         print(f"warning: {warning}", file=sys.stderr)
     device = get_device(args.device)

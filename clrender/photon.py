@@ -638,7 +638,6 @@ class _PhotonRendererBase:
     ) -> None:
         import dataclasses
 
-        from .camera import camera_record
         from .device_scene import upload
 
         self.device = device if isinstance(device, Device) else get_device(device)
@@ -656,14 +655,9 @@ class _PhotonRendererBase:
         cam = scene.camera
         self.width, self.height = cam.width, cam.height
         self.n_pixels = cam.width * cam.height
-        self.camera_buf = cl.Buffer(ctx, _MF.READ_ONLY | _MF.COPY_HOST_PTR, hostbuf=camera_record(cam))
-        world = np.zeros((2, 4), np.float32)
-        world[0, :3] = settings.background
-        world[1, :3] = settings.ambient
-        self.world_buf = cl.Buffer(ctx, _MF.READ_ONLY | _MF.COPY_HOST_PTR, hostbuf=world)
-        self.accum = _buf(ctx, 2 * self.n_pixels * 16)
-        self.accum_comp = _buf(ctx, 2 * self.n_pixels * 16)
-        self.counters = _buf(ctx, 16)
+        from .render import film_buffers
+
+        self.camera_buf, self.world_buf, self.accum, self.accum_comp, self.counters = film_buffers(ctx, cam, settings)
         self.area = surface_area(self.dscene.arrays)
         self.stats = _render_stats_type()(self.method_name, self.device.describe())
         self.stats.compile_seconds = self.program.build_seconds

@@ -56,6 +56,23 @@ class RenderStats:
         return self.rays / self.render_seconds if self.render_seconds > 0 else 0.0
 
 
+def film_buffers(ctx: cl.Context, cam, settings) -> tuple[cl.Buffer, ...]:
+    """The FILM_PARAMS buffers of kernels/film.cl: camera, world (background, ambient), the two
+    half-buffer accumulators (sums and Kahan compensations) and the counters."""
+    flags = cl.mem_flags
+    n_pixels = cam.width * cam.height
+    world = np.zeros((2, 4), np.float32)
+    world[0, :3] = settings.background
+    world[1, :3] = settings.ambient
+    return (
+        cl.Buffer(ctx, flags.READ_ONLY | flags.COPY_HOST_PTR, hostbuf=camera_record(cam)),
+        cl.Buffer(ctx, flags.READ_ONLY | flags.COPY_HOST_PTR, hostbuf=world),
+        cl.Buffer(ctx, flags.READ_WRITE, 2 * n_pixels * 16),  # even and odd sample indices
+        cl.Buffer(ctx, flags.READ_WRITE, 2 * n_pixels * 16),
+        cl.Buffer(ctx, flags.READ_WRITE, 16),
+    )
+
+
 class Renderer:
     """One scene on one device with one method; render() may be called repeatedly."""
 
@@ -84,16 +101,7 @@ class Renderer:
         cam = scene.camera
         self.width, self.height = cam.width, cam.height
         self.n_pixels = cam.width * cam.height
-        flags = cl.mem_flags
-        self.camera_buf = cl.Buffer(ctx, flags.READ_ONLY | flags.COPY_HOST_PTR, hostbuf=camera_record(cam))
-        world = np.zeros((2, 4), np.float32)
-        world[0, :3] = settings.background
-        world[1, :3] = settings.ambient
-        self.world_buf = cl.Buffer(ctx, flags.READ_ONLY | flags.COPY_HOST_PTR, hostbuf=world)
-        # Two half-buffers (even and odd sample indices), see kernels/film.cl.
-        self.accum = cl.Buffer(ctx, flags.READ_WRITE, 2 * self.n_pixels * 16)
-        self.accum_comp = cl.Buffer(ctx, flags.READ_WRITE, 2 * self.n_pixels * 16)
-        self.counters = cl.Buffer(ctx, flags.READ_WRITE, 16)
+        self.camera_buf, self.world_buf, self.accum, self.accum_comp, self.counters = film_buffers(ctx, cam, settings)
         self.global_size = (-(-self.n_pixels // LOCAL_SIZE) * LOCAL_SIZE,)
         self._warm = False
         self.stats = RenderStats(self.method_name, self.device.describe())

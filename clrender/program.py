@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import re
 import time
+import warnings
 from dataclasses import dataclass, field
 from functools import cache
 from importlib import resources
@@ -121,7 +122,11 @@ def build(
         return cached
     start = time.perf_counter()
     try:
-        program = cl.Program(device.context, source).build(options=options)
+        with warnings.catch_warnings():
+            # A successful build's log (PoCL's ABI notes on float16 arguments) is not the
+            # user's concern; PYOPENCL_COMPILER_OUTPUT=1 still shows it.
+            warnings.simplefilter("ignore", cl.CompilerWarning)
+            program = cl.Program(device.context, source).build(options=options)
     except cl.RuntimeError as err:
         # pyopencl puts the device's build log into the message; #line markers name the files.
         raise KernelBuildError(f"OpenCL build failed for {', '.join(entries)}:\n{_map_log(str(err))}") from None

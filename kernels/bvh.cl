@@ -1,6 +1,7 @@
 // BVH traversal with a fixed-size stack (OpenCL has no recursion): closest hit for camera and
-// secondary rays, and the transmittance of a shadow segment (product of the transmission
-// colours of everything it crosses, zero at the first opaque surface).
+// secondary rays, the transmittance of a shadow segment (product of the transmission colours
+// of everything it crosses, zero at the first opaque surface), and plain visibility of a
+// segment (the path tracer's shadow rays: done at the first surface found, whichever it is).
 // requires: types.cl numerics.cl intersect.cl scene.cl
 
 // Node records (pack_bvh in clrender/device_scene.py): a 4-wide BVH collapsed from the binary
@@ -18,6 +19,7 @@
 #define BVH_STACK 96
 #define TRACE_CLOSEST 0
 #define TRACE_TRANSMIT 1
+#define TRACE_VISIBLE 2
 
 // Multiplies *transmit by the material's transmission colour once per surface crossing.
 inline bool attenuate(const Scene* s, int material, int crossings, float3* transmit) {
@@ -57,7 +59,8 @@ inline float4 bvh_sphere(const Scene* s, int i, const Ray* ray) {
 #endif
 
 // Tests one BVH primitive; in closest mode it shortens ray->tmax and fills *hit.
-// In transmit mode it returns false once the segment is fully blocked.
+// In transmit mode it returns false once the segment is fully blocked, in visible mode at
+// any hit (the same hits closest mode reports).
 // `mode` is a constant wherever this is inlined, so each mode compiles without the other.
 inline __attribute__((always_inline)) bool visit_primitive(const Scene* s, int ref, Ray* ray,
                                                            const RayShear* shear, float3 op, const int mode,
@@ -69,6 +72,7 @@ inline __attribute__((always_inline)) bool visit_primitive(const Scene* s, int r
         float t, b1, b2;
         if (intersect_triangle_permuted(op, ray->tmax, shear, q0, q1, q2, &t, &b1, &b2)) {
             if (mode == TRACE_TRANSMIT) return attenuate(s, s->tri_mat[ref], 1, transmit);
+            if (mode == TRACE_VISIBLE) return false;
             ray->tmax = t;
             hit->t = t;
             hit->b1 = b1;
@@ -93,6 +97,7 @@ inline __attribute__((always_inline)) bool visit_primitive(const Scene* s, int r
         }
         float t;
         if (intersect_sphere(ray->o, ray->d, ray->tmax, sp, &t)) {
+            if (mode == TRACE_VISIBLE) return false;
             ray->tmax = t;
             hit->t = t;
             hit->kind = PRIM_SPHERE;
@@ -159,6 +164,8 @@ inline __attribute__((always_inline)) bool visit_leaf(const Scene* s, int first,
             if (mode == TRACE_TRANSMIT) {
                 for (int j = 0; j < 4; ++j)
                     if (lane_of(h, j) && !attenuate(s, s->tri_mat[lane_of(refs, j)], 1, transmit)) return false;
+            } else if (mode == TRACE_VISIBLE) {
+                return false;
             } else {
                 // The nearest of the lanes hit (all were tested against the same tmax).
                 float4 th = h ? t4 : (float4)(INFINITY);
@@ -203,10 +210,16 @@ inline int4 sort4(int4 k) {
     return (int4)(k.x, lo.y, hi.z, k.w);  // (1,2)
 }
 
+// What trace_body returns once the whole tree was walked.
+inline bool trace_result(const int mode, const Hit* hit, const float3* transmit) {
+    if (mode == TRACE_TRANSMIT) return max3(*transmit) > 0.0f;
+    return mode == TRACE_VISIBLE || hit->kind != PRIM_NONE;
+}
+
 // Walks planes and the BVH. Closest mode: returns whether anything was hit (hit filled, ray->tmax
 // shortened). Transmit mode: returns whether any light gets through (*transmit holds how much).
-// Inlined into one function per mode (trace_closest_hit, trace_transmit), so the mode tests
-// fold away.
+// Visible mode: returns whether nothing lies on the segment. Inlined into one function per mode
+// (trace_closest_hit, trace_transmit, trace_visible), so the mode tests fold away.
 inline __attribute__((always_inline)) bool trace_body(const Scene* s, Ray* ray, const int mode, Hit* hit,
                                                       float3* transmit) {
     hit->kind = PRIM_NONE;
@@ -216,6 +229,8 @@ inline __attribute__((always_inline)) bool trace_body(const Scene* s, Ray* ray, 
         if (intersect_plane(ray->o, ray->d, ray->tmax, s->planes[i], &t)) {
             if (mode == TRACE_TRANSMIT) {
                 if (!attenuate(s, s->plane_mat[i], 1, transmit)) return false;
+            } else if (mode == TRACE_VISIBLE) {
+                return false;
             } else {
                 ray->tmax = t;
                 hit->t = t;
@@ -284,15 +299,15 @@ inline __attribute__((always_inline)) bool trace_body(const Scene* s, Ray* ray, 
             if (!visit_leaf(s, first, count, ray, &shear, op, mode, hit, transmit)) return false;
         }
         for (;;) {
-            if (top == 0) return mode == TRACE_TRANSMIT ? max3(*transmit) > 0.0f : hit->kind != PRIM_NONE;
+            if (top == 0) return trace_result(mode, hit, transmit);
             --top;
-            // Skip only nodes surely beyond the hit (transmit mode keeps tmax: nothing to skip).
-            if (mode == TRACE_TRANSMIT || stack_t[top] <= ray->tmax * slack) break;
+            // Skip only nodes surely beyond the hit (the other modes keep tmax: nothing to skip).
+            if (mode != TRACE_CLOSEST || stack_t[top] <= ray->tmax * slack) break;
         }
         code = stack_code[top];
     }
 #endif
-    return mode == TRACE_TRANSMIT ? max3(*transmit) > 0.0f : hit->kind != PRIM_NONE;
+    return trace_result(mode, hit, transmit);
 }
 
 bool trace_closest_hit(const Scene* s, Ray* ray, Hit* hit) {
@@ -305,6 +320,12 @@ bool trace_transmit(const Scene* s, Ray* ray, float3* transmit) {
     return trace_body(s, ray, TRACE_TRANSMIT, &unused, transmit);
 }
 
+bool trace_visible(const Scene* s, Ray* ray) {
+    Hit unused;
+    float3 unused_transmit = (float3)(1.0f);
+    return trace_body(s, ray, TRACE_VISIBLE, &unused, &unused_transmit);
+}
+
 // Closest hit along the ray.
 inline bool intersect_scene(const Scene* s, Ray* ray, Hit* hit) { return trace_closest_hit(s, ray, hit); }
 
@@ -314,3 +335,6 @@ inline float3 transmittance(const Scene* s, Ray ray) {
     float3 transmit = (float3)(1.0f);
     return trace_transmit(s, &ray, &transmit) ? transmit : (float3)(0.0f);
 }
+
+// Whether nothing at all lies on the segment (opaque or not).
+inline bool unoccluded(const Scene* s, Ray ray) { return trace_visible(s, &ray); }

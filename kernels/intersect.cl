@@ -73,7 +73,6 @@ bool intersect_sphere(float3 o, float3 d, float tmax, float4 sphere, float* t_hi
 // Per-ray constants of the watertight test (Woop, Benthin, Wald, JCGT 2013): the axis where
 // the direction is largest becomes z, and the shear maps the direction to (0, 0, 1).
 typedef struct {
-    uint4 perm;  // (kx, ky, kz, 3): one shuffle permutes a vertex
     int kx, ky, kz;
     float sx, sy, sz;
 } RayShear;
@@ -93,11 +92,10 @@ RayShear ray_shear(float3 d) {
     s.sx = comp3(d, s.kx) / dz;
     s.sy = comp3(d, s.ky) / dz;
     s.sz = 1.0f / dz;
-    s.perm = (uint4)(s.kx, s.ky, s.kz, 3);
     return s;
 }
 
-inline float3 permute3(float3 v, const RayShear* s) { return shuffle((float4)(v, 0.0f), s->perm).xyz; }
+inline float3 permute3(float3 v, const RayShear* s) { return (float3)(comp3(v, s->kx), comp3(v, s->ky), comp3(v, s->kz)); }
 
 // The watertight test below is written once and instantiated for several widths W of float
 // vectors: W empty (scalar: one ray, one triangle), 4 (one ray against the four triangles of a

@@ -5,8 +5,17 @@
 #define MACHINE_EPS (FLT_EPSILON * 0.5f)
 inline float gamma_n(int n) { return (n * MACHINE_EPS) / (1.0f - n * MACHINE_EPS); }
 
-inline float next_float_up(float v) { return nextafter(v, INFINITY); }
-inline float next_float_down(float v) { return nextafter(v, -INFINITY); }
+// nextafter(v, +-INFINITY) on the bits (pbrt's NextFloatUp/Down; the builtin is a call on PoCL).
+inline float next_float_up(float v) {
+    if (v == INFINITY || v != v) return v;
+    uint bits = as_uint(v == 0.0f ? 0.0f : v);  // -0 steps up like +0
+    return as_float(v >= 0.0f ? bits + 1u : bits - 1u);
+}
+inline float next_float_down(float v) {
+    if (v == -INFINITY || v != v) return v;
+    uint bits = as_uint(v == 0.0f ? -0.0f : v);
+    return as_float(v > 0.0f ? bits - 1u : bits + 1u);
+}
 
 // Move p off the surface along the geometric normal, on the side of direction w, by the
 // projection of its error box onto the normal, then one more ulp away: the new origin is

@@ -88,12 +88,11 @@ float3 path_radiance(const Scene* s, Ray ray, float3 background, uint pixel, uin
                     *rays += 1;
                     // Every surface blocks a path tracer's shadow ray: light through glass arrives
                     // by BSDF sampling (refraction), and Whitted's kt-tinted shadows would count it twice.
-                    Ray sr = shadow_ray(&sh, &ls);
-                    Hit blocker;
-                    float3 tr = intersect_scene(s, &sr, &blocker) ? (float3)(0.0f) : (float3)(1.0f);
-                    float pdf_l = ls.pdf / (float)s->num_lights;
-                    float w = ls.delta ? 1.0f : power_heuristic(pdf_l, pdf_b);
-                    L += beta * tr * f * ls.li * (cos_i * w / pdf_l);
+                    if (unoccluded(s, shadow_ray(&sh, &ls))) {
+                        float pdf_l = ls.pdf / (float)s->num_lights;
+                        float w = ls.delta ? 1.0f : power_heuristic(pdf_l, pdf_b);
+                        L += beta * f * ls.li * (cos_i * w / pdf_l);
+                    }
                 }
             }
         }

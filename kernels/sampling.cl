@@ -73,7 +73,8 @@ inline float3 frame_to_world(float3 n, float3 v) {
 }
 
 inline float3 spherical_direction(float sin_t, float cos_t, float phi) {
-    return (float3)(sin_t * cos(phi), sin_t * sin(phi), cos_t);
+    float cos_phi, sin_phi = sin_cos_small(phi, &cos_phi);
+    return (float3)(sin_t * cos_phi, sin_t * sin_phi, cos_t);
 }
 
 // Unit vector along v, or `fallback` when v has no usable direction (zero, overflowed, NaN).
@@ -96,7 +97,8 @@ float2 sample_concentric_disk(float2 u) {
         r = o.y;
         theta = M_PI_F * 0.5f - (M_PI_F * 0.25f) * (o.x / o.y);
     }
-    return r * (float2)(cos(theta), sin(theta));
+    float cos_t, sin_t = sin_cos_small(theta, &cos_t);
+    return r * (float2)(cos_t, sin_t);
 }
 
 inline float pdf_cosine_hemisphere(float3 n, float3 w) { return fmax(dot(n, w), 0.0f) * SAMPLING_INV_PI; }

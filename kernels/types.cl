@@ -1,5 +1,6 @@
 // Shared device types. Every other file requires this one.
 // Layouts of the __global structs are mirrored in clrender/device_scene.py.
+// requires: builtins.cl
 
 // No fused multiply-add contraction: the error bounds and the watertight edge functions rely on
 // a*b - c*d being rounded exactly as written (an fma makes the two triangles sharing an edge

@@ -1,0 +1,112 @@
+"""kernels/builtins.cl: the inline forms of OpenCL builtins must compute what the library
+builtins compute (reached as clr_lib_name), NaN rules and the rescaling cases included, and
+sin_cos_small must match float64 sin/cos within 2 ulp over the samplers' angle range."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from clrender.testing import float4, run_kernel
+
+SRC = r"""
+__kernel void scalar_k(__global const float* a, __global const float* b, __global float* out) {
+    int i = get_global_id(0);
+    float x = a[i], y = b[i];
+    __global float* o = out + 12 * i;
+    o[0] = fmax(x, y);   o[1] = clr_lib_fmax(x, y);
+    o[2] = fmin(x, y);   o[3] = clr_lib_fmin(x, y);
+    o[4] = fabs(x);      o[5] = clr_lib_fabs(x);
+    o[6] = sqrt(fabs(x)); o[7] = clr_lib_sqrt(clr_lib_fabs(x));
+    o[8] = mix(x, y, 0.25f); o[9] = clamp(x, -1.0f, 2.0f);
+    o[10] = min(x, y);   o[11] = max(x, y);
+}
+
+__kernel void vector_k(__global const float4* a, __global const float4* b, __global float4* out) {
+    int i = get_global_id(0);
+    float3 u = a[i].xyz, v = b[i].xyz;
+    __global float4* o = out + 6 * i;
+    o[0] = (float4)(normalize(u), length(u));
+    o[1] = (float4)(clr_lib_normalize(u), clr_lib_length(u));
+    o[2] = (float4)(cross(u, v), dot(u, v));
+    o[3] = (float4)(clr_lib_cross(u, v), clr_lib_dot(u, v));
+    o[4] = (float4)(fmax(u, 0.5f), 0.0f);
+    o[5] = (float4)(fabs(u), 0.0f);
+}
+
+__kernel void sincos_k(__global const float* x, __global float* s, __global float* c) {
+    int i = get_global_id(0);
+    float cv;
+    s[i] = sin_cos_small(x[i], &cv);
+    c[i] = cv;
+}
+"""
+
+
+def _ulp_error(got: np.ndarray, exact: np.ndarray) -> np.ndarray:
+    ulp = np.spacing(np.abs(exact).astype(np.float32)).astype(np.float64)
+    return np.abs(got.astype(np.float64) - exact) / ulp
+
+
+def test_scalar_forms_match_the_library_including_nan_and_signed_zero():
+    rng = np.random.default_rng(1)
+    special = np.array([np.nan, -np.nan, np.inf, -np.inf, 0.0, -0.0, 1e-45, -1e-45, 3e38, -3e38], np.float32)
+    a = np.concatenate([rng.normal(0, 10, 990).astype(np.float32), special])
+    b = np.concatenate([rng.normal(0, 10, 990).astype(np.float32), special[::-1]])
+    ab = np.stack(np.meshgrid(special, special), -1).reshape(-1, 2)  # every pair of specials
+    a, b = np.concatenate([a, ab[:, 0]]), np.concatenate([b, ab[:, 1]])
+    n = a.size
+    (out,) = run_kernel(SRC, ["types.cl"], "scalar_k", [a, b, np.zeros(12 * n, np.float32)], n)[2:]
+    o = out.reshape(n, 12)
+    for ours, lib in ((0, 1), (2, 3), (4, 5), (6, 7)):
+        np.testing.assert_array_equal(o[:, ours].view(np.uint32), o[:, lib].view(np.uint32))
+    np.testing.assert_array_equal(o[:, 0], np.fmax(a, b))
+    np.testing.assert_array_equal(o[:, 2], np.fmin(a, b))
+    finite = np.isfinite(a) & np.isfinite(b) & (np.abs(a) < 1e30) & (np.abs(b) < 1e30)
+    fa, fb = a[finite], b[finite]
+    np.testing.assert_allclose(o[finite, 8], fa + (fb - fa) * np.float32(0.25), rtol=1e-6)
+    ok = ~np.isnan(a)
+    np.testing.assert_array_equal(o[ok, 9], np.clip(a, -1, 2)[ok])
+    ok = ~(np.isnan(a) | np.isnan(b))
+    np.testing.assert_array_equal(o[ok, 10], np.minimum(a, b)[ok])
+    np.testing.assert_array_equal(o[ok, 11], np.maximum(a, b)[ok])
+
+
+def test_vector_forms_match_the_library_on_tiny_huge_and_zero_vectors():
+    rng = np.random.default_rng(2)
+    u = rng.normal(size=(1000, 3)).astype(np.float32)
+    u[:100] *= np.float32(1e-25)  # squared length underflows: the library's rescaling path
+    u[100:200] *= np.float32(1e25)  # squared length overflows
+    u[200:210] = 0.0
+    u[210:220] = [[1e-45, 0, 0]] * 10
+    v = rng.normal(size=(1000, 3)).astype(np.float32)
+    n = len(u)
+    (out,) = run_kernel(SRC, ["types.cl"], "vector_k", [float4(u), float4(v), np.zeros((6 * n, 4), np.float32)], n)[2:]
+    o = out.reshape(n, 6, 4)
+    assert np.all(np.isfinite(o[:, 0]))
+    np.testing.assert_allclose(o[:, 0], o[:, 1], rtol=3e-7, atol=0)  # within an ulp or so of the library
+    unit = u[220:].astype(np.float64) / np.linalg.norm(u[220:].astype(np.float64), axis=1, keepdims=True)
+    np.testing.assert_allclose(o[220:, 0, :3], unit, rtol=0, atol=2e-7)
+    np.testing.assert_array_equal(o[200:210, 0, :3], 0.0)  # zero stays zero (the specification's rule)
+    np.testing.assert_allclose(o[:, 2], o[:, 3], rtol=1e-5, atol=1e-30)
+    np.testing.assert_array_equal(o[:, 4, :3], np.fmax(u, np.float32(0.5)))
+    np.testing.assert_array_equal(o[:, 5, :3], np.abs(u))
+
+
+def test_sin_cos_small_is_within_two_ulp_over_the_sampler_range():
+    rng = np.random.default_rng(3)
+    x = rng.uniform(-4 * np.pi, 4 * np.pi, 200_000).astype(np.float32)
+    # quadrant borders, zero, tiny angles and the range ends
+    k = np.arange(-8, 9)
+    borders = (k * np.pi / 4).astype(np.float32)
+    edges = np.concatenate([borders, np.nextafter(borders, np.inf), np.nextafter(borders, -np.inf)])
+    x = np.concatenate([x, edges, np.float32([0.0, -0.0, 1e-30, -1e-30, 1e-7, 2 * np.pi])]).astype(np.float32)
+    s, c = run_kernel(SRC, ["types.cl"], "sincos_k", [x, np.zeros_like(x), np.zeros_like(x)], x.size)[1:]
+    xs = x.astype(np.float64)
+    # absolute error in ulps of 1 where the value is small: near a zero of sin or cos the
+    # reduced argument carries an absolute error of a few 1e-8, as any float32 reduction does
+    for got, exact in ((s, np.sin(xs)), (c, np.cos(xs))):
+        err = np.abs(got.astype(np.float64) - exact)
+        assert np.all(err <= np.maximum(2 * np.spacing(np.abs(exact).astype(np.float32)), 1.2e-7)), err.max()
+    assert s[x.size - 6] == 0.0 and c[x.size - 6] == 1.0
+    assert np.all(np.abs(s) <= 1) and np.all(np.abs(c) <= 1)
+    np.testing.assert_allclose(s * s + c * c, 1.0, atol=3e-7)

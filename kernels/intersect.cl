@@ -173,8 +173,13 @@ DEFINE_VEC3(16)
     }
 DEFINE_DEGENERATE()
 DEFINE_DEGENERATE(4)
+// The packet widths only where packets are compiled: 16-wide vector arguments without
+// AVX-512 make PoCL print ABI warnings at every first launch.
+#if defined(RAY_PACKET) && RAY_PACKET == 8
 DEFINE_DEGENERATE(8)
+#elif defined(RAY_PACKET) && RAY_PACKET == 16
 DEFINE_DEGENERATE(16)
+#endif
 
 inline bool triangle_degenerate(float3 p0, float3 p1, float3 p2) {
     vec3x q0 = {p0.x, p0.y, p0.z}, q1 = {p1.x, p1.y, p1.z}, q2 = {p2.x, p2.y, p2.z};
@@ -243,8 +248,12 @@ inline bool triangle_degenerate(float3 p0, float3 p1, float3 p2) {
 #define MAX_F(W, a, b) (((a) > (b) || (b) != (b)) ? (a) : (b))
 DEFINE_TRIANGLE_TEST()
 DEFINE_TRIANGLE_TEST(4)
+// Packet widths only with packets (see DEFINE_DEGENERATE's instances).
+#if defined(RAY_PACKET) && RAY_PACKET == 8
 DEFINE_TRIANGLE_TEST(8)
+#elif defined(RAY_PACKET) && RAY_PACKET == 16
 DEFINE_TRIANGLE_TEST(16)
+#endif
 
 // Scalar forms: the origin and corners permuted by s (intersect_triangle_permuted, used by
 // traversal, which loads permuted coordinates straight from memory) or not.
@@ -311,8 +320,12 @@ bool intersect_plane(float3 o, float3 d, float tmax, float4 plane, float* t_hit)
         return tnear <= tfar;                                                                      \
     }
 DEFINE_SLAB_TEST(4)
+// Packet widths only with packets (see DEFINE_DEGENERATE's instances).
+#if defined(RAY_PACKET) && RAY_PACKET == 8
 DEFINE_SLAB_TEST(8)
+#elif defined(RAY_PACKET) && RAY_PACKET == 16
 DEFINE_SLAB_TEST(16)
+#endif
 
 // True when some component of inv_d is infinite (the slab test's `parallel`).
 inline bool any_parallel(float3 inv_d) {

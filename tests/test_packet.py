@@ -1,0 +1,70 @@
+"""kernels/packet.cl: RAY_PACKET rays per work-item must answer every query exactly as one ray
+per work-item does (same hit, same t and barycentrics bit for bit, same transmittance)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pyopencl as cl
+import pytest
+
+import clrender
+from clrender.device_scene import upload
+from clrender.program import build
+
+LOCAL = 64
+
+
+def _soup(rng: np.random.Generator, n: int) -> dict:
+    centres = rng.uniform(-1, 1, (n, 1, 3))
+    tris = centres + rng.normal(0, 0.15, (n, 3, 3))
+    tris[: n // 10, 2] = tris[: n // 10, 0] + 1e-7 * rng.normal(size=(n // 10, 3))  # slivers
+    verts = tris.reshape(-1, 3)
+    return {
+        "camera": {"eye": [0, 0, 4], "look_at": [0, 0, 0], "width": 8, "height": 8},
+        "materials": {"glass": {"kd": [0, 0, 0], "kt": [0.5, 0.7, 0.9], "ior": 1.0}},
+        "shapes": [
+            {"type": "mesh", "vertices": verts.tolist(), "triangles": np.arange(3 * n).reshape(n, 3).tolist(), "material": "glass"}
+        ],
+    }
+
+
+def _run(device, dscene, kernel: cl.Kernel, per_item: int, o: np.ndarray, d: np.ndarray) -> np.ndarray:
+    n = len(o)
+    ctx, q, mf = device.context, device.queue, cl.mem_flags
+    ob = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=o)
+    db = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=d)
+    out = cl.Buffer(ctx, mf.WRITE_ONLY, n * 16)
+    kernel.set_args(*dscene.args, ob, db, np.int32(n), out)
+    items = -(-n // per_item)
+    cl.enqueue_nd_range_kernel(q, kernel, (-(-items // LOCAL) * LOCAL,), (LOCAL,))
+    res = np.empty((n, 4), np.float32)
+    cl.enqueue_copy(q, res, out)
+    return res
+
+
+@pytest.mark.parametrize("width", [8, 16])
+def test_packets_answer_exactly_like_single_rays(width):
+    rng = np.random.default_rng(width)
+    scene = clrender.load_dict(_soup(rng, 400))
+    device = clrender.get_device()
+    dscene = upload(device, scene)
+    prog = build(device, ["trace_rays.cl"], {**dscene.defines, "RAY_PACKET": width})
+    n = 3000  # not a multiple of the packet width: the last packet is partial
+    # coherent (a pinhole fan) then incoherent rays, and axis-parallel directions
+    o = np.zeros((n, 4), np.float32)
+    d = np.zeros((n, 4), np.float32)
+    o[:, :3] = [0, 0, 3]
+    grid = rng.uniform(-0.4, 0.4, (n, 2))
+    d[: n // 2, :3] = np.c_[grid[: n // 2], -np.ones(n // 2)]
+    o[n // 2 :, :3] = rng.uniform(-1.5, 1.5, (n - n // 2, 3))
+    d[n // 2 :, :3] = rng.normal(size=(n - n // 2, 3))
+    d[n // 2 : n // 2 + 30, :3] = [[0, 0, -1], [1, 0, 0], [0, 1, 0]] * 10
+    d[:, 3] = rng.uniform(0.1, 4.0, n)  # segment lengths for the transmittance query
+    single = _run(device, dscene, prog.kernel("trace_closest"), 1, o, d)
+    packet = _run(device, dscene, prog.kernel("trace_closest_packet"), width, o, d)
+    assert (single[:, 3].view(np.int32) >= 0).mean() > 0.3  # a test that hits things
+    np.testing.assert_array_equal(packet.view(np.uint32), single.view(np.uint32))
+    single = _run(device, dscene, prog.kernel("trace_transmittance"), 1, o, d)
+    packet = _run(device, dscene, prog.kernel("trace_transmittance_packet"), width, o, d)
+    assert 0.05 < (single[:, 0] < 1).mean() < 0.95
+    np.testing.assert_array_equal(packet, single)

@@ -5,15 +5,19 @@ same run when it is installed (the `bench` extra).
 
 The reference is a high-spp Mitsuba render of ../shared/peers/mitsuba_cornell.json (or, without
 Mitsuba, a high-spp clrender render). Each renderer's equal-time image uses the spp it reaches in
-`--budget` seconds.
+`--budget` seconds. Rows: both renderers with independent samples (the peer scene's sampler) and
+with their low-discrepancy sampler (clrender: Owen-scrambled Sobol; Mitsuba: ldsampler).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import statistics
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -25,8 +29,9 @@ REPO = Path(__file__).resolve().parent.parent
 PEER = REPO.parent / "shared" / "peers" / "mitsuba_cornell.json"
 
 
-def mitsuba_scene(mi):
-    """The peer JSON as a Mitsuba dict: drop '_' notes, build matrix transforms."""
+def mitsuba_scene(mi, sampler: str = "independent"):
+    """The peer JSON as a Mitsuba dict: drop '_' notes, build matrix transforms; `sampler`
+    replaces the sensor's sampler type (the peer scene uses "independent")."""
 
     def convert(v):
         if isinstance(v, dict):
@@ -35,32 +40,47 @@ def mitsuba_scene(mi):
             return {k: convert(x) for k, x in v.items() if not k.startswith("_")}
         return v
 
-    return mi.load_dict(convert(json.loads(PEER.read_text())))
+    d = convert(json.loads(PEER.read_text()))
+    d["sensor"]["sampler"]["type"] = sampler
+    return mi.load_dict(d)
 
 
 def rmse(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.sqrt(np.mean((a - b) ** 2)))
 
 
+@dataclass
+class Row:
+    name: str
+    render: Callable[[int, int], np.ndarray]  # (spp, seed) -> image
+    rate: float = 0.0  # samples/s
+    spp: int = 0
+    seconds: float = 0.0
+    error: float = 0.0
+
+
+def timed(fn: Callable[[], object]) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--budget", type=float, default=4.0, help="seconds for the equal-time comparison")
-    ap.add_argument("--reference-spp", type=int, default=8192)
+    ap.add_argument("--reference-spp", type=int, default=4096)
+    ap.add_argument("--repeats", type=int, default=3, help="independent equal-time renders per row (median RMSE)")
     ap.add_argument("--device")
     args = ap.parse_args()
     scene = clrender.load(REPO / "scenes/cornell.toml")
     w, h = scene.camera.width, scene.camera.height
-    r = Renderer(scene, "path", device=args.device)
+    rows: list[Row] = []
+    for sampler in ("independent", "sobol"):
+        sc = dataclasses.replace(scene, settings=dataclasses.replace(scene.settings, sampler=sampler))
+        r = Renderer(sc, "path", device=args.device)
+        r.render(spp=4)  # warm-up
+        rows.append(Row(f"clrender path, {sampler}", lambda spp, seed, r=r: r.render(spp=spp, seed=seed)))
     print(f"device: {r.device.describe()}  compile {r.stats.compile_seconds:.2f} s")
-    r.render(spp=4)  # warm-up
-    times = []
-    for seed in range(3):
-        t0 = time.perf_counter()
-        r.render(spp=32, seed=seed)
-        times.append(time.perf_counter() - t0)
-    ours_rate = w * h * 32 / statistics.median(times)
-
-    rows = []
     try:
         import mitsuba as mi
 
@@ -69,35 +89,44 @@ def main() -> None:
         mi = None
         print(f"Mitsuba not available ({err}); reference from clrender itself")
     if mi is not None:
-        ms = mitsuba_scene(mi)
-        mi.render(ms, spp=4)  # JIT warm-up
-        mtimes = []
-        for seed in range(3):
-            t0 = time.perf_counter()
-            np.array(mi.render(ms, spp=32, seed=seed))
-            mtimes.append(time.perf_counter() - t0)
-        mi_rate = w * h * 32 / statistics.median(mtimes)
-        ref = np.array(mi.render(ms, spp=args.reference_spp, seed=12345))
-        m_spp = max(1, int(mi_rate * args.budget / (w * h)))
-        t0 = time.perf_counter()
-        m_img = np.array(mi.render(ms, spp=m_spp, seed=7))
-        m_time = time.perf_counter() - t0
-        rows.append(("Mitsuba 3 llvm_ad_rgb", mi_rate, m_spp, m_time, rmse(m_img, ref)))
+        for sampler in ("independent", "ldsampler"):
+            ms = mitsuba_scene(mi, sampler)
+            mi.render(ms, spp=4)  # JIT warm-up
+            rows.append(
+                Row(
+                    f"Mitsuba 3 llvm_ad_rgb, {sampler}",
+                    lambda spp, seed, ms=ms: np.array(mi.render(ms, spp=spp, seed=seed)),
+                )
+            )
+        ref = rows[2].render(args.reference_spp, 12345)
     else:
-        ref = r.render(spp=args.reference_spp, seed=12345)
-    o_spp = max(1, int(ours_rate * args.budget / (w * h)))
-    t0 = time.perf_counter()
-    o_img = r.render(spp=o_spp, seed=7)
-    o_time = time.perf_counter() - t0
-    rows.insert(0, ("clrender path", ours_rate, o_spp, o_time, rmse(o_img, ref)))
-    converged = r.render(spp=1024, seed=99)
+        ref = rows[0].render(args.reference_spp, 12345)
+    for row in rows:  # samples/s: median of three 32-spp renders
+        row.rate = (
+            w * h * 32 / statistics.median(timed(lambda seed=seed, row=row: row.render(32, seed)) for seed in range(3))
+        )
+    for row in rows:  # equal time: the spp each reaches in the budget, several independent renders
+        row.spp = max(1, int(row.rate * args.budget / (w * h)))
+        errs, secs = [], []
+        for k in range(args.repeats):
+            t0 = time.perf_counter()
+            img = row.render(row.spp, 7 + k)
+            secs.append(time.perf_counter() - t0)
+            errs.append(rmse(img, ref))
+        row.seconds, row.error = statistics.median(secs), statistics.median(errs)
+    converged = rows[0].render(1024, 99)
     print(f"\n256x256 Cornell box (scenes/cornell.toml), max_depth 8, reference {args.reference_spp} spp")
-    print("| renderer | Msamples/s | spp in budget | seconds | RMSE vs reference |\n|---|---|---|---|---|")
-    for name, rate, spp, secs, err in rows:
-        print(f"| {name} | {rate / 1e6:.3f} | {spp} | {secs:.2f} | {err:.4f} |")
-    if len(rows) == 2:
+    print("| renderer | Msamples/s | spp in budget | seconds | RMSE vs reference (median) |\n|---|---|---|---|---|")
+    for row in rows:
+        print(f"| {row.name} | {row.rate / 1e6:.3f} | {row.spp} | {row.seconds:.2f} | {row.error:.4f} |")
+    if mi is not None:
+        ours, ours_best, theirs, theirs_best = rows
         print(
-            f"\nspeed ratio clrender/Mitsuba: {rows[0][1] / rows[1][1]:.2f}; equal-time RMSE ratio: {rows[0][4] / rows[1][4]:.2f}"
+            f"\nsamples/s clrender/Mitsuba (independent): {ours.rate / theirs.rate:.2f}\n"
+            f"equal-time RMSE ratio, both independent: {ours.error / theirs.error:.2f}\n"
+            f"equal-time RMSE ratio, clrender sobol / Mitsuba independent (the peer scene's sampler): "
+            f"{ours_best.error / theirs.error:.2f}\n"
+            f"equal-time RMSE ratio, clrender sobol / Mitsuba ldsampler: {ours_best.error / theirs_best.error:.2f}"
         )
     print(
         f"mean radiance: clrender 1024 spp {converged.mean():.5f}, reference {ref.mean():.5f} "

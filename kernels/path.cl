@@ -26,6 +26,19 @@ inline float path_rand(uint pixel, uint index, uint seed, int depth, int k) {
     return rand_unit(pixel, index, (uint)(DIM_FIRST_BOUNCE + depth * DIMS_PER_BOUNCE + k), seed);
 }
 
+// The 2-D dimensions (light uv at k = 1, direction uv at k = 4) come from the film's sampler:
+// stratified or Sobol points there stratify soft shadows and the first bounces, where most of
+// the variance is. With independent samples these are the path_rand values of k and k + 1.
+typedef struct {
+    int sampler;
+    uint spp_total;
+} PathSampler;
+
+inline float2 path_rand2(uint pixel, uint index, uint seed, int depth, int k, PathSampler ps) {
+    return sample_2d(pixel, index, (uint)(DIM_FIRST_BOUNCE + depth * DIMS_PER_BOUNCE + k), seed, ps.sampler,
+                     ps.spp_total);
+}
+
 // Emitted radiance of a hit towards the viewer, zero on the back of one-sided emitters.
 inline float3 emitted(const Scene* s, const SurfaceHit* sh) {
     __global const Material* m = &s->materials[sh->material];
@@ -48,7 +61,8 @@ float hit_light_pdf(const Scene* s, const Hit* h, const SurfaceHit* sh, float3 f
 }
 #endif
 
-float3 path_radiance(const Scene* s, Ray ray, float3 background, uint pixel, uint index, uint seed, int* rays) {
+float3 path_radiance(const Scene* s, Ray ray, float3 background, uint pixel, uint index, uint seed, PathSampler ps,
+                     int* rays) {
     float3 L = (float3)(0.0f), beta = (float3)(1.0f);
     float eta2 = 1.0f;         // product of squared relative indices crossed (for roulette)
     float prev_pdf = 1.0f;     // solid-angle density of the last BSDF sample
@@ -78,7 +92,7 @@ float3 path_radiance(const Scene* s, Ray ray, float3 background, uint pixel, uin
         if (s->num_lights > 0 && !bsdf_is_delta(m, &sh)) {
             float pick = path_rand(pixel, index, seed, depth, 0);
             int i = min((int)(pick * s->num_lights), s->num_lights - 1);
-            float2 ul = (float2)(path_rand(pixel, index, seed, depth, 1), path_rand(pixel, index, seed, depth, 2));
+            float2 ul = path_rand2(pixel, index, seed, depth, 1, ps);
             LightSample ls = sample_one_light(s, i, sh.p, ul, sh.time);
             if (ls.pdf > 0.0f && max3(ls.li) > 0.0f) {
                 float pdf_b;
@@ -98,8 +112,7 @@ float3 path_radiance(const Scene* s, Ray ray, float3 background, uint pixel, uin
         }
 
         // Continue the path by sampling the BSDF.
-        float3 u = (float3)(path_rand(pixel, index, seed, depth, 3), path_rand(pixel, index, seed, depth, 4),
-                            path_rand(pixel, index, seed, depth, 5));
+        float3 u = (float3)(path_rand(pixel, index, seed, depth, 3), path_rand2(pixel, index, seed, depth, 4, ps));
         BsdfSample bs = bsdf_sample(m, &sh, wo, u);
         if (!(max3(bs.weight) > 0.0f)) break;
         beta *= bs.weight;
@@ -124,10 +137,11 @@ __kernel void render_path(SCENE_PARAMS, FILM_PARAMS) {
     SCENE_INIT(s);
     Camera cam = *camera;
     int rays = 0, bad = 0;
+    PathSampler ps = {max(sampler, 0), spp_total};
     for (uint k = 0; k < sample_count; ++k) {
         uint index = sample_start + k;
         Ray r = film_camera_ray(&cam, pixel, width, index, seed, sampler, spp_total);
-        float3 L = path_radiance(&s, r, world[0].xyz, (uint)pixel, index, seed, &rays);
+        float3 L = path_radiance(&s, r, world[0].xyz, (uint)pixel, index, seed, ps, &rays);
         film_add(accum, accum_comp, pixel, width * height, index, guard_radiance(L, &bad));
     }
     report_counters(counters, rays, bad, 0);

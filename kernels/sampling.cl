@@ -328,6 +328,11 @@ float3 sample_sphere_solid_angle(float2 u, float3 p, float3 centre, float radius
 #define SALT_SOBOL_1D 0x50b02u
 
 inline uint bit_reverse32(uint x) {
+#if defined(__has_builtin)
+#if __has_builtin(__builtin_bitreverse32)
+    return __builtin_bitreverse32(x);  // one instruction sequence the backend picks
+#endif
+#endif
     x = (x << 16) | (x >> 16);
     x = ((x & 0x00ff00ffu) << 8) | ((x >> 8) & 0x00ff00ffu);
     x = ((x & 0x0f0f0f0fu) << 4) | ((x >> 4) & 0x0f0f0f0fu);
@@ -353,15 +358,18 @@ inline uint lk_permute(uint x, uint seed) {
 inline uint owen_scramble(uint x, uint seed) { return bit_reverse32(lk_permute(bit_reverse32(x), seed)); }
 
 // Second Sobol dimension: the generator matrix is Pascal's triangle mod 2, whose columns follow
-// v <- v ^ (v >> 1). (The first dimension is the van der Corput sequence, bit_reverse32.)
+// v <- v ^ (v >> 1). (The first dimension is the van der Corput sequence, bit_reverse32.) By
+// Lucas' theorem C(k, j) is odd iff j's bits are a subset of k's, so output digit j is the XOR
+// of the index bits k that contain j: a superset sum, five butterfly steps instead of a loop
+// over the 32 bits of a scrambled index.
 inline uint sobol_dim1(uint index) {
-    uint x = 0u, v = 0x80000000u;
-    for (int bit = 0; bit < 32 && index != 0u; ++bit) {
-        if (index & 1u) x ^= v;
-        index >>= 1;
-        v ^= v >> 1;
-    }
-    return x;
+    uint y = index;
+    y ^= (y >> 1) & 0x55555555u;
+    y ^= (y >> 2) & 0x33333333u;
+    y ^= (y >> 4) & 0x0f0f0f0fu;
+    y ^= (y >> 8) & 0x00ff00ffu;
+    y ^= (y >> 16) & 0x0000ffffu;
+    return bit_reverse32(y);
 }
 
 // Owen-scrambled Sobol (Burley 2020): the index is shuffled per pixel and dimension, so padding

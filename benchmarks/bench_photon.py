@@ -13,16 +13,13 @@ camera sample, and it dominates the full-image RMSE of all of them.
 
 Progressive methods (path, sppm) are timed along one run, image read-backs excluded; the photon
 methods are one render per configuration (photon pass included), and their time to a threshold is
-that of the fastest configuration reaching it. `path*` is the path tracer with every surface
-opaque to shadow rays (kernels/path.cl's next-event estimation lets shadow rays through glass,
-which a path tracer should not: that light also arrives by refraction): a measurement of the fix,
-made by patching the source in this process only.
+that of the fastest configuration reaching it. The last lines compare SPPM's time to RMSE 0.02
+with the path tracer's (the photon-mapping issue's target: at most 0.3x), for both metrics.
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import dataclasses
 import json
 import time
@@ -31,7 +28,6 @@ from pathlib import Path
 import numpy as np
 
 import clrender
-from clrender import program as cl_program
 from clrender.photon import MASK_CAUSTIC, MASK_DIRECT, MASK_INDIRECT, PhotonRenderer, SPPMRenderer
 from clrender.render import Renderer
 
@@ -77,7 +73,11 @@ def mitsuba_reference(res: int, spp: int, runs: int) -> np.ndarray:
         return v
 
     ms = mi.load_dict(convert(d))
-    return np.mean([np.array(mi.render(ms, spp=spp, seed=1000 + k))[..., :3] for k in range(runs)], axis=0)
+    images = np.array([np.array(mi.render(ms, spp=spp, seed=1000 + k))[..., :3] for k in range(runs)], np.float64)
+    if runs > 1:  # the reference's own noise: RMS standard error of the mean over the runs
+        noise = float(np.sqrt(images.var(axis=0, ddof=1).mean() / runs))
+        print(f"reference noise (RMS standard error of the {runs}-run mean): {noise:.5f}", flush=True)
+    return images.mean(axis=0)
 
 
 class Metric:
@@ -88,24 +88,6 @@ class Metric:
     def __call__(self, img: np.ndarray) -> tuple[float, float]:
         e = (np.asarray(img, np.float64) - self.ref) ** 2
         return float(np.sqrt(e[self.mask].mean())), float(np.sqrt(e.mean()))
-
-
-@contextlib.contextmanager
-def opaque_shadow_rays():
-    """Every surface blocks shadow segments (patches bvh.cl's attenuate in this process)."""
-    original = cl_program._read
-
-    def patched(name: str) -> str:
-        text = original(name)
-        if name == "bvh.cl":
-            text = text.replace("float3 kt = s->materials[material].kt.xyz;", "float3 kt = (float3)(0.0f);")
-        return text
-
-    cl_program._read = patched
-    try:
-        yield
-    finally:
-        cl_program._read = original
 
 
 def times_to(curve: list[tuple[float, float, float]], full: bool = False) -> dict[float, float | None]:
@@ -267,6 +249,18 @@ def big_map(scene, stored: int) -> dict:
     }
 
 
+def print_target(methods: list[dict]) -> None:
+    """SPPM's time to RMSE 0.02 over the path tracer's, per metric (target: <= 0.3)."""
+    path = next(m for m in methods if m["label"] == "path")
+    for key, title in (("times_full", "full-image RMSE"), ("times", "masked RMSE")):
+        for m in methods:
+            if not m["label"].startswith("sppm"):
+                continue
+            a, b = m[key][0.02], path[key][0.02]
+            ratio = "n/a" if a is None or b is None else f"{a / b:.2f}x"
+            print(f"target ({title}): {m['label']} time to 0.02 / path's = {ratio} (target <= 0.3x)")
+
+
 def fmt(t: float | None) -> str:
     return "not reached" if t is None else f"{t:.1f} s"
 
@@ -311,14 +305,12 @@ def main() -> None:
     if args.big_map:
         bm = big_map(scene, args.big_map)
         print(
-            f"{bm['photons']} -photon map: {bm['bytes'] / 2**20:.0f} MiB, {bm['bytes_per_photon']:.1f} bytes/photon, "
+            f"{bm['photons']}-photon map: {bm['bytes'] / 2**20:.0f} MiB, {bm['bytes_per_photon']:.1f} bytes/photon, "
             f"traced in {bm['trace_seconds']:.1f} s, grid built in {bm['build_seconds']:.2f} s"
         )
         results["big_map"] = bm
 
     methods = [run_path(scene, metric, args.budget, "path")]
-    with opaque_shadow_rays():
-        methods.append(run_path(scene, metric, args.budget, "path* (opaque shadow rays)"))
     for photons in (50_000, 200_000):
         methods.append(run_sppm(scene, metric, args.budget, photons))
     for m in methods:
@@ -388,6 +380,7 @@ def main() -> None:
         for m in methods:
             t = m[key]
             print(f"| {m['label']} | {fmt(t[0.05])} | {fmt(t[0.02])} | {fmt(t[0.01])} |")
+    print_target(methods)
     if args.json is not None:
         args.json.write_text(json.dumps(results, indent=1, default=float))
 

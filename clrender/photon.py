@@ -3,7 +3,8 @@ built by sorting, and the renderers of the photon methods.
 
 Device code: ``kernels/photon.cl`` (emission, tracing, Russian roulette), ``kernels/photon_grid.cl``
 (grid build by a stable radix sort of cell keys, lookups), ``kernels/photon_gather.cl`` (radiance
-estimates, final gathering, the ``photon`` method's camera pass), ``kernels/sppm.cl``.
+estimates, final gathering, the ``photon`` method's camera pass), ``kernels/photon_camera.cl`` (the
+camera paths through delta bounces that the photon methods share), ``kernels/sppm.cl``.
 
 The renderers here have the public shape of :class:`clrender.render.Renderer` (``render(spp,
 seed) -> H x W x 3 float32``, ``.stats``, ``.warm_up()``); ``clrender.render(scene,
@@ -721,6 +722,49 @@ class _PhotonRendererBase:
     def _prepare(self, seed: int) -> None:
         """The photon pass of a render (maps): the subclass's."""
 
+    def warm_up(self) -> float:
+        """Compile-on-first-launch costs kept out of timings: the method's launches once, on a
+        photon pass of at most 1024 paths. Returns the seconds it took; replaces self.stats."""
+        import dataclasses
+
+        t0 = time.perf_counter()
+        saved = self.settings
+        self.settings = dataclasses.replace(saved, photons=min(saved.photons, 1024), photons_stored=0)
+        try:
+            self._warm_launches()
+        finally:
+            self.settings = saved
+        self.stats = _render_stats_type()(self.method_name, self.device.describe())
+        self.stats.compile_seconds = self.program.build_seconds
+        self._warm = True
+        return time.perf_counter() - t0
+
+    def _warm_launches(self) -> None:
+        """What warm_up runs: a photon pass and a one-sample camera pass (SPPM: one iteration)."""
+        self._prepare(0)
+        self._reset_film()
+        self._launch(0, 1, 0, 1)
+        self.device.queue.finish()
+
+    def _ensure_warm(self) -> None:
+        """Warms up once (PoCL compiles at first launches), adding that time to compile_seconds."""
+        if not getattr(self, "_warm", False):
+            seconds = self.warm_up()
+            self.stats.compile_seconds += seconds
+
+    def _progressive_target(self, spp, time_limit, noise, resume, checkpoint) -> int:
+        """render_progressive's start for every photon method: refuses what they do not support
+        (checkpoints, the noise halt), warms up, and returns the spp target (the scene's, or
+        unlimited under a time limit)."""
+        from .errors import ClrenderError
+
+        if resume is not None or checkpoint is not None:
+            raise ClrenderError(f"{self.method_name}: checkpoints are not supported by the photon methods")
+        if noise is not None:
+            raise ClrenderError(f"{self.method_name}: the noise halt is not supported by the photon methods")
+        self._ensure_warm()
+        return spp or (self.settings.spp if time_limit is None else 1 << 24)
+
     def _launch(self, start: int, count: int, seed: int, spp_total: int) -> None:
         raise NotImplementedError
 
@@ -782,23 +826,29 @@ class _PhotonRendererBase:
     ) -> np.ndarray:
         """Renderer.render_progressive's interface (what the CLI calls): spp, time_limit and
         stop halts; checkpoints and the noise halt are not supported by the photon methods."""
-        from .errors import ClrenderError
-
-        if resume is not None or checkpoint is not None:
-            raise ClrenderError(f"{self.method_name}: checkpoints are not supported by the photon methods")
-        if noise is not None:
-            raise ClrenderError(f"{self.method_name}: the noise halt is not supported by the photon methods")
-        spp = spp or (self.settings.spp if time_limit is None else 1 << 24)
+        spp = self._progressive_target(spp, time_limit, noise, resume, checkpoint)
         seed = self.settings.seed if seed is None else seed
-        if not getattr(self, "_warm", False):  # first launches compile on PoCL: keep them out of the timing
-            seconds = self.warm_up()  # replaces self.stats
-            self.stats.compile_seconds += seconds
         self._reset_stats()
         t0 = time.perf_counter()
         self._prepare(seed)
         image = self._camera_passes(spp, seed, time_limit, stop, callback, t0)
         self.stats.rays += self.stats.photon_rays  # camera, shadow and photon rays together
         return image
+
+    def _photon_pass(self, seed: int, masks: dict[str, int], first_path: int = 0) -> tuple[dict, PhotonPassStats]:
+        """A photon pass with the settings' limits (photons, photons_stored, photons_escaped),
+        counted in the render's stats."""
+        s = self.settings
+        recs, st = self.tracer.trace(
+            seed,
+            masks,
+            emitted=s.photons,
+            stored=s.photons_stored,
+            escaped=s.photons_escaped,
+            first_path=first_path,
+        )
+        self._note_pass(st)
+        return recs, st
 
     def _note_pass(self, st: PhotonPassStats) -> None:
         s = self.stats
@@ -827,14 +877,7 @@ class PhotonRenderer(_PhotonRendererBase):
         t0 = time.perf_counter()
         s = self.settings
         gmask = MASK_CAUSTIC | MASK_INDIRECT if s.final_gather > 0 else MASK_INDIRECT
-        recs, st = self.tracer.trace(
-            seed,
-            {"global": gmask, "caustic": MASK_CAUSTIC},
-            emitted=s.photons,
-            stored=s.photons_stored,
-            escaped=s.photons_escaped,
-        )
-        self._note_pass(st)
+        recs, st = self._photon_pass(seed, {"global": gmask, "caustic": MASK_CAUSTIC})
         fallback = 0.01 * float(np.linalg.norm(self.tracer.hi - self.tracer.lo))
         gr = s.radius or density_radius(self.area, recs["global"].count, AUTO_NEIGHBOURS, fallback)
         cr = s.caustic_radius or 0.5 * gr
@@ -891,25 +934,6 @@ class PhotonRenderer(_PhotonRendererBase):
         self.stats.fg_points = int(keep.sum())
         return self.grid.build_from_host(hp[keep], hf[keep], hd[keep], 2 * self.fg_radius)
 
-    def warm_up(self) -> float:
-        """Compile-on-first-launch costs kept out of timings: a tiny photon pass and one pixel pass."""
-        t0 = time.perf_counter()
-        saved = self.settings
-        import dataclasses
-
-        self.settings = dataclasses.replace(saved, photons=min(saved.photons, 1024), photons_stored=0)
-        try:
-            self.build_maps(0)
-            self._reset_film()
-            self._launch(0, 1, 0, 1)
-            self.device.queue.finish()
-        finally:
-            self.settings = saved
-        self.stats = _render_stats_type()(self.method_name, self.device.describe())
-        self.stats.compile_seconds = self.program.build_seconds
-        self._warm = True
-        return time.perf_counter() - t0
-
     def _launch(self, start: int, count: int, seed: int, spp_total: int) -> None:
         m = self.maps
         _launch(
@@ -963,23 +987,11 @@ class SPPMRenderer(_PhotonRendererBase):
         self.emitted = 0
         self.radius0 = 0.0
 
-    def warm_up(self) -> float:
-        import dataclasses
-
-        t0 = time.perf_counter()
-        saved = self.settings
-        self.settings = dataclasses.replace(saved, photons=min(saved.photons, 1024))
-        try:
-            self.reset()
-            self.iterate(0)
-            self.device.queue.finish()
-        finally:
-            self.settings = saved
+    def _warm_launches(self) -> None:
         self.reset()
-        self.stats = _render_stats_type()(self.method_name, self.device.describe())
-        self.stats.compile_seconds = self.program.build_seconds
-        self._warm = True
-        return time.perf_counter() - t0
+        self.iterate(0)
+        self.device.queue.finish()
+        self.reset()
 
     def iterate(self, seed: int) -> None:
         """One SPPM iteration: visible points, a photon pass, the per-pixel update."""
@@ -995,15 +1007,7 @@ class SPPMRenderer(_PhotonRendererBase):
             self.vp_mat,
             self.vp_tex,
         )
-        recs, st = self.tracer.trace(
-            seed,
-            {"global": MASK_CAUSTIC | MASK_INDIRECT},
-            emitted=s.photons,
-            stored=s.photons_stored,
-            escaped=s.photons_escaped,
-            first_path=self.emitted,
-        )
-        self._note_pass(st)
+        recs, st = self._photon_pass(seed, {"global": MASK_CAUSTIC | MASK_INDIRECT}, first_path=self.emitted)
         rec = recs["global"]
         if it == 0:
             fallback = 0.01 * float(np.linalg.norm(self.tracer.hi - self.tracer.lo))
@@ -1054,9 +1058,7 @@ class SPPMRenderer(_PhotonRendererBase):
     def render(self, spp: int | None = None, seed: int | None = None, progress=None, *, callback=None) -> np.ndarray:
         """spp iterations from scratch; ``callback(renderer, elapsed)`` after each (its own time
         is not counted; a true result stops the render there)."""
-        if not getattr(self, "_warm", False):
-            seconds = self.warm_up()  # replaces self.stats
-            self.stats.compile_seconds += seconds
+        self._ensure_warm()
         return self._iterations(spp, seed, None, None, progress, callback)
 
     def render_progressive(
@@ -1073,13 +1075,9 @@ class SPPMRenderer(_PhotonRendererBase):
         stop=None,
     ) -> np.ndarray:
         """Renderer.render_progressive's interface: iterations until spp, time_limit or stop()."""
-        from .errors import ClrenderError
         from .progressive import Progress
 
-        if resume is not None or checkpoint is not None:
-            raise ClrenderError("sppm: checkpoints are not supported")
-        if noise is not None:
-            raise ClrenderError("sppm: the noise halt is not supported")
+        spp = self._progressive_target(spp, time_limit, noise, resume, checkpoint)
         progress = None
         if callback is not None:
 
@@ -1088,10 +1086,6 @@ class SPPMRenderer(_PhotonRendererBase):
                 rate = done * self.n_pixels / el if el > 0 else 0.0
                 callback(Progress(done, target, el, rate, None, done, self.n_pixels, time_limit, None))
 
-        spp = spp or (self.settings.spp if time_limit is None else 1 << 24)
-        if not getattr(self, "_warm", False):  # first launches compile on PoCL: keep them out of the timing
-            seconds = self.warm_up()  # replaces self.stats
-            self.stats.compile_seconds += seconds
         return self._iterations(spp, seed, time_limit, stop, progress, None)
 
     def _iterations(self, spp, seed, time_limit, stop, progress, callback) -> np.ndarray:

@@ -16,7 +16,8 @@
 // FG rays that read the global map where they land, themselves adding direct light there by a
 // shadow ray (slide 35). Shadow rays are blocked by every surface, glass included: light through
 // glass arrives as caustic photons.
-// requires: types.cl sampling.cl camera.cl scene.cl bvh.cl materials.cl lights.cl bsdf.cl film.cl photon_grid.cl photon.cl
+// The camera paths of these methods and SPPM's are photon_camera.cl's.
+// requires: types.cl sampling.cl camera.cl scene.cl bvh.cl materials.cl lights.cl bsdf.cl film.cl photon_grid.cl photon.cl photon_camera.cl
 
 #define FILTER_BOX 0
 #define FILTER_CONE 1
@@ -35,26 +36,10 @@
 inline bool photon_on_surface(const PhotonMap* map, uint i, float3 q, const SurfaceHit* sh, float r) {
     return fabs(dot(sh->ng, q - sh->p)) <= PHOTON_DISK * r && dot(oct_decode(map->nrm[i]), sh->ng) >= PHOTON_NORMAL_COS;
 }
-#ifndef MAX_DEPTH
-#define MAX_DEPTH 8
-#endif
-#ifndef RR_DEPTH
-#define RR_DEPTH 5
-#endif
 #define FG_SPECULAR_DEPTH 8  // specular bounces an FG ray may follow to a non-specular surface
 
-#define PHOTON_DIMS_PER_BOUNCE 8
-#define PHOTON_DIM_FIRST 8   // after film.cl's pixel, lens and time dimensions
 #define FG_DIM_FIRST 4096    // FG rays' dimensions: 16 per ray
 #define FG_DIMS_PER_RAY 16
-
-inline float pgather_rand(uint pixel, uint index, uint seed, uint dim) { return rand_unit(pixel, index, dim, seed); }
-
-// Emitted radiance of a hit towards the viewer, zero on the back of one-sided emitters.
-inline float3 surface_emission(const Scene* s, const SurfaceHit* sh) {
-    __global const Material* m = &s->materials[sh->material];
-    return material_active_side(m, sh->front) ? material_emission(m, sh) : (float3)(0.0f);
-}
 
 // Anything on the segment blocks it (glass too: its light is carried by the caustic map).
 inline bool occluded(const Scene* s, Ray r) {
@@ -263,51 +248,30 @@ bool fg_map_lookup(const PhotonMap* fm, float3 p, float3 n, float fr, float3* E)
 float3 photon_radiance(const Scene* s, Ray ray, float3 background, const PhotonMap* gmap, const PhotonMap* cmap,
                        const PhotonMap* fmap, float gr, float cr, float fr, int fg_rays, uint pixel, uint index,
                        uint seed, int* rays) {
-    float3 L = (float3)(0.0f), beta = (float3)(1.0f);
-    for (int depth = 0; depth < MAX_DEPTH; ++depth) {
-        Hit h;
-        *rays += 1;
-        if (!intersect_scene(s, &ray, &h)) {
-            L += beta * scene_background(s, ray.d, background);
-            break;
-        }
-        SurfaceHit sh = surface_at(s, &ray, &h);
+    CameraPath cp = camera_path_start(ray, pixel, index, seed);
+    Hit h;
+    SurfaceHit sh;
+    while (camera_path_hit(s, &cp, background, rays, &h, &sh)) {
         __global const Material* m = &s->materials[sh.material];
-        L += beta * surface_emission(s, &sh);
-        if (!material_active_side(m, sh.front)) break;
-        float3 wo = -normalize(ray.d);
-        uint dim = PHOTON_DIM_FIRST + (uint)depth * PHOTON_DIMS_PER_BOUNCE;
         if (has_nondelta_lobe(m, &sh)) {
-            float3 ul = (float3)(pgather_rand(pixel, index, seed, dim), pgather_rand(pixel, index, seed, dim + 1),
-                                 pgather_rand(pixel, index, seed, dim + 2));
-            float3 e = direct_shadow_ray(s, m, &sh, wo, ul, rays);
-            e += photon_estimate(cmap, m, &sh, wo, cr, 1 << PHOTON_CAUSTIC);
+            float3 ul = (float3)(camera_path_rand(&cp, 0), camera_path_rand(&cp, 1), camera_path_rand(&cp, 2));
+            float3 e = direct_shadow_ray(s, m, &sh, cp.wo, ul, rays);
+            e += photon_estimate(cmap, m, &sh, cp.wo, cr, 1 << PHOTON_CAUSTIC);
             if (fg_rays > 0) {
                 float3 E;
                 PhotonBsdf pb = photon_bsdf_prepare(m, &sh);
                 if (fmap->count > 0 && pb.lambert && fg_map_lookup(fmap, sh.p, sh.ns, fr, &E))
                     e += pb.f * E;
                 else
-                    e += final_gather(s, gmap, gr, m, &sh, wo, fg_rays, pixel, index, seed, rays);
+                    e += final_gather(s, gmap, gr, m, &sh, cp.wo, fg_rays, pixel, index, seed, rays);
             } else {
-                e += photon_estimate(gmap, m, &sh, wo, gr, 1 << PHOTON_INDIRECT);
+                e += photon_estimate(gmap, m, &sh, cp.wo, gr, 1 << PHOTON_INDIRECT);
             }
-            L += beta * e;
+            cp.L += cp.beta * e;
         }
-        if (nondelta_probability(m, &sh) >= 1.0f) break;
-        float3 u = (float3)(pgather_rand(pixel, index, seed, dim + 3), pgather_rand(pixel, index, seed, dim + 4),
-                            pgather_rand(pixel, index, seed, dim + 5));
-        BsdfSample bs = bsdf_sample(m, &sh, wo, u);
-        if (!bs.delta || !(max3(bs.weight) > 0.0f)) break;  // non-delta lobes were estimated above
-        beta *= bs.weight;
-        ray = spawn_ray(&sh, bs.wi);
-        if (depth + 1 >= RR_DEPTH) {
-            float q = fmin(max3(beta), 0.95f);
-            if (pgather_rand(pixel, index, seed, dim + 6) >= q) break;
-            beta /= q;
-        }
+        if (!camera_path_delta(s, &cp, &sh)) break;  // non-delta lobes were estimated above
     }
-    return L;
+    return cp.L;
 }
 
 __kernel void render_photon(SCENE_PARAMS, FILM_PARAMS, PHOTON_MAP_PARAMS(gmap), PHOTON_MAP_PARAMS(cmap),
@@ -404,42 +368,21 @@ __kernel void render_illum(SCENE_PARAMS, FILM_PARAMS ILLUM_PARAMS, __global cons
     for (uint k = 0; k < sample_count; ++k) {
         uint index = sample_start + k;
         Ray ray = film_camera_ray(&cam, pixel, width, index, seed, sampler, spp_total);
-        float3 L = (float3)(0.0f), beta = (float3)(1.0f);
-        for (int depth = 0; depth < MAX_DEPTH; ++depth) {
-            Hit h;
-            ++rays;
-            if (!intersect_scene(&s, &ray, &h)) {
-                L += beta * scene_background(&s, ray.d, world[0].xyz);
-                break;
-            }
-            SurfaceHit sh = surface_at(&s, &ray, &h);
+        CameraPath cp = camera_path_start(ray, pixel, index, seed);
+        Hit h;
+        SurfaceHit sh;
+        while (camera_path_hit(&s, &cp, world[0].xyz, &rays, &h, &sh)) {
             __global const Material* m = &s.materials[sh.material];
-            L += beta * surface_emission(&s, &sh);
-            if (!material_active_side(m, sh.front)) break;
-            float3 wo = -normalize(ray.d);
-            uint dim = PHOTON_DIM_FIRST + (uint)depth * PHOTON_DIMS_PER_BOUNCE;
             if (has_nondelta_lobe(m, &sh)) {
-                float3 ul = (float3)(pgather_rand(pixel, index, seed, dim), pgather_rand(pixel, index, seed, dim + 1),
-                                     pgather_rand(pixel, index, seed, dim + 2));
-                float3 e = direct_shadow_ray(&s, m, &sh, wo, ul, &rays);
+                float3 ul = (float3)(camera_path_rand(&cp, 0), camera_path_rand(&cp, 1), camera_path_rand(&cp, 2));
+                float3 e = direct_shadow_ray(&s, m, &sh, cp.wo, ul, &rays);
                 uint texel = illum_texel(&s, &layout, &h, &sh);
                 if (texel != ILLUM_NONE) e += photon_bsdf_prepare(m, &sh).f * texel_E[texel].xyz;
-                L += beta * e;
+                cp.L += cp.beta * e;
             }
-            if (nondelta_probability(m, &sh) >= 1.0f) break;
-            float3 u = (float3)(pgather_rand(pixel, index, seed, dim + 3), pgather_rand(pixel, index, seed, dim + 4),
-                                pgather_rand(pixel, index, seed, dim + 5));
-            BsdfSample bs = bsdf_sample(m, &sh, wo, u);
-            if (!bs.delta || !(max3(bs.weight) > 0.0f)) break;
-            beta *= bs.weight;
-            ray = spawn_ray(&sh, bs.wi);
-            if (depth + 1 >= RR_DEPTH) {
-                float q = fmin(max3(beta), 0.95f);
-                if (pgather_rand(pixel, index, seed, dim + 6) >= q) break;
-                beta /= q;
-            }
+            if (!camera_path_delta(&s, &cp, &sh)) break;
         }
-        film_add(accum, accum_comp, pixel, width * height, index, guard_radiance(L, &bad));
+        film_add(accum, accum_comp, pixel, width * height, index, guard_radiance(cp.L, &bad));
     }
     report_counters(counters, rays, bad, 0);
 }

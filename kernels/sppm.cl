@@ -14,6 +14,7 @@
 // At a material with both delta and non-delta lobes the path records its visible point with the
 // probability p of the non-delta lobes (beta / p) and otherwise follows a delta lobe, so one
 // visible point per pixel and iteration suffices.
+// The camera path (delta bounces to the visible point) is photon_camera.cl's, as for the photon method.
 // requires: photon_gather.cl
 
 __kernel void sppm_camera(SCENE_PARAMS, FILM_PARAMS, __global float4* vp_p, __global float4* vp_ns,
@@ -28,55 +29,34 @@ __kernel void sppm_camera(SCENE_PARAMS, FILM_PARAMS, __global float4* vp_p, __gl
     for (uint k = 0; k < sample_count; ++k) {  // the first sample leaves the visible point
         uint index = sample_start + k;
         Ray ray = film_camera_ray(&cam, pixel, width, index, seed, sampler, spp_total);
-        float3 L = (float3)(0.0f), beta = (float3)(1.0f);
-        for (int depth = 0; depth < MAX_DEPTH; ++depth) {
-            Hit h;
-            ++rays;
-            if (!intersect_scene(&s, &ray, &h)) {
-                L += beta * scene_background(&s, ray.d, world[0].xyz);
-                break;
-            }
-            SurfaceHit sh = surface_at(&s, &ray, &h);
+        CameraPath cp = camera_path_start(ray, pixel, index, seed);
+        Hit h;
+        SurfaceHit sh;
+        while (camera_path_hit(&s, &cp, world[0].xyz, &rays, &h, &sh)) {
             __global const Material* m = &s.materials[sh.material];
-            L += beta * surface_emission(&s, &sh);
-            if (!material_active_side(m, sh.front)) break;
-            float3 wo = -normalize(ray.d);
-            uint dim = PHOTON_DIM_FIRST + (uint)depth * PHOTON_DIMS_PER_BOUNCE;
-            float pick = pgather_rand(pixel, index, seed, dim + 3);
             float p_nd = has_nondelta_lobe(m, &sh) ? nondelta_probability(m, &sh) : 0.0f;
-            if (pick < p_nd) {
-                float3 b = beta / p_nd;
-                float3 ul = (float3)(pgather_rand(pixel, index, seed, dim), pgather_rand(pixel, index, seed, dim + 1),
-                                     pgather_rand(pixel, index, seed, dim + 2));
-                L += b * direct_shadow_ray(&s, m, &sh, wo, ul, &rays);
+            if (camera_path_rand(&cp, CAMERA_DIM_PICK) < p_nd) {  // the pick of camera_path_delta
+                float3 b = cp.beta / p_nd;
+                float3 ul = (float3)(camera_path_rand(&cp, 0), camera_path_rand(&cp, 1), camera_path_rand(&cp, 2));
+                cp.L += b * direct_shadow_ray(&s, m, &sh, cp.wo, ul, &rays);
                 if (k > 0) break;
                 vp_p[pixel] = (float4)(sh.p, 0.0f);
                 vp_ns[pixel] = (float4)(sh.ns, sh.front ? 1.0f : 0.0f);
                 vp_ng[pixel] = (float4)(sh.ng, 0.0f);
-                vp_wo[pixel] = (float4)(wo, 0.0f);
+                vp_wo[pixel] = (float4)(cp.wo, 0.0f);
                 vp_beta[pixel] = (float4)(b, 1.0f);
                 vp_mat[pixel] = sh.material;
-    #ifdef HAS_TEXTURES
+#ifdef HAS_TEXTURES
                 vp_tex[3 * pixel] = (float4)(sh.kd, 0.0f);  // the textured coefficients bsdf_eval reads
                 vp_tex[3 * pixel + 1] = (float4)(sh.ks, 0.0f);
                 vp_tex[3 * pixel + 2] = (float4)(sh.kr, 0.0f);
-    #endif
+#endif
                 recorded = true;
                 break;
             }
-            // pick >= p_nd selects a delta lobe in bsdf_sample (its lobes come after the others).
-            float3 u = (float3)(pick, pgather_rand(pixel, index, seed, dim + 4), pgather_rand(pixel, index, seed, dim + 5));
-            BsdfSample bs = bsdf_sample(m, &sh, wo, u);
-            if (!bs.delta || !(max3(bs.weight) > 0.0f)) break;
-            beta *= bs.weight;
-            ray = spawn_ray(&sh, bs.wi);
-            if (depth + 1 >= RR_DEPTH) {
-                float q = fmin(max3(beta), 0.95f);
-                if (pgather_rand(pixel, index, seed, dim + 6) >= q) break;
-                beta /= q;
-            }
+            if (!camera_path_delta(&s, &cp, &sh)) break;  // it picks a delta lobe here (pick >= p_nd)
         }
-        film_add(accum, accum_comp, pixel, width * height, index, guard_radiance(L, &bad));
+        film_add(accum, accum_comp, pixel, width * height, index, guard_radiance(cp.L, &bad));
     }
     if (!recorded) vp_beta[pixel] = (float4)(0.0f);
     report_counters(counters, rays, bad, 0);

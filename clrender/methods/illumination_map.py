@@ -100,15 +100,8 @@ class IlluminationMapRenderer(_PhotonRendererBase):
     def build_map(self, seed: int) -> np.ndarray:
         """Step 1: photons into texels; returns the texel irradiance (2 x texels x 3, W/m^2)."""
         t0 = time.perf_counter()
-        s, q, ctx = self.settings, self.device.queue, self.device.context
-        recs, st = self.tracer.trace(
-            seed,
-            {"map": MASK_CAUSTIC | MASK_INDIRECT},
-            emitted=s.photons,
-            stored=s.photons_stored,
-            escaped=s.photons_escaped,
-        )
-        self._note_pass(st)
+        q, ctx = self.device.queue, self.device.context
+        recs, st = self._photon_pass(seed, {"map": MASK_CAUSTIC | MASK_INDIRECT})
         rec = recs["map"]
         n = rec.count
         cl.enqueue_fill_buffer(q, self.texel_flux, np.zeros(1, np.float32), 0, 2 * self.texels * 16)
@@ -132,24 +125,6 @@ class IlluminationMapRenderer(_PhotonRendererBase):
         self.stats.map_bytes = 2 * self.texels * 16
         self.stats.map_photons = n
         return E[:, :3].reshape(2, self.texels, 3)
-
-    def warm_up(self) -> float:
-        import dataclasses
-
-        t0 = time.perf_counter()
-        saved = self.settings
-        self.settings = dataclasses.replace(saved, photons=min(saved.photons, 1024), photons_stored=0)
-        try:
-            self.build_map(0)
-            self._reset_film()
-            self._launch(0, 1, 0, 1)
-            self.device.queue.finish()
-        finally:
-            self.settings = saved
-        self.stats = type(self.stats)(self.method_name, self.device.describe())
-        self.stats.compile_seconds = self.program.build_seconds
-        self._warm = True
-        return time.perf_counter() - t0
 
     def _launch(self, start: int, count: int, seed: int, spp_total: int) -> None:
         _launch(

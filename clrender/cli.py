@@ -202,6 +202,11 @@ def _render(args: argparse.Namespace) -> int:
             f"warning: {st.stack_overflows} secondary ray(s) dropped: ray stack full",
             file=sys.stderr,
         )
+    if st.medium_overflows:
+        print(
+            f"warning: {st.medium_overflows} ray(s) entered more than 4 nested media: deeper ones use the 4th's index",
+            file=sys.stderr,
+        )
     print(f"wrote {args.output}")
     return 0
 

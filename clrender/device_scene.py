@@ -18,7 +18,7 @@ from .textures import MapArrays, pack_maps
 
 LIGHT_KIND = {"point": 0, "directional": 1}
 LIGHT_AREA_TRIANGLES, LIGHT_AREA_SPHERE = 2, 3
-MAT_FRESNEL, MAT_TWO_SIDED = 1, 2  # kernels/types.cl
+MAT_FRESNEL, MAT_TWO_SIDED, MAT_RELATIVE_IOR = 1, 2, 4  # kernels/types.cl
 
 
 def pack_bvh(bvh: BVH) -> np.ndarray:
@@ -265,11 +265,12 @@ def flatten(scene: Scene) -> SceneArrays:
     materials = np.zeros((max(len(scene.materials), 1), 6, 4), np.float32)
     for i, m in enumerate(scene.materials):
         flags = (MAT_FRESNEL if m.fresnel else 0) | (MAT_TWO_SIDED if m.two_sided else 0)
+        flags |= MAT_RELATIVE_IOR if m.int_ior is not None else 0
         materials[i] = [
             [*m.kd, m.exponent],
             [*m.ks, m.ior],
             [*m.kr, 0],
-            [*m.kt, 0],
+            [*m.kt, m.ior if m.int_ior is None else m.int_ior],  # w: index inside (kernels/media.cl)
             [*m.emission, 0],
             [m.roughness, np.int32(flags).view(np.float32), 0, 0],
         ]

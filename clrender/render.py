@@ -46,6 +46,7 @@ class RenderStats:
     rays: int = 0
     nonfinite: int = 0
     stack_overflows: int = 0
+    medium_overflows: int = 0  # whitted/distributed: nested media beyond kernels/media.cl's MEDIA_DEPTH
     passes: int = 0
     halt: str = ""  # what stopped the last render: "spp", "time", "noise" or "interrupted"
     noise: float | None = None  # relative noise estimate of the last render (two halves)
@@ -57,16 +58,18 @@ class RenderStats:
 
 
 def film_buffers(ctx: cl.Context, cam, settings) -> tuple[cl.Buffer, ...]:
-    """The FILM_PARAMS buffers of kernels/film.cl: camera, world (background, ambient), the two
-    half-buffer accumulators (sums and Kahan compensations) and the counters."""
+    """The FILM_PARAMS buffers of kernels/film.cl: camera, world (background, ambient, the media
+    around the camera: none until a method's EYE_MEDIA kernel finds them), the two half-buffer
+    accumulators (sums and Kahan compensations) and the counters."""
     flags = cl.mem_flags
     n_pixels = cam.width * cam.height
-    world = np.zeros((2, 4), np.float32)
+    world = np.zeros((3, 4), np.float32)
     world[0, :3] = settings.background
     world[1, :3] = settings.ambient
+    world[2] = np.full(4, -1, np.int32).view(np.float32)  # material indices as int bits, -1 unused
     return (
         cl.Buffer(ctx, flags.READ_ONLY | flags.COPY_HOST_PTR, hostbuf=camera_record(cam)),
-        cl.Buffer(ctx, flags.READ_ONLY | flags.COPY_HOST_PTR, hostbuf=world),
+        cl.Buffer(ctx, flags.READ_WRITE | flags.COPY_HOST_PTR, hostbuf=world),
         cl.Buffer(ctx, flags.READ_WRITE, 2 * n_pixels * 16),  # even and odd sample indices
         cl.Buffer(ctx, flags.READ_WRITE, 2 * n_pixels * 16),
         cl.Buffer(ctx, flags.READ_WRITE, 16),
@@ -107,6 +110,21 @@ class Renderer:
         self.stats = RenderStats(self.method_name, self.device.describe())
         self.stats.compile_seconds = self.program.build_seconds
         self.stats.bvh_seconds = self.dscene.arrays.build_seconds
+        self._find_eye_media()
+
+    def _find_eye_media(self) -> None:
+        """Methods that track nested media (whitted, distributed, hybrid) start camera rays in
+        the media around the eye: found once here by one work-item (kernels/media.cl) rather
+        than by every pixel. Only scenes with transmitting materials have media."""
+        name = getattr(self.method, "EYE_MEDIA_KERNEL", None)
+        if name is None or not self.dscene.defines.get("HAS_REFRACTION"):
+            return
+        start = time.perf_counter()
+        kernel = self.program.kernel(name)
+        kernel.set_args(*self.dscene.args, self.camera_buf, self.world_buf)
+        cl.enqueue_nd_range_kernel(self.device.queue, kernel, (1,), (1,))
+        self.device.queue.finish()
+        self.stats.compile_seconds += time.perf_counter() - start  # mostly its first-launch build
 
     def _launch(self, start: int, count: int, seed: int, jitter: bool, spp_total: int = 1) -> None:
         # The film's sampler: -1 puts every sample at the pixel centre (kernels/film.cl).
@@ -317,7 +335,7 @@ class Renderer:
         st.spp, st.render_seconds, st.passes, st.halt = done, elapsed, passes, halt
         st.noise = final.noise()
         st.rays = session_rays
-        st.nonfinite, st.stack_overflows = int(totals[1]), int(totals[2])
+        st.nonfinite, st.stack_overflows, st.medium_overflows = int(totals[1]), int(totals[2]), int(totals[3])
         return final.image(self.width, self.height)
 
     def _read_film(self) -> tuple[np.ndarray, np.ndarray]:

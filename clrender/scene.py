@@ -70,6 +70,9 @@ class Material:
     emission: np.ndarray
     roughness: float = 0.0  # 0: sharp mirror / refraction; > 0: GGX alpha of glossy lobes
     fresnel: bool = False  # split kr / kt by the dielectric Fresnel term instead of fixed weights
+    # Mitsuba's dielectrics: the index inside; ior then holds int_ior / ext_ior, the interface's own
+    # ratio. None for whitted materials, whose ior is absolute (the ray tracers track the medium).
+    int_ior: float | None = None
     two_sided: bool = True  # False: the back side reflects and emits nothing (Mitsuba's diffuse)
     # Channels (kd, ks, kr, emission) given by a texture; the colour field then holds its upper bound.
     textures: dict[str, tx.TextureRef] = field(default_factory=dict)
@@ -251,6 +254,7 @@ def _material(f: Fields, name: str, base_dir: Path = Path(".")) -> Material:
             int_ior = f.number("int_ior", 1.5, lo=0.0, hi=10.0, lo_open=True)
             ext_ior = f.number("ext_ior", 1.0, lo=0.0, hi=10.0, lo_open=True)
             m.ior = int_ior / ext_ior
+            m.int_ior = int_ior
             m.kr = channel("specular_reflectance", 1.0, 1.0, "kr")
             m.kt = f.color("specular_transmittance", 1.0, hi=1.0)
             m.fresnel = True

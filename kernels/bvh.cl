@@ -2,6 +2,8 @@
 // secondary rays, the transmittance of a shadow segment (product of the transmission colours
 // of everything it crosses, zero at the first opaque surface), and plain visibility of a
 // segment (the path tracer's shadow rays: done at the first surface found, whichever it is).
+// With transmitting materials, a closest hit on glass gives way to an opaque surface lying
+// within the hit's error bound (prefer_coincident_opaque).
 // requires: types.cl numerics.cl intersect.cl scene.cl
 
 // Node records (pack_bvh in clrender/device_scene.py): a 4-wide BVH collapsed from the binary
@@ -20,6 +22,13 @@
 #define TRACE_CLOSEST 0
 #define TRACE_TRANSMIT 1
 #define TRACE_VISIBLE 2
+#define TRACE_OPAQUE 3  // closest hit among opaque primitives only (prefer_coincident_opaque)
+
+// The modes that keep the nearest hit and shorten tmax to it.
+#define TRACE_KEEPS_NEAREST(mode) ((mode) == TRACE_CLOSEST || (mode) == TRACE_OPAQUE)
+
+// Whether material m lets light through (kt > 0): what TRACE_OPAQUE looks through.
+inline bool material_transmits(const Scene* s, int m) { return max3(s->materials[m].kt.xyz) > 0.0f; }
 
 // Multiplies *transmit by the material's transmission colour once per surface crossing.
 inline bool attenuate(const Scene* s, int material, int crossings, float3* transmit) {
@@ -58,7 +67,7 @@ inline float4 bvh_sphere(const Scene* s, int i, const Ray* ray) {
 }
 #endif
 
-// Tests one BVH primitive; in closest mode it shortens ray->tmax and fills *hit.
+// Tests one BVH primitive; in closest (and opaque) mode it shortens ray->tmax and fills *hit.
 // In transmit mode it returns false once the segment is fully blocked, in visible mode at
 // any hit (the same hits closest mode reports).
 // `mode` is a constant wherever this is inlined, so each mode compiles without the other.
@@ -73,6 +82,7 @@ inline __attribute__((always_inline)) bool visit_primitive(const Scene* s, int r
         if (intersect_triangle_permuted(op, ray->tmax, shear, q0, q1, q2, &t, &b1, &b2)) {
             if (mode == TRACE_TRANSMIT) return attenuate(s, s->tri_mat[ref], 1, transmit);
             if (mode == TRACE_VISIBLE) return false;
+            if (mode == TRACE_OPAQUE && material_transmits(s, s->tri_mat[ref])) return true;
             ray->tmax = t;
             hit->t = t;
             hit->b1 = b1;
@@ -98,6 +108,7 @@ inline __attribute__((always_inline)) bool visit_primitive(const Scene* s, int r
         float t;
         if (intersect_sphere(ray->o, ray->d, ray->tmax, sp, &t)) {
             if (mode == TRACE_VISIBLE) return false;
+            if (mode == TRACE_OPAQUE && material_transmits(s, s->sphere_mat[i])) return true;
             ray->tmax = t;
             hit->t = t;
             hit->kind = PRIM_SPHERE;
@@ -120,6 +131,15 @@ inline vec3x4 corners4(float4 a, float4 b, float4 c, float4 d, int kx, int ky, i
     vec3x4 q = {axis4(x, y, z, kx), axis4(x, y, z, ky), axis4(x, y, z, kz)};
     return q;
 }
+
+#ifdef HAS_TRIANGLES
+// The lanes of h whose triangle (refs) is opaque: TRACE_OPAQUE looks through the others.
+inline int4 opaque_lanes(const Scene* s, int4 refs, int4 h) {
+    int m[4];
+    for (int j = 0; j < 4; ++j) m[j] = lane_of(h, j) && !material_transmits(s, s->tri_mat[lane_of(refs, j)]) ? -1 : 0;
+    return (int4)(m[0], m[1], m[2], m[3]);
+}
+#endif
 
 // Leaves with fewer primitives are tested one by one: the scalar test's early exits beat a
 // mostly empty 4-wide test there.
@@ -160,6 +180,7 @@ inline __attribute__((always_inline)) bool visit_leaf(const Scene* s, int first,
         vec3x4 q2 = corners4(r0[2], r1[2], r2[2], r3[2], kx, ky, kz);
         float4 t4, b14, b24;
         int4 h = intersect_triangle_x4(o4, sh4, (float4)(ray->tmax), q0, q1, q2, tri, &t4, &b14, &b24);
+        if (mode == TRACE_OPAQUE && ANY_4(h)) h = opaque_lanes(s, refs, h);
         if (ANY_4(h)) {
             if (mode == TRACE_TRANSMIT) {
                 for (int j = 0; j < 4; ++j)
@@ -217,9 +238,11 @@ inline bool trace_result(const int mode, const Hit* hit, const float3* transmit)
 }
 
 // Walks planes and the BVH. Closest mode: returns whether anything was hit (hit filled, ray->tmax
-// shortened). Transmit mode: returns whether any light gets through (*transmit holds how much).
+// shortened); opaque mode the same for opaque primitives alone. Transmit mode: returns whether
+// any light gets through (*transmit holds how much).
 // Visible mode: returns whether nothing lies on the segment. Inlined into one function per mode
-// (trace_closest_hit, trace_transmit, trace_visible), so the mode tests fold away.
+// (trace_closest_hit, trace_transmit, trace_visible, trace_closest_opaque), so the mode tests
+// fold away.
 inline __attribute__((always_inline)) bool trace_body(const Scene* s, Ray* ray, const int mode, Hit* hit,
                                                       float3* transmit) {
     hit->kind = PRIM_NONE;
@@ -231,7 +254,7 @@ inline __attribute__((always_inline)) bool trace_body(const Scene* s, Ray* ray, 
                 if (!attenuate(s, s->plane_mat[i], 1, transmit)) return false;
             } else if (mode == TRACE_VISIBLE) {
                 return false;
-            } else {
+            } else if (mode == TRACE_CLOSEST || !material_transmits(s, s->plane_mat[i])) {
                 ray->tmax = t;
                 hit->t = t;
                 hit->kind = PRIM_PLANE;
@@ -302,7 +325,7 @@ inline __attribute__((always_inline)) bool trace_body(const Scene* s, Ray* ray, 
             if (top == 0) return trace_result(mode, hit, transmit);
             --top;
             // Skip only nodes surely beyond the hit (the other modes keep tmax: nothing to skip).
-            if (mode != TRACE_CLOSEST || stack_t[top] <= ray->tmax * slack) break;
+            if (!TRACE_KEEPS_NEAREST(mode) || stack_t[top] <= ray->tmax * slack) break;
         }
         code = stack_code[top];
     }
@@ -326,8 +349,77 @@ bool trace_visible(const Scene* s, Ray* ray) {
     return trace_body(s, ray, TRACE_VISIBLE, &unused, &unused_transmit);
 }
 
-// Closest hit along the ray.
-inline bool intersect_scene(const Scene* s, Ray* ray, Hit* hit) { return trace_closest_hit(s, ray, hit); }
+#ifdef HAS_REFRACTION
+bool trace_closest_opaque(const Scene* s, Ray* ray, Hit* hit) {
+    float3 unused = (float3)(1.0f);
+    return trace_body(s, ray, TRACE_OPAQUE, hit, &unused);
+}
+
+// Material of the primitive hit.
+inline int hit_material(const Scene* s, const Hit* h) {
+#ifdef HAS_TRIANGLES
+    if (h->kind == PRIM_TRIANGLE) return s->tri_mat[h->index];
+#endif
+#ifdef HAS_SPHERES
+    if (h->kind == PRIM_SPHERE) return s->sphere_mat[h->index];
+#endif
+#ifdef HAS_PLANES
+    if (h->kind == PRIM_PLANE) return s->plane_mat[h->index];
+#endif
+    return 0;
+}
+
+// The segment a spawned ray jumps over at a surface point: from the origin offset_ray_origin
+// gives on the side the normal faces to the one it gives on the other side. Everything on it
+// lies within the point's error bound, so no ray spawned here can tell it from the surface.
+inline Ray jumped_segment(const SurfaceHit* sh) {
+    Ray r;
+    r.o = offset_ray_origin(sh->p, sh->perr, sh->ng, sh->ng);
+    r.d = offset_ray_origin(sh->p, sh->perr, sh->ng, -sh->ng) - r.o;
+    r.tmax = 1.0f;
+    r.time = sh->time;
+    return r;
+}
+
+// The distance along `ray` of an opaque hit found across the glass point at distance t_glass.
+// surface_at takes a triangle's point from its barycentrics and projects a plane's o + t d onto
+// it, so the glass's t serves them; a sphere's point may be o + t d with a bound that holds for
+// its own root only, so a sphere gets that root.
+inline float coincident_t(const Scene* s, const Ray* ray, const Hit* opaque, float t_glass) {
+#ifdef HAS_SPHERES
+    float t;
+    if (opaque->kind == PRIM_SPHERE && intersect_sphere(ray->o, ray->d, INFINITY, bvh_sphere(s, opaque->index, ray), &t))
+        return t;
+#endif
+    return t_glass;
+}
+
+// A transmitting surface can coincide with an opaque one (a glass face lying on a wall). Their
+// distances along the ray then differ by rounding only, so either may come out first, and where
+// the glass does, the ray it transmits starts past the wall (spawned beyond the hit's error
+// bound) and the wall is lost. An exact-tie rule would not help: coplanar triangles' distances
+// differ by an ulp or two as often as not. Instead, an opaque surface crossing the segment the
+// spawned rays jump over is the surface the ray meets: it replaces the hit (at the same point,
+// within the glass point's error bound).
+void prefer_coincident_opaque(const Scene* s, const Ray* ray, Hit* hit) {
+    SurfaceHit sh;
+    surface_point(s, ray, hit, &sh);
+    Ray across = jumped_segment(&sh);
+    Hit opaque;
+    if (!trace_closest_opaque(s, &across, &opaque)) return;
+    opaque.t = coincident_t(s, ray, &opaque, hit->t);
+    *hit = opaque;
+}
+#endif
+
+// Closest hit along the ray (with an opaque surface preferred over glass lying on it).
+inline bool intersect_scene(const Scene* s, Ray* ray, Hit* hit) {
+    if (!trace_closest_hit(s, ray, hit)) return false;
+#ifdef HAS_REFRACTION
+    if (material_transmits(s, hit_material(s, hit))) prefer_coincident_opaque(s, ray, hit);
+#endif
+    return true;
+}
 
 // Fraction of light passing along the segment: 0 if anything opaque lies on it, otherwise the
 // product of the transmission colours crossed (coloured shadows, slides 19-20 of the notes).

@@ -5,6 +5,11 @@
 #define COUNTER_RAYS 0
 #define COUNTER_NONFINITE 1
 #define COUNTER_STACK_OVERFLOW 2
+#define COUNTER_MEDIUM_OVERFLOW 3  // whitted: media a ray could not record (kernels/media.cl)
+
+// Rows of the `world` buffer: background, ambient, and the media around the camera (material
+// indices as int bits, -1 unused; written by whitted_eye_media, clrender/render.py film_buffers).
+#define WORLD_EYE_MEDIA 2
 
 // Random dimensions every camera sample uses first: pixel position, lens, time.
 #define DIM_PIXEL 0
@@ -44,6 +49,10 @@ inline void report_counters(__global int* counters, int rays, int nonfinite, int
     atomic_add(&counters[COUNTER_RAYS], rays);
     if (nonfinite) atomic_add(&counters[COUNTER_NONFINITE], nonfinite);
     if (overflow) atomic_add(&counters[COUNTER_STACK_OVERFLOW], overflow);
+}
+
+inline void report_medium_overflows(__global int* counters, int dropped) {
+    if (dropped) atomic_add(&counters[COUNTER_MEDIUM_OVERFLOW], dropped);
 }
 
 // Kernel parameters every image method shares after the scene's.

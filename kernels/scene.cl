@@ -153,34 +153,23 @@ inline void orient_normals(SurfaceHit* sh, float3 d) {
     if (dot(sh->ns, sh->ng) < 0.0f) sh->ns = sh->ng;  // an interpolated normal facing away
 }
 
-// Builds the shading record of a hit: the point from the surface's own parameterisation and a
-// conservative bound of its rounding error (pbrt-v4's bounds), normals, material.
-SurfaceHit surface_at(const Scene* s, const Ray* r, const Hit* h) {
-    SurfaceHit sh;
-    sh.uv = (float2)(0.0f);
-    sh.time = r->time;
+// Where a hit lies, all a ray spawned there needs: the point from the surface's own
+// parameterisation, a conservative bound of its rounding error (pbrt-v4's bounds), the unit
+// geometric normal as the surface is wound (not yet facing the ray) and the material.
+// surface_at adds what shading needs; prefer_coincident_opaque (bvh.cl) needs only this.
+void surface_point(const Scene* s, const Ray* r, const Hit* h, SurfaceHit* sh) {
+    sh->time = r->time;
 #ifdef HAS_TRIANGLES
     if (h->kind == PRIM_TRIANGLE) {
         float3 p0, p1, p2;
         triangle_vertices(s, h->index, r->time, &p0, &p1, &p2);
         float b0 = 1.0f - h->b1 - h->b2;
-        sh.p = b0 * p0 + h->b1 * p1 + h->b2 * p2;
+        sh->p = b0 * p0 + h->b1 * p1 + h->b2 * p2;
         // Isotropic: the intersection tests mix every coordinate (translation, shear), so a point
         // exactly on an axis-aligned plane (p.y == 0) still needs an offset of its magnitude.
-        sh.perr = (float3)(gamma_n(7) * max3(fabs(b0 * p0) + fabs(h->b1 * p1) + fabs(h->b2 * p2)));
-        sh.ng = normalize(cross(p1 - p0, p2 - p0));
-        sh.ns = sh.ng;
-#ifdef HAS_VERTEX_NORMALS
-        float3 n = b0 * vload3(3 * h->index + 0, s->tri_nrm) + h->b1 * vload3(3 * h->index + 1, s->tri_nrm) +
-                   h->b2 * vload3(3 * h->index + 2, s->tri_nrm);
-        float len = length(n);
-        if (len > 0.0f) {
-            n /= len;
-            sh.ns = dot(n, sh.ng) < 0.0f ? -n : n;  // keep the geometric winding's side
-        }
-#endif
-        sh.uv = (float2)(h->b1, h->b2);
-        sh.material = s->tri_mat[h->index];
+        sh->perr = (float3)(gamma_n(7) * max3(fabs(b0 * p0) + fabs(h->b1 * p1) + fabs(h->b2 * p2)));
+        sh->ng = normalize(cross(p1 - p0, p2 - p0));
+        sh->material = s->tri_mat[h->index];
     }
 #endif
 #ifdef HAS_SPHERES
@@ -190,34 +179,60 @@ SurfaceHit surface_at(const Scene* s, const Ray* r, const Hit* h) {
         // small spheres far away) or o + t d (error ~ eps (|o| + t|d|), best for huge spheres
         // seen from near their surface). Keep whichever bound is tighter.
         float3 v = r->o + h->t * r->d - sp.xyz;
-        sh.p = sp.xyz + v * (sp.w / length(v));
-        sh.perr = gamma_n(6) * (fabs(sp.xyz) + fabs(sh.p - sp.xyz));
+        sh->p = sp.xyz + v * (sp.w / length(v));
+        sh->perr = gamma_n(6) * (fabs(sp.xyz) + fabs(sh->p - sp.xyz));
 #ifdef cl_khr_fp64
         // t is accurate to a few roundings here (see sphere_roots); without doubles it is not.
         float3 td = h->t * r->d;
         float3 err_ray = gamma_n(10) * (fabs(r->o) + fabs(td));
-        if (err_ray.x + err_ray.y + err_ray.z < sh.perr.x + sh.perr.y + sh.perr.z) {
-            sh.p = r->o + td;
-            sh.perr = err_ray;
+        if (err_ray.x + err_ray.y + err_ray.z < sh->perr.x + sh->perr.y + sh->perr.z) {
+            sh->p = r->o + td;
+            sh->perr = err_ray;
         }
 #endif
-        sh.ng = (sh.p - sp.xyz) / sp.w;
-        sh.ng = normalize(sh.ng);
-        sh.ns = sh.ng;
-        sh.uv = (float2)(0.5f + atan2pi(sh.ng.z, sh.ng.x) * 0.5f, acospi(clamp(sh.ng.y, -1.0f, 1.0f)));
-        sh.material = s->sphere_mat[h->index];
+        sh->ng = (sh->p - sp.xyz) / sp.w;
+        sh->ng = normalize(sh->ng);
+        sh->material = s->sphere_mat[h->index];
     }
 #endif
 #ifdef HAS_PLANES
     if (h->kind == PRIM_PLANE) {
         float4 pl = s->planes[h->index];
         float3 p = r->o + h->t * r->d;
-        sh.p = p - (dot(pl.xyz, p) - pl.w) * pl.xyz;  // project onto the plane
-        sh.perr = gamma_n(6) * (fabs(sh.p) + fabs(pl.w));
-        sh.ng = pl.xyz;
-        sh.ns = sh.ng;
-        sh.material = s->plane_mat[h->index];
+        sh->p = p - (dot(pl.xyz, p) - pl.w) * pl.xyz;  // project onto the plane
+        sh->perr = gamma_n(6) * (fabs(sh->p) + fabs(pl.w));
+        sh->ng = pl.xyz;
+        sh->material = s->plane_mat[h->index];
     }
+#endif
+}
+
+// Builds the shading record of a hit: surface_point's point, error bound, normal and material,
+// plus the shading normal, surface coordinates and textured coefficients, both normals facing
+// the side the ray came from.
+SurfaceHit surface_at(const Scene* s, const Ray* r, const Hit* h) {
+    SurfaceHit sh;
+    surface_point(s, r, h, &sh);
+    sh.ns = sh.ng;
+    sh.uv = (float2)(0.0f);
+#ifdef HAS_TRIANGLES
+    if (h->kind == PRIM_TRIANGLE) {
+#ifdef HAS_VERTEX_NORMALS
+        float b0 = 1.0f - h->b1 - h->b2;
+        float3 n = b0 * vload3(3 * h->index + 0, s->tri_nrm) + h->b1 * vload3(3 * h->index + 1, s->tri_nrm) +
+                   h->b2 * vload3(3 * h->index + 2, s->tri_nrm);
+        float len = length(n);
+        if (len > 0.0f) {
+            n /= len;
+            sh.ns = dot(n, sh.ng) < 0.0f ? -n : n;  // keep the geometric winding's side
+        }
+#endif
+        sh.uv = (float2)(h->b1, h->b2);
+    }
+#endif
+#ifdef HAS_SPHERES
+    if (h->kind == PRIM_SPHERE)
+        sh.uv = (float2)(0.5f + atan2pi(sh.ng.z, sh.ng.x) * 0.5f, acospi(clamp(sh.ng.y, -1.0f, 1.0f)));
 #endif
 #ifdef HAS_TEXTURES
     texture_surface(&s->maps, &s->materials[sh.material], h, &sh);

@@ -82,8 +82,21 @@ __kernel void trace_closest_packet(SCENE_PARAMS, __global const float4* origins,
     float* u = (float*)&b1;
     float* v = (float*)&b2;
     int* p = (int*)&prim;
-    for (int j = 0; j < RAY_PACKET && first + j < count; ++j)
-        hits[first + j] = p[j] >= 0 ? (float4)(t[j], u[j], v[j], as_float(p[j])) : (float4)(INFINITY, 0.0f, 0.0f, as_float(-1));
+    for (int j = 0; j < RAY_PACKET && first + j < count; ++j) {
+        Hit h = {t[j], u[j], v[j], PRIM_TRIANGLE, p[j]};
+#ifdef HAS_REFRACTION
+        // What intersect_scene adds to the closest hit: glass lying on an opaque surface gives way.
+        if (p[j] >= 0 && material_transmits(&s, s.tri_mat[p[j]])) {
+            Ray rj;
+            rj.o = origins[first + j].xyz;
+            rj.d = dirs[first + j].xyz;
+            rj.tmax = INFINITY;
+            rj.time = 0.0f;
+            prefer_coincident_opaque(&s, &rj, &h);
+        }
+#endif
+        hits[first + j] = p[j] >= 0 ? (float4)(h.t, h.b1, h.b2, as_float(h.index)) : (float4)(INFINITY, 0.0f, 0.0f, as_float(-1));
+    }
 #endif
 }
 

@@ -55,12 +55,14 @@ typedef struct {
 // (see clrender/scene.py Material for the meaning of each field).
 #define MAT_FRESNEL 1    // kr / kt split by the dielectric Fresnel term
 #define MAT_TWO_SIDED 2  // the back side scatters and emits like the front
+#define MAT_RELATIVE_IOR 4  // ior is int_ior / ext_ior of the interface (Mitsuba's dielectric)
 
 typedef struct {
     float4 kd_exponent;  // diffuse reflectance rgb, Phong exponent
-    float4 ks_ior;       // specular (Phong) reflectance rgb, index of refraction
+    float4 ks_ior;       // specular (Phong) reflectance rgb, index of refraction (relative with
+                         // MAT_RELATIVE_IOR, else absolute; the path tracer takes it as relative)
     float4 kr;           // mirror reflection coefficient rgb
-    float4 kt;           // transmission colour rgb
+    float4 kt;           // transmission colour rgb, w: absolute index inside (kernels/media.cl)
     float4 emission;     // emitted radiance rgb
     float4 params;       // x: roughness (GGX alpha, 0 = smooth), y: MAT_* flags as int bits
 } Material;

@@ -6,7 +6,9 @@
 // structure: each sample jitters its shadow rays over area lights (soft shadows) and its
 // reflected and refracted rays about GGX microfacet normals of the material's roughness (glossy
 // reflection, blurred refraction); the camera adds lens (depth of field) and time (motion blur).
-// requires: types.cl sampling.cl camera.cl scene.cl bvh.cl materials.cl lights.cl film.cl
+// Each entry also carries the media its ray is in (kernels/media.cl), so absolute iors refract by
+// the ratio of the two sides' indices.
+// requires: types.cl sampling.cl camera.cl scene.cl bvh.cl materials.cl lights.cl film.cl media.cl
 
 #ifndef MAX_DEPTH
 #define MAX_DEPTH 8
@@ -19,15 +21,21 @@ typedef struct {
     Ray ray;
     float3 weight;
     int depth;
+    Media media;  // what the ray travels through
 } PendingRay;
+
+inline void set_pending(PendingRay* e, Ray ray, float3 weight, int depth, const Media* media) {
+    e->ray = ray;
+    e->weight = weight;
+    e->depth = depth;
+    e->media = *media;
+}
 
 // Pushes an entry; on a full stack the entry of lowest weight (the new one included) is dropped,
 // ties going to the newest, so overflow is deterministic. Returns 1 when something was dropped.
-int push_ray(PendingRay* stack, int* top, Ray ray, float3 weight, int depth) {
+int push_ray(PendingRay* stack, int* top, Ray ray, float3 weight, int depth, const Media* media) {
     if (*top < WHITTED_STACK) {
-        stack[*top].ray = ray;
-        stack[*top].weight = weight;
-        stack[*top].depth = depth;
+        set_pending(&stack[*top], ray, weight, depth, media);
         *top += 1;
         return 0;
     }
@@ -40,11 +48,7 @@ int push_ray(PendingRay* stack, int* top, Ray ray, float3 weight, int depth) {
             lowest = i;
         }
     }
-    if (lowest >= 0) {
-        stack[lowest].ray = ray;
-        stack[lowest].weight = weight;
-        stack[lowest].depth = depth;
-    }
+    if (lowest >= 0) set_pending(&stack[lowest], ray, weight, depth, media);
     return 1;
 }
 
@@ -73,12 +77,15 @@ inline float2 event_rand2(uint pixel, uint index, uint seed, int event, int k) {
 
 // `first`, when not null, is the primary ray's hit found another way (the hybrid method's
 // rasterised G-buffer, kernels/hybrid.cl); PRIM_NONE there means the ray left the scene.
-float3 whitted_radiance_from(const Scene* s, Ray primary, const Hit* first, float3 background, float3 ambient,
-                             uint pixel, uint index, uint seed, int* rays, int* overflow) {
+// `eye` holds the media around the camera (whitted_eye_media). *overflow counts rays dropped on a
+// full stack, *media_overflow media a ray could not record (MEDIA_DEPTH).
+float3 whitted_radiance_from(const Scene* s, Ray primary, const Hit* first, const Media* eye, float3 background,
+                             float3 ambient, uint pixel, uint index, uint seed, int* rays, int* overflow,
+                             int* media_overflow) {
     int event = 0;
     PendingRay stack[WHITTED_STACK];
     int top = 0;
-    push_ray(stack, &top, primary, (float3)(1.0f), 0);
+    push_ray(stack, &top, primary, (float3)(1.0f), 0, eye);
     float3 L = (float3)(0.0f);
     while (top > 0) {
         PendingRay e = stack[--top];
@@ -100,8 +107,13 @@ float3 whitted_radiance_from(const Scene* s, Ray primary, const Hit* first, floa
         if (!material_active_side(m, sh.front)) continue;  // back of a one-sided surface: black
         float3 d = normalize(e.ray.d);
         float3 kr = material_kr(m, &sh), kt = m->kt.xyz;
+        Media beyond = e.media;  // the media past the surface, for a refracted ray
+        int dropped = 0;
+        float2 n12 = (float2)(1.0f);  // indices on the near and far side, where they matter
+        if (max3(kt) > 0.0f || (material_flags(m) & MAT_FRESNEL))
+            n12 = interface_iors(s, &sh, &beyond, &dropped);
         if (material_flags(m) & MAT_FRESNEL) {  // a dielectric: the Fresnel term splits kr and kt
-            float fr = fresnel_dielectric(-dot(d, sh.ns), sh.front ? m->ks_ior.w : 1.0f / m->ks_ior.w);
+            float fr = fresnel_dielectric(-dot(d, sh.ns), n12.y / n12.x);
             kr *= fr;
             kt *= 1.0f - fr;
         }
@@ -120,40 +132,57 @@ float3 whitted_radiance_from(const Scene* s, Ray primary, const Hit* first, floa
         if (max3(kr) > 0.0f) {
             float3 wr = reflect_dir(d, scatter_normal(&sh, m, d, u_reflect));
             if (dot(wr, sh.ng) <= 0.0f) wr = reflect_dir(d, sh.ng);  // normal too tilted for this ray
-            *overflow += push_ray(stack, &top, spawn_ray(&sh, wr), e.weight * kr, e.depth + 1);
+            *overflow += push_ray(stack, &top, spawn_ray(&sh, wr), e.weight * kr, e.depth + 1, &e.media);
         }
 #endif
 #ifdef HAS_REFRACTION
         if (max3(kt) > 0.0f) {
-            // Entering when the ray hit the front side: eta = n_outside / n_inside.
-            float ior = m->ks_ior.w;
-            float eta = sh.front ? 1.0f / ior : ior;
             float3 n = scatter_normal(&sh, m, d, u_refract);
             float3 wt;
-            if (!refract_dir(d, n, eta, &wt)) wt = reflect_dir(d, n);  // total internal reflection
-            *overflow += push_ray(stack, &top, spawn_ray(&sh, wt), e.weight * kt, e.depth + 1);
+            bool through = refract_dir(d, n, n12.x / n12.y, &wt);
+            if (!through) wt = reflect_dir(d, n);  // total internal reflection: stays in its medium
+            *media_overflow += through ? dropped : 0;
+            const Media* media = through ? &beyond : &e.media;
+            *overflow += push_ray(stack, &top, spawn_ray(&sh, wt), e.weight * kt, e.depth + 1, media);
         }
 #endif
     }
     return L;
 }
 
-float3 whitted_radiance(const Scene* s, Ray primary, float3 background, float3 ambient, uint pixel, uint index,
-                        uint seed, int* rays, int* overflow) {
-    return whitted_radiance_from(s, primary, 0, background, ambient, pixel, index, seed, rays, overflow);
+float3 whitted_radiance(const Scene* s, Ray primary, const Media* eye, float3 background, float3 ambient, uint pixel,
+                        uint index, uint seed, int* rays, int* overflow, int* media_overflow) {
+    return whitted_radiance_from(s, primary, 0, eye, background, ambient, pixel, index, seed, rays, overflow,
+                                 media_overflow);
 }
+
+#ifdef HAS_REFRACTION
+// The media around the camera, found once per render (clrender/render.py) rather than per pixel:
+// written into world[WORLD_EYE_MEDIA] as material indices (int bits). The eye at shutter open;
+// a thin lens is taken to lie in one medium. Without transmitting materials there are none.
+__kernel void whitted_eye_media(SCENE_PARAMS, __global const Camera* camera, __global float4* world) {
+    if (get_global_id(0) != 0) return;
+    SCENE_INIT(s);
+    int rays = 0;
+    Media md = media_around(&s, camera->eye.xyz, 0.0f, &rays);
+    world[WORLD_EYE_MEDIA] = as_float4(media_record(&md));
+}
+#endif
 
 __kernel void render_whitted(SCENE_PARAMS, FILM_PARAMS) {
     int pixel = get_global_id(0);
     if (pixel >= width * height) return;
     SCENE_INIT(s);
     Camera cam = *camera;
-    int rays = 0, bad = 0, overflow = 0;
+    Media eye = media_from_record(as_int4(world[WORLD_EYE_MEDIA]));
+    int rays = 0, bad = 0, overflow = 0, media_overflow = 0;
     for (uint k = 0; k < sample_count; ++k) {
         uint index = sample_start + k;
         Ray r = film_camera_ray(&cam, pixel, width, index, seed, sampler, spp_total);
-        float3 L = whitted_radiance(&s, r, world[0].xyz, world[1].xyz, (uint)pixel, index, seed, &rays, &overflow);
+        float3 L = whitted_radiance(&s, r, &eye, world[0].xyz, world[1].xyz, (uint)pixel, index, seed, &rays, &overflow,
+                                    &media_overflow);
         film_add(accum, accum_comp, pixel, width * height, index, guard_radiance(L, &bad));
     }
     report_counters(counters, rays, bad, overflow);
+    report_medium_overflows(counters, media_overflow);
 }

@@ -390,7 +390,7 @@ def glass_in_water(glass_ior: float) -> dict:
     }
 
 
-def concentric_escape(scene: clrender.Scene) -> tuple[np.ndarray, np.ndarray]:
+def concentric_escape(scene: clrender.Scene, margin: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
     """Which pixel rays escape a glass sphere in a concentric water sphere (camera in the glass).
     For spherically symmetric media n * (impact parameter) is conserved (Snell at every
     interface), so a ray crosses the interface at radius R from n_in to n_out iff
@@ -398,31 +398,46 @@ def concentric_escape(scene: clrender.Scene) -> tuple[np.ndarray, np.ndarray]:
     o, dirs = pixel_rays(scene)
     L = N_GLASS * np.linalg.norm(np.cross(o, dirs), axis=-1)
     escapes = (L < N_WATER * R_GLASS) & (L < 1.0 * R_WATER)
-    clear = (np.abs(L - N_WATER * R_GLASS) > 1e-3) & (np.abs(L - R_WATER) > 1e-3)
+    clear = (np.abs(L - N_WATER * R_GLASS) > margin) & (np.abs(L - R_WATER) > margin)
     return escapes.astype(np.float32), clear
 
 
-def test_nested_dielectrics_glass_in_water_relative_ior():
-    """With each ior relative to the medium outside it (glass in water: 1.5 / 1.33), rays follow
-    Snell's law through both interfaces."""
-    scene = clrender.load_dict(glass_in_water(N_GLASS / N_WATER))
-    img = render(scene, "whitted")
+@pytest.mark.parametrize("method", ["whitted", "distributed", "hybrid"])
+def test_nested_dielectrics_glass_in_water_absolute_ior(method):
+    """Each ior absolute (glass 1.5, water 1.33): the rays' medium stacks (kernels/media.cl), started
+    from the media around the eye (glass in water), make every interface refract by the ratio of
+    its two sides, so Snell's law holds through both."""
+    scene = clrender.load_dict(glass_in_water(N_GLASS))
+    if method == "hybrid":  # rasterised primary hits, then whitted's rays
+        from clrender.raster import make_renderer
+
+        img = make_renderer(scene, method).render(spp=1)
+    else:
+        img = render(scene, method)
     expected, clear = concentric_escape(scene)
     assert (expected == 0).sum() > 200 and (expected == 1).sum() > 200
+    if method == "distributed":  # its camera rays are jittered in the pixel: L moves by up to ~0.05
+        expected, clear = concentric_escape(scene, margin=0.08)
     np.testing.assert_array_equal(img[..., 0][clear], expected[clear])
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="LIMITATION whitted materials: ior is taken relative to air on both sides (eta = 1/ior "
-    "entering, ior leaving; no medium stack), so glass with the documented absolute ior 1.5 inside "
-    "water refracts as if it were in air; use ior = 1.5/1.33 (or type = 'dielectric' with ext_ior)",
-)
-def test_nested_dielectrics_glass_in_water_absolute_ior():
-    scene = clrender.load_dict(glass_in_water(N_GLASS))
-    img = render(scene, "whitted")
-    expected, clear = concentric_escape(scene)
-    np.testing.assert_array_equal(img[..., 0][clear], expected[clear])
+def test_more_nested_media_than_tracked_are_counted():
+    """Six concentric glass shells, the camera outside: rays that enter a fifth are counted
+    (MEDIA_DEPTH = 4, kernels/media.cl) and the image stays finite."""
+    d = {
+        "camera": {"eye": [0, 0, 8], "look_at": [0, 0, 0], "fov": 30.0, "width": 24, "height": 24},
+        "materials": {f"g{i}": {"kt": 0.9, "ior": 1.1 + 0.1 * i} for i in range(6)},
+        "shapes": [{"type": "sphere", "radius": 2.0 - 0.3 * i, "material": f"g{i}"} for i in range(6)],
+        "render": {"background": [1.0, 1.0, 1.0], "max_depth": 12},
+    }
+    r = Renderer(clrender.load_dict(d), "whitted")
+    img = r.render(spp=1)
+    assert np.isfinite(img).all() and r.stats.nonfinite == 0
+    assert r.stats.medium_overflows > 0
+    d["shapes"] = d["shapes"][:4]
+    r = Renderer(clrender.load_dict(d), "whitted")
+    r.render(spp=1)
+    assert r.stats.medium_overflows == 0
 
 
 def test_nested_dielectric_type_with_exterior_ior():
@@ -474,12 +489,6 @@ def test_touching_invisible_glass_changes_nothing(shape):
     np.testing.assert_allclose(img, base, rtol=1e-5, atol=1e-7)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG coincident surfaces: a transmitting box face lying in an opaque wall's plane ties with "
-    "the wall; where the box face wins, the transmitted ray is spawned behind the wall and sees the "
-    "background: black pixels on the wall seen through the glass (342 of 4096 here)",
-)
 def test_glass_box_flush_against_wall_changes_nothing():
     base, img = with_invisible_glass({"type": "box", "min": [0.3, 0.2, -0.5], "max": [0.8, 0.7, 0.0]})
     np.testing.assert_allclose(img, base, rtol=1e-5, atol=1e-7)

@@ -13,6 +13,8 @@ may differ.
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pyopencl as cl
 import pytest
@@ -44,7 +46,7 @@ __kernel void closest_k(SCENE_PARAMS, __global const float4* o, __global const f
 // primitive's own t.
 __kernel void brute_k(SCENE_PARAMS, __global const float4* o, __global const float4* d,
                       __global const int2* probe, __global float* t_out, __global int* kind_out,
-                      __global int* idx_out, __global float* t_probe, int ntri, int nsph) {
+                      __global int* idx_out, __global float* t_probe, int ntri, int nsph, int opaque_only) {
     int i = get_global_id(0);
     SCENE_INIT(s);
     float3 ro = o[i].xyz, rd = d[i].xyz;
@@ -55,6 +57,7 @@ __kernel void brute_k(SCENE_PARAMS, __global const float4* o, __global const flo
 #ifdef HAS_PLANES
     for (int k = 0; k < s.num_planes; ++k) {
         float t;
+        if (opaque_only && material_transmits(&s, s.plane_mat[k])) continue;
         if (intersect_plane(ro, rd, tmax, s.planes[k], &t)) {
             if (t < best) { best = t; kind = PRIM_PLANE; idx = k; }
             if (probe[i].x == PRIM_PLANE && probe[i].y == k) tp = t;
@@ -66,6 +69,7 @@ __kernel void brute_k(SCENE_PARAMS, __global const float4* o, __global const flo
     for (int k = 0; k < ntri; ++k) {
         float t, b1, b2;
         float3 p0, p1, p2;
+        if (opaque_only && material_transmits(&s, s.tri_mat[k])) continue;
         triangle_vertices(&s, k, 0.0f, &p0, &p1, &p2);
         if (intersect_triangle(ro, tmax, &sh, p0, p1, p2, &t, &b1, &b2)) {
             if (t < best) { best = t; kind = PRIM_TRIANGLE; idx = k; }
@@ -76,6 +80,7 @@ __kernel void brute_k(SCENE_PARAMS, __global const float4* o, __global const flo
 #ifdef HAS_SPHERES
     for (int k = 0; k < nsph; ++k) {
         float t;
+        if (opaque_only && material_transmits(&s, s.sphere_mat[k])) continue;
         if (intersect_sphere(ro, rd, tmax, s.spheres[k], &t)) {
             if (t < best) { best = t; kind = PRIM_SPHERE; idx = k; }
             if (probe[i].x == PRIM_SPHERE && probe[i].y == k) tp = t;
@@ -198,6 +203,55 @@ __kernel void respawn_k(SCENE_PARAMS, __global const float4* o, __global const f
         idx2[j] = hit2 ? h2.index : -1;
     }
 }
+
+#ifdef HAS_REFRACTION
+// trace_closest_opaque: the nearest hit among opaque primitives.
+__kernel void closest_opaque_k(SCENE_PARAMS, __global const float4* o, __global const float4* d,
+                               __global float* t_out, __global int* kind_out, __global int* idx_out) {
+    int i = get_global_id(0);
+    SCENE_INIT(s);
+    Ray r;
+    r.o = o[i].xyz;
+    r.d = d[i].xyz;
+    r.tmax = d[i].w;
+    Hit h;
+    bool hit = trace_closest_opaque(&s, &r, &h);
+    t_out[i] = hit ? h.t : -1.0f;
+    kind_out[i] = hit ? h.kind : PRIM_NONE;
+    idx_out[i] = hit ? h.index : -1;
+}
+
+// Per ray: the plain closest hit (trace_closest_hit), the nearest opaque one along the whole ray
+// (trace_closest_opaque) and what intersect_scene answers (with prefer_coincident_opaque), as
+// (t, kind, index, material); the last also its SurfaceHit point and error bound.
+__kernel void coincident_k(SCENE_PARAMS, __global const float4* o, __global const float4* d,
+                           __global float4* raw, __global float4* opaque, __global float4* final,
+                           __global float4* p_out, __global float4* perr_out) {
+    int i = get_global_id(0);
+    SCENE_INIT(s);
+    Ray r;
+    r.o = o[i].xyz;
+    r.d = d[i].xyz;
+    r.tmax = INFINITY;
+    r.time = 0.0f;
+    Hit h;
+    Ray r1 = r;
+    raw[i] = trace_closest_hit(&s, &r1, &h) ? (float4)(h.t, h.kind, h.index, hit_material(&s, &h))
+                                            : (float4)(-1.0f);
+    Ray r2 = r;
+    opaque[i] = trace_closest_opaque(&s, &r2, &h) ? (float4)(h.t, h.kind, h.index, hit_material(&s, &h))
+                                                  : (float4)(-1.0f);
+    Ray r3 = r;
+    if (intersect_scene(&s, &r3, &h)) {
+        final[i] = (float4)(h.t, h.kind, h.index, hit_material(&s, &h));
+        SurfaceHit sh = surface_at(&s, &r3, &h);
+        p_out[i] = (float4)(sh.p, sh.front ? 1.0f : 0.0f);
+        perr_out[i] = (float4)(sh.perr, 0.0f);
+    } else {
+        final[i] = (float4)(-1.0f);
+    }
+}
+#endif
 """
 
 LIGHT_SRC = r"""
@@ -226,6 +280,8 @@ __kernel void direct_k(SCENE_PARAMS, __global const float4* o, __global const fl
 
 CAMERA = {"eye": [0, 0, 10], "look_at": [0, 0, 0]}
 SHADING_DEFINES = ("HAS_REFLECTION", "HAS_REFRACTION")  # only used by the integrators
+# ... and HAS_REFRACTION by intersect_scene (glass lying on opaque surfaces) and these kernels:
+OPAQUE_KERNELS = ("closest_opaque_k", "coincident_k")
 
 
 _NOFP64: dict = {}
@@ -234,10 +290,11 @@ _NOFP64: dict = {}
 def scene_kernel(device, ds, name, fp64=True):
     """Kernel ``name`` (of SRC, over kernels/bvh.cl; direct_k of LIGHT_SRC, over lights.cl)
     built with the scene's defines (those of the integrators aside, so more scenes share a
-    program). fp64=False builds with cl_khr_fp64 undefined: the code a device without doubles
-    runs."""
+    program, except for the kernels that need transmitting materials: OPAQUE_KERNELS).
+    fp64=False builds with cl_khr_fp64 undefined: the code a device without doubles runs."""
     entry, source = (["lights.cl"], LIGHT_SRC) if name == "direct_k" else (["bvh.cl"], SRC)
-    defines = {k: v for k, v in ds.defines.items() if k not in SHADING_DEFINES}
+    keep = ("HAS_REFRACTION",) if name in OPAQUE_KERNELS else ()
+    defines = {k: v for k, v in ds.defines.items() if k not in SHADING_DEFINES or k in keep}
     if fp64:
         return build(device, entry, defines, extra_source=source).kernel(name)
     key = (id(device.context), entry[0], tuple(sorted(k for k, v in defines.items() if v)))
@@ -311,16 +368,18 @@ def counts(ds):
 # closest hit: BVH vs brute force
 
 
-def closest_vs_brute(device, ds, o, d, tmax=None):
+def closest_vs_brute(device, ds, o, d, tmax=None, opaque=False):
+    """closest_k (or with opaque, closest_opaque_k: transmitting primitives skipped) against brute_k."""
     n = len(o)
     o4, d4 = rays(o, d, tmax)
+    kernel = "closest_opaque_k" if opaque else "closest_k"
     t, kind, idx = run_scene(
-        device, ds, "closest_k", [o4, d4, np.zeros(n, np.float32), np.zeros(n, np.int32), np.zeros(n, np.int32)], n
+        device, ds, kernel, [o4, d4, np.zeros(n, np.float32), np.zeros(n, np.int32), np.zeros(n, np.int32)], n
     )[2:]
     probe = np.stack([kind, idx], 1).astype(np.int32)
     arrays = [o4, d4, probe, np.zeros(n, np.float32), np.zeros(n, np.int32), np.zeros(n, np.int32)]
     arrays.append(np.zeros(n, np.float32))
-    bt, bkind, bidx, tprobe = run_scene(device, ds, "brute_k", arrays, n, counts(ds))[3:]
+    bt, bkind, bidx, tprobe = run_scene(device, ds, "brute_k", arrays, n, (*counts(ds), np.int32(opaque)))[3:]
     hit = kind != 0
     np.testing.assert_array_equal(hit, bkind != 0, err_msg="BVH and brute force disagree on hit/miss")
     # The BVH's primitive really is hit at the reported t ...
@@ -437,6 +496,133 @@ def test_bvh_equals_brute_force_awkward_scene(device):
     d[5 * k : 6 * k] = [-4, 0, 0] + 2e-3 * rng.uniform(-1, 1, (k, 3)) - o[5 * k : 6 * k]
     _, kind, _, stats = closest_vs_brute(device, ds, o, d)
     assert stats["ties"] > 0 and (kind != 0).mean() > 0.5
+
+
+# ------------------------------------------------------------------------------------------
+# opaque surfaces under glass (kernels/bvh.cl trace_closest_opaque, prefer_coincident_opaque)
+
+
+def test_closest_opaque_equals_brute_force_skipping_glass(device):
+    """TRACE_OPAQUE mode looks through transmitting spheres, quads, planes (and the 4-wide leaf
+    lanes of their triangles) to the nearest opaque primitive, as brute force does."""
+    rng = np.random.default_rng(611)
+    ds = upload(device, transmit_scene(rng))
+    a = ds.arrays
+    mat = {1: a.tri_mat, 2: a.sphere_mat, 3: a.plane_mat}
+    kt = np.array([m.kt.max() for m in ds.scene.materials])
+    n = 8192
+    o = rng.uniform(-8, 8, (n, 3))
+    d = unit(rng.normal(size=(n, 3)))
+    # half of them aimed at opaque spheres and triangles, through whatever glass is in the way
+    aims = np.concatenate([a.spheres[kt[a.sphere_mat] == 0, :3], a.tri_pos[kt[a.tri_mat] == 0].mean(1)[:, :3]])
+    d[: n // 2] = aims[rng.integers(0, len(aims), n // 2)] - o[: n // 2]
+    _, kind, idx, stats = closest_vs_brute(device, ds, o, d, opaque=True)
+    assert stats["hits"] > n // 3
+    assert {1, 2} <= set(np.unique(kind))
+    assert all(kt[mat[k][i]] == 0 for k, i in zip(kind, idx, strict=True) if k)
+
+
+def coincident(device, ds, o, d):
+    """coincident_k over the rays: raw, opaque, final as (t, kind, index, material) and the final
+    hit's point and error bound."""
+    n = len(o)
+    o4, d4 = rays(o, d)
+    out = [np.zeros((n, 4), np.float32) for _ in range(5)]
+    return run_scene(device, ds, "coincident_k", [o4, d4, *out], n)[2:]
+
+
+GLASS_ON_WALL = {
+    "camera": CAMERA,
+    "materials": {"glass": {"kt": 1.0, "ior": 1.0}, "wall": {"kd": 0.5}, "tint": {"kt": 0.5, "ior": 1.3}},
+    "shapes": [
+        # an opaque wall z = -0.5 with a glass box's back face and a glass quad lying on it
+        {"type": "quad", "corner": [-2, -2, -0.5], "edge_u": [4, 0, 0], "edge_v": [0, 4, 0], "material": "wall"},
+        {"type": "box", "min": [-1.3, -0.9, -0.5], "max": [-0.2, 0.7, 0.5], "material": "glass"},
+        {
+            "type": "quad",
+            "corner": [0.1, -1.1, -0.5],
+            "edge_u": [1.2, 0.3, 0],
+            "edge_v": [-0.2, 1.5, 0],
+            "material": "tint",
+        },
+        # an opaque floor plane y = -1.5 with a glass quad on it; coincident opaque and glass spheres
+        {"type": "plane", "point": [0, -1.5, 0], "normal": [0, 1, 0], "material": "wall"},
+        {"type": "quad", "corner": [-1, -1.5, 1], "edge_u": [2, 0, 0], "edge_v": [0, 0, -2], "material": "glass"},
+        {"type": "sphere", "center": [2.5, 1, 0], "radius": 0.7, "material": "wall"},
+        {"type": "sphere", "center": [2.5, 1, 0], "radius": 0.7, "material": "glass"},  # wins exact ties
+    ],
+}
+
+
+def test_glass_lying_on_an_opaque_surface_gives_way_to_it(device):
+    """Rays at coincident glass and opaque surfaces (triangles on triangles, on a plane, a sphere on
+    a sphere), from both sides: intersect_scene always answers the opaque one, at the glass's t
+    (the same point within its error bound; a sphere at its own root). The cases the test must
+    meet: the glass came first with exactly the opaque surface's t (an exact tie) and with a
+    smaller t (1-3 ulps: coplanar triangles round their distances differently), and the opaque
+    surface came first."""
+    rng = np.random.default_rng(612)
+    scene = load_dict(GLASS_ON_WALL)
+    ds = upload(device, scene)
+    opaque_mat = scene.materials.index(next(m for m in scene.materials if m.name == "wall"))
+    n = 6000
+    targets = np.concatenate(
+        [
+            np.c_[rng.uniform(-1.9, 1.9, (n // 3, 2)), np.full(n // 3, -0.5)],  # the wall
+            np.c_[rng.uniform(-0.9, 0.9, n // 6), np.full(n // 6, -1.5), rng.uniform(-0.9, 0.9, n // 6)],  # floor
+            [2.5, 1, 0] + 0.7 * unit(rng.normal(size=(n // 6, 3))),  # the spheres
+        ]
+    )
+    m = len(targets)
+    o = targets + unit(rng.normal(size=(m, 3))) * rng.uniform(0.5, 4, (m, 1))
+    o[: m // 6] = [-0.7, -0.1, 0.2]  # from inside the glass box
+    keep = ~((np.abs(targets[:, 2] + 0.5) < 1e-9) & (o[:, 2] < -0.5))  # the wall from behind: no glass there
+    o, targets = o[keep], targets[keep]
+    raw, opaque, final, p, perr = coincident(device, ds, o, targets - o)
+    hit = (final[:, 1] > 0) & (np.abs(raw[:, 0] - 1) < 1e-5)  # the first surface is the target's
+    assert hit.sum() > 1000
+    # the glass hides nothing: every answer is the opaque surface
+    assert (final[hit, 3] == opaque_mat).all(), f"{int((final[hit, 3] != opaque_mat).sum())} hits on glass"
+    glass_first = hit & (raw[:, 3] != opaque_mat)
+    flat = glass_first & (final[:, 1] != 2)  # triangles and planes keep the glass's t,
+    np.testing.assert_array_equal(final[flat, 0], raw[flat, 0])
+    ball = glass_first & (final[:, 1] == 2)  # a sphere gets its own root (the same here)
+    np.testing.assert_allclose(final[ball, 0], raw[ball, 0], rtol=4 * EPS)
+    exact = glass_first & (raw[:, 0] == opaque[:, 0])
+    near = glass_first & (raw[:, 0] < opaque[:, 0])
+    assert exact.sum() > 50 and near.sum() > 50, (int(exact.sum()), int(near.sum()))
+    assert (hit & ~glass_first).sum() > 50
+    assert {1, 2, 3} <= set(final[glass_first, 1].astype(int))  # triangles, spheres, the plane
+    # the point is the opaque surface's, within its error bound (the wall's plane, the floor's)
+    on_wall = hit & (np.abs(targets[:, 2] + 0.5) < 1e-9)
+    assert (np.abs(p[on_wall, 2] + 0.5) <= perr[on_wall, 2]).all()
+    on_floor = hit & (np.abs(targets[:, 1] + 1.5) < 1e-9)
+    assert (np.abs(p[on_floor, 1] + 1.5) <= perr[on_floor, 1]).all()
+
+
+@pytest.mark.parametrize(("gap", "first"), [(1e-4, "glass"), (4e-6, "glass"), (1e-7, "wall"), (-1e-6, "wall")])
+def test_glass_near_an_opaque_surface(device, gap, first):
+    """A glass quad `gap` in front of a wall: farther than the glass point's error bound (about
+    5e-7 here) it is what the ray hits; within it (1e-7) the two cannot be told apart and the
+    wall wins; behind the wall, the wall is hit first and nothing is replaced."""
+    rng = np.random.default_rng(613)
+    z = -0.5 + gap
+    d = copy.deepcopy(GLASS_ON_WALL)
+    d["shapes"] = [
+        d["shapes"][0],
+        {"type": "quad", "corner": [-1.3, -0.9, z], "edge_u": [1.1, 0, 0], "edge_v": [0, 1.6, 0], "material": "glass"},
+    ]
+    scene = load_dict(d)
+    ds = upload(device, scene)
+    n = 2000
+    targets = np.c_[rng.uniform(-1.2, -0.3, n), rng.uniform(-0.8, 0.6, n), np.full(n, -0.5)]
+    o = targets + np.c_[rng.uniform(-1, 1, (n, 2)), rng.uniform(0.5, 3, n)]
+    raw, _, final, _, _ = coincident(device, ds, o, targets - o)
+    assert (final[:, 1] > 0).all()
+    names = [scene.materials[int(m)].name for m in final[:, 3]]
+    assert set(names) == {first}
+    if gap >= 4e-6 or gap < 0:
+        np.testing.assert_array_equal(final, raw)  # nothing replaced
 
 
 # ------------------------------------------------------------------------------------------

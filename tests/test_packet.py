@@ -23,7 +23,12 @@ def _soup(rng: np.random.Generator, n: int) -> dict:
         "camera": {"eye": [0, 0, 4], "look_at": [0, 0, 0], "width": 8, "height": 8},
         "materials": {"glass": {"kd": [0, 0, 0], "kt": [0.5, 0.7, 0.9], "ior": 1.0}},
         "shapes": [
-            {"type": "mesh", "vertices": verts.tolist(), "triangles": np.arange(3 * n).reshape(n, 3).tolist(), "material": "glass"}
+            {
+                "type": "mesh",
+                "vertices": verts.tolist(),
+                "triangles": np.arange(3 * n).reshape(n, 3).tolist(),
+                "material": "glass",
+            }
         ],
     }
 
@@ -68,3 +73,38 @@ def test_packets_answer_exactly_like_single_rays(width):
     packet = _run(device, dscene, prog.kernel("trace_transmittance_packet"), width, o, d)
     assert 0.05 < (single[:, 0] < 1).mean() < 0.95
     np.testing.assert_array_equal(packet, single)
+
+
+@pytest.mark.parametrize("width", [8, 16])
+def test_packets_prefer_opaque_surfaces_under_glass_like_single_rays(width):
+    """Glass quads lying on an opaque one (bvh.cl prefer_coincident_opaque): packets give way to
+    the opaque surface exactly where single rays do, and the rays do meet the coincidence."""
+    rng = np.random.default_rng(width + 100)
+    d = _soup(rng, 100)
+    d["materials"]["wall"] = {"kd": 0.5}
+    d["shapes"] += [
+        {"type": "quad", "corner": [-2, -2, -1.5], "edge_u": [4, 0, 0], "edge_v": [0, 4, 0], "material": "wall"},
+        {
+            "type": "quad",
+            "corner": [-1, -1.2, -1.5],
+            "edge_u": [2.1, 0.4, 0],
+            "edge_v": [-0.3, 2, 0],
+            "material": "glass",
+        },
+    ]
+    scene = clrender.load_dict(d)
+    device = clrender.get_device()
+    dscene = upload(device, scene)
+    prog = build(device, ["trace_rays.cl"], {**dscene.defines, "RAY_PACKET": width})
+    n = 1000
+    o = np.zeros((n, 4), np.float32)
+    dirs = np.zeros((n, 4), np.float32)
+    o[:, :3] = [0, 0, 3]
+    dirs[:, :3] = np.c_[rng.uniform(-0.2, 0.2, (n, 2)), -np.ones(n)]
+    single = _run(device, dscene, prog.kernel("trace_closest"), 1, o, dirs)
+    packet = _run(device, dscene, prog.kernel("trace_closest_packet"), width, o, dirs)
+    np.testing.assert_array_equal(packet.view(np.uint32), single.view(np.uint32))
+    wall = np.flatnonzero(
+        dscene.arrays.tri_mat == scene.materials.index(next(m for m in scene.materials if m.name == "wall"))
+    )
+    assert np.isin(single[:, 3].view(np.int32), wall).sum() > 300

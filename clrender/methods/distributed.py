@@ -9,6 +9,7 @@ from . import whitted
 
 ENTRY = whitted.ENTRY
 KERNEL = whitted.KERNEL
+EYE_MEDIA_KERNEL = whitted.EYE_MEDIA_KERNEL
 ALWAYS_JITTER = True  # every sample draws its own pixel position, lens point and time
 
 

@@ -5,10 +5,12 @@ reflection and refraction rays traced from it. Rendered by clrender.raster.Scanl
 from __future__ import annotations
 
 from ..scene import Settings
+from . import whitted
 from .whitted import STACK_SIZE
 
 ENTRY = "hybrid.cl"
 KERNEL = "render_hybrid"
+EYE_MEDIA_KERNEL = whitted.EYE_MEDIA_KERNEL  # hybrid.cl includes whitted.cl
 
 
 def defines(settings: Settings) -> dict[str, object]:

@@ -7,6 +7,7 @@ from ..scene import Settings
 
 ENTRY = "whitted.cl"
 KERNEL = "render_whitted"
+EYE_MEDIA_KERNEL = "whitted_eye_media"  # the media around the camera (kernels/media.cl), once per render
 STACK_SIZE = 16  # pending rays per sample; depth-first order needs at most max_depth + 1
 
 

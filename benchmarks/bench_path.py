@@ -53,10 +53,20 @@ def rmse(a: np.ndarray, b: np.ndarray) -> float:
 class Row:
     name: str
     render: Callable[[int, int], np.ndarray]  # (spp, seed) -> image
+    spp_rule: Callable[[int], int] = lambda spp: spp  # sample counts the sampler accepts
     rate: float = 0.0  # samples/s
     spp: int = 0
     seconds: float = 0.0
     error: float = 0.0
+    error_at_budget: float = 0.0
+
+
+def square_power_of_two(spp: int) -> int:
+    """The largest 4^k <= spp (at least 4)."""
+    k = 1
+    while 4 ** (k + 1) <= spp:
+        k += 1
+    return 4**k
 
 
 def timed(fn: Callable[[], object]) -> float:
@@ -70,6 +80,7 @@ def main() -> None:
     ap.add_argument("--budget", type=float, default=4.0, help="seconds for the equal-time comparison")
     ap.add_argument("--reference-spp", type=int, default=4096)
     ap.add_argument("--repeats", type=int, default=3, help="independent equal-time renders per row (median RMSE)")
+    ap.add_argument("--reference-file", type=Path, help="reference image cache (.npy), reused when present")
     ap.add_argument("--device")
     args = ap.parse_args()
     scene = clrender.load(REPO / "scenes/cornell.toml")
@@ -92,21 +103,21 @@ def main() -> None:
         for sampler in ("independent", "ldsampler"):
             ms = mitsuba_scene(mi, sampler)
             mi.render(ms, spp=4)  # JIT warm-up
-            rows.append(
-                Row(
-                    f"Mitsuba 3 llvm_ad_rgb, {sampler}",
-                    lambda spp, seed, ms=ms: np.array(mi.render(ms, spp=spp, seed=seed)),
-                )
-            )
-        ref = rows[2].render(args.reference_spp, 12345)
+            # ldsampler rounds sample counts up to square powers of two: give it only those
+            rule = square_power_of_two if sampler == "ldsampler" else (lambda spp: spp)
+            render = lambda spp, seed, ms=ms: np.array(mi.render(ms, spp=spp, seed=seed))  # noqa: E731
+            rows.append(Row(f"Mitsuba 3 llvm_ad_rgb, {sampler}", render, rule))
+    reference_row = rows[2] if mi is not None else rows[0]
+    if args.reference_file and args.reference_file.is_file():
+        ref = np.load(args.reference_file)
     else:
-        ref = rows[0].render(args.reference_spp, 12345)
-    for row in rows:  # samples/s: median of three 32-spp renders
-        row.rate = (
-            w * h * 32 / statistics.median(timed(lambda seed=seed, row=row: row.render(32, seed)) for seed in range(3))
-        )
+        ref = reference_row.render(args.reference_spp, 12345)
+        if args.reference_file:
+            np.save(args.reference_file, ref)
+    for row in rows:  # samples/s: median of three 64-spp renders
+        row.rate = w * h * 64 / statistics.median(timed(lambda s=s, row=row: row.render(64, s)) for s in range(3))
     for row in rows:  # equal time: the spp each reaches in the budget, several independent renders
-        row.spp = max(1, int(row.rate * args.budget / (w * h)))
+        row.spp = row.spp_rule(max(1, int(row.rate * args.budget / (w * h))))
         errs, secs = [], []
         for k in range(args.repeats):
             t0 = time.perf_counter()
@@ -114,19 +125,28 @@ def main() -> None:
             secs.append(time.perf_counter() - t0)
             errs.append(rmse(img, ref))
         row.seconds, row.error = statistics.median(secs), statistics.median(errs)
+        # renders overshoot or (ldsampler) undershoot the budget: RMSE ~ 1/sqrt(time) puts all at it
+        row.error_at_budget = row.error * float(np.sqrt(row.seconds / args.budget))
     converged = rows[0].render(1024, 99)
     print(f"\n256x256 Cornell box (scenes/cornell.toml), max_depth 8, reference {args.reference_spp} spp")
-    print("| renderer | Msamples/s | spp in budget | seconds | RMSE vs reference (median) |\n|---|---|---|---|---|")
+    print(
+        f"| renderer | Msamples/s | spp in budget | seconds | RMSE vs reference (median) | RMSE at {args.budget:g} s |\n"
+        "|---|---|---|---|---|---|"
+    )
     for row in rows:
-        print(f"| {row.name} | {row.rate / 1e6:.3f} | {row.spp} | {row.seconds:.2f} | {row.error:.4f} |")
+        print(
+            f"| {row.name} | {row.rate / 1e6:.3f} | {row.spp} | {row.seconds:.2f} | {row.error:.4f} "
+            f"| {row.error_at_budget:.4f} |"
+        )
     if mi is not None:
         ours, ours_best, theirs, theirs_best = rows
         print(
             f"\nsamples/s clrender/Mitsuba (independent): {ours.rate / theirs.rate:.2f}\n"
-            f"equal-time RMSE ratio, both independent: {ours.error / theirs.error:.2f}\n"
+            f"equal-time RMSE ratio, both independent: {ours.error_at_budget / theirs.error_at_budget:.2f}\n"
             f"equal-time RMSE ratio, clrender sobol / Mitsuba independent (the peer scene's sampler): "
-            f"{ours_best.error / theirs.error:.2f}\n"
-            f"equal-time RMSE ratio, clrender sobol / Mitsuba ldsampler: {ours_best.error / theirs_best.error:.2f}"
+            f"{ours_best.error_at_budget / theirs.error_at_budget:.2f}\n"
+            f"equal-time RMSE ratio, clrender sobol / Mitsuba ldsampler: "
+            f"{ours_best.error_at_budget / theirs_best.error_at_budget:.2f}"
         )
     print(
         f"mean radiance: clrender 1024 spp {converged.mean():.5f}, reference {ref.mean():.5f} "

@@ -10,6 +10,22 @@ from .device import Device, get_device
 from .program import build
 
 
+def launch(
+    device: Device, kernel: cl.Kernel, arrays: list[np.ndarray], n: int, *, leading: tuple = (), scalars: tuple = ()
+) -> list[np.ndarray]:
+    """Run ``kernel`` over ``n`` work-items with arguments ``leading`` (e.g. a device scene's
+    buffers), one buffer per array (copied in, and back out afterwards), then ``scalars``."""
+    ctx, q = device.context, device.queue
+    host = [np.ascontiguousarray(a) for a in arrays]
+    bufs = [cl.Buffer(ctx, cl.mem_flags.READ_WRITE | cl.mem_flags.COPY_HOST_PTR, hostbuf=a) for a in host]
+    kernel.set_args(*leading, *bufs, *scalars)
+    cl.enqueue_nd_range_kernel(q, kernel, (n,), None)
+    for a, b in zip(host, bufs, strict=True):
+        cl.enqueue_copy(q, a, b)
+    q.finish()
+    return host
+
+
 def run_kernel(
     source: str,
     requires: list[str],
@@ -25,16 +41,7 @@ def run_kernel(
     per array (arrays are copied in, and copied back out afterwards), return the arrays."""
     device = device or get_device()
     program = build(device, requires, defines or {}, extra_source=source)
-    k = program.kernel(kernel)
-    ctx, q = device.context, device.queue
-    host = [np.ascontiguousarray(a) for a in arrays]
-    bufs = [cl.Buffer(ctx, cl.mem_flags.READ_WRITE | cl.mem_flags.COPY_HOST_PTR, hostbuf=a) for a in host]
-    k.set_args(*bufs, *(scalars or []))
-    cl.enqueue_nd_range_kernel(q, k, (n,), None)
-    for a, b in zip(host, bufs, strict=True):
-        cl.enqueue_copy(q, a, b)
-    q.finish()
-    return host
+    return launch(device, program.kernel(kernel), arrays, n, scalars=tuple(scalars or ()))
 
 
 def float4(a: np.ndarray) -> np.ndarray:

@@ -5,13 +5,12 @@ interface_iors), against a numpy model of the documented rules, and the media ar
 from __future__ import annotations
 
 import numpy as np
-import pyopencl as cl
 import pytest
 
 from clrender.device_scene import upload
 from clrender.program import build
 from clrender.scene import load_dict
-from clrender.testing import float4
+from clrender.testing import float4, launch
 
 MEDIA_DEPTH = 4
 STEPS = 12
@@ -65,16 +64,7 @@ def program(device, ds):
 
 
 def run(device, ds, kernel, arrays, n, scalars=()):
-    k = program(device, ds).kernel(kernel)
-    ctx, q, mf = device.context, device.queue, cl.mem_flags
-    host = [np.ascontiguousarray(a) for a in arrays]
-    bufs = [cl.Buffer(ctx, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=a) for a in host]
-    k.set_args(*ds.args, *bufs, *scalars)
-    cl.enqueue_nd_range_kernel(q, k, (n,), None)
-    for a, b in zip(host, bufs, strict=True):
-        cl.enqueue_copy(q, a, b)
-    q.finish()
-    return host
+    return launch(device, program(device, ds).kernel(kernel), arrays, n, leading=ds.args, scalars=tuple(scalars))
 
 
 def model_cross(stack: list[int], m: int, entering: bool, ior) -> tuple[float, float, int]:

@@ -22,25 +22,28 @@ import pytest
 from clrender.device_scene import upload
 from clrender.program import assemble, build, define_options
 from clrender.scene import load_dict
-from clrender.testing import float4
+from clrender.testing import float4, launch
 
 EPS = 2.0**-24
 
 SRC = r"""
-__kernel void closest_k(SCENE_PARAMS, __global const float4* o, __global const float4* d,
-                        __global float* t_out, __global int* kind_out, __global int* idx_out) {
-    int i = get_global_id(0);
-    SCENE_INIT(s);
-    Ray r;
-    r.o = o[i].xyz;
-    r.d = d[i].xyz;
-    r.tmax = d[i].w;
-    Hit h;
-    bool hit = intersect_scene(&s, &r, &h);
-    t_out[i] = hit ? h.t : -1.0f;
-    kind_out[i] = hit ? h.kind : PRIM_NONE;
-    idx_out[i] = hit ? h.index : -1;
-}
+// One closest-hit query per ray: t (-1 on a miss), kind and index of what `trace` found.
+#define CLOSEST_KERNEL(name, trace)                                                               \
+    __kernel void name(SCENE_PARAMS, __global const float4* o, __global const float4* d,          \
+                       __global float* t_out, __global int* kind_out, __global int* idx_out) {    \
+        int i = get_global_id(0);                                                                 \
+        SCENE_INIT(s);                                                                            \
+        Ray r;                                                                                    \
+        r.o = o[i].xyz;                                                                           \
+        r.d = d[i].xyz;                                                                           \
+        r.tmax = d[i].w;                                                                          \
+        Hit h;                                                                                    \
+        bool hit = trace(&s, &r, &h);                                                             \
+        t_out[i] = hit ? h.t : -1.0f;                                                             \
+        kind_out[i] = hit ? h.kind : PRIM_NONE;                                                   \
+        idx_out[i] = hit ? h.index : -1;                                                          \
+    }
+CLOSEST_KERNEL(closest_k, intersect_scene)
 
 // Every primitive, no BVH: closest (first of equals) and, for (kind, index) in probe, that
 // primitive's own t.
@@ -206,20 +209,7 @@ __kernel void respawn_k(SCENE_PARAMS, __global const float4* o, __global const f
 
 #ifdef HAS_REFRACTION
 // trace_closest_opaque: the nearest hit among opaque primitives.
-__kernel void closest_opaque_k(SCENE_PARAMS, __global const float4* o, __global const float4* d,
-                               __global float* t_out, __global int* kind_out, __global int* idx_out) {
-    int i = get_global_id(0);
-    SCENE_INIT(s);
-    Ray r;
-    r.o = o[i].xyz;
-    r.d = d[i].xyz;
-    r.tmax = d[i].w;
-    Hit h;
-    bool hit = trace_closest_opaque(&s, &r, &h);
-    t_out[i] = hit ? h.t : -1.0f;
-    kind_out[i] = hit ? h.kind : PRIM_NONE;
-    idx_out[i] = hit ? h.index : -1;
-}
+CLOSEST_KERNEL(closest_opaque_k, trace_closest_opaque)
 
 // Per ray: the plain closest hit (trace_closest_hit), the nearest opaque one along the whole ray
 // (trace_closest_opaque) and what intersect_scene answers (with prefer_coincident_opaque), as
@@ -309,17 +299,7 @@ def scene_kernel(device, ds, name, fp64=True):
 def run_scene(device, ds, kernel, arrays, n, scalars=(), fp64=True):
     """Launch ``kernel`` of SRC with the scene's buffers first, then ``arrays`` (copied in and
     back out) and ``scalars``."""
-    k = scene_kernel(device, ds, kernel, fp64)
-    ctx, q = device.context, device.queue
-    host = [np.ascontiguousarray(a) for a in arrays]
-    mf = cl.mem_flags
-    bufs = [cl.Buffer(ctx, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=a) for a in host]
-    k.set_args(*ds.args, *bufs, *scalars)
-    cl.enqueue_nd_range_kernel(q, k, (n,), None)
-    for a, b in zip(host, bufs, strict=True):
-        cl.enqueue_copy(q, a, b)
-    q.finish()
-    return host
+    return launch(device, scene_kernel(device, ds, kernel, fp64), arrays, n, leading=ds.args, scalars=tuple(scalars))
 
 
 @pytest.fixture(params=["fp64", "fp32"])

@@ -674,22 +674,10 @@ class _PhotonRendererBase:
         cl.enqueue_fill_buffer(q, self.counters, np.zeros(1, np.int32), 0, 16)
 
     def _film_args(self, start: int, count: int, seed: int, spp_total: int) -> list:
+        from .render import film_args
         from .scene import SAMPLERS
 
-        return [
-            self.camera_buf,
-            self.world_buf,
-            np.int32(self.width),
-            np.int32(self.height),
-            np.uint32(start),
-            np.uint32(count),
-            np.uint32(seed),
-            np.int32(SAMPLERS.index(self.settings.sampler)),
-            np.uint32(max(spp_total, 1)),
-            self.accum,
-            self.accum_comp,
-            self.counters,
-        ]
+        return film_args(self, start, count, seed, SAMPLERS.index(self.settings.sampler), spp_total)
 
     def _film_mean(self, spp: int) -> np.ndarray:
         q = self.device.queue

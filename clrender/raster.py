@@ -22,7 +22,7 @@ from .device import Device, get_device
 from .device_scene import upload
 from .errors import ClrenderError
 from .program import build
-from .render import LOCAL_SIZE, Renderer
+from .render import LOCAL_SIZE, Renderer, film_args
 from .scene import SAMPLERS
 from .validate import Fields
 
@@ -541,23 +541,7 @@ class ScanlineRenderer(Renderer):
                 gbuf=self.gbuf,
                 depth=self.gdepth,
             )
-            args = [
-                *self.dscene.args,
-                self.camera_buf,
-                self.world_buf,
-                np.int32(self.width),
-                np.int32(self.height),
-                np.uint32(index),
-                np.uint32(1),
-                np.uint32(seed),
-                np.int32(sampler),
-                np.uint32(max(spp_total, 1)),
-                self.accum,
-                self.accum_comp,
-                self.counters,
-                *extra,
-            ]
-            self.kernel.set_args(*args)
+            self.kernel.set_args(*self.dscene.args, *film_args(self, index, 1, seed, sampler, spp_total), *extra)
             cl.enqueue_nd_range_kernel(q, self.kernel, self.global_size, (LOCAL_SIZE,))
 
     def geometry_view_buf(self) -> cl.Buffer:

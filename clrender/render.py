@@ -76,6 +76,25 @@ def film_buffers(ctx: cl.Context, cam, settings) -> tuple[cl.Buffer, ...]:
     )
 
 
+def film_args(owner, start: int, count: int, seed: int, sampler: int, spp_total: int) -> list:
+    """The FILM_PARAMS arguments (kernels/film.cl) of a renderer holding film_buffers' buffers as
+    camera_buf, world_buf, accum, accum_comp, counters, and its width and height."""
+    return [
+        owner.camera_buf,
+        owner.world_buf,
+        np.int32(owner.width),
+        np.int32(owner.height),
+        np.uint32(start),
+        np.uint32(count),
+        np.uint32(seed),
+        np.int32(sampler),
+        np.uint32(max(spp_total, 1)),
+        owner.accum,
+        owner.accum_comp,
+        owner.counters,
+    ]
+
+
 class Renderer:
     """One scene on one device with one method; render() may be called repeatedly."""
 
@@ -129,22 +148,7 @@ class Renderer:
     def _launch(self, start: int, count: int, seed: int, jitter: bool, spp_total: int = 1) -> None:
         # The film's sampler: -1 puts every sample at the pixel centre (kernels/film.cl).
         sampler = SAMPLERS.index(self.settings.sampler) if jitter else -1
-        args = [
-            *self.dscene.args,
-            self.camera_buf,
-            self.world_buf,
-            np.int32(self.width),
-            np.int32(self.height),
-            np.uint32(start),
-            np.uint32(count),
-            np.uint32(seed),
-            np.int32(sampler),
-            np.uint32(max(spp_total, 1)),
-            self.accum,
-            self.accum_comp,
-            self.counters,
-        ]
-        self.kernel.set_args(*args)
+        self.kernel.set_args(*self.dscene.args, *film_args(self, start, count, seed, sampler, spp_total))
         cl.enqueue_nd_range_kernel(self.device.queue, self.kernel, self.global_size, (LOCAL_SIZE,))
 
     def warm_up(self) -> float:

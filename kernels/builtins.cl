@@ -5,11 +5,14 @@
 // builtin of the same name, NaN rules included, and the macros below route our code's calls
 // to them; clr_lib_* still reach the library, as the inline length and normalize do for the
 // rare operands (subnormal or overflowing lengths) where the library rescales. On GPU
-// compilers the builtins compile to these same operations anyway.
+// compilers the builtins compile to these same operations anyway, so the forms are used on CPU
+// devices only (INLINE_BUILTINS), where they matter, and GPU compilers never see the clang
+// extensions they rely on (overloadable functions, __builtin_sqrtf).
 // Included first by types.cl, so every kernel file sees the same definitions.
 
 #pragma OPENCL FP_CONTRACT OFF  // as in types.cl: dot and cross round as written
 
+#ifdef INLINE_BUILTINS  // set by clrender/program.py for CPU devices
 #define CLR_OVL inline __attribute__((overloadable, always_inline))
 
 // The library builtins, reachable after the macros below take their names (PoCL itself
@@ -146,6 +149,7 @@ CLR_FOR_VECTOR_WIDTHS(CLR_DEF_MIX_S)
 #define clamp(x, lo, hi) clr_clamp(x, lo, hi)
 #undef mix
 #define mix(a, b, t) clr_mix(a, b, t)
+#endif  // INLINE_BUILTINS
 
 // sin and cos of an angle in [-4 pi, 4 pi] (the samplers' angles: 2 pi u, disk and cone
 // angles): a Cody-Waite reduction by pi/2 in three parts, then minimax polynomials on

@@ -5,8 +5,15 @@ sin_cos_small must match float64 sin/cos within 2 ulp over the samplers' angle r
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
+import clrender
+from clrender.program import build, kernel_dir
 from clrender.testing import float4, run_kernel
+
+cpu_only = pytest.mark.skipif(
+    not clrender.get_device().is_cpu, reason="the inline forms are compiled for CPU devices only (INLINE_BUILTINS)"
+)
 
 SRC = r"""
 __kernel void scalar_k(__global const float* a, __global const float* b, __global float* out) {
@@ -32,7 +39,9 @@ __kernel void vector_k(__global const float4* a, __global const float4* b, __glo
     o[4] = (float4)(fmax(u, 0.5f), 0.0f);
     o[5] = (float4)(fabs(u), 0.0f);
 }
+"""
 
+SINCOS_SRC = r"""
 __kernel void sincos_k(__global const float* x, __global float* s, __global float* c) {
     int i = get_global_id(0);
     float cv;
@@ -42,11 +51,7 @@ __kernel void sincos_k(__global const float* x, __global float* s, __global floa
 """
 
 
-def _ulp_error(got: np.ndarray, exact: np.ndarray) -> np.ndarray:
-    ulp = np.spacing(np.abs(exact).astype(np.float32)).astype(np.float64)
-    return np.abs(got.astype(np.float64) - exact) / ulp
-
-
+@cpu_only
 def test_scalar_forms_match_the_library_including_nan_and_signed_zero():
     rng = np.random.default_rng(1)
     special = np.array([np.nan, -np.nan, np.inf, -np.inf, 0.0, -0.0, 1e-45, -1e-45, 3e38, -3e38], np.float32)
@@ -71,6 +76,7 @@ def test_scalar_forms_match_the_library_including_nan_and_signed_zero():
     np.testing.assert_array_equal(o[ok, 11], np.maximum(a, b)[ok])
 
 
+@cpu_only
 def test_vector_forms_match_the_library_on_tiny_huge_and_zero_vectors():
     rng = np.random.default_rng(2)
     u = rng.normal(size=(1000, 3)).astype(np.float32)
@@ -100,7 +106,7 @@ def test_sin_cos_small_is_within_two_ulp_over_the_sampler_range():
     borders = (k * np.pi / 4).astype(np.float32)
     edges = np.concatenate([borders, np.nextafter(borders, np.inf), np.nextafter(borders, -np.inf)])
     x = np.concatenate([x, edges, np.float32([0.0, -0.0, 1e-30, -1e-30, 1e-7, 2 * np.pi])]).astype(np.float32)
-    s, c = run_kernel(SRC, ["types.cl"], "sincos_k", [x, np.zeros_like(x), np.zeros_like(x)], x.size)[1:]
+    s, c = run_kernel(SINCOS_SRC, ["types.cl"], "sincos_k", [x, np.zeros_like(x), np.zeros_like(x)], x.size)[1:]
     xs = x.astype(np.float64)
     # absolute error in ulps of 1 where the value is small: near a zero of sin or cos the
     # reduced argument carries an absolute error of a few 1e-8, as any float32 reduction does
@@ -110,3 +116,11 @@ def test_sin_cos_small_is_within_two_ulp_over_the_sampler_range():
     assert s[x.size - 6] == 0.0 and c[x.size - 6] == 1.0
     assert np.all(np.abs(s) <= 1) and np.all(np.abs(c) <= 1)
     np.testing.assert_allclose(s * s + c * c, 1.0, atol=3e-7)
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in kernel_dir().glob("*.cl")))
+def test_every_kernel_file_builds_with_the_library_builtins(name):
+    """What a GPU compiles: no inline forms (INLINE_BUILTINS off), every feature on."""
+    features = ["TRIANGLES", "SPHERES", "PLANES", "VERTEX_NORMALS", "REFLECTION", "REFRACTION", "AREA_LIGHTS"]
+    defines = {f"HAS_{f}": True for f in features} | {"INLINE_BUILTINS": False}
+    assert build(clrender.get_device(), [name], defines).program is not None

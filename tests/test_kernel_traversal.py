@@ -290,7 +290,8 @@ def scene_kernel(device, ds, name, fp64=True):
     key = (id(device.context), entry[0], tuple(sorted(k for k, v in defines.items() if v)))
     if key not in _NOFP64:
         text = "#undef cl_khr_fp64\n" + assemble(entry, source)
-        options = [*define_options(defines), "-cl-std=CL1.2"]
+        cpu = {"INLINE_BUILTINS": True} if device.is_cpu else {}  # as program.build adds
+        options = [*define_options({**defines, **cpu}), "-cl-std=CL1.2"]
         program = cl.Program(device.context, text).build(options=options)
         _NOFP64[key] = {k.function_name: k for k in program.all_kernels()}
     return _NOFP64[key][name]

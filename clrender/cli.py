@@ -138,6 +138,8 @@ def _render(args: argparse.Namespace) -> int:
     halts = progressive.halts_from(args, meta)
     writer = None
     if args.checkpoint is not None:
+        if not getattr(renderer, "CHECKPOINTS", False):
+            raise ClrenderError(f"--checkpoint: the {renderer.method_name} method does not support checkpoints")
         writer = progressive.CheckpointWriter(args.checkpoint, renderer, halts, str(args.scene))
     if meta is not None and resumed is not None and writer is not None:
         progressive.check_checkpoint(args.checkpoint, meta, writer.expected(seed))

@@ -627,6 +627,7 @@ class _PhotonRendererBase:
     """Scene, device, program, film buffers and photon tracer shared by the photon methods."""
 
     EXTRA_DEFINES: dict[str, object] = {}
+    CHECKPOINTS = False  # photon maps are rebuilt per pass: nothing to resume from
 
     def __init__(
         self,

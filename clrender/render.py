@@ -98,6 +98,8 @@ def film_args(owner, start: int, count: int, seed: int, sampler: int, spp_total:
 class Renderer:
     """One scene on one device with one method; render() may be called repeatedly."""
 
+    CHECKPOINTS = True  # render_progressive can checkpoint and resume (clrender/progressive.py)
+
     def __init__(
         self,
         scene: Scene,

@@ -318,3 +318,14 @@ def test_resume_after_completion_and_mismatches(tmp_path: Path) -> None:
     line = one_error(run("render", changed, "--checkpoint", tmp_path / "none.npz", "--resume", cwd=tmp_path))
     assert "no checkpoint" in line
     assert not (tmp_path / "c.exr").exists()
+
+
+@pytest.mark.parametrize("method", ["photon", "sppm", "illumination-map"])
+def test_photon_methods_refuse_checkpoints_in_one_line(tmp_path: Path, method: str) -> None:
+    done = run(
+        "render", REPO / "scenes/cornell_caustic.toml", "--method", method, "--width", "8", "--height", "8",
+        "--checkpoint", tmp_path / "ck", "-o", tmp_path / "x.png", cwd=tmp_path,
+    )  # fmt: skip
+    assert done.returncode == 2
+    assert done.stderr.strip() == f"error: --checkpoint: the {method} method does not support checkpoints"
+    assert not (tmp_path / "ck").exists() and not (tmp_path / "x.png").exists()

@@ -185,7 +185,7 @@ def kernel_hash(renderer: Any) -> str:
     bit-identical only with the same kernels."""
     from .program import assemble
 
-    source = assemble([renderer.method.ENTRY])
+    source = assemble([getattr(renderer, "entry", renderer.method.ENTRY)])
     return hashlib.sha256((source + "\0" + " ".join(renderer.program.options)).encode()).hexdigest()
 
 

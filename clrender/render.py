@@ -108,6 +108,7 @@ class Renderer:
         max_depth: int | None = None,
         device: Device | str | None = None,
         device_scene: DeviceScene | None = None,
+        variants: bool = True,
     ) -> None:
         self.device = device if isinstance(device, Device) else get_device(device)
         settings = scene.settings
@@ -119,14 +120,23 @@ class Renderer:
         self.settings = settings
         self.dscene = device_scene or upload(self.device, scene)
         defines = {**self.dscene.defines, **self.method.defines(settings)}
-        self.program: Program = build(self.device, [self.method.ENTRY], defines)
-        self.kernel = self.program.kernel(self.method.KERNEL)
+        # A method may have a faster kernel for some scenes and devices (path: eight lanes on
+        # CPUs); variants=False keeps the general one, for comparisons.
+        choose = getattr(self.method, "variant", None) if variants else None
+        self.variant = choose(self.device, self.dscene, settings) if choose else None
+        self.entry = self.variant.entry if self.variant else self.method.ENTRY
+        kernel_name = self.variant.kernel if self.variant else self.method.KERNEL
+        if self.variant:
+            defines.update(self.variant.defines)
+        self.program: Program = build(self.device, [self.entry], defines)
+        self.kernel = self.program.kernel(kernel_name)
         ctx = self.device.context
         cam = scene.camera
         self.width, self.height = cam.width, cam.height
         self.n_pixels = cam.width * cam.height
         self.camera_buf, self.world_buf, self.accum, self.accum_comp, self.counters = film_buffers(ctx, cam, settings)
-        self.global_size = (-(-self.n_pixels // LOCAL_SIZE) * LOCAL_SIZE,)
+        items = -(-self.n_pixels // (self.variant.pixels_per_item if self.variant else 1))
+        self.global_size = (-(-items // LOCAL_SIZE) * LOCAL_SIZE,)
         self._warm = False
         self.stats = RenderStats(self.method_name, self.device.describe())
         self.stats.compile_seconds = self.program.build_seconds

@@ -24,6 +24,7 @@ CLR_DEF_LIB2(fmax, float)
 CLR_DEF_LIB2(fmin, float)
 CLR_DEF_LIB1(fabs, float)
 CLR_DEF_LIB1(sqrt, float)
+CLR_DEF_LIB1(sqrt, float8)  // kernels/lanes.cl: the library's vector form
 CLR_DEF_LIB2(cross, float3)
 CLR_OVL float clr_lib_dot(float3 a, float3 b) { return dot(a, b); }
 #define CLR_DEF_LIB_LENGTH(T)                                               \
@@ -60,6 +61,7 @@ CLR_OVL double clr_sqrt(double x) { return __builtin_sqrt(x); }
 CLR_OVL float2 clr_sqrt(float2 x) { return (float2)(__builtin_sqrtf(x.x), __builtin_sqrtf(x.y)); }
 CLR_OVL float3 clr_sqrt(float3 x) { return (float3)(__builtin_sqrtf(x.x), __builtin_sqrtf(x.y), __builtin_sqrtf(x.z)); }
 CLR_OVL float4 clr_sqrt(float4 x) { return (float4)(clr_sqrt(x.xy), clr_sqrt(x.zw)); }
+CLR_OVL float8 clr_sqrt(float8 x) { return clr_lib_sqrt(x); }
 
 // dot and cross, summed left to right as written (FP_CONTRACT is off in types.cl).
 CLR_OVL float clr_dot(float a, float b) { return a * b; }

@@ -90,8 +90,8 @@ typedef struct {
 } RayPacket;
 
 // Closest hit (mode TRACE_CLOSEST: per lane *b1, *b2 and *prim, the triangle hit or -1, with
-// r->tmax its distance) or transmittance (TRACE_TRANSMIT: *tr, zero once blocked) of the rays in
-// the lanes of `alive`. Triangles only (the caller falls back to bvh.cl otherwise).
+// r->tmax its distance), transmittance (TRACE_TRANSMIT: *tr, zero once blocked) or visibility
+// (TRACE_VISIBLE: *prim a triangle on the segment, -1 if none) of the rays in the lanes of `alive`. Triangles only (the caller falls back to bvh.cl otherwise).
 inline __attribute__((always_inline)) void trace_packet_body(const Scene* s, RayPacket* r, intP alive,
                                                              const int mode, floatP* b1, floatP* b2, intP* prim,
                                                              vec3xP* tr) {
@@ -181,6 +181,12 @@ inline __attribute__((always_inline)) void trace_packet_body(const Scene* s, Ray
                     alive = alive && !(h && tr->x <= 0.0f && tr->y <= 0.0f && tr->z <= 0.0f);
                     if (!ANY_P(alive)) return;
                     m = m && alive;
+                } else if (mode == TRACE_VISIBLE) {
+                    // Any surface blocks: the lane is done, *prim names a blocker.
+                    *prim = h ? (intP)(ref) : *prim;
+                    alive = alive && !h;
+                    if (!ANY_P(alive)) return;
+                    m = m && alive;
                 } else {
                     r->tmax = h ? t : r->tmax;
                     *b1 = h ? tb1 : *b1;
@@ -194,7 +200,7 @@ inline __attribute__((always_inline)) void trace_packet_body(const Scene* s, Ray
             --top;
             bits = stack_bits[top] & lane_bits(alive);
             if (!bits) continue;
-            if (mode == TRACE_TRANSMIT) break;
+            if (mode != TRACE_CLOSEST) break;
             // Skip a box that every ray which entered it has passed: the nearest entry beyond
             // the farthest of their hits (with the rounding slack of bvh.cl).
             float reach = hmax_p(lane_mask(bits) ? r->tmax : (floatP)(-INFINITY));

@@ -3,12 +3,65 @@ by MIS, Russian roulette; Mitsuba 3's `path` semantics (max_depth counts segment
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
+import numpy as np
+
 from ..scene import Settings
 
 ENTRY = "path.cl"
 KERNEL = "render_path"
 ALWAYS_JITTER = True  # a box filter: every sample lands uniformly inside its pixel
 
+# Scene features kernels/path_lanes.cl does not implement.
+_LANES_EXCLUDED = (
+    "HAS_SPHERES",
+    "HAS_PLANES",
+    "HAS_VERTEX_NORMALS",
+    "HAS_REFLECTION",
+    "HAS_REFRACTION",
+    "HAS_MOTION",
+    "HAS_TEXTURES",
+    "HAS_ENVMAP",
+)
+
 
 def defines(settings: Settings) -> dict[str, object]:
     return {"MAX_DEPTH": settings.max_depth, "RR_DEPTH": settings.rr_depth}
+
+
+@dataclass(frozen=True)
+class Variant:
+    """Another kernel for the same method: its entry file, kernel, extra defines, and how many
+    pixels one work-item renders."""
+
+    entry: str
+    kernel: str
+    defines: dict
+    pixels_per_item: int
+
+
+LANES = Variant("path_lanes.cl", "render_path_lanes", {"PATH_LANES": True, "RAY_PACKET": 8}, 8)
+
+
+def lanes_supported(dscene, is_cpu: bool) -> bool:
+    """kernels/path_lanes.cl renders the scene exactly as path.cl: a CPU device, triangles
+    only, Lambertian materials (kd and emission), area lights only, none of the excluded
+    features."""
+    if not is_cpu or not dscene.defines.get("HAS_TRIANGLES"):
+        return False
+    if any(dscene.defines.get(name) for name in _LANES_EXCLUDED):
+        return False
+    scene = dscene.scene
+    if scene.lights:  # point and directional lights
+        return False
+    used = np.unique(dscene.arrays.tri_mat)
+    for m in (scene.materials[i] for i in used):
+        if m.fresnel or m.textures or np.max(m.ks) > 0 or np.max(m.kr) > 0 or np.max(m.kt) > 0:
+            return False
+    return True
+
+
+def variant(device, dscene, settings: Settings) -> Variant | None:
+    """The eight-lane kernel where it applies (CPU devices, see lanes_supported)."""
+    return LANES if lanes_supported(dscene, device.is_cpu) else None

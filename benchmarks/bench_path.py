@@ -6,7 +6,9 @@ same run when it is installed (the `bench` extra).
 The reference is a high-spp Mitsuba render of ../shared/peers/mitsuba_cornell.json (or, without
 Mitsuba, a high-spp clrender render). Each renderer's equal-time image uses the spp it reaches in
 `--budget` seconds. Rows: both renderers with independent samples (the peer scene's sampler) and
-with their low-discrepancy sampler (clrender: Owen-scrambled Sobol; Mitsuba: ldsampler).
+with their low-discrepancy sampler (clrender: Owen-scrambled Sobol; Mitsuba: ldsampler); where
+the eight-lane CPU kernel (kernels/path_lanes.cl) renders the scene, a last row gives the general
+kernel (kernels/path.cl) for comparison.
 """
 
 from __future__ import annotations
@@ -86,11 +88,13 @@ def main() -> None:
     scene = clrender.load(REPO / "scenes/cornell.toml")
     w, h = scene.camera.width, scene.camera.height
     rows: list[Row] = []
+    general = Renderer(scene, "path", device=args.device, variants=False)  # kernels/path.cl everywhere
     for sampler in ("independent", "sobol"):
         sc = dataclasses.replace(scene, settings=dataclasses.replace(scene.settings, sampler=sampler))
         r = Renderer(sc, "path", device=args.device)
         r.render(spp=4)  # warm-up
-        rows.append(Row(f"clrender path, {sampler}", lambda spp, seed, r=r: r.render(spp=spp, seed=seed)))
+        kernel = r.variant.kernel if r.variant else "render_path"
+        rows.append(Row(f"clrender path ({kernel}), {sampler}", lambda spp, seed, r=r: r.render(spp=spp, seed=seed)))
     print(f"device: {r.device.describe()}  compile {r.stats.compile_seconds:.2f} s")
     try:
         import mitsuba as mi
@@ -107,6 +111,11 @@ def main() -> None:
             rule = square_power_of_two if sampler == "ldsampler" else (lambda spp: spp)
             render = lambda spp, seed, ms=ms: np.array(mi.render(ms, spp=spp, seed=seed))  # noqa: E731
             rows.append(Row(f"Mitsuba 3 llvm_ad_rgb, {sampler}", render, rule))
+    if r.variant is not None:  # the general kernel, for comparison
+        general.render(spp=4)
+        rows.append(
+            Row("clrender path (render_path), independent", lambda spp, seed: general.render(spp=spp, seed=seed))
+        )
     reference_row = rows[2] if mi is not None else rows[0]
     if args.reference_file and args.reference_file.is_file():
         ref = np.load(args.reference_file)
@@ -139,7 +148,7 @@ def main() -> None:
             f"| {row.error_at_budget:.4f} |"
         )
     if mi is not None:
-        ours, ours_best, theirs, theirs_best = rows
+        ours, ours_best, theirs, theirs_best = rows[:4]
         print(
             f"\nsamples/s clrender/Mitsuba (independent): {ours.rate / theirs.rate:.2f}\n"
             f"equal-time RMSE ratio, both independent: {ours.error_at_budget / theirs.error_at_budget:.2f}\n"

@@ -158,16 +158,23 @@ CLR_FOR_VECTOR_WIDTHS(CLR_DEF_MIX_S)
 // [-pi/4, pi/4] (Cephes' sinf/cosf coefficients), within 2 ulp of the true values there and
 // the same bits on every device. PoCL's sin/cos spend most of their time in a general
 // argument reduction these angles never need.
-inline float sin_cos_small(float x, float* cos_out) {
-    float q = x * 0x1.45f306p-1f;  // x * 2/pi
-    int k = (int)(q + (q >= 0.0f ? 0.5f : -0.5f));
-    float kf = (float)k;
-    float r = ((x - kf * 1.5703125f) - kf * 4.837512969970703125e-4f) - kf * 7.549789948768648e-8f;
-    float r2 = r * r;
-    float s = r + r * r2 * (-1.6666654611e-1f + r2 * (8.3321608736e-3f + r2 * -1.9515295891e-4f));
-    float c = 1.0f - 0.5f * r2 + r2 * r2 * (4.166664568298827e-2f + r2 * (-1.388731625493765e-3f + r2 * 2.443315711809948e-5f));
-    int quadrant = k & 3;
-    float sin_x = quadrant == 0 ? s : (quadrant == 1 ? c : (quadrant == 2 ? -s : -c));
-    *cos_out = quadrant == 0 ? c : (quadrant == 1 ? -s : (quadrant == 2 ? -c : s));
-    return sin_x;
-}
+// One source for the scalar form and kernels/lanes.cl's eight-lane one: F/I the float and int
+// types, TO_I/TO_F their conversions (truncating, as a C cast).
+#define DEFINE_SIN_COS_SMALL(NAME, F, I, TO_I, TO_F)                                              \
+    inline F NAME(F x, F* cos_out) {                                                               \
+        F q = x * 0x1.45f306p-1f; /* x * 2/pi */                                                   \
+        I k = TO_I(q + (q >= 0.0f ? (F)(0.5f) : (F)(-0.5f)));                                      \
+        F kf = TO_F(k);                                                                            \
+        F r = ((x - kf * 1.5703125f) - kf * 4.837512969970703125e-4f) - kf * 7.549789948768648e-8f; \
+        F r2 = r * r;                                                                              \
+        F s = r + r * r2 * (-1.6666654611e-1f + r2 * (8.3321608736e-3f + r2 * -1.9515295891e-4f));  \
+        F c = 1.0f - 0.5f * r2 +                                                                   \
+              r2 * r2 * (4.166664568298827e-2f + r2 * (-1.388731625493765e-3f + r2 * 2.443315711809948e-5f)); \
+        I quadrant = k & 3;                                                                        \
+        F sin_x = quadrant == 0 ? s : (quadrant == 1 ? c : (quadrant == 2 ? -s : -c));             \
+        *cos_out = quadrant == 0 ? c : (quadrant == 1 ? -s : (quadrant == 2 ? -c : s));            \
+        return sin_x;                                                                              \
+    }
+#define CLR_CAST_INT(x) ((int)(x))
+#define CLR_CAST_FLOAT(x) ((float)(x))
+DEFINE_SIN_COS_SMALL(sin_cos_small, float, int, CLR_CAST_INT, CLR_CAST_FLOAT)

@@ -208,8 +208,10 @@ inline bool triangle_degenerate(float3 p0, float3 p1, float3 p2) {
 // Returns the lanes hit, with t, b1, b2 set there (p = (1 - b1 - b2) p0 + b1 p1 + b2 p2).
 // A ray through a shared edge or vertex hits at least one of the triangles sharing it;
 // degenerate triangles never hit.
+// Always inlined: as a call, its vec3 arguments travel through memory (PoCL, 10 % of the
+// eight-lane path tracer's time).
 #define DEFINE_TRIANGLE_TEST(W)                                                                    \
-    inline int##W intersect_triangle_x##W(vec3x##W o, vec3x##W shear, float##W tmax, vec3x##W q0,  \
+    inline __attribute__((always_inline)) int##W intersect_triangle_x##W(vec3x##W o, vec3x##W shear, float##W tmax, vec3x##W q0,  \
                                           vec3x##W q1, vec3x##W q2, int##W active, float##W* t,    \
                                           float##W* b1, float##W* b2) {                            \
         float##W a_z = q0.z - o.z, b_z = q1.z - o.z, c_z = q2.z - o.z;                             \

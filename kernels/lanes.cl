@@ -58,14 +58,7 @@ inline v3 v3_normalize(v3 v) {
 }
 
 // sampling.cl's rand_unit for eight sample indices (and dimensions) of one pixel.
-inline uint8 hash_u32_x8(uint8 x) {
-    x ^= x >> 16;
-    x *= 0x7feb352dU;
-    x ^= x >> 15;
-    x *= 0x846ca68bU;
-    x ^= x >> 16;
-    return x;
-}
+DEFINE_HASH_U32(hash_u32_x8, uint8)
 inline float8 u32_to_unit_x8(uint8 x) { return TO_FLOAT8(as_int8(x >> 8)) * (1.0f / 16777216.0f); }
 inline float8 rand_unit_x8(uint8 pixel, uint8 sample, uint8 dim, uint seed) {
     uint8 h = hash_u32_x8(dim ^ (uint8)(hash_u32(seed)));
@@ -76,19 +69,7 @@ inline float8 rand_unit_x8(uint8 pixel, uint8 sample, uint8 dim, uint seed) {
 inline float8 clamp_unit_x8(float8 u) { return fmin8(fmax8(u, (float8)(0.0f)), (float8)(SAMPLING_ONE_MINUS_EPS)); }
 
 // builtins.cl's sin_cos_small.
-inline float8 sin_cos_small_x8(float8 x, float8* cos_out) {
-    float8 q = x * 0x1.45f306p-1f;
-    int8 k = TO_INT8(q + (q >= 0.0f ? (float8)(0.5f) : (float8)(-0.5f)));
-    float8 kf = TO_FLOAT8(k);
-    float8 r = ((x - kf * 1.5703125f) - kf * 4.837512969970703125e-4f) - kf * 7.549789948768648e-8f;
-    float8 r2 = r * r;
-    float8 s = r + r * r2 * (-1.6666654611e-1f + r2 * (8.3321608736e-3f + r2 * -1.9515295891e-4f));
-    float8 c = 1.0f - 0.5f * r2 + r2 * r2 * (4.166664568298827e-2f + r2 * (-1.388731625493765e-3f + r2 * 2.443315711809948e-5f));
-    int8 quadrant = k & 3;
-    float8 sin_x = quadrant == 0 ? s : (quadrant == 1 ? c : (quadrant == 2 ? -s : -c));
-    *cos_out = quadrant == 0 ? c : (quadrant == 1 ? -s : (quadrant == 2 ? -c : s));
-    return sin_x;
-}
+DEFINE_SIN_COS_SMALL(sin_cos_small_x8, float8, int8, TO_INT8, TO_FLOAT8)
 
 // sampling.cl's sample_concentric_disk (the lanes' unused branch divides by zero harmlessly).
 inline void sample_concentric_disk_x8(float8 ux, float8 uy, float8* dx, float8* dy) {

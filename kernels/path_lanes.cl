@@ -43,6 +43,25 @@ inline float8 power_heuristic_x8(float8 a, float8 b) {
     return a2 > 0.0f ? a2 / (a2 + b * b) : (float8)(0.0f);
 }
 
+inline float8 gather_f(__global const float* a, int8 i) {
+    return (float8)(a[i.s0], a[i.s1], a[i.s2], a[i.s3], a[i.s4], a[i.s5], a[i.s6], a[i.s7]);
+}
+inline int8 gather_i(__global const int* a, int8 i) {
+    return (int8)(a[i.s0], a[i.s1], a[i.s2], a[i.s3], a[i.s4], a[i.s5], a[i.s6], a[i.s7]);
+}
+
+// lights.cl's cdf_search in every lane of one light's cdf.
+inline int8 cdf_search_x8(__global const float* cdf, int first, int count, float8 u) {
+    int8 lo = (int8)(0), hi = (int8)(count - 1);
+    for (int8 open = lo < hi; ANY_8(open); open = lo < hi) {
+        int8 mid = (lo + hi) >> 1;
+        int8 below = gather_f(cdf, first + mid) < u;
+        lo = open && below ? mid + 1 : lo;
+        hi = open && !below ? mid : hi;
+    }
+    return lo;
+}
+
 // Per-lane gathers from the scene, one lane at a time (lanes of dead paths read triangle 0).
 typedef struct {
     v3 p0, p1, p2;
@@ -204,20 +223,37 @@ __kernel void render_path_lanes(SCENE_PARAMS, FILM_PARAMS) {
             int8 ltri;
             float8 area;
             Lambert8 lm;
-            for (int j = 0; j < 8; ++j) {
-                int i = min((int)(lane_f(pick, j) * s.num_lights), s.num_lights - 1);
-                Light l = s.lights[i];
+            if (s.num_lights == 1) {
+                // Every lane samples the same light: its record and material are uniform.
+                Light l = s.lights[0];
                 int first = as_int(l.shape.x), count = as_int(l.shape.y);
-                float u = lane_f(ux, j);
-                int k = cdf_search(s.light_cdf, first, count, u);
-                float c0 = k > 0 ? s.light_cdf[first + k - 1] : 0.0f;
-                float c1 = s.light_cdf[first + k];
-                set_lane_f(&ux, j, clamp((u - c0) / fmax(c1 - c0, FLT_MIN), 0.0f, 0x1.fffffep-1f));
-                set_lane_i(&ltri, j, s.light_tris[first + k]);
-                set_lane_f(&area, j, l.shape.z);
+                int8 k = cdf_search_x8(s.light_cdf, first, count, ux);
+                float8 c0 = k > 0 ? gather_f(s.light_cdf, first + k - 1) : (float8)(0.0f);
+                float8 c1 = gather_f(s.light_cdf, first + k);
+                float8 t = (ux - c0) / fmax8(c1 - c0, (float8)(FLT_MIN));
+                t = t < 0.0f ? (float8)(0.0f) : t;  // clamp as builtins.cl: min(max(t, 0), hi)
+                ux = 0x1.fffffep-1f < t ? (float8)(0x1.fffffep-1f) : t;
+                ltri = gather_i(s.light_tris, first + k);
+                area = (float8)(l.shape.z);
                 __global const Material* lmj = &s.materials[as_int(l.shape.w)];
-                v3_set_lane(&lm.emission, j, lmj->emission.xyz);
-                set_lane_i(&lm.two_sided, j, (material_flags(lmj) & MAT_TWO_SIDED) ? -1 : 0);
+                lm.emission = v3_splat(lmj->emission.xyz);
+                lm.two_sided = (int8)((material_flags(lmj) & MAT_TWO_SIDED) ? -1 : 0);
+            } else {  // lane by lane: each picks its light
+                for (int j = 0; j < 8; ++j) {
+                    int i = min((int)(lane_f(pick, j) * s.num_lights), s.num_lights - 1);
+                    Light l = s.lights[i];
+                    int first = as_int(l.shape.x), count = as_int(l.shape.y);
+                    float u = lane_f(ux, j);
+                    int k = cdf_search(s.light_cdf, first, count, u);
+                    float c0 = k > 0 ? s.light_cdf[first + k - 1] : 0.0f;
+                    float c1 = s.light_cdf[first + k];
+                    set_lane_f(&ux, j, clamp((u - c0) / fmax(c1 - c0, FLT_MIN), 0.0f, 0x1.fffffep-1f));
+                    set_lane_i(&ltri, j, s.light_tris[first + k]);
+                    set_lane_f(&area, j, l.shape.z);
+                    __global const Material* lmj = &s.materials[as_int(l.shape.w)];
+                    v3_set_lane(&lm.emission, j, lmj->emission.xyz);
+                    set_lane_i(&lm.two_sided, j, (material_flags(lmj) & MAT_TWO_SIDED) ? -1 : 0);
+                }
             }
             Corners8 lc = gather_corners(&s, ltri);
             float8 lb0, lb1, lb2;

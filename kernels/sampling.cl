@@ -3,15 +3,18 @@
 // [0,1)^2 to directions and points with their densities, and stratified / Sobol generators.
 // requires: types.cl
 
-// A 32-bit integer finaliser (lowbias32, Chris Wellons) with good avalanche.
-inline uint hash_u32(uint x) {
-    x ^= x >> 16;
-    x *= 0x7feb352dU;
-    x ^= x >> 15;
-    x *= 0x846ca68bU;
-    x ^= x >> 16;
-    return x;
-}
+// A 32-bit integer finaliser (lowbias32, Chris Wellons) with good avalanche; one source for
+// uint and kernels/lanes.cl's uint8.
+#define DEFINE_HASH_U32(NAME, U) \
+    inline U NAME(U x) {         \
+        x ^= x >> 16;            \
+        x *= 0x7feb352dU;        \
+        x ^= x >> 15;            \
+        x *= 0x846ca68bU;        \
+        x ^= x >> 16;            \
+        return x;                \
+    }
+DEFINE_HASH_U32(hash_u32, uint)
 
 inline uint hash4(uint a, uint b, uint c, uint d) {
     return hash_u32(a ^ hash_u32(b ^ hash_u32(c ^ hash_u32(d))));

@@ -243,3 +243,18 @@ def test_lanes_kernel_builds_with_the_library_builtins(device) -> None:
 
     defines = {"HAS_TRIANGLES": True, "HAS_AREA_LIGHTS": True, "INLINE_BUILTINS": False, **path_method.LANES.defines}
     assert build(device, [path_method.LANES.entry], defines).program is not None
+
+
+def test_lanes_with_several_lights() -> None:
+    """A second, dimmer area light of another colour: lanes pick their lights one by one."""
+    scene = sized(REPO / "scenes/cornell.toml", 24, 24)
+    light = next(m for m in scene.meshes if scene.materials[m.material].emission.max() > 0)
+    second = dataclasses.replace(scene.materials[light.material], name="second", emission=np.array([0.5, 2.0, 4.0]))
+    lowered = dataclasses.replace(
+        light, positions=light.positions - np.float32([0.0, 0.6, 0.0]), material=len(scene.materials)
+    )
+    scene = dataclasses.replace(scene, materials=[*scene.materials, second], meshes=[*scene.meshes, lowered])
+    general = Renderer(scene, "path", variants=False)
+    lanes = Renderer(scene, "path", device_scene=general.dscene)
+    assert lanes.variant is path_method.LANES and len(general.dscene.arrays.lights) == 2
+    assert np.array_equal(general.render(spp=8, seed=4), lanes.render(spp=8, seed=4))

@@ -210,6 +210,13 @@ inline bool triangle_degenerate(float3 p0, float3 p1, float3 p2) {
 // degenerate triangles never hit.
 // Always inlined: as a call, its vec3 arguments travel through memory (PoCL, 10 % of the
 // eight-lane path tracer's time).
+// Early exits once every lane has missed: for one ray or one ray against four triangles they
+// pay; in packets of 8 or 16 rays some lane rarely misses, and the unpredictable exit branch
+// cost more than finishing the test (eight-lane path tracer: 1.2x without them).
+#define EARLY_EXIT_ 1
+#define EARLY_EXIT_4 1
+#define EARLY_EXIT_8 0
+#define EARLY_EXIT_16 0
 #define DEFINE_TRIANGLE_TEST(W)                                                                    \
     inline __attribute__((always_inline)) int##W intersect_triangle_x##W(vec3x##W o, vec3x##W shear, float##W tmax, vec3x##W q0,  \
                                           vec3x##W q1, vec3x##W q2, int##W active, float##W* t,    \
@@ -225,13 +232,13 @@ inline bool triangle_degenerate(float3 p0, float3 p1, float3 p2) {
         int##W ok = active && !((e0 < 0.0f || e1 < 0.0f || e2 < 0.0f) && (e0 > 0.0f || e1 > 0.0f || e2 > 0.0f)); \
         float##W det = e0 + e1 + e2;                                                               \
         ok = ok && det != 0.0f;                                                                    \
-        if (!ANY_##W(ok)) return ok;                                                               \
+        if (EARLY_EXIT_##W && !ANY_##W(ok)) return ok;                                             \
         float##W az = shear.z * a_z, bz = shear.z * b_z, cz = shear.z * c_z;                       \
         float##W tscaled = e0 * az + e1 * bz + e2 * cz;                                            \
         /* Compare t against (0, tmax] scaled by det, without dividing. */                         \
         float##W tdet = tmax * det;                                                                \
         ok = ok && (det < 0.0f ? !(tscaled >= 0.0f || tscaled < tdet) : !(tscaled <= 0.0f || tscaled > tdet)); \
-        if (!ANY_##W(ok)) return ok;                                                               \
+        if (EARLY_EXIT_##W && !ANY_##W(ok)) return ok;                                             \
         /* A degenerate triangle has det == 0 only in exact arithmetic: translating and shearing  \
            round collinear corners apart, so a ray aimed at the segment could pass the tests      \
            above with det as rounding noise. Rays that got this far check the corners. */        \

@@ -240,6 +240,23 @@ def _swept_boxes(scene: Scene, points: np.ndarray, motion_ids: np.ndarray, radiu
     return _outward(lo - r, hi + r)
 
 
+def degenerate_triangles(tri_pos: np.ndarray) -> np.ndarray:
+    """(T,) mask of triangles with an exactly zero edge cross product: kernels/intersect.cl's
+    triangle_degenerate, the same float64 differences and products (each correctly rounded,
+    no fused operations), so both decide alike."""
+    p = tri_pos.astype(np.float64)
+    e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
+    c = np.stack(
+        [
+            e1[:, 1] * e2[:, 2] - e1[:, 2] * e2[:, 1],
+            e1[:, 2] * e2[:, 0] - e1[:, 0] * e2[:, 2],
+            e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0],
+        ],
+        axis=1,
+    )
+    return (c == 0).all(axis=1)
+
+
 def flatten(scene: Scene) -> SceneArrays:
     """Pack the scene's primitives, materials and lights, and build the BVH."""
     if scene.meshes:
@@ -279,11 +296,14 @@ def flatten(scene: Scene) -> SceneArrays:
     motions, tri_motion, sphere_motion = _motions(scene)
     start = time.perf_counter()
     lo_parts, hi_parts = [], []
-    if len(tri_pos):
-        lo, hi = tri_pos.min(axis=1), tri_pos.max(axis=1)
-        moving = np.flatnonzero(tri_motion >= 0)
+    # Triangles of zero area never hit (kernels/intersect.cl): static ones stay out of the BVH.
+    in_bvh = np.flatnonzero(~degenerate_triangles(tri_pos) | (tri_motion >= 0))
+    if len(in_bvh):
+        lo, hi = tri_pos[in_bvh].min(axis=1), tri_pos[in_bvh].max(axis=1)
+        tri_motion_in = tri_motion[in_bvh]
+        moving = np.flatnonzero(tri_motion_in >= 0)
         if len(moving):
-            lo[moving], hi[moving] = _swept_boxes(scene, tri_pos[moving], tri_motion[moving], 0.0)
+            lo[moving], hi[moving] = _swept_boxes(scene, tri_pos[in_bvh[moving]], tri_motion_in[moving], 0.0)
         lo_parts.append(lo)
         hi_parts.append(hi)
     if len(spheres):
@@ -300,8 +320,11 @@ def flatten(scene: Scene) -> SceneArrays:
     else:
         bvh = build_bvh(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.float32))
     order = bvh.prim_order.astype(np.int64)
-    n_tri = len(tri_pos)
-    prim_refs = np.where(order < n_tri, order, ~(order - n_tri)).astype(np.int32)
+    n_tri = len(in_bvh)
+    is_tri = order < n_tri
+    prim_refs = np.empty(len(order), np.int32)
+    prim_refs[is_tri] = in_bvh[order[is_tri]]
+    prim_refs[~is_tri] = ~(order[~is_tri] - n_tri)
     return SceneArrays(
         tri_pos,
         tri_mat,

@@ -208,6 +208,13 @@ inline bool triangle_degenerate(float3 p0, float3 p1, float3 p2) {
 // Returns the lanes hit, with t, b1, b2 set there (p = (1 - b1 - b2) p0 + b1 p1 + b2 p2).
 // A ray through a shared edge or vertex hits at least one of the triangles sharing it;
 // degenerate triangles never hit.
+// Packets (8 and 16 lanes) skip the degeneracy test: they trace only BVHs, which hold no
+// static degenerate triangle (clrender/device_scene.py flatten leaves them out, deciding with
+// the same float64 products), and never moving ones (packets trace static scenes only).
+#define CHECK_DEGENERATE_ 1
+#define CHECK_DEGENERATE_4 1
+#define CHECK_DEGENERATE_8 0
+#define CHECK_DEGENERATE_16 0
 // Always inlined: as a call, its vec3 arguments travel through memory (PoCL, 10 % of the
 // eight-lane path tracer's time).
 // Early exits once every lane has missed: for one ray or one ray against four triangles they
@@ -242,7 +249,7 @@ inline bool triangle_degenerate(float3 p0, float3 p1, float3 p2) {
         /* A degenerate triangle has det == 0 only in exact arithmetic: translating and shearing  \
            round collinear corners apart, so a ray aimed at the segment could pass the tests      \
            above with det as rounding noise. Rays that got this far check the corners. */        \
-        ok = ok && !triangle_degenerate_x##W(q0, q1, q2);                                          \
+        ok = ok && !(CHECK_DEGENERATE_##W && triangle_degenerate_x##W(q0, q1, q2));                \
         float##W inv = 1.0f / det;                                                                 \
         *t = tscaled * inv;                                                                        \
         *b1 = e1 * inv;                                                                            \

@@ -3,11 +3,14 @@ per work-item does (same hit, same t and barycentrics bit for bit, same transmit
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pyopencl as cl
 import pytest
 
 import clrender
+from clrender import device_scene
 from clrender.device_scene import upload
 from clrender.program import build
 
@@ -108,3 +111,42 @@ def test_packets_prefer_opaque_surfaces_under_glass_like_single_rays(width):
         dscene.arrays.tri_mat == scene.materials.index(next(m for m in scene.materials if m.name == "wall"))
     )
     assert np.isin(single[:, 3].view(np.int32), wall).sum() > 300
+
+
+@pytest.mark.parametrize("width", [8, 16])
+def test_degenerate_triangles_stay_out_of_the_bvh(width):
+    """Packets skip the degeneracy test, so flatten must leave out exactly the triangles that
+    test rejects (repeated, collinear and point-like corners, at scales 2^-8 to 2^8), and the
+    rays aimed at them hit nothing there, as single rays."""
+    rng = np.random.default_rng(width + 200)
+    d = _soup(rng, 200)
+    verts = np.array(d["shapes"][0]["vertices"]).reshape(-1, 3, 3)
+    n_bad = 60
+    p0 = rng.integers(-256, 256, (n_bad, 3)) / 256.0
+    e = rng.integers(-256, 256, (n_bad, 3)) / 256.0 * 2.0 ** rng.integers(-8, 9, (n_bad, 1))
+    bad = np.stack([p0, p0 + e, p0 + 2 * e], 1)  # collinear, exact in float32
+    bad[::3, 1] = bad[::3, 0]  # repeated vertex
+    bad[1::3, 1:] = bad[1::3, :1]  # a point
+    assert np.array_equal(bad.astype(np.float32).astype(np.float64), bad)  # exactly degenerate in float32
+    tris = np.concatenate([verts, bad])
+    scene = clrender.load_dict(d)  # the loader drops zero-area triangles: put them back
+    mesh = dataclasses.replace(scene.meshes[0], positions=tris.astype(np.float32), normals=None, uvs=None)
+    scene = dataclasses.replace(scene, meshes=[mesh])
+    device = clrender.get_device()
+    dscene = upload(device, scene)
+    arrays = dscene.arrays
+    degenerate = np.flatnonzero(device_scene.degenerate_triangles(arrays.tri_pos))
+    assert set(range(len(verts), len(tris))) <= set(degenerate)  # all of ours, maybe some slivers
+    assert not np.isin(arrays.prim_refs, degenerate).any()
+    assert np.isin(np.arange(len(arrays.tri_pos)), np.r_[arrays.prim_refs, degenerate]).all()
+    prog = build(device, ["trace_rays.cl"], {**dscene.defines, "RAY_PACKET": width})
+    n = 2000
+    aim = bad[rng.integers(0, n_bad, n), 0] + rng.uniform(0, 2, (n, 1)) * e[rng.integers(0, n_bad, n)]
+    o = np.zeros((n, 4), np.float32)
+    dirs = np.zeros((n, 4), np.float32)
+    o[:, :3] = rng.uniform(-3, 3, (n, 3))
+    dirs[:, :3] = aim - o[:, :3]
+    single = _run(device, dscene, prog.kernel("trace_closest"), 1, o, dirs)
+    packet = _run(device, dscene, prog.kernel("trace_closest_packet"), width, o, dirs)
+    np.testing.assert_array_equal(packet.view(np.uint32), single.view(np.uint32))
+    assert not np.isin(packet[:, 3].view(np.int32), degenerate).any()

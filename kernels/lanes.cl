@@ -44,6 +44,24 @@ inline void v3_set_lane(v3* v, int j, float3 a) {
     set_lane_f(&v->z, j, a.z);
 }
 
+// Gathers: lane j reads element idx[j]. Built from the loaded values as vectors (the compiler
+// emits inserts and shuffles); writing lanes into a vector in memory and reading it back
+// stalls store forwarding, which made such gathers a third of the lanes kernel's time.
+inline float8 gather_f(__global const float* a, int8 i) {
+    return (float8)(a[i.s0], a[i.s1], a[i.s2], a[i.s3], a[i.s4], a[i.s5], a[i.s6], a[i.s7]);
+}
+inline int8 gather_i(__global const int* a, int8 i) {
+    return (int8)(a[i.s0], a[i.s1], a[i.s2], a[i.s3], a[i.s4], a[i.s5], a[i.s6], a[i.s7]);
+}
+// xyz of the float4 a[idx[j]] in lane j.
+inline v3 gather_v3(__global const float4* a, int8 i) {
+    float4 a0 = a[i.s0], a1 = a[i.s1], a2 = a[i.s2], a3 = a[i.s3];
+    float4 a4 = a[i.s4], a5 = a[i.s5], a6 = a[i.s6], a7 = a[i.s7];
+    return v3_make((float8)(a0.x, a1.x, a2.x, a3.x, a4.x, a5.x, a6.x, a7.x),
+                   (float8)(a0.y, a1.y, a2.y, a3.y, a4.y, a5.y, a6.y, a7.y),
+                   (float8)(a0.z, a1.z, a2.z, a3.z, a4.z, a5.z, a6.z, a7.z));
+}
+
 // normalize as builtins.cl: direct for a normal squared length; lanes outside that range (zero,
 // tiny or huge vectors) take the library's rescaling form one by one.
 inline v3 v3_normalize(v3 v) {

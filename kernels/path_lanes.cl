@@ -43,16 +43,9 @@ inline float8 power_heuristic_x8(float8 a, float8 b) {
     return a2 > 0.0f ? a2 / (a2 + b * b) : (float8)(0.0f);
 }
 
-inline float8 gather_f(__global const float* a, int8 i) {
-    return (float8)(a[i.s0], a[i.s1], a[i.s2], a[i.s3], a[i.s4], a[i.s5], a[i.s6], a[i.s7]);
-}
-inline int8 gather_i(__global const int* a, int8 i) {
-    return (int8)(a[i.s0], a[i.s1], a[i.s2], a[i.s3], a[i.s4], a[i.s5], a[i.s6], a[i.s7]);
-}
-
-// lights.cl's cdf_search in every lane of one light's cdf.
-inline int8 cdf_search_x8(__global const float* cdf, int first, int count, float8 u) {
-    int8 lo = (int8)(0), hi = (int8)(count - 1);
+// lights.cl's cdf_search in every lane, each in its light's cdf cdf[first .. first + count).
+inline int8 cdf_search_x8(__global const float* cdf, int8 first, int8 count, float8 u) {
+    int8 lo = (int8)(0), hi = count - 1;
     for (int8 open = lo < hi; ANY_8(open); open = lo < hi) {
         int8 mid = (lo + hi) >> 1;
         int8 below = gather_f(cdf, first + mid) < u;
@@ -62,19 +55,13 @@ inline int8 cdf_search_x8(__global const float* cdf, int first, int count, float
     return lo;
 }
 
-// Per-lane gathers from the scene, one lane at a time (lanes of dead paths read triangle 0).
+// Per-lane gathers from the scene (lanes of dead paths read triangle 0).
 typedef struct {
     v3 p0, p1, p2;
 } Corners8;
 
 inline Corners8 gather_corners(const Scene* s, int8 tri) {
-    Corners8 c;
-    for (int j = 0; j < 8; ++j) {
-        __global const float4* v = s->tri_pos + 3 * lane_i(tri, j);
-        v3_set_lane(&c.p0, j, v[0].xyz);
-        v3_set_lane(&c.p1, j, v[1].xyz);
-        v3_set_lane(&c.p2, j, v[2].xyz);
-    }
+    Corners8 c = {gather_v3(s->tri_pos, 3 * tri), gather_v3(s->tri_pos + 1, 3 * tri), gather_v3(s->tri_pos + 2, 3 * tri)};
     return c;
 }
 
@@ -84,14 +71,19 @@ typedef struct {
     int8 two_sided;
 } Lambert8;
 
+#define MATERIAL_ROWS 6  // float4 rows of a Material (kernels/types.cl)
+#define LIGHT_ROWS 3     // float4 rows of a Light
+
+inline int8 two_sided_x8(const Scene* s, int8 mat) {
+    // params.y (row 5, lane 1) holds the MAT_* flags as int bits.
+    int8 flags = gather_i((__global const int*)s->materials, 4 * MATERIAL_ROWS * mat + 4 * 5 + 1);
+    return (flags & MAT_TWO_SIDED) != 0;
+}
+
 inline Lambert8 gather_materials(const Scene* s, int8 mat) {
-    Lambert8 m;
-    for (int j = 0; j < 8; ++j) {
-        __global const Material* mj = &s->materials[lane_i(mat, j)];
-        v3_set_lane(&m.kd, j, mj->kd_exponent.xyz);
-        v3_set_lane(&m.emission, j, mj->emission.xyz);
-        set_lane_i(&m.two_sided, j, (material_flags(mj) & MAT_TWO_SIDED) ? -1 : 0);
-    }
+    __global const float4* rows = (__global const float4*)s->materials;
+    Lambert8 m = {gather_v3(rows + 0, MATERIAL_ROWS * mat), gather_v3(rows + 4, MATERIAL_ROWS * mat),
+                  two_sided_x8(s, mat)};
     return m;
 }
 
@@ -148,14 +140,23 @@ __kernel void render_path_lanes(SCENE_PARAMS, FILM_PARAMS) {
     for (;;) {
         int8 start = !busy && done < (int)sample_count;
         if (ANY_8(start)) {
+            // Camera rays lane by lane into arrays, loaded as vectors once (the live vectors
+            // stay in registers: writing their lanes in place would keep them in memory).
+            index = start ? as_uint8(done) + sample_start : index;
+            float ray[6][8] = {{0.0f}};
             for (int j = 0; j < 8; ++j) {
                 if (!lane_i(start, j)) continue;
-                uint idx = sample_start + (uint)lane_i(done, j);
+                uint idx = (uint)lane_i(as_int8(index), j);
                 Ray r = film_camera_ray(&cam, lane_i(pixel, j), width, idx, seed, sampler, spp_total);
-                v3_set_lane(&o, j, r.o);
-                v3_set_lane(&d, j, r.d);
-                ((uint*)&index)[j] = idx;
+                ray[0][j] = r.o.x;
+                ray[1][j] = r.o.y;
+                ray[2][j] = r.o.z;
+                ray[3][j] = r.d.x;
+                ray[4][j] = r.d.y;
+                ray[5][j] = r.d.z;
             }
+            o = v3_select(start, v3_make(vload8(0, ray[0]), vload8(0, ray[1]), vload8(0, ray[2])), o);
+            d = v3_select(start, v3_make(vload8(0, ray[3]), vload8(0, ray[4]), vload8(0, ray[5])), d);
             L = v3_select(start, v3_splat((float3)(0.0f)), L);
             beta = v3_select(start, v3_splat((float3)(1.0f)), beta);
             prev_pdf = start ? (float8)(1.0f) : prev_pdf;
@@ -180,9 +181,7 @@ __kernel void render_path_lanes(SCENE_PARAMS, FILM_PARAMS) {
 
         int8 tri = hit ? prim : (int8)(0);
         Corners8 c = gather_corners(&s, tri);
-        int8 mat;
-        for (int j = 0; j < 8; ++j) set_lane_i(&mat, j, s.tri_mat[lane_i(tri, j)]);
-        Lambert8 m = gather_materials(&s, mat);
+        Lambert8 m = gather_materials(&s, gather_i(s.tri_mat, tri));
         v3 p, perr, ng;
         int8 front;
         lanes_surface(c, b1, b2, d, &p, &perr, &ng, &front);
@@ -195,13 +194,10 @@ __kernel void render_path_lanes(SCENE_PARAMS, FILM_PARAMS) {
             float8 w = (float8)(1.0f);
             int8 mis = emits && !prev_delta;
             if (ANY_8(mis)) {
-                int8 light;
-                float8 area;
-                for (int j = 0; j < 8; ++j) {
-                    int lj = s.tri_light[lane_i(tri, j)];
-                    set_lane_i(&light, j, lj);
-                    set_lane_f(&area, j, lj >= 0 ? s.lights[lj].shape.z : 1.0f);
-                }
+                int8 light = gather_i(s.tri_light, tri);
+                __global const float* light_f = (__global const float*)s.lights;
+                // shape.z (row 2, lane 2): the light's total area.
+                float8 area = light >= 0 ? gather_f(light_f, 4 * LIGHT_ROWS * (light > 0 ? light : (int8)(0)) + 10) : (float8)(1.0f);
                 float8 pdf_l = area_light_pdf_x8(prev_p, p, ng, area) / (float)s.num_lights;
                 pdf_l = light >= 0 ? pdf_l : (float8)(0.0f);
                 w = mis ? power_heuristic_x8(prev_pdf, pdf_l) : w;
@@ -220,41 +216,23 @@ __kernel void render_path_lanes(SCENE_PARAMS, FILM_PARAMS) {
             float8 pick = path_rand_x8(upix, index, seed, depth, 0);
             float8 ux, uy;
             path_rand2_x8(upix, index, seed, depth, 1, ps, &ux, &uy);
-            int8 ltri;
-            float8 area;
-            Lambert8 lm;
-            if (s.num_lights == 1) {
-                // Every lane samples the same light: its record and material are uniform.
-                Light l = s.lights[0];
-                int first = as_int(l.shape.x), count = as_int(l.shape.y);
-                int8 k = cdf_search_x8(s.light_cdf, first, count, ux);
-                float8 c0 = k > 0 ? gather_f(s.light_cdf, first + k - 1) : (float8)(0.0f);
-                float8 c1 = gather_f(s.light_cdf, first + k);
-                float8 t = (ux - c0) / fmax8(c1 - c0, (float8)(FLT_MIN));
-                t = t < 0.0f ? (float8)(0.0f) : t;  // clamp as builtins.cl: min(max(t, 0), hi)
-                ux = 0x1.fffffep-1f < t ? (float8)(0x1.fffffep-1f) : t;
-                ltri = gather_i(s.light_tris, first + k);
-                area = (float8)(l.shape.z);
-                __global const Material* lmj = &s.materials[as_int(l.shape.w)];
-                lm.emission = v3_splat(lmj->emission.xyz);
-                lm.two_sided = (int8)((material_flags(lmj) & MAT_TWO_SIDED) ? -1 : 0);
-            } else {  // lane by lane: each picks its light
-                for (int j = 0; j < 8; ++j) {
-                    int i = min((int)(lane_f(pick, j) * s.num_lights), s.num_lights - 1);
-                    Light l = s.lights[i];
-                    int first = as_int(l.shape.x), count = as_int(l.shape.y);
-                    float u = lane_f(ux, j);
-                    int k = cdf_search(s.light_cdf, first, count, u);
-                    float c0 = k > 0 ? s.light_cdf[first + k - 1] : 0.0f;
-                    float c1 = s.light_cdf[first + k];
-                    set_lane_f(&ux, j, clamp((u - c0) / fmax(c1 - c0, FLT_MIN), 0.0f, 0x1.fffffep-1f));
-                    set_lane_i(&ltri, j, s.light_tris[first + k]);
-                    set_lane_f(&area, j, l.shape.z);
-                    __global const Material* lmj = &s.materials[as_int(l.shape.w)];
-                    v3_set_lane(&lm.emission, j, lmj->emission.xyz);
-                    set_lane_i(&lm.two_sided, j, (material_flags(lmj) & MAT_TWO_SIDED) ? -1 : 0);
-                }
-            }
+            // The light of each lane, and its shape record: first, count (int bits), area, material.
+            int8 light = TO_INT8(pick * (float)s.num_lights);
+            light = light < s.num_lights - 1 ? light : (int8)(s.num_lights - 1);  // min as builtins.cl
+            int8 shape = 4 * LIGHT_ROWS * light + 8;
+            __global const int* light_i = (__global const int*)s.lights;
+            int8 first = gather_i(light_i, shape), count = gather_i(light_i, shape + 1);
+            float8 area = gather_f((__global const float*)s.lights, shape + 2);
+            int8 lmat = gather_i(light_i, shape + 3);
+            int8 k = cdf_search_x8(s.light_cdf, first, count, ux);
+            float8 c0 = k > 0 ? gather_f(s.light_cdf, first + (k > 0 ? k - 1 : (int8)(0))) : (float8)(0.0f);
+            float8 c1 = gather_f(s.light_cdf, first + k);
+            float8 t = (ux - c0) / fmax8(c1 - c0, (float8)(FLT_MIN));
+            t = t < 0.0f ? (float8)(0.0f) : t;  // clamp as builtins.cl: min(max(t, 0), hi)
+            ux = 0x1.fffffep-1f < t ? (float8)(0x1.fffffep-1f) : t;
+            int8 ltri = gather_i(s.light_tris, first + k);
+            Lambert8 lm = {v3_splat((float3)(0.0f)), gather_v3((__global const float4*)s.materials + 4, MATERIAL_ROWS * lmat),
+                           two_sided_x8(&s, lmat)};
             Corners8 lc = gather_corners(&s, ltri);
             float8 lb0, lb1, lb2;
             sample_triangle_bary_x8(ux, uy, &lb0, &lb1, &lb2);
@@ -319,7 +297,7 @@ __kernel void render_path_lanes(SCENE_PARAMS, FILM_PARAMS) {
         if (ANY_8(ending)) {
             for (int j = 0; j < 8; ++j)
                 if (lane_i(ending, j))
-                    film_add(accum, accum_comp, lane_i(pixel, j), n_pixels, ((uint*)&index)[j],
+                    film_add(accum, accum_comp, lane_i(pixel, j), n_pixels, lane_i(as_int8(index), j),
                              guard_radiance(v3_lane(L, j), &bad));
             done -= ending;  // masks are -1
             busy = busy && !ending;

@@ -91,7 +91,8 @@ typedef struct {
 
 // Closest hit (mode TRACE_CLOSEST: per lane *b1, *b2 and *prim, the triangle hit or -1, with
 // r->tmax its distance), transmittance (TRACE_TRANSMIT: *tr, zero once blocked) or visibility
-// (TRACE_VISIBLE: *prim a triangle on the segment, -1 if none) of the rays in the lanes of `alive`. Triangles only (the caller falls back to bvh.cl otherwise).
+// (TRACE_VISIBLE: *prim a triangle on the segment, -1 if none) of the rays in the lanes of
+// `alive`. Triangles only (the caller falls back to bvh.cl otherwise).
 inline __attribute__((always_inline)) void trace_packet_body(const Scene* s, RayPacket* r, intP alive,
                                                              const int mode, floatP* b1, floatP* b2, intP* prim,
                                                              vec3xP* tr) {

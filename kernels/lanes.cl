@@ -83,6 +83,22 @@ inline float8 rand_unit_x8(uint8 pixel, uint8 sample, uint8 dim, uint seed) {
     return u32_to_unit_x8(hash_u32_x8(pixel ^ hash_u32_x8(sample ^ h)));
 }
 
+// sampling.cl's sobol_2d for eight (pixel, index, dimension) triples.
+DEFINE_BIT_REVERSE(bit_reverse32_x8, uint8)
+DEFINE_LK_PERMUTE(lk_permute_x8, uint8)
+DEFINE_SOBOL_DIM1_REVERSED(sobol_dim1_reversed_x8, uint8)
+inline uint8 owen_scramble_x8(uint8 x, uint8 seed) { return bit_reverse32_x8(lk_permute_x8(bit_reverse32_x8(x), seed)); }
+inline void sobol_2d_x8(uint8 pixel, uint8 index, uint8 dim, uint seed, float8* u, float8* v) {
+    uint inner = hash_u32(seed ^ hash_u32(SALT_SOBOL_2D));  // hash4's lane-independent part
+    uint8 key = hash_u32_x8(pixel ^ hash_u32_x8(dim ^ (uint8)(inner)));
+    uint8 i = owen_scramble_x8(index, hash_u32_x8(key ^ 0x1u));
+    uint8 x = bit_reverse32_x8(lk_permute_x8(i, hash_u32_x8(key ^ 0x2u)));
+    // owen_scramble(sobol_dim1(i)): the bit reversals between them cancel.
+    uint8 y = bit_reverse32_x8(lk_permute_x8(sobol_dim1_reversed_x8(i), hash_u32_x8(key ^ 0x3u)));
+    *u = u32_to_unit_x8(x);
+    *v = u32_to_unit_x8(y);
+}
+
 // clamp_unit2 per coordinate.
 inline float8 clamp_unit_x8(float8 u) { return fmin8(fmax8(u, (float8)(0.0f)), (float8)(SAMPLING_ONE_MINUS_EPS)); }
 

@@ -23,12 +23,16 @@ inline float8 path_rand_x8(uint8 pixel, uint8 index, uint seed, int8 depth, int 
     return rand_unit_x8(pixel, index, as_uint8(DIM_FIRST_BOUNCE + depth * DIMS_PER_BOUNCE + k), seed);
 }
 
-// path_rand2: the independent sampler in lanes, the others lane by lane.
+// path_rand2: the independent and Sobol samplers in lanes, stratified lane by lane.
 inline void path_rand2_x8(uint8 pixel, uint8 index, uint seed, int8 depth, int k, PathSampler ps, float8* x,
                           float8* y) {
     if (ps.sampler == SAMPLER_INDEPENDENT) {
         *x = path_rand_x8(pixel, index, seed, depth, k);
         *y = path_rand_x8(pixel, index, seed, depth, k + 1);
+        return;
+    }
+    if (ps.sampler == SAMPLER_SOBOL) {
+        sobol_2d_x8(pixel, index, as_uint8(DIM_FIRST_BOUNCE + depth * DIMS_PER_BOUNCE + k), seed, x, y);
         return;
     }
     for (int j = 0; j < 8; ++j) {

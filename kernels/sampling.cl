@@ -330,30 +330,39 @@ float3 sample_sphere_solid_angle(float2 u, float3 p, float3 centre, float radius
 #define SALT_SOBOL_2D 0x50b01u
 #define SALT_SOBOL_1D 0x50b02u
 
+// The bit operations below are written once for uint and for kernels/lanes.cl's uint8.
+#define DEFINE_BIT_REVERSE(NAME, U)                                     \
+    inline U NAME(U x) {                                                \
+        x = (x << 16) | (x >> 16);                                      \
+        x = ((x & 0x00ff00ffu) << 8) | ((x >> 8) & 0x00ff00ffu);        \
+        x = ((x & 0x0f0f0f0fu) << 4) | ((x >> 4) & 0x0f0f0f0fu);        \
+        x = ((x & 0x33333333u) << 2) | ((x >> 2) & 0x33333333u);        \
+        x = ((x & 0x55555555u) << 1) | ((x >> 1) & 0x55555555u);        \
+        return x;                                                       \
+    }
+DEFINE_BIT_REVERSE(bit_reverse32_shifts, uint)
+
 inline uint bit_reverse32(uint x) {
 #if defined(__has_builtin)
 #if __has_builtin(__builtin_bitreverse32)
     return __builtin_bitreverse32(x);  // one instruction sequence the backend picks
 #endif
 #endif
-    x = (x << 16) | (x >> 16);
-    x = ((x & 0x00ff00ffu) << 8) | ((x >> 8) & 0x00ff00ffu);
-    x = ((x & 0x0f0f0f0fu) << 4) | ((x >> 4) & 0x0f0f0f0fu);
-    x = ((x & 0x33333333u) << 2) | ((x >> 2) & 0x33333333u);
-    x = ((x & 0x55555555u) << 1) | ((x >> 1) & 0x55555555u);
-    return x;
+    return bit_reverse32_shifts(x);
 }
 
 // Laine-Karras style permutation (constants from N. Vegdahl 2021): each operation changes a bit
 // only as a function of the bits below it (plus the seed).
-inline uint lk_permute(uint x, uint seed) {
-    x ^= x * 0x3d20adeau;
-    x += seed;
-    x *= (seed >> 16) | 1u;
-    x ^= x * 0x05526c56u;
-    x ^= x * 0x53a22864u;
-    return x;
-}
+#define DEFINE_LK_PERMUTE(NAME, U)     \
+    inline U NAME(U x, U seed) {       \
+        x ^= x * 0x3d20adeau;          \
+        x += seed;                     \
+        x *= (seed >> 16) | 1u;        \
+        x ^= x * 0x05526c56u;          \
+        x ^= x * 0x53a22864u;          \
+        return x;                      \
+    }
+DEFINE_LK_PERMUTE(lk_permute, uint)
 
 // Nested uniform (Owen) scramble of a 32-bit binary fraction: on the reversed bits, lk_permute
 // flips each digit by a hash of the more significant digits. Applied to a sample index it maps
@@ -364,16 +373,18 @@ inline uint owen_scramble(uint x, uint seed) { return bit_reverse32(lk_permute(b
 // v <- v ^ (v >> 1). (The first dimension is the van der Corput sequence, bit_reverse32.) By
 // Lucas' theorem C(k, j) is odd iff j's bits are a subset of k's, so output digit j is the XOR
 // of the index bits k that contain j: a superset sum, five butterfly steps instead of a loop
-// over the 32 bits of a scrambled index.
-inline uint sobol_dim1(uint index) {
-    uint y = index;
-    y ^= (y >> 1) & 0x55555555u;
-    y ^= (y >> 2) & 0x33333333u;
-    y ^= (y >> 4) & 0x0f0f0f0fu;
-    y ^= (y >> 8) & 0x00ff00ffu;
-    y ^= (y >> 16) & 0x0000ffffu;
-    return bit_reverse32(y);
-}
+// over the 32 bits of a scrambled index (returned before the final bit reversal).
+#define DEFINE_SOBOL_DIM1_REVERSED(NAME, U) \
+    inline U NAME(U y) {                    \
+        y ^= (y >> 1) & 0x55555555u;        \
+        y ^= (y >> 2) & 0x33333333u;        \
+        y ^= (y >> 4) & 0x0f0f0f0fu;        \
+        y ^= (y >> 8) & 0x00ff00ffu;        \
+        y ^= (y >> 16) & 0x0000ffffu;       \
+        return y;                           \
+    }
+DEFINE_SOBOL_DIM1_REVERSED(sobol_dim1_reversed, uint)
+inline uint sobol_dim1(uint index) { return bit_reverse32(sobol_dim1_reversed(index)); }
 
 // Owen-scrambled Sobol (Burley 2020): the index is shuffled per pixel and dimension, so padding
 // dimensions with independent scrambles does not correlate them, and each coordinate gets its own

@@ -27,11 +27,17 @@ __kernel void rand_k(__global const uint* pixel, __global const uint* sample, __
                      __global const uint* seeds, __global float* lanes, __global float* scalar) {
     int i = get_global_id(0);
     uint seed = seeds[0];
-    float8 r = rand_unit_x8(vload8(i, pixel), vload8(i, sample), vload8(i, dim), seed);
+    float8 r = rand_unit_x8(vload8(i, pixel), vload8(i, sample), vload8(i, dim), seed), su, sv;
+    sobol_2d_x8(vload8(i, pixel), vload8(i, sample), vload8(i, dim), seed, &su, &sv);
     for (int j = 0; j < 8; ++j) {
         int e = 8 * i + j;
-        OUT(lanes, 1, e, 0) = lane_f(r, j);
-        OUT(scalar, 1, e, 0) = rand_unit(pixel[e], sample[e], dim[e], seed);
+        float2 sob = sobol_2d(pixel[e], sample[e], dim[e], seed);
+        OUT(lanes, 3, e, 0) = lane_f(r, j);
+        OUT(lanes, 3, e, 1) = lane_f(su, j);
+        OUT(lanes, 3, e, 2) = lane_f(sv, j);
+        OUT(scalar, 3, e, 0) = rand_unit(pixel[e], sample[e], dim[e], seed);
+        OUT(scalar, 3, e, 1) = sob.x;
+        OUT(scalar, 3, e, 2) = sob.y;
     }
 }
 
@@ -132,13 +138,14 @@ def unit_vectors(rng: np.random.Generator, n: int) -> np.ndarray:
     return v.astype(np.float32)
 
 
-def test_rand_unit_lanes_match_scalar() -> None:
+def test_rand_unit_and_sobol_lanes_match_scalar() -> None:
     rng = np.random.default_rng(1)
     n = 4096
     pixel, sample, dim = (rng.integers(0, 2**32, n, dtype=np.uint64).astype(np.uint32) for _ in range(3))
     pixel[:8] = 0
     sample[:8] = np.uint32(0xFFFFFFFF)
-    lanes, scalar = np.zeros(n, np.float32), np.zeros(n, np.float32)
+    sample[8:1032] = np.arange(1024)  # the first indices of a progressive Sobol render
+    lanes, scalar = np.zeros(3 * n, np.float32), np.zeros(3 * n, np.float32)
     seed = np.array([12345], np.uint32)
     out = run_kernel(SRC, REQUIRES, "rand_k", [pixel, sample, dim, seed, lanes, scalar], n // 8)
     same_bits(out[-2], out[-1])

@@ -185,7 +185,7 @@ def _render(args: argparse.Namespace) -> int:
         return flag.exit_status
     save(image, args.output, exposure=args.exposure)
     print(
-        f"method: {st.method}  size: {renderer.width}x{renderer.height}  spp: {st.spp}  "
+        f"method: {st.method}{f' ({st.kernel})' if st.kernel else ''}  size: {renderer.width}x{renderer.height}  spp: {st.spp}  "
         f"max_depth: {renderer.settings.max_depth}"
     )
     print(f"bvh build: {st.bvh_seconds:.3f} s  compile: {st.compile_seconds:.3f} s  render: {st.render_seconds:.3f} s")

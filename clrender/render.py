@@ -51,6 +51,7 @@ class RenderStats:
     halt: str = ""  # what stopped the last render: "spp", "time", "noise" or "interrupted"
     noise: float | None = None  # relative noise estimate of the last render (two halves)
     resumed_spp: int = 0  # samples the last render started from (a resumed checkpoint)
+    kernel: str = ""  # the image kernel run (a method's variant may replace its general one)
 
     @property
     def rays_per_second(self) -> float:
@@ -138,7 +139,7 @@ class Renderer:
         items = -(-self.n_pixels // (self.variant.pixels_per_item if self.variant else 1))
         self.global_size = (-(-items // LOCAL_SIZE) * LOCAL_SIZE,)
         self._warm = False
-        self.stats = RenderStats(self.method_name, self.device.describe())
+        self.stats = RenderStats(self.method_name, self.device.describe(), kernel=kernel_name)
         self.stats.compile_seconds = self.program.build_seconds
         self.stats.bvh_seconds = self.dscene.arrays.build_seconds
         self._find_eye_media()

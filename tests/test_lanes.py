@@ -210,6 +210,7 @@ def test_lanes_image_is_path_image(sampler: str) -> None:
     general = Renderer(scene, "path", variants=False)
     lanes = Renderer(scene, "path", device_scene=general.dscene)
     assert general.variant is None and lanes.variant is path_method.LANES
+    assert (general.stats.kernel, lanes.stats.kernel) == ("render_path", "render_path_lanes")
     for r in (general, lanes):
         r.render(spp=3, seed=11)
     a, b = general.render(spp=8, seed=5), lanes.render(spp=8, seed=5)

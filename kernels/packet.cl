@@ -139,7 +139,8 @@ inline __attribute__((always_inline)) void trace_packet_body(const Scene* s, Ray
                 child_bits[c] = lane_bits(h);
                 // Sort key as in bvh.cl, from the nearest entry over the rays: distance bits
                 // (>= +0) with the child in the two low bits; boxes no ray entered sort last.
-                float t = hmin_p(h ? tn : (floatP)(INFINITY));
+                // (Only closest hits need the order: other modes take the children as they come.)
+                float t = TRACE_KEEPS_NEAREST(mode) ? hmin_p(h ? tn : (floatP)(INFINITY)) : 0.0f;
                 keys[c] = child_bits[c] ? (as_int(t) & ~3) | c : INT_MAX;
                 nhit += child_bits[c] != 0;
             }

@@ -197,15 +197,18 @@ __kernel void render_path_lanes(SCENE_PARAMS, FILM_PARAMS) {
         if (ANY_8(emits)) {
             float8 w = (float8)(1.0f);
             int8 mis = emits && !prev_delta;
+#ifdef HAS_AREA_LIGHTS  // (without area lights nothing emits: the scene has only the background)
             if (ANY_8(mis)) {
                 int8 light = gather_i(s.tri_light, tri);
                 __global const float* light_f = (__global const float*)s.lights;
                 // shape.z (row 2, lane 2): the light's total area.
-                float8 area = light >= 0 ? gather_f(light_f, 4 * LIGHT_ROWS * (light > 0 ? light : (int8)(0)) + 10) : (float8)(1.0f);
+                int8 row = 4 * LIGHT_ROWS * (light > 0 ? light : (int8)(0)) + 10;
+                float8 area = light >= 0 ? gather_f(light_f, row) : (float8)(1.0f);
                 float8 pdf_l = area_light_pdf_x8(prev_p, p, ng, area) / (float)s.num_lights;
                 pdf_l = light >= 0 ? pdf_l : (float8)(0.0f);
                 w = mis ? power_heuristic_x8(prev_pdf, pdf_l) : w;
             }
+#endif
             L = v3_select(emits, v3_add(L, v3_mul(v3_scale(beta, w), le)), L);
         }
         // Another segment would exceed the depth limit.
@@ -216,6 +219,7 @@ __kernel void render_path_lanes(SCENE_PARAMS, FILM_PARAMS) {
 
         // Next-event estimation: one light, chosen uniformly, sampled on one of its triangles.
         int8 nee = go && max3_8(m.kd) > 0.0f;  // a black Lambertian is a delta BSDF to path.cl
+#ifdef HAS_AREA_LIGHTS  // lanes_supported admits area lights only
         if (s.num_lights > 0 && ANY_8(nee)) {
             float8 pick = path_rand_x8(upix, index, seed, depth, 0);
             float8 ux, uy;
@@ -267,6 +271,8 @@ __kernel void render_path_lanes(SCENE_PARAMS, FILM_PARAMS) {
                 L = v3_select(seen, v3_add(L, add), L);
             }
         }
+
+#endif
 
         // Continue by sampling the Lambertian lobe (u.x would pick the lobe: there is one).
         float8 ux, uy;

@@ -266,3 +266,17 @@ def test_lanes_with_several_lights() -> None:
     lanes = Renderer(scene, "path", device_scene=general.dscene)
     assert lanes.variant is path_method.LANES and len(general.dscene.arrays.lights) == 2
     assert np.array_equal(general.render(spp=8, seed=4), lanes.render(spp=8, seed=4))
+
+
+def test_lanes_without_lights() -> None:
+    """No emitter: only the background, through the box's open front, lights the walls. The
+    kernel builds without the area-light buffers and still matches path.cl."""
+    scene = sized(REPO / "scenes/cornell.toml", 24, 24)
+    mats = [dataclasses.replace(m, emission=np.zeros(3)) for m in scene.materials]
+    settings = dataclasses.replace(scene.settings, background=np.array([0.5, 0.6, 0.7]))
+    scene = dataclasses.replace(scene, materials=mats, settings=settings)
+    general = Renderer(scene, "path", variants=False)
+    lanes = Renderer(scene, "path", device_scene=general.dscene)
+    assert lanes.variant is path_method.LANES and not general.dscene.defines.get("HAS_AREA_LIGHTS")
+    a, b = general.render(spp=8, seed=6), lanes.render(spp=8, seed=6)
+    assert np.array_equal(a, b) and b.mean() > 0.01

@@ -280,3 +280,33 @@ def test_lanes_without_lights() -> None:
     assert lanes.variant is path_method.LANES and not general.dscene.defines.get("HAS_AREA_LIGHTS")
     a, b = general.render(spp=8, seed=6), lanes.render(spp=8, seed=6)
     assert np.array_equal(a, b) and b.mean() > 0.01
+
+
+@pytest.mark.parametrize("trial", range(6))
+def test_lanes_match_path_on_random_variations(trial: int) -> None:
+    """Random albedos (black ones included), sides, depths, roulette starts, samplers, a thin
+    lens and a moving camera: the two kernels stay equal bit for bit."""
+    rng = np.random.default_rng(300 + trial)
+    scene = sized(REPO / "scenes/cornell.toml", 20, 17)
+    mats = [
+        dataclasses.replace(
+            m, kd=rng.uniform(0, 1, 3) if rng.random() > 0.2 else np.zeros(3), two_sided=bool(rng.random() > 0.5)
+        )
+        for m in scene.materials
+    ]
+    settings = dataclasses.replace(
+        scene.settings,
+        max_depth=int(rng.integers(1, 10)),
+        rr_depth=int(rng.integers(1, 6)),
+        sampler=str(rng.choice(["independent", "stratified", "sobol"])),
+    )
+    cam = scene.camera
+    if trial % 2:
+        cam = dataclasses.replace(cam, aperture=0.05, focus_distance=cam.focus_distance or 3.0)
+    if trial % 3 == 0:
+        cam = dataclasses.replace(cam, end_eye=np.asarray(cam.eye) + np.array([0.05, 0.0, 0.0]))
+    scene = dataclasses.replace(scene, materials=mats, settings=settings, camera=cam)
+    general = Renderer(scene, "path", variants=False)
+    lanes = Renderer(scene, "path", device_scene=general.dscene)
+    assert lanes.variant is path_method.LANES
+    assert np.array_equal(general.render(spp=5, seed=trial), lanes.render(spp=5, seed=trial))

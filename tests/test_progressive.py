@@ -267,7 +267,11 @@ def test_sigkill_then_resume_is_bit_identical(tmp_path: Path, method: str, scene
     reference = r.render(spp, seed)  # uninterrupted, in one call
     clrender.save(reference, tmp_path / "reference.exr")
     got = load_image(tmp_path / "resumed.exr")
-    assert np.array_equal(got.view(np.uint32), reference.view(np.uint32))
+    differ = (got.view(np.uint32) != reference.view(np.uint32)).any(axis=2)
+    assert not differ.any(), (
+        f"{differ.sum()} pixels differ (first {np.argwhere(differ)[:4].tolist()}), killed at {state.spp} of {spp} spp; "
+        f"resumed stdout: {resumed.stdout!r}"
+    )
     assert (tmp_path / "resumed.exr").read_bytes() == (tmp_path / "reference.exr").read_bytes()
 
 

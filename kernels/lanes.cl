@@ -37,16 +37,15 @@ inline float lane_f(float8 v, int j) { return ((float*)&v)[j]; }
 inline int lane_i(int8 v, int j) { return ((int*)&v)[j]; }
 inline float3 v3_lane(v3 v, int j) { return (float3)(lane_f(v.x, j), lane_f(v.y, j), lane_f(v.z, j)); }
 inline void set_lane_f(float8* v, int j, float x) { ((float*)v)[j] = x; }
-inline void set_lane_i(int8* v, int j, int x) { ((int*)v)[j] = x; }
 inline void v3_set_lane(v3* v, int j, float3 a) {
     set_lane_f(&v->x, j, a.x);
     set_lane_f(&v->y, j, a.y);
     set_lane_f(&v->z, j, a.z);
 }
 
-// Gathers: lane j reads element idx[j]. Built from the loaded values as vectors (the compiler
-// emits inserts and shuffles); writing lanes into a vector in memory and reading it back
-// stalls store forwarding, which made such gathers a third of the lanes kernel's time.
+// Gathers: lane j reads element i[j]. The vectors are built from the loaded values (the
+// compiler emits inserts and shuffles) rather than written lane by lane in memory, which keeps
+// the live vectors in registers (measured: the same speed either way on PoCL).
 inline float8 gather_f(__global const float* a, int8 i) {
     return (float8)(a[i.s0], a[i.s1], a[i.s2], a[i.s3], a[i.s4], a[i.s5], a[i.s6], a[i.s7]);
 }

@@ -145,7 +145,7 @@ __kernel void render_path_lanes(SCENE_PARAMS, FILM_PARAMS) {
         int8 start = !busy && done < (int)sample_count;
         if (ANY_8(start)) {
             // Camera rays lane by lane into arrays, loaded as vectors once (the live vectors
-            // stay in registers: writing their lanes in place would keep them in memory).
+            // are never addressed lane by lane).
             index = start ? as_uint8(done) + sample_start : index;
             float ray[6][8] = {{0.0f}};
             for (int j = 0; j < 8; ++j) {

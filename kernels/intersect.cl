@@ -219,7 +219,7 @@ inline bool triangle_degenerate(float3 p0, float3 p1, float3 p2) {
 // eight-lane path tracer's time).
 // Early exits once every lane has missed: for one ray or one ray against four triangles they
 // pay; in packets of 8 or 16 rays some lane rarely misses, and the unpredictable exit branch
-// cost more than finishing the test (eight-lane path tracer: 1.2x without them).
+// cost more than finishing the test (eight-lane path tracer: 1.05-1.2x without them).
 #define EARLY_EXIT_ 1
 #define EARLY_EXIT_4 1
 #define EARLY_EXIT_8 0

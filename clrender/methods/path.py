@@ -55,11 +55,10 @@ def lanes_supported(dscene, is_cpu: bool) -> bool:
     scene = dscene.scene
     if scene.lights:  # point and directional lights
         return False
+    # kr, kt and textures are excluded scene-wide (HAS_REFLECTION, HAS_TEXTURES); glossy lobes and
+    # Fresnel per material.
     used = np.unique(dscene.arrays.tri_mat)
-    for m in (scene.materials[i] for i in used):
-        if m.fresnel or m.textures or np.max(m.ks) > 0 or np.max(m.kr) > 0 or np.max(m.kt) > 0:
-            return False
-    return True
+    return not any(scene.materials[i].fresnel or np.max(scene.materials[i].ks) > 0 for i in used)
 
 
 def variant(device, dscene, settings: Settings) -> Variant | None:

@@ -169,7 +169,7 @@ inline __attribute__((always_inline)) bool visit_leaf(const Scene* s, int first,
         int4 refs = (int4)(s->prim_refs[k], s->prim_refs[k + (n > 1)], s->prim_refs[k + (n > 2 ? 2 : n - 1)],
                            s->prim_refs[k + (n > 3 ? 3 : n - 1)]);
         int4 used = lanes < n;
-        int4 tri = used && refs >= 0;
+        int4 tri = used & (refs >= 0);
         int4 idx = tri ? refs : (int4)(0);  // lanes without a triangle read triangle 0, unused
         __global const float4* r0 = s->tri_pos + 3 * idx.x;
         __global const float4* r1 = s->tri_pos + 3 * idx.y;
@@ -202,7 +202,7 @@ inline __attribute__((always_inline)) bool visit_leaf(const Scene* s, int first,
             }
         }
 #ifdef HAS_SPHERES
-        int4 sph = used && refs < 0;
+        int4 sph = used & (refs < 0);
         if (ANY_4(sph))
             for (int j = 0; j < 4; ++j)
                 if (lane_of(sph, j) && !visit_primitive(s, lane_of(refs, j), ray, shear, op, mode, hit, transmit))

@@ -103,12 +103,22 @@ inline float3 permute3(float3 v, const RayShear* s) { return (float3)(comp3(v, s
 // independent (ray, triangle) pair and computes exactly what the scalar test computes, with
 // the same operations in the same order, so all widths agree bit for bit. Vector ops stay
 // operators: PoCL compiles builtins (fmin, fabs, select, any, convert_*) to calls.
-// Lane masks are what comparisons return: 1/0 for scalars, -1/0 for vectors; logical && || !
-// combine both kinds alike, and cond ? a : b selects per lane.
+// Lane masks are what comparisons return: 1/0 for scalars, -1/0 for vectors; & | and !
+// combine both kinds alike, and cond ? a : b selects per lane. Vector code never uses && or
+// ||: PoCL's LLVM turns each into a vector of bools and back (pack, and, widen, two shifts),
+// and the eight-lane path tracer ran 1.2x faster with & and | (BENCHMARKS.md).
 #define ANY_(m) (m)
 #define ANY_4(m) ((m).x | (m).y | (m).z | (m).w)
-#define ANY_8(m) ANY_4((m).lo | (m).hi)
-#define ANY_16(m) ANY_4((m).s0123 | (m).s4567 | (m).s89ab | (m).scdef)
+// The bits of an eight-lane mask (bit j = lane j; lanes must be -1 or 0): on x86 with AVX one
+// vmovmskps of the sign bits, elsewhere a tree of ORs.
+#if defined(__AVX__) && defined(__x86_64__)
+#define MASK_BITS_8(m) __builtin_ia32_movmskps256(as_float8(m))
+#else
+#define MASK_BITS_8(m) ANY_4(((m).lo & (int4)(1, 2, 4, 8)) | ((m).hi & (int4)(16, 32, 64, 128)))
+#endif
+#define MASK_BITS_16(m) (MASK_BITS_8((m).lo) | (MASK_BITS_8((m).hi) << 8))
+#define ANY_8(m) (MASK_BITS_8(m) != 0)
+#define ANY_16(m) (MASK_BITS_16(m) != 0)
 // float -> double and back without the convert_* calls where the compiler allows it.
 #if defined(__has_builtin)
 #if __has_builtin(__builtin_convertvector)
@@ -168,7 +178,7 @@ DEFINE_VEC3(16)
 #define DEFINE_DEGENERATE(W)                                                                   \
     inline int##W triangle_degenerate_x##W(vec3x##W q0, vec3x##W q1, vec3x##W q2) {            \
         DEGENERATE_BODY(W)                                                                     \
-        return DEGENERATE_MASK(W, (e1y * e2z - e1z * e2y == 0) && (e1z * e2x - e1x * e2z == 0) &&      \
+        return DEGENERATE_MASK(W, (e1y * e2z - e1z * e2y == 0) & (e1z * e2x - e1x * e2z == 0) &        \
                                       (e1x * e2y - e1y * e2x == 0));                               \
     }
 DEFINE_DEGENERATE()
@@ -190,8 +200,8 @@ inline bool triangle_degenerate(float3 p0, float3 p1, float3 p2) {
 // edge is decided consistently by both triangles sharing it (lanes with a zero edge only).
 #ifdef cl_khr_fp64
 #define EDGE_REEVALUATE(W)                                                                         \
-    int##W zero = (e0 == 0.0f) || (e1 == 0.0f) || (e2 == 0.0f);                                    \
-    if (ANY_##W(zero && active)) {                                                                 \
+    int##W zero = (e0 == 0.0f) | (e1 == 0.0f) | (e2 == 0.0f);                                      \
+    if (ANY_##W(zero & active)) {                                                                  \
         double##W dax = TO_DOUBLE##W(ax), day = TO_DOUBLE##W(ay), dbx = TO_DOUBLE##W(bx);          \
         double##W dby = TO_DOUBLE##W(by), dcx = TO_DOUBLE##W(cx), dcy = TO_DOUBLE##W(cy);          \
         e0 = zero ? TO_FLOAT##W(dbx * dcy - dby * dcx) : e0;                                       \
@@ -236,20 +246,20 @@ inline bool triangle_degenerate(float3 p0, float3 p1, float3 p2) {
         float##W e1 = cx * ay - cy * ax;                                                           \
         float##W e2 = ax * by - ay * bx;                                                           \
         EDGE_REEVALUATE(W)                                                                         \
-        int##W ok = active && !((e0 < 0.0f || e1 < 0.0f || e2 < 0.0f) && (e0 > 0.0f || e1 > 0.0f || e2 > 0.0f)); \
+        int##W ok = active & !(((e0 < 0.0f) | (e1 < 0.0f) | (e2 < 0.0f)) & ((e0 > 0.0f) | (e1 > 0.0f) | (e2 > 0.0f))); \
         float##W det = e0 + e1 + e2;                                                               \
-        ok = ok && det != 0.0f;                                                                    \
+        ok = ok & (det != 0.0f);                                                                   \
         if (EARLY_EXIT_##W && !ANY_##W(ok)) return ok;                                             \
         float##W az = shear.z * a_z, bz = shear.z * b_z, cz = shear.z * c_z;                       \
         float##W tscaled = e0 * az + e1 * bz + e2 * cz;                                            \
         /* Compare t against (0, tmax] scaled by det, without dividing. */                         \
         float##W tdet = tmax * det;                                                                \
-        ok = ok && (det < 0.0f ? !(tscaled >= 0.0f || tscaled < tdet) : !(tscaled <= 0.0f || tscaled > tdet)); \
+        ok = ok & (det < 0.0f ? !((tscaled >= 0.0f) | (tscaled < tdet)) : !((tscaled <= 0.0f) | (tscaled > tdet))); \
         if (EARLY_EXIT_##W && !ANY_##W(ok)) return ok;                                             \
         /* A degenerate triangle has det == 0 only in exact arithmetic: translating and shearing  \
            round collinear corners apart, so a ray aimed at the segment could pass the tests      \
            above with det as rounding noise. Rays that got this far check the corners. */        \
-        ok = ok && !(CHECK_DEGENERATE_##W && triangle_degenerate_x##W(q0, q1, q2));                \
+        if (CHECK_DEGENERATE_##W) ok = ok & !triangle_degenerate_x##W(q0, q1, q2);                 \
         float##W inv = 1.0f / det;                                                                 \
         *t = tscaled * inv;                                                                        \
         *b1 = e1 * inv;                                                                            \
@@ -261,7 +271,7 @@ inline bool triangle_degenerate(float3 p0, float3 p1, float3 p2) {
         return ok;                                                                                 \
     }
 #define ABS_F(W, x) as_float##W(as_int##W(x) & 0x7fffffff)
-#define MAX_F(W, a, b) (((a) > (b) || (b) != (b)) ? (a) : (b))
+#define MAX_F(W, a, b) ((((a) > (b)) | ((b) != (b))) ? (a) : (b))
 DEFINE_TRIANGLE_TEST()
 DEFINE_TRIANGLE_TEST(4)
 // Packet widths only with packets (see DEFINE_DEGENERATE's instances).
@@ -313,9 +323,9 @@ bool intersect_plane(float3 o, float3 d, float tmax, float4 plane, float* t_hit)
             /* A ray parallel to an axis (inv_d infinite) whose origin lies on one of that axis's \
                two planes gets 0 * inf = NaN there. The origin is inside the closed slab, so that \
                axis does not constrain the ray. Only rays with an infinite inv_d make NaNs. */    \
-            int##W nan_x = (tnx != tnx) || (tfx != tfx);                                           \
-            int##W nan_y = (tny != tny) || (tfy != tfy);                                           \
-            int##W nan_z = (tnz != tnz) || (tfz != tfz);                                           \
+            int##W nan_x = (tnx != tnx) | (tfx != tfx);                                            \
+            int##W nan_y = (tny != tny) | (tfy != tfy);                                            \
+            int##W nan_z = (tnz != tnz) | (tfz != tfz);                                            \
             tnx = nan_x ? (float##W)(-INFINITY) : tnx;                                             \
             tfx = nan_x ? (float##W)(INFINITY) : tfx;                                              \
             tny = nan_y ? (float##W)(-INFINITY) : tny;                                             \

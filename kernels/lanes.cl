@@ -27,8 +27,8 @@ inline v3 v3_select(int8 m, v3 yes, v3 no) {
 }
 inline float8 abs8(float8 x) { return as_float8(as_int8(x) & 0x7fffffff); }
 // fmax / fmin with the specification's NaN rule, as builtins.cl's inline forms.
-inline float8 fmax8(float8 a, float8 b) { return (a > b || b != b) ? a : b; }
-inline float8 fmin8(float8 a, float8 b) { return (a < b || b != b) ? a : b; }
+inline float8 fmax8(float8 a, float8 b) { return ((a > b) | (b != b)) ? a : b; }
+inline float8 fmin8(float8 a, float8 b) { return ((a < b) | (b != b)) ? a : b; }
 inline float8 max3_8(v3 v) { return fmax8(v.x, fmax8(v.y, v.z)); }
 inline float8 sqrt8(float8 x) { return sqrt(x); }
 
@@ -67,7 +67,7 @@ inline v3 v3_normalize(v3 v) {
     float8 l2 = v3_dot(v, v);
     float8 len = sqrt8(l2);
     v3 r = v3_make(v.x / len, v.y / len, v.z / len);
-    int8 odd = !(l2 >= FLT_MIN && l2 <= FLT_MAX);
+    int8 odd = !((l2 >= FLT_MIN) & (l2 <= FLT_MAX));
     if (ANY_8(odd))
         for (int j = 0; j < 8; ++j)
             if (lane_i(odd, j)) v3_set_lane(&r, j, normalize(v3_lane(v, j)));
@@ -111,7 +111,7 @@ inline void sample_concentric_disk_x8(float8 ux, float8 uy, float8* dx, float8* 
     float8 r = wide ? ox : oy;
     float8 theta = wide ? (M_PI_F * 0.25f) * (oy / ox) : M_PI_F * 0.5f - (M_PI_F * 0.25f) * (ox / oy);
     float8 cos_t, sin_t = sin_cos_small_x8(theta, &cos_t);
-    int8 centre = ox == 0.0f && oy == 0.0f;
+    int8 centre = (ox == 0.0f) & (oy == 0.0f);
     *dx = centre ? (float8)(0.0f) : r * cos_t;
     *dy = centre ? (float8)(0.0f) : r * sin_t;
 }
@@ -151,12 +151,12 @@ inline void sample_triangle_bary_x8(float8 ux, float8 uy, float8* b0, float8* b1
 inline float8 next_float_up_x8(float8 v) {
     uint8 bits = as_uint8(v == 0.0f ? (float8)(0.0f) : v);
     float8 r = as_float8(v >= 0.0f ? bits + 1u : bits - 1u);
-    return (v == INFINITY || v != v) ? v : r;
+    return ((v == INFINITY) | (v != v)) ? v : r;
 }
 inline float8 next_float_down_x8(float8 v) {
     uint8 bits = as_uint8(v == 0.0f ? (float8)(-0.0f) : v);
     float8 r = as_float8(v > 0.0f ? bits - 1u : bits + 1u);
-    return (v == -INFINITY || v != v) ? v : r;
+    return ((v == -INFINITY) | (v != v)) ? v : r;
 }
 inline float8 nudge_x8(float8 po, float8 offset) {
     return offset > 0.0f ? next_float_up_x8(po) : (offset < 0.0f ? next_float_down_x8(po) : po);

@@ -71,7 +71,7 @@ inline int hor_p(int8 v) {
 #endif
 
 // Lane masks (-1/0 per lane) <-> bit masks (bit j = lane j), for the stack.
-inline int lane_bits(intP m) { return hor_p(m & LANE_BITS); }
+inline int lane_bits(intP m) { return PCAT(MASK_BITS_, RAY_PACKET)(m); }
 inline intP lane_mask(int bits) { return ((intP)(bits) & LANE_BITS) != 0; }
 
 // Component k (per lane: 0, 1, 2) of v.
@@ -109,8 +109,8 @@ inline __attribute__((always_inline)) void trace_packet_body(const Scene* s, Ray
     vec3xP shear = {pick_axis(r->d, kx) / dz, pick_axis(r->d, ky) / dz, 1.0f / dz};
     vec3xP op = {pick_axis(r->o, kx), pick_axis(r->o, ky), pick_axis(r->o, kz)};
     vec3xP inv_d = {1.0f / r->d.x, 1.0f / r->d.y, 1.0f / r->d.z};
-    bool parallel = ANY_P(ABS_P(inv_d.x) == INFINITY || ABS_P(inv_d.y) == INFINITY ||
-                          ABS_P(inv_d.z) == INFINITY);
+    bool parallel = ANY_P((ABS_P(inv_d.x) == INFINITY) | (ABS_P(inv_d.y) == INFINITY) |
+                          (ABS_P(inv_d.z) == INFINITY));
     intP neg_x = inv_d.x < 0.0f, neg_y = inv_d.y < 0.0f, neg_z = inv_d.z < 0.0f;
     const float slack = 1.0f + 2.0f * gamma_n(3);
     __global const int* node_ints = (__global const int*)s->bvh_nodes;
@@ -122,7 +122,7 @@ inline __attribute__((always_inline)) void trace_packet_body(const Scene* s, Ray
     int top = 0;
     int code = 0, bits = lane_bits(alive);
     for (;;) {
-        intP m = lane_mask(bits) && alive;
+        intP m = lane_mask(bits) & alive;
         if (code >= 0) {
             __global const float* nf = (__global const float*)(s->bvh_nodes + BVH_NODE_SIZE * code);
             int keys[4], child_bits[4];
@@ -135,7 +135,7 @@ inline __attribute__((always_inline)) void trace_packet_body(const Scene* s, Ray
                 vec3xP far = {neg_x ? (floatP)(lx) : (floatP)(hx), neg_y ? (floatP)(ly) : (floatP)(hy),
                               neg_z ? (floatP)(lz) : (floatP)(hz)};
                 floatP tn;
-                intP h = slab_test_xP(near, far, r->o, inv_d, r->tmax, parallel, &tn) && m;
+                intP h = slab_test_xP(near, far, r->o, inv_d, r->tmax, parallel, &tn) & m;
                 child_bits[c] = lane_bits(h);
                 // Sort key as in bvh.cl, from the nearest entry over the rays: distance bits
                 // (>= +0) with the child in the two low bits; boxes no ray entered sort last.
@@ -180,15 +180,15 @@ inline __attribute__((always_inline)) void trace_packet_body(const Scene* s, Ray
                     tr->y = h ? tr->y * kt.y : tr->y;
                     tr->z = h ? tr->z * kt.z : tr->z;
                     // Rays with nothing left to transmit are done.
-                    alive = alive && !(h && tr->x <= 0.0f && tr->y <= 0.0f && tr->z <= 0.0f);
+                    alive = alive & !(h & (tr->x <= 0.0f) & (tr->y <= 0.0f) & (tr->z <= 0.0f));
                     if (!ANY_P(alive)) return;
-                    m = m && alive;
+                    m = m & alive;
                 } else if (mode == TRACE_VISIBLE) {
                     // Any surface blocks: the lane is done, *prim names a blocker.
                     *prim = h ? (intP)(ref) : *prim;
-                    alive = alive && !h;
+                    alive = alive & !h;
                     if (!ANY_P(alive)) return;
-                    m = m && alive;
+                    m = m & alive;
                 } else {
                     r->tmax = h ? t : r->tmax;
                     *b1 = h ? tb1 : *b1;

@@ -53,8 +53,8 @@ inline int8 cdf_search_x8(__global const float* cdf, int8 first, int8 count, flo
     for (int8 open = lo < hi; ANY_8(open); open = lo < hi) {
         int8 mid = (lo + hi) >> 1;
         int8 below = gather_f(cdf, first + mid) < u;
-        lo = open && below ? mid + 1 : lo;
-        hi = open && !below ? mid : hi;
+        lo = (open & below) ? mid + 1 : lo;
+        hi = (open & !below) ? mid : hi;
     }
     return lo;
 }
@@ -116,7 +116,7 @@ inline float8 area_light_pdf_x8(v3 p, v3 x, v3 nl, float8 area) {
 // The Lambertian bsdf_eval: f = kd / pi on the front of the shading point, density cos / pi.
 inline v3 lambert_eval_x8(Lambert8 m, int8 active, v3 n, v3 wo, v3 wi, float8* pdf) {
     float8 co = v3_dot(n, wo), ci = v3_dot(n, wi);
-    int8 on = active && co > 0.0f && max3_8(m.kd) > 0.0f && ci > 0.0f;
+    int8 on = active & (co > 0.0f) & (max3_8(m.kd) > 0.0f) & (ci > 0.0f);
     // ng == ns for flat triangles, so bsdf_eval's dot(ng, wi) > 0 is ci > 0.
     *pdf = on ? fmax8(ci, (float8)(0.0f)) * SAMPLING_INV_PI : (float8)(0.0f);
     v3 f = v3_scale(m.kd, (float8)(1.0f / M_PI_F));
@@ -142,7 +142,7 @@ __kernel void render_path_lanes(SCENE_PARAMS, FILM_PARAMS) {
     float8 prev_pdf = (float8)(1.0f);
     o = d = L = beta = prev_p = v3_splat((float3)(0.0f));
     for (;;) {
-        int8 start = !busy && done < (int)sample_count;
+        int8 start = !busy & (done < (int)sample_count);
         if (ANY_8(start)) {
             // Camera rays lane by lane into arrays, loaded as vectors once (the live vectors
             // are never addressed lane by lane).
@@ -167,7 +167,7 @@ __kernel void render_path_lanes(SCENE_PARAMS, FILM_PARAMS) {
             prev_delta = start ? (int8)(-1) : prev_delta;
             prev_p = v3_select(start, o, prev_p);
             depth = start ? (int8)(0) : depth;
-            busy = busy || start;
+            busy = busy | start;
         }
         if (!ANY_8(busy)) break;
         uint8 upix = as_uint8(pixel);
@@ -179,8 +179,8 @@ __kernel void render_path_lanes(SCENE_PARAMS, FILM_PARAMS) {
         vec3x8 unused;
         trace_packet_body(&s, &r, busy, TRACE_CLOSEST, &b1, &b2, &prim, &unused);
         rays += -(busy.s0 + busy.s1 + busy.s2 + busy.s3 + busy.s4 + busy.s5 + busy.s6 + busy.s7);
-        int8 hit = busy && prim >= 0;
-        int8 ending = busy && !hit;  // escaped: background, then the sample is complete
+        int8 hit = busy & (prim >= 0);
+        int8 ending = busy & !hit;  // escaped: background, then the sample is complete
         L = v3_select(ending, v3_add(L, v3_mul(beta, v3_splat(background))), L);
 
         int8 tri = hit ? prim : (int8)(0);
@@ -189,14 +189,14 @@ __kernel void render_path_lanes(SCENE_PARAMS, FILM_PARAMS) {
         v3 p, perr, ng;
         int8 front;
         lanes_surface(c, b1, b2, d, &p, &perr, &ng, &front);
-        int8 active = front || m.two_sided;
+        int8 active = front | m.two_sided;
 
         // Emission, MIS-weighted against light sampling for BSDF-sampled hits.
         v3 le = v3_select(active, m.emission, v3_splat((float3)(0.0f)));
-        int8 emits = hit && max3_8(le) > 0.0f;
+        int8 emits = hit & (max3_8(le) > 0.0f);
         if (ANY_8(emits)) {
             float8 w = (float8)(1.0f);
-            int8 mis = emits && !prev_delta;
+            int8 mis = emits & !prev_delta;
 #ifdef HAS_AREA_LIGHTS  // (without area lights nothing emits: the scene has only the background)
             if (ANY_8(mis)) {
                 int8 light = gather_i(s.tri_light, tri);
@@ -212,13 +212,13 @@ __kernel void render_path_lanes(SCENE_PARAMS, FILM_PARAMS) {
             L = v3_select(emits, v3_add(L, v3_mul(v3_scale(beta, w), le)), L);
         }
         // Another segment would exceed the depth limit.
-        ending = ending || (hit && depth + 1 >= MAX_DEPTH);
-        int8 go = hit && !ending;
+        ending = ending | (hit & (depth + 1 >= MAX_DEPTH));
+        int8 go = hit & !ending;
         v3 wo = v3_neg(v3_normalize(d));
         v3 n = ng;  // flat triangles: the shading normal is the geometric one
 
         // Next-event estimation: one light, chosen uniformly, sampled on one of its triangles.
-        int8 nee = go && max3_8(m.kd) > 0.0f;  // a black Lambertian is a delta BSDF to path.cl
+        int8 nee = go & (max3_8(m.kd) > 0.0f);  // a black Lambertian is a delta BSDF to path.cl
 #ifdef HAS_AREA_LIGHTS  // lanes_supported admits area lights only
         if (s.num_lights > 0 && ANY_8(nee)) {
             float8 pick = path_rand_x8(upix, index, seed, depth, 0);
@@ -250,13 +250,13 @@ __kernel void render_path_lanes(SCENE_PARAMS, FILM_PARAMS) {
             float8 d2 = v3_dot(to, to);
             float8 dist = sqrt8(d2);
             v3 wi = v3_make(to.x / dist, to.y / dist, to.z / dist);
-            int8 lit = nee && d2 > 0.0f && ((v3_dot(nl, wi) < 0.0f) || lm.two_sided);
+            int8 lit = nee & (d2 > 0.0f) & ((v3_dot(nl, wi) < 0.0f) | lm.two_sided);
             float8 pdf = area_light_pdf_x8(p, x, nl, area);
-            lit = lit && pdf > 0.0f && max3_8(lm.emission) > 0.0f;
+            lit = lit & (pdf > 0.0f) & (max3_8(lm.emission) > 0.0f);
             float8 pdf_b;
             v3 f = lambert_eval_x8(m, active, n, wo, wi, &pdf_b);
             float8 cos_i = abs8(v3_dot(n, wi));
-            lit = lit && max3_8(f) > 0.0f;
+            lit = lit & (max3_8(f) > 0.0f);
             if (ANY_8(lit)) {
                 // spawn_ray_to: every surface blocks a path tracer's shadow ray.
                 v3 so = offset_ray_origin_x8(p, perr, ng, v3_sub(x, p));
@@ -264,7 +264,7 @@ __kernel void render_path_lanes(SCENE_PARAMS, FILM_PARAMS) {
                 int8 blocker = (int8)(-1);
                 trace_packet_body(&s, &sr, lit, TRACE_VISIBLE, &b1, &b2, &blocker, &unused);
                 rays += -(lit.s0 + lit.s1 + lit.s2 + lit.s3 + lit.s4 + lit.s5 + lit.s6 + lit.s7);
-                int8 seen = lit && blocker < 0;
+                int8 seen = lit & (blocker < 0);
                 float8 pdf_l = pdf / (float)s.num_lights;
                 float8 w = power_heuristic_x8(pdf_l, pdf_b);
                 v3 add = v3_scale(v3_mul(v3_mul(beta, f), lm.emission), cos_i * w / pdf_l);
@@ -283,8 +283,8 @@ __kernel void render_path_lanes(SCENE_PARAMS, FILM_PARAMS) {
         v3 f = lambert_eval_x8(m, active, n, wo, wi, &pdf_b);
         float8 ci = abs8(v3_dot(n, wi));
         v3 weight = v3_make(f.x * ci / pdf_b, f.y * ci / pdf_b, f.z * ci / pdf_b);
-        int8 scattered = go && pdf_b > 0.0f && max3_8(weight) > 0.0f;
-        ending = ending || (go && !scattered);
+        int8 scattered = go & (pdf_b > 0.0f) & (max3_8(weight) > 0.0f);
+        ending = ending | (go & !scattered);
         beta = v3_select(scattered, v3_mul(beta, weight), beta);
         prev_pdf = scattered ? pdf_b : prev_pdf;
         prev_delta = scattered ? (int8)(0) : prev_delta;
@@ -293,12 +293,12 @@ __kernel void render_path_lanes(SCENE_PARAMS, FILM_PARAMS) {
         d = v3_select(scattered, wi, d);
 
         // Russian roulette once RR_DEPTH segments were traced.
-        int8 rr = scattered && depth + 1 >= RR_DEPTH;
+        int8 rr = scattered & (depth + 1 >= RR_DEPTH);
         if (ANY_8(rr)) {
             float8 q = fmin8(max3_8(beta), (float8)(0.95f));
-            int8 killed = rr && path_rand_x8(upix, index, seed, depth, 6) >= q;
-            ending = ending || killed;
-            int8 survived = rr && !killed;
+            int8 killed = rr & (path_rand_x8(upix, index, seed, depth, 6) >= q);
+            ending = ending | killed;
+            int8 survived = rr & !killed;
             beta = v3_select(survived, v3_make(beta.x / q, beta.y / q, beta.z / q), beta);
         }
         depth += 1;
@@ -310,7 +310,7 @@ __kernel void render_path_lanes(SCENE_PARAMS, FILM_PARAMS) {
                     film_add(accum, accum_comp, lane_i(pixel, j), n_pixels, lane_i(as_int8(index), j),
                              guard_radiance(v3_lane(L, j), &bad));
             done -= ending;  // masks are -1
-            busy = busy && !ending;
+            busy = busy & !ending;
         }
     }
     report_counters(counters, rays, bad, 0);

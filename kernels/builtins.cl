@@ -25,6 +25,7 @@ CLR_DEF_LIB2(fmin, float)
 CLR_DEF_LIB1(fabs, float)
 CLR_DEF_LIB1(sqrt, float)
 CLR_DEF_LIB1(sqrt, float8)  // kernels/lanes.cl: the library's vector form
+CLR_OVL int clr_lib_isfinite(float x) { return isfinite(x); }
 CLR_DEF_LIB2(cross, float3)
 CLR_OVL float clr_lib_dot(float3 a, float3 b) { return dot(a, b); }
 #define CLR_DEF_LIB_LENGTH(T)                                               \
@@ -40,8 +41,8 @@ CLR_DEF_LIB_LENGTH(float4)
 
 // fmax/fmin: the non-NaN operand when one is NaN.
 #define CLR_DEF_FMINMAX(T)                                                          \
-    CLR_OVL T clr_fmax(T a, T b) { return (a > b || b != b) ? a : b; }              \
-    CLR_OVL T clr_fmin(T a, T b) { return (a < b || b != b) ? a : b; }
+    CLR_OVL T clr_fmax(T a, T b) { return ((a > b) | (b != b)) ? a : b; }           \
+    CLR_OVL T clr_fmin(T a, T b) { return ((a < b) | (b != b)) ? a : b; }
 CLR_FOR_FLOAT_WIDTHS(CLR_DEF_FMINMAX)
 #define CLR_DEF_FMINMAX_S(T, S)                                                     \
     CLR_OVL T clr_fmax(T a, S b) { return clr_fmax(a, (T)(b)); }                   \
@@ -61,7 +62,14 @@ CLR_OVL double clr_sqrt(double x) { return __builtin_sqrt(x); }
 CLR_OVL float2 clr_sqrt(float2 x) { return (float2)(__builtin_sqrtf(x.x), __builtin_sqrtf(x.y)); }
 CLR_OVL float3 clr_sqrt(float3 x) { return (float3)(__builtin_sqrtf(x.x), __builtin_sqrtf(x.y), __builtin_sqrtf(x.z)); }
 CLR_OVL float4 clr_sqrt(float4 x) { return (float4)(clr_sqrt(x.xy), clr_sqrt(x.zw)); }
+#if defined(__AVX__) && defined(__x86_64__)
+CLR_OVL float8 clr_sqrt(float8 x) { return __builtin_ia32_sqrtps256(x); }  // vsqrtps, as IEEE as sqrtss
+#else
 CLR_OVL float8 clr_sqrt(float8 x) { return clr_lib_sqrt(x); }
+#endif
+
+// isfinite: the exponent is not all ones (the library's is a call).
+CLR_OVL int clr_isfinite(float x) { return (as_uint(x) & 0x7f800000u) != 0x7f800000u; }
 
 // dot and cross, summed left to right as written (FP_CONTRACT is off in types.cl).
 CLR_OVL float clr_dot(float a, float b) { return a * b; }
@@ -135,6 +143,8 @@ CLR_FOR_VECTOR_WIDTHS(CLR_DEF_MIX_S)
 #define fabs(x) clr_fabs(x)
 #undef sqrt
 #define sqrt(x) clr_sqrt(x)
+#undef isfinite
+#define isfinite(x) clr_isfinite(x)
 #undef dot
 #define dot(a, b) clr_dot(a, b)
 #undef cross

@@ -19,13 +19,21 @@ SRC = r"""
 __kernel void scalar_k(__global const float* a, __global const float* b, __global float* out) {
     int i = get_global_id(0);
     float x = a[i], y = b[i];
-    __global float* o = out + 12 * i;
+    __global float* o = out + 14 * i;
     o[0] = fmax(x, y);   o[1] = clr_lib_fmax(x, y);
     o[2] = fmin(x, y);   o[3] = clr_lib_fmin(x, y);
     o[4] = fabs(x);      o[5] = clr_lib_fabs(x);
     o[6] = sqrt(fabs(x)); o[7] = clr_lib_sqrt(clr_lib_fabs(x));
     o[8] = mix(x, y, 0.25f); o[9] = clamp(x, -1.0f, 2.0f);
     o[10] = min(x, y);   o[11] = max(x, y);
+    o[12] = isfinite(x); o[13] = clr_lib_isfinite(x);
+}
+
+__kernel void sqrt8_k(__global const float* a, __global float* out) {
+    int i = get_global_id(0);
+    float8 x = vload8(i, a);
+    vstore8(sqrt(x), 2 * i, out);
+    vstore8(clr_lib_sqrt(x), 2 * i + 1, out);
 }
 
 __kernel void vector_k(__global const float4* a, __global const float4* b, __global float4* out) {
@@ -60,10 +68,11 @@ def test_scalar_forms_match_the_library_including_nan_and_signed_zero():
     ab = np.stack(np.meshgrid(special, special), -1).reshape(-1, 2)  # every pair of specials
     a, b = np.concatenate([a, ab[:, 0]]), np.concatenate([b, ab[:, 1]])
     n = a.size
-    (out,) = run_kernel(SRC, ["types.cl"], "scalar_k", [a, b, np.zeros(12 * n, np.float32)], n)[2:]
-    o = out.reshape(n, 12)
-    for ours, lib in ((0, 1), (2, 3), (4, 5), (6, 7)):
+    (out,) = run_kernel(SRC, ["types.cl"], "scalar_k", [a, b, np.zeros(14 * n, np.float32)], n)[2:]
+    o = out.reshape(n, 14)
+    for ours, lib in ((0, 1), (2, 3), (4, 5), (6, 7), (12, 13)):
         np.testing.assert_array_equal(o[:, ours].view(np.uint32), o[:, lib].view(np.uint32))
+    np.testing.assert_array_equal(o[:, 12], np.isfinite(a))
     np.testing.assert_array_equal(o[:, 0], np.fmax(a, b))
     np.testing.assert_array_equal(o[:, 2], np.fmin(a, b))
     finite = np.isfinite(a) & np.isfinite(b) & (np.abs(a) < 1e30) & (np.abs(b) < 1e30)
@@ -74,6 +83,18 @@ def test_scalar_forms_match_the_library_including_nan_and_signed_zero():
     ok = ~(np.isnan(a) | np.isnan(b))
     np.testing.assert_array_equal(o[ok, 10], np.minimum(a, b)[ok])
     np.testing.assert_array_equal(o[ok, 11], np.maximum(a, b)[ok])
+
+
+@cpu_only
+def test_eight_lane_sqrt_matches_the_library_bit_for_bit():
+    rng = np.random.default_rng(3)
+    special = np.array([np.nan, np.inf, 0.0, -0.0, 1e-45, 1.17e-38, 3e38, 1.0], np.float32)
+    a = np.concatenate([np.exp(rng.uniform(-90, 88, 8000)).astype(np.float32), np.tile(special, 8)])
+    n = a.size // 8
+    (out,) = run_kernel(SRC, ["types.cl"], "sqrt8_k", [a, np.zeros(2 * a.size, np.float32)], n)[1:]
+    o = out.reshape(n, 2, 8)
+    np.testing.assert_array_equal(o[:, 0].view(np.uint32), o[:, 1].view(np.uint32))
+    np.testing.assert_array_equal(o[:, 0].ravel().view(np.uint32), np.sqrt(a).view(np.uint32))
 
 
 @cpu_only

@@ -42,3 +42,8 @@ def camera_record(cam: Camera) -> np.ndarray:
 
 def is_moving(cam: Camera) -> bool:
     return cam.end_eye is not None or cam.end_look_at is not None
+
+
+def camera_defines(cam: Camera) -> dict[str, bool]:
+    """Compile-time facts kernels/film.cl and camera.cl use to skip unused work."""
+    return {"PINHOLE_CAMERA": cam.aperture <= 0.0, "STATIC_CAMERA": not is_moving(cam)}

@@ -84,7 +84,9 @@ def noise_estimate(sums: np.ndarray, comps: np.ndarray, spp: int) -> float | Non
     if n_b < 1:
         return None
     halves = sums[..., :3].astype(np.float64) - comps[..., :3]
-    lum = halves @ LUMINANCE  # (2, n_pixels)
+    # Weighted sums, not a matrix product: BLAS would wake OpenBLAS's threads, which then spin
+    # for a while on the cores the next render's kernels run on.
+    lum = halves[..., 0] * LUMINANCE[0] + halves[..., 1] * LUMINANCE[1] + halves[..., 2] * LUMINANCE[2]
     a, b = lum[0] / n_a, lum[1] / n_b
     var = (a - b) ** 2 * (n_a * n_b / spp**2)
     mean = (lum[0] + lum[1]).mean() / spp

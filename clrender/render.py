@@ -13,7 +13,7 @@ import numpy as np
 import pyopencl as cl
 
 from . import methods
-from .camera import camera_record
+from .camera import camera_defines, camera_record
 from .device import Device, get_device
 from .device_scene import DeviceScene, upload
 from .errors import ClrenderError
@@ -120,7 +120,7 @@ class Renderer:
         self.scene = scene
         self.settings = settings
         self.dscene = device_scene or upload(self.device, scene)
-        defines = {**self.dscene.defines, **self.method.defines(settings)}
+        defines = {**self.dscene.defines, **camera_defines(scene.camera), **self.method.defines(settings)}
         # A method may have a faster kernel for some scenes and devices (path: eight lanes on
         # CPUs); variants=False keeps the general one, for comparisons.
         choose = getattr(self.method, "variant", None) if variants else None

@@ -18,10 +18,15 @@ typedef struct {
 // Ray through image position (px, py) in pixels ((x + 0.5, y + 0.5) is a pixel centre, row 0 the
 // top of the image) at time t, leaving the lens at u_lens (ignored by a pinhole).
 Ray camera_ray(const Camera* cam, float px, float py, float2 u_lens, float t) {
+#ifdef STATIC_CAMERA  // the closing pose equals the opening one: mix(a, a, t) is a
+    float3 eye = cam->eye.xyz, du = cam->du.xyz, dv = cam->dv.xyz;
+    float3 d = cam->corner.xyz + px * du + py * dv;
+#else
     float3 eye = mix(cam->eye.xyz, cam->eye1.xyz, t);
     float3 du = mix(cam->du.xyz, cam->du1.xyz, t);
     float3 dv = mix(cam->dv.xyz, cam->dv1.xyz, t);
     float3 d = mix(cam->corner.xyz, cam->corner1.xyz, t) + px * du + py * dv;
+#endif
     Ray r;
     r.o = eye;
     r.tmax = INFINITY;

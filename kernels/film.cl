@@ -24,11 +24,22 @@ inline float2 pixel_sample(int pixel, uint index, uint seed, int sampler, uint s
 }
 
 // The camera ray of one sample: pixel position, lens position and time all drawn for it.
+// PINHOLE_CAMERA and STATIC_CAMERA (clrender/camera.py camera_defines) skip the draws nothing
+// reads: a pinhole ignores the lens sample, and without camera or object motion the time only
+// blends a pose with itself. Each dimension is its own counter, so the others keep their values.
 inline Ray film_camera_ray(const Camera* cam, int pixel, int width, uint index, uint seed, int sampler, uint spp_total) {
     float2 j = pixel_sample(pixel, index, seed, sampler, spp_total);
     int smp = max(sampler, 0);
+#ifdef PINHOLE_CAMERA
+    float2 lens = (float2)(0.5f);
+#else
     float2 lens = sample_2d((uint)pixel, index, DIM_LENS, seed, smp, spp_total);
+#endif
+#if defined(STATIC_CAMERA) && !defined(HAS_MOTION)
+    float t = 0.0f;
+#else
     float t = sample_1d((uint)pixel, index, DIM_TIME, seed, smp, spp_total);
+#endif
     return camera_ray(cam, (pixel % width) + j.x, (pixel / width) + j.y, lens, t);
 }
 

@@ -127,6 +127,7 @@ inline __attribute__((always_inline)) void trace_packet_body(const Scene* s, Ray
             __global const float* nf = (__global const float*)(s->bvh_nodes + BVH_NODE_SIZE * code);
             int keys[4], child_bits[4];
             int nhit = 0;
+#pragma unroll
             for (int c = 0; c < 4; ++c) {
                 // Child c's box (lane c of rows 0-5) against every ray; near plane per ray.
                 float lx = nf[c], hx = nf[4 + c], ly = nf[8 + c], hy = nf[12 + c], lz = nf[16 + c], hz = nf[20 + c];

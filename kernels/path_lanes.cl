@@ -23,23 +23,43 @@ inline float8 path_rand_x8(uint8 pixel, uint8 index, uint seed, int8 depth, int 
     return rand_unit_x8(pixel, index, as_uint8(DIM_FIRST_BOUNCE + depth * DIMS_PER_BOUNCE + k), seed);
 }
 
-// path_rand2: the independent and Sobol samplers in lanes, stratified lane by lane.
-inline void path_rand2_x8(uint8 pixel, uint8 index, uint seed, int8 depth, int k, PathSampler ps, float8* x,
-                          float8* y) {
+// sampling.cl's sample_2d in lanes (each lane at its own dimension): the independent and Sobol
+// samplers as vectors, the stratified one lane by lane.
+inline void sample_2d_x8(uint8 pixel, uint8 index, uint8 dim, uint seed, PathSampler ps, float8* x, float8* y) {
     if (ps.sampler == SAMPLER_INDEPENDENT) {
-        *x = path_rand_x8(pixel, index, seed, depth, k);
-        *y = path_rand_x8(pixel, index, seed, depth, k + 1);
+        *x = rand_unit_x8(pixel, index, dim, seed);
+        *y = rand_unit_x8(pixel, index, dim + 1u, seed);
         return;
     }
     if (ps.sampler == SAMPLER_SOBOL) {
-        sobol_2d_x8(pixel, index, as_uint8(DIM_FIRST_BOUNCE + depth * DIMS_PER_BOUNCE + k), seed, x, y);
+        sobol_2d_x8(pixel, index, dim, seed, x, y);
         return;
     }
     for (int j = 0; j < 8; ++j) {
-        float2 u = path_rand2(((uint*)&pixel)[j], ((uint*)&index)[j], seed, lane_i(depth, j), k, ps);
+        float2 u = sample_2d(((uint*)&pixel)[j], ((uint*)&index)[j], ((uint*)&dim)[j], seed, ps.sampler, ps.spp_total);
         set_lane_f(x, j, u.x);
         set_lane_f(y, j, u.y);
     }
+}
+
+// path_rand2 for eight lanes at their own depths.
+inline void path_rand2_x8(uint8 pixel, uint8 index, uint seed, int8 depth, int k, PathSampler ps, float8* x,
+                          float8* y) {
+    sample_2d_x8(pixel, index, as_uint8(DIM_FIRST_BOUNCE + depth * DIMS_PER_BOUNCE + k), seed, ps, x, y);
+}
+
+// film_camera_ray for a pinhole that does not move (PINHOLE_CAMERA, STATIC_CAMERA: the camera
+// ray is the pixel sample's direction), in lanes: camera_ray's operations in its order.
+inline void pinhole_rays_x8(const Camera* cam, int8 pixel, int width, uint8 index, uint seed, int sampler,
+                            uint spp_total, v3* o, v3* d) {
+    float8 jx = (float8)(0.5f), jy = (float8)(0.5f);
+    PathSampler ps = {sampler, spp_total};
+    if (sampler >= 0) sample_2d_x8(as_uint8(pixel), index, (uint8)(DIM_PIXEL), seed, ps, &jx, &jy);
+    float8 px = TO_FLOAT8(pixel % width) + jx, py = TO_FLOAT8(pixel / width) + jy;
+    v3 du = v3_splat(cam->du.xyz), dv = v3_splat(cam->dv.xyz);
+    v3 dir = v3_add(v3_add(v3_splat(cam->corner.xyz), v3_scale(du, px)), v3_scale(dv, py));
+    *o = v3_splat(cam->eye.xyz);
+    *d = v3_normalize(dir);
 }
 
 inline float8 power_heuristic_x8(float8 a, float8 b) {
@@ -147,6 +167,12 @@ __kernel void render_path_lanes(SCENE_PARAMS, FILM_PARAMS) {
             // Camera rays lane by lane into arrays, loaded as vectors once (the live vectors
             // are never addressed lane by lane).
             index = start ? as_uint8(done) + sample_start : index;
+#if defined(PINHOLE_CAMERA) && defined(STATIC_CAMERA)
+            v3 co, cd;
+            pinhole_rays_x8(&cam, pixel, width, index, seed, sampler, spp_total, &co, &cd);
+            o = v3_select(start, co, o);
+            d = v3_select(start, cd, d);
+#else
             float ray[6][8] = {{0.0f}};
             for (int j = 0; j < 8; ++j) {
                 if (!lane_i(start, j)) continue;
@@ -161,6 +187,7 @@ __kernel void render_path_lanes(SCENE_PARAMS, FILM_PARAMS) {
             }
             o = v3_select(start, v3_make(vload8(0, ray[0]), vload8(0, ray[1]), vload8(0, ray[2])), o);
             d = v3_select(start, v3_make(vload8(0, ray[3]), vload8(0, ray[4]), vload8(0, ray[5])), d);
+#endif
             L = v3_select(start, v3_splat((float3)(0.0f)), L);
             beta = v3_select(start, v3_splat((float3)(1.0f)), beta);
             prev_pdf = start ? (float8)(1.0f) : prev_pdf;

@@ -27,6 +27,17 @@
 // The modes that keep the nearest hit and shorten tmax to it.
 #define TRACE_KEEPS_NEAREST(mode) ((mode) == TRACE_CLOSEST || (mode) == TRACE_OPAQUE)
 
+// Two triangles at the same distance (a ray through their shared edge, coplanar faces): the
+// lower index wins whatever order the traversal visits them in, so a ray's closest hit does
+// not depend on the other rays of its packet (kernels/packet.cl), nor a packet path tracer's
+// image on where its passes began. Closest-hit tests accept triangles up to TIE_SLACK beyond
+// the nearest distance so far (more than the scaled test's rounding: a tie is never refused),
+// and a hit replaces the nearest only if (t, index) is lexicographically smaller.
+#define TIE_SLACK (1.0f + 0x1p-20f)
+inline bool nearer_triangle(float t, int ref, float best_t, const Hit* best) {
+    return t < best_t || (t == best_t && (best->kind != PRIM_TRIANGLE || ref < best->index));
+}
+
 // Whether material m lets light through (kt > 0): what TRACE_OPAQUE looks through.
 inline bool material_transmits(const Scene* s, int m) { return max3(s->materials[m].kt.xyz) > 0.0f; }
 
@@ -79,10 +90,12 @@ inline __attribute__((always_inline)) bool visit_primitive(const Scene* s, int r
         float3 q0, q1, q2;
         triangle_permuted(s, ref, ray, shear, &q0, &q1, &q2);
         float t, b1, b2;
-        if (intersect_triangle_permuted(op, ray->tmax, shear, q0, q1, q2, &t, &b1, &b2)) {
+        float reach = TRACE_KEEPS_NEAREST(mode) ? ray->tmax * TIE_SLACK : ray->tmax;
+        if (intersect_triangle_permuted(op, reach, shear, q0, q1, q2, &t, &b1, &b2)) {
             if (mode == TRACE_TRANSMIT) return attenuate(s, s->tri_mat[ref], 1, transmit);
             if (mode == TRACE_VISIBLE) return false;
             if (mode == TRACE_OPAQUE && material_transmits(s, s->tri_mat[ref])) return true;
+            if (!nearer_triangle(t, ref, ray->tmax, hit)) return true;
             ray->tmax = t;
             hit->t = t;
             hit->b1 = b1;
@@ -179,7 +192,8 @@ inline __attribute__((always_inline)) bool visit_leaf(const Scene* s, int first,
         vec3x4 q1 = corners4(r0[1], r1[1], r2[1], r3[1], kx, ky, kz);
         vec3x4 q2 = corners4(r0[2], r1[2], r2[2], r3[2], kx, ky, kz);
         float4 t4, b14, b24;
-        int4 h = intersect_triangle_x4(o4, sh4, (float4)(ray->tmax), q0, q1, q2, tri, &t4, &b14, &b24);
+        float reach = TRACE_KEEPS_NEAREST(mode) ? ray->tmax * TIE_SLACK : ray->tmax;
+        int4 h = intersect_triangle_x4(o4, sh4, (float4)(reach), q0, q1, q2, tri, &t4, &b14, &b24);
         if (mode == TRACE_OPAQUE && ANY_4(h)) h = opaque_lanes(s, refs, h);
         if (ANY_4(h)) {
             if (mode == TRACE_TRANSMIT) {
@@ -188,17 +202,23 @@ inline __attribute__((always_inline)) bool visit_leaf(const Scene* s, int first,
             } else if (mode == TRACE_VISIBLE) {
                 return false;
             } else {
-                // The nearest of the lanes hit (all were tested against the same tmax).
+                // The nearest of the lanes hit, the lowest triangle among equals.
                 float4 th = h ? t4 : (float4)(INFINITY);
                 float2 m2 = th.xy < th.zw ? th.xy : th.zw;
                 float m = m2.x < m2.y ? m2.x : m2.y;
-                int j = th.x == m ? 0 : (th.y == m ? 1 : (th.z == m ? 2 : 3));
-                ray->tmax = m;
-                hit->t = m;
-                hit->b1 = lane_of_f(b14, j);
-                hit->b2 = lane_of_f(b24, j);
-                hit->kind = PRIM_TRIANGLE;
-                hit->index = lane_of(refs, j);
+                int4 at_m = h & (th == m);
+                int4 rk = at_m ? refs : (int4)(INT_MAX);
+                int2 r2 = rk.xy < rk.zw ? rk.xy : rk.zw;
+                int ref = r2.x < r2.y ? r2.x : r2.y;
+                int j = (at_m.x && refs.x == ref) ? 0 : ((at_m.y && refs.y == ref) ? 1 : ((at_m.z && refs.z == ref) ? 2 : 3));
+                if (nearer_triangle(m, ref, ray->tmax, hit)) {
+                    ray->tmax = m;
+                    hit->t = m;
+                    hit->b1 = lane_of_f(b14, j);
+                    hit->b2 = lane_of_f(b24, j);
+                    hit->kind = PRIM_TRIANGLE;
+                    hit->index = ref;
+                }
             }
         }
 #ifdef HAS_SPHERES

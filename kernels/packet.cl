@@ -173,7 +173,8 @@ inline __attribute__((always_inline)) void trace_packet_body(const Scene* s, Ray
                 vec3xP q1 = permute_corner(v[1], kx, ky, kz);
                 vec3xP q2 = permute_corner(v[2], kx, ky, kz);
                 floatP t, tb1, tb2;
-                intP h = intersect_triangle_xP(op, shear, r->tmax, q0, q1, q2, m, &t, &tb1, &tb2);
+                floatP reach = mode == TRACE_CLOSEST ? r->tmax * TIE_SLACK : r->tmax;  // ties: bvh.cl
+                intP h = intersect_triangle_xP(op, shear, reach, q0, q1, q2, m, &t, &tb1, &tb2);
                 if (!ANY_P(h)) continue;
                 if (mode == TRACE_TRANSMIT) {
                     float3 kt = s->materials[s->tri_mat[ref]].kt.xyz;
@@ -191,6 +192,8 @@ inline __attribute__((always_inline)) void trace_packet_body(const Scene* s, Ray
                     if (!ANY_P(alive)) return;
                     m = m & alive;
                 } else {
+                    // bvh.cl's nearer_triangle in every lane (prim < 0: no triangle yet).
+                    h = h & ((t < r->tmax) | ((t == r->tmax) & ((*prim < 0) | ((intP)(ref) < *prim))));
                     r->tmax = h ? t : r->tmax;
                     *b1 = h ? tb1 : *b1;
                     *b2 = h ? tb2 : *b2;

@@ -150,3 +150,60 @@ def test_degenerate_triangles_stay_out_of_the_bvh(width):
     packet = _run(device, dscene, prog.kernel("trace_closest_packet"), width, o, dirs)
     np.testing.assert_array_equal(packet.view(np.uint32), single.view(np.uint32))
     assert not np.isin(packet[:, 3].view(np.int32), degenerate).any()
+
+
+@pytest.mark.parametrize("width", [8, 16])
+def test_ties_go_to_the_lowest_triangle_whatever_the_packet(width):
+    """Rays through shared edges of a triangulated grid and onto coincident copies of its
+    triangles hit two triangles at the same distance: the lower index wins (bvh.cl
+    nearer_triangle), for single rays and for packets of any make-up, so a packet path tracer's
+    image does not depend on which rays share its packets."""
+    rng = np.random.default_rng(width + 300)
+    g = 8
+    xs = np.arange(g + 1) / g - 0.5
+    corners = np.stack(np.meshgrid(xs, xs, indexing="ij"), -1)  # (g+1, g+1, 2), exact in float32
+    tris = []
+    for i in range(g):
+        for j in range(g):
+            a, b, c, e = corners[i, j], corners[i + 1, j], corners[i + 1, j + 1], corners[i, j + 1]
+            tris += [[a, b, c], [a, c, e]]
+    tris = np.concatenate([np.array(tris), np.zeros((2 * g * g, 3, 1))], axis=2)
+    n_grid = len(tris)
+    tris = np.concatenate([tris, tris[::3]])  # coincident copies, with higher indices
+    d = {
+        "camera": {"eye": [0, 0, 4], "look_at": [0, 0, 0], "width": 8, "height": 8},
+        "materials": {"m": {"kd": 0.5}},
+        "shapes": [
+            {
+                "type": "mesh",
+                "vertices": tris.reshape(-1, 3).tolist(),
+                "triangles": np.arange(3 * len(tris)).reshape(-1, 3).tolist(),
+                "material": "m",
+            }
+        ],
+    }
+    scene = clrender.load_dict(d)
+    device = clrender.get_device()
+    dscene = upload(device, scene)
+    assert len(dscene.arrays.tri_pos) == len(tris)
+    prog = build(device, ["trace_rays.cl"], {**dscene.defines, "RAY_PACKET": width})
+    n = 4000
+    # Aim at points on grid lines and diagonals (exact: multiples of 1/64) and anywhere.
+    u = rng.integers(0, 64, n) / 64.0 - 0.5
+    k = rng.integers(0, g + 1, n) / g - 0.5
+    aim = np.stack([u, k, np.zeros(n)], 1)
+    aim[n // 4 : n // 2] = aim[n // 4 : n // 2, [1, 0, 2]]
+    aim[n // 2 : 3 * n // 4, 1] = aim[n // 2 : 3 * n // 4, 0]  # the diagonal of the cells
+    aim[3 * n // 4 :, :2] = rng.uniform(-0.5, 0.5, (n - 3 * n // 4, 2))
+    o = np.zeros((n, 4), np.float32)
+    dirs = np.zeros((n, 4), np.float32)
+    o[:, :3] = np.c_[rng.uniform(-2, 2, (n, 2)), rng.uniform(1, 3, n)]
+    dirs[:, :3] = aim - o[:, :3]
+    single = _run(device, dscene, prog.kernel("trace_closest"), 1, o, dirs)
+    prim = single[:, 3].view(np.int32)
+    assert (prim >= 0).mean() > 0.95  # rays through the outer border may miss
+    assert not (prim >= n_grid).any()  # a copy never beats the original it coincides with
+    for _ in range(3):
+        perm = rng.permutation(n)  # other packet make-ups
+        packet = _run(device, dscene, prog.kernel("trace_closest_packet"), width, o[perm], dirs[perm])
+        np.testing.assert_array_equal(packet[np.argsort(perm)].view(np.uint32), single.view(np.uint32))

@@ -217,6 +217,8 @@ def test_lanes_image_is_path_image(sampler: str) -> None:
     assert np.array_equal(a, b)
     assert general.stats.rays == lanes.stats.rays
     assert np.isfinite(b).all() and b.mean() > 0.05
+    # One sample per pixel: camera rays through the pixel centres (film.cl's sampler -1).
+    assert np.array_equal(general.render(spp=1, seed=4), lanes.render(spp=1, seed=4))
 
 
 def test_lanes_two_sided_materials() -> None:

@@ -175,7 +175,7 @@ inline __attribute__((always_inline)) void trace_packet_body(const Scene* s, Ray
                 floatP t, tb1, tb2;
                 floatP reach = mode == TRACE_CLOSEST ? r->tmax * TIE_SLACK : r->tmax;  // ties: bvh.cl
                 intP h = intersect_triangle_xP(op, shear, reach, q0, q1, q2, m, &t, &tb1, &tb2);
-                if (!ANY_P(h)) continue;
+                if (mode != TRACE_CLOSEST && !ANY_P(h)) continue;  // closest: the selects below cost less than the branch
                 if (mode == TRACE_TRANSMIT) {
                     float3 kt = s->materials[s->tri_mat[ref]].kt.xyz;
                     tr->x = h ? tr->x * kt.x : tr->x;

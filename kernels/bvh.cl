@@ -27,15 +27,20 @@
 // The modes that keep the nearest hit and shorten tmax to it.
 #define TRACE_KEEPS_NEAREST(mode) ((mode) == TRACE_CLOSEST || (mode) == TRACE_OPAQUE)
 
-// Two triangles at the same distance (a ray through their shared edge, coplanar faces): the
-// lower index wins whatever order the traversal visits them in, so a ray's closest hit does
-// not depend on the other rays of its packet (kernels/packet.cl), nor a packet path tracer's
-// image on where its passes began. Closest-hit tests accept triangles up to TIE_SLACK beyond
-// the nearest distance so far (more than the scaled test's rounding: a tie is never refused),
-// and a hit replaces the nearest only if (t, index) is lexicographically smaller.
+// Two primitives at the same distance (a ray through a shared edge, coplanar faces, coincident
+// copies of a sphere): the lexicographically smaller (t, kind, index) wins whatever order the
+// traversal visits them in (kinds ordered triangle < sphere < plane), so a ray's closest hit
+// does not depend on the other rays of its packet (kernels/packet.cl), on the BVH's layout, nor
+// a packet path tracer's image on where its passes began. Closest-hit triangle tests accept
+// triangles up to TIE_SLACK beyond the nearest distance so far (more than the scaled test's
+// rounding: a tie is never refused); the sphere and plane tests compare t itself, inclusively.
 #define TIE_SLACK (1.0f + 0x1p-20f)
+inline bool nearer_hit(float t, int kind, int index, float best_t, const Hit* best) {
+    return t < best_t || (t == best_t && (best->kind == PRIM_NONE || kind < best->kind ||
+                                          (kind == best->kind && index < best->index)));
+}
 inline bool nearer_triangle(float t, int ref, float best_t, const Hit* best) {
-    return t < best_t || (t == best_t && (best->kind != PRIM_TRIANGLE || ref < best->index));
+    return nearer_hit(t, PRIM_TRIANGLE, ref, best_t, best);
 }
 
 // Whether material m lets light through (kt > 0): what TRACE_OPAQUE looks through.
@@ -122,6 +127,7 @@ inline __attribute__((always_inline)) bool visit_primitive(const Scene* s, int r
         if (intersect_sphere(ray->o, ray->d, ray->tmax, sp, &t)) {
             if (mode == TRACE_VISIBLE) return false;
             if (mode == TRACE_OPAQUE && material_transmits(s, s->sphere_mat[i])) return true;
+            if (!nearer_hit(t, PRIM_SPHERE, i, ray->tmax, hit)) return true;
             ray->tmax = t;
             hit->t = t;
             hit->kind = PRIM_SPHERE;
@@ -274,7 +280,8 @@ inline __attribute__((always_inline)) bool trace_body(const Scene* s, Ray* ray, 
                 if (!attenuate(s, s->plane_mat[i], 1, transmit)) return false;
             } else if (mode == TRACE_VISIBLE) {
                 return false;
-            } else if (mode == TRACE_CLOSEST || !material_transmits(s, s->plane_mat[i])) {
+            } else if ((mode == TRACE_CLOSEST || !material_transmits(s, s->plane_mat[i])) &&
+                       nearer_hit(t, PRIM_PLANE, i, ray->tmax, hit)) {
                 ray->tmax = t;
                 hit->t = t;
                 hit->kind = PRIM_PLANE;

@@ -7,8 +7,8 @@ Also direct_light (kernels/lights.cl), the consumer of spawn_ray_to and transmit
 Scenes are built with clrender.scene.load_dict and uploaded with clrender.device_scene.upload;
 test kernels take SCENE_PARAMS first and call the scene functions, launched by run_scene()
 below. The brute-force kernels call the same intersect_* functions over every primitive, so
-hit or miss and t must agree bit for bit; only which of several primitives at the same t wins
-may differ.
+hit or miss and t must agree bit for bit, and which of several primitives at the same t wins
+follows one rule (the smaller kind, then the smaller index) in both.
 """
 
 from __future__ import annotations
@@ -45,24 +45,43 @@ SRC = r"""
     }
 CLOSEST_KERNEL(closest_k, intersect_scene)
 
-// Every primitive, no BVH: closest (first of equals) and, for (kind, index) in probe, that
-// primitive's own t.
+// The closest-hit rule, written out again as the specification: the smaller t wins; at equal t
+// the smaller kind (triangle < sphere < plane), then the smaller index. Counts in *ties how
+// many primitives lie at exactly the nearest t.
+inline void brute_offer(float t, int k, int j, float* best, int* kind, int* idx, int* ties) {
+    if (t < *best) {
+        *best = t;
+        *kind = k;
+        *idx = j;
+        *ties = 1;
+    } else if (t == *best) {
+        *ties += 1;
+        if (k < *kind || (k == *kind && j < *idx)) {
+            *kind = k;
+            *idx = j;
+        }
+    }
+}
+
+// Every primitive, no BVH: the closest by the rule above, how many tie at its t, and, for
+// (kind, index) in probe, that primitive's own t.
 __kernel void brute_k(SCENE_PARAMS, __global const float4* o, __global const float4* d,
                       __global const int2* probe, __global float* t_out, __global int* kind_out,
-                      __global int* idx_out, __global float* t_probe, int ntri, int nsph, int opaque_only) {
+                      __global int* idx_out, __global float* t_probe, __global int* ties_out, int ntri,
+                      int nsph, int opaque_only) {
     int i = get_global_id(0);
     SCENE_INIT(s);
     float3 ro = o[i].xyz, rd = d[i].xyz;
     float tmax = d[i].w;
     float best = INFINITY;
-    int kind = PRIM_NONE, idx = -1;
+    int kind = PRIM_NONE, idx = -1, ties = 0;
     float tp = -1.0f;
 #ifdef HAS_PLANES
     for (int k = 0; k < s.num_planes; ++k) {
         float t;
         if (opaque_only && material_transmits(&s, s.plane_mat[k])) continue;
         if (intersect_plane(ro, rd, tmax, s.planes[k], &t)) {
-            if (t < best) { best = t; kind = PRIM_PLANE; idx = k; }
+            brute_offer(t, PRIM_PLANE, k, &best, &kind, &idx, &ties);
             if (probe[i].x == PRIM_PLANE && probe[i].y == k) tp = t;
         }
     }
@@ -75,7 +94,7 @@ __kernel void brute_k(SCENE_PARAMS, __global const float4* o, __global const flo
         if (opaque_only && material_transmits(&s, s.tri_mat[k])) continue;
         triangle_vertices(&s, k, 0.0f, &p0, &p1, &p2);
         if (intersect_triangle(ro, tmax, &sh, p0, p1, p2, &t, &b1, &b2)) {
-            if (t < best) { best = t; kind = PRIM_TRIANGLE; idx = k; }
+            brute_offer(t, PRIM_TRIANGLE, k, &best, &kind, &idx, &ties);
             if (probe[i].x == PRIM_TRIANGLE && probe[i].y == k) tp = t;
         }
     }
@@ -85,7 +104,7 @@ __kernel void brute_k(SCENE_PARAMS, __global const float4* o, __global const flo
         float t;
         if (opaque_only && material_transmits(&s, s.sphere_mat[k])) continue;
         if (intersect_sphere(ro, rd, tmax, s.spheres[k], &t)) {
-            if (t < best) { best = t; kind = PRIM_SPHERE; idx = k; }
+            brute_offer(t, PRIM_SPHERE, k, &best, &kind, &idx, &ties);
             if (probe[i].x == PRIM_SPHERE && probe[i].y == k) tp = t;
         }
     }
@@ -94,6 +113,7 @@ __kernel void brute_k(SCENE_PARAMS, __global const float4* o, __global const flo
     kind_out[i] = kind;
     idx_out[i] = idx;
     t_probe[i] = tp;
+    ties_out[i] = ties;
 }
 
 __kernel void transmit_k(SCENE_PARAMS, __global const float4* o, __global const float4* d,
@@ -359,8 +379,8 @@ def closest_vs_brute(device, ds, o, d, tmax=None, opaque=False):
     )[2:]
     probe = np.stack([kind, idx], 1).astype(np.int32)
     arrays = [o4, d4, probe, np.zeros(n, np.float32), np.zeros(n, np.int32), np.zeros(n, np.int32)]
-    arrays.append(np.zeros(n, np.float32))
-    bt, bkind, bidx, tprobe = run_scene(device, ds, "brute_k", arrays, n, (*counts(ds), np.int32(opaque)))[3:]
+    arrays += [np.zeros(n, np.float32), np.zeros(n, np.int32)]
+    bt, bkind, bidx, tprobe, nties = run_scene(device, ds, "brute_k", arrays, n, (*counts(ds), np.int32(opaque)))[3:]
     hit = kind != 0
     np.testing.assert_array_equal(hit, bkind != 0, err_msg="BVH and brute force disagree on hit/miss")
     # The BVH's primitive really is hit at the reported t ...
@@ -370,10 +390,13 @@ def closest_vs_brute(device, ds, o, d, tmax=None, opaque=False):
     assert (t[hit] >= bt[hit]).all()
     near_tie = t[hit] > bt[hit]
     assert (f64(t[hit]) <= f64(bt[hit]) * (1 + 8 * EPS)).all()
+    # At exactly equal t both pick the same primitive by the (t, kind, index) rule, whatever
+    # order the BVH visited them in: every exact tie must be resolved identically.
     same = (kind[hit] == bkind[hit]) & (idx[hit] == bidx[hit])
-    tie = (t[hit] == bt[hit]) & ~same  # two primitives at exactly the same t
-    assert (same | tie | near_tie).all()
-    return t, kind, idx, {"hits": int(hit.sum()), "ties": int(tie.sum()), "near": int(near_tie.sum())}
+    exact = ~near_tie
+    np.testing.assert_array_equal(same[exact], True, err_msg="an exact tie resolved differently from brute force")
+    ties = exact & (nties[hit] > 1)  # rays with several primitives at exactly the nearest t
+    return t, kind, idx, {"hits": int(hit.sum()), "ties": int(ties.sum()), "near": int(near_tie.sum())}
 
 
 def random_scene(rng, ntri=400, nsph=60, plane=True):
@@ -529,8 +552,8 @@ GLASS_ON_WALL = {
         # an opaque floor plane y = -1.5 with a glass quad on it; coincident opaque and glass spheres
         {"type": "plane", "point": [0, -1.5, 0], "normal": [0, 1, 0], "material": "wall"},
         {"type": "quad", "corner": [-1, -1.5, 1], "edge_u": [2, 0, 0], "edge_v": [0, 0, -2], "material": "glass"},
+        {"type": "sphere", "center": [2.5, 1, 0], "radius": 0.7, "material": "glass"},  # wins exact ties: lower index
         {"type": "sphere", "center": [2.5, 1, 0], "radius": 0.7, "material": "wall"},
-        {"type": "sphere", "center": [2.5, 1, 0], "radius": 0.7, "material": "glass"},  # wins exact ties
     ],
 }
 

@@ -5,17 +5,20 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import os
 import sys
 from pathlib import Path
 
 import pyopencl as cl
 
 from . import methods, progressive
-from .device import get_device, list_devices
+from .device import get_device, list_devices, why_default
 from .errors import ClrenderError
 from .imageio import check_output_path, save
+from .paths import check_not_an_input
 from .render import Renderer
 from .scene import MAX_DEPTH_LIMIT, MAX_IMAGE_SIZE, METHODS, SAMPLERS, Scene, load
+from .validate import MAX_SPP_REQUEST
 
 
 def _positive(text: str) -> int:
@@ -35,6 +38,13 @@ def _count(text: str) -> int:
         raise argparse.ArgumentTypeError(f"must be an integer 0..4096, got {text!r}") from None
     if not 0 <= value <= 4096:
         raise argparse.ArgumentTypeError(f"must be an integer 0..4096, got {text!r}")
+    return value
+
+
+def _spp(text: str) -> int:
+    value = _positive(text)
+    if value > MAX_SPP_REQUEST:
+        raise argparse.ArgumentTypeError(f"must be at most {MAX_SPP_REQUEST} (as in scene files), got {text!r}")
     return value
 
 
@@ -74,7 +84,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--method", choices=METHODS, help="rendering method (default: the scene's)")
     r.add_argument("--width", type=_size)
     r.add_argument("--height", type=_size)
-    r.add_argument("--spp", type=_positive, help="samples per pixel")
+    r.add_argument("--spp", type=_spp, help="samples per pixel")
     r.add_argument("--max-depth", type=_depth, help="ray depth limit (secondary bounces)")
     r.add_argument("--seed", type=_seed)
     r.add_argument("--sampler", choices=SAMPLERS, help="pixel/lens/time samples (default: the scene's)")
@@ -82,6 +92,14 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--device", help="gpu, cpu, P:D or part of a device name (default: GPU if any)")
     r.add_argument("--exposure", type=float, default=0.0, help="PNG exposure in stops")
     r.add_argument("--affine", action="store_true", help="scanline, hybrid: no perspective-correct interpolation")
+    r.add_argument(
+        "--allow-path",
+        action="append",
+        default=[],
+        type=Path,
+        metavar="DIR",
+        help="let the scene read files under DIR too (by default only under the scene's own folder)",
+    )
     progressive.add_arguments(r)  # --time --noise --progress --checkpoint --checkpoint-every --resume
     sub.add_parser("devices", help="list OpenCL devices")
     from .compare import add_subcommands  # clrender compare, clrender reference
@@ -111,7 +129,10 @@ def _render(args: argparse.Namespace) -> int:
     width, height = args.width, args.height
     if meta is not None and width is None and height is None:  # settings not given: the checkpoint's
         width, height = meta["width"], meta["height"]
-    scene = _resized(load(args.scene), width, height)
+    scene = _resized(load(args.scene, allow_paths=args.allow_path), width, height)
+    check_not_an_input(args.output, "-o", scene.inputs)
+    if args.checkpoint is not None:
+        check_not_an_input(args.checkpoint, "--checkpoint", [*scene.inputs, args.output])
     if args.sampler is not None:
         scene = dataclasses.replace(scene, settings=dataclasses.replace(scene.settings, sampler=args.sampler))
     if args.final_gather is not None:
@@ -215,11 +236,57 @@ def _render(args: argparse.Namespace) -> int:
 
 def _devices() -> None:
     for d in list_devices():
-        print(f"{d.spec}  {d.kind:5s}  {d.name}  [{d.platform}]  {d.compute_units} CUs  {d.global_mem_mb} MiB")
-    print(f"default: {get_device().describe()}")
+        note = "  (simulator/untrusted: only when named)" if d.simulated else ""
+        print(
+            f"{d.spec}  {d.kind:5s}  {d.name}  [{d.platform}]  {d.compute_units} CUs  "
+            f"{d.global_mem_mb} MiB, {d.max_alloc_mb} MiB per buffer{note}"
+        )
+    chosen = get_device()
+    named = next((f"{v}={os.environ[v]}" for v in ("CLRENDER_DEVICE", "PYOPENCL_CTX") if os.environ.get(v)), None)
+    reason = f"named by {named}" if named else why_default(chosen.info)
+    print(f"default: {chosen.describe()}: {reason}")
+
+
+class _SurvivingStdout:
+    """stdout that outlives its reader (``clrender render ... | head -1``): once the pipe is
+    closed further summary lines go nowhere, while the render goes on and its image is saved."""
+
+    def __init__(self, stream) -> None:
+        self._stream = stream
+
+    def write(self, text: str) -> int:
+        try:
+            return self._stream.write(text)
+        except BrokenPipeError:
+            self._discard()
+            return len(text)
+
+    def flush(self) -> None:
+        try:
+            self._stream.flush()
+        except BrokenPipeError:
+            self._discard()
+
+    def _discard(self) -> None:
+        # Point the descriptor at /dev/null so the interpreter's own flush at exit stays quiet.
+        with contextlib.suppress(OSError, ValueError):
+            os.dup2(os.open(os.devnull, os.O_WRONLY), self._stream.fileno())
+
+    def __getattr__(self, name: str):
+        return getattr(self._stream, name)
 
 
 def main(argv: list[str] | None = None) -> int:
+    stdout = sys.stdout
+    if stdout is not None and not isinstance(stdout, _SurvivingStdout):
+        sys.stdout = _SurvivingStdout(stdout)
+    try:
+        return _main(argv)
+    finally:
+        sys.stdout = stdout
+
+
+def _main(argv: list[str] | None) -> int:
     args = _parser().parse_args(argv)
     try:
         if args.command == "render":

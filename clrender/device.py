@@ -1,4 +1,10 @@
-"""OpenCL device selection: a GPU when there is one, else PoCL's CPU device."""
+"""OpenCL device selection.
+
+By default: a discrete GPU, else an integrated one (more compute units first), else a CPU
+device (PoCL first). Simulators and software rasterisers (Oclgrind, llvmpipe) and CPU runtimes
+known to miscompile our kernels (Intel's, see BENCHMARKS.md) are used only when asked for by
+name or index.
+"""
 
 from __future__ import annotations
 
@@ -21,6 +27,28 @@ class DeviceInfo:
     kind: str  # "gpu", "cpu" or "other"
     compute_units: int
     global_mem_mb: int
+    max_alloc_mb: int = 0  # CL_DEVICE_MAX_MEM_ALLOC_SIZE: the largest single buffer
+    unified_memory: bool = False  # CL_DEVICE_HOST_UNIFIED_MEMORY: an integrated GPU shares the host's
+    simulated: bool = False  # a simulator or software rasteriser: never picked by default
+
+
+# Platforms and devices that only run when named: Oclgrind simulates a device (and reports a
+# GPU), llvmpipe is Mesa's software rasteriser, and Intel's CPU runtime miscompiled the path
+# kernel (pixel values shifted by their index) where PoCL was right.
+_ONLY_WHEN_ASKED = ("oclgrind", "llvmpipe", "softpipe")
+
+
+def _simulated(platform: str, name: str, kind: str) -> bool:
+    text = f"{platform} {name}".lower()
+    intel_cpu = kind == "cpu" and "intel" in platform.lower()
+    return intel_cpu or any(word in text for word in _ONLY_WHEN_ASKED)
+
+
+def _unified(device: cl.Device) -> bool:
+    try:
+        return bool(device.host_unified_memory)
+    except (cl.Error, AttributeError):  # removed in OpenCL 2.0+ headers on some drivers
+        return False
 
 
 def _kind(device: cl.Device) -> str:
@@ -50,6 +78,9 @@ def _all_devices() -> list[tuple[DeviceInfo, cl.Device]]:
                 kind=_kind(dev),
                 compute_units=dev.max_compute_units,
                 global_mem_mb=dev.global_mem_size // (1 << 20),
+                max_alloc_mb=dev.max_mem_alloc_size // (1 << 20),
+                unified_memory=_unified(dev),
+                simulated=_simulated(platform.name, dev.name, _kind(dev)),
             )
             found.append((info, dev))
     return found
@@ -60,17 +91,47 @@ def list_devices() -> list[DeviceInfo]:
     return [info for info, _ in _all_devices()]
 
 
+def default_rank(info: DeviceInfo) -> tuple | None:
+    """Sort key of a device for the default choice (smaller is better), None if never default."""
+    if info.simulated or info.kind == "other":
+        return None
+    if info.kind == "gpu":
+        return (0, info.unified_memory, -info.compute_units, info.spec)
+    return (1, "portable computing language" not in info.platform.lower(), -info.compute_units, info.spec)
+
+
+def why_default(info: DeviceInfo) -> str:
+    """One phrase saying why the default choice fell on ``info``."""
+    if info.kind == "gpu":
+        kind = "integrated GPU" if info.unified_memory else "discrete GPU"
+        return f"{kind} with the most compute units ({info.compute_units})"
+    return f"no GPU device; CPU device with the most compute units ({info.compute_units})"
+
+
+def _default(devices: list[tuple[DeviceInfo, cl.Device]]) -> tuple[DeviceInfo, cl.Device]:
+    ranked = sorted((r, i) for i, (info, _) in enumerate(devices) if (r := default_rank(info)) is not None)
+    if not ranked:
+        names = ", ".join(f"{d[0].spec} ({d[0].name})" for d in devices)
+        raise DeviceError(
+            f"no OpenCL device to use by default (only {names}, used when named with --device); "
+            "install pyopencl[pocl] for PoCL's CPU device"
+        )
+    return devices[ranked[0][1]]
+
+
 def _pick(spec: str | None) -> tuple[DeviceInfo, cl.Device]:
     devices = _all_devices()
     if not devices:
-        raise DeviceError("no OpenCL device found (install pyopencl[pocl] for the CPU device)")
+        raise DeviceError(
+            "no OpenCL device found: install your GPU vendor's OpenCL driver, or pip install pocl-binary-distribution for the CPU device"
+        )
     if spec is None:
-        gpus = [d for d in devices if d[0].kind == "gpu"]
-        return (gpus or devices)[0]
+        return _default(devices)
     wanted = spec.strip()
     by_kind = [d for d in devices if d[0].kind == wanted.lower()]
     if by_kind:
-        return by_kind[0]
+        usable = [d for d in by_kind if default_rank(d[0]) is not None]
+        return _default(usable) if usable else by_kind[0]
     for d in devices:
         if d[0].spec == wanted or (wanted.isdigit() and d[0].spec.split(":")[0] == wanted):
             return d
@@ -127,3 +188,57 @@ def get_device(spec: str | None = None) -> Device:
     ``spec`` is ``gpu``, ``cpu``, ``P:D`` indices, or part of a device or platform name.
     """
     return _open(_resolve_spec(spec))
+
+
+def _size_text(nbytes: int) -> str:
+    for unit, shift in (("GiB", 30), ("MiB", 20), ("KiB", 10)):
+        if nbytes >= 1 << shift:
+            return f"{nbytes / (1 << shift):.1f} {unit}"
+    return f"{nbytes} bytes"
+
+
+def check_allocation(device: cl.Device, nbytes: int, what: str, hint: str = "lower the resolution") -> None:
+    """Refuses, in one line, a buffer larger than the device allows for one allocation
+    (CL_DEVICE_MAX_MEM_ALLOC_SIZE) or than its global memory: drivers answer such a request
+    with an error at best, PoCL with a crash inside the kernel launch."""
+    limit = min(device.max_mem_alloc_size, device.global_mem_size)
+    if nbytes > limit:
+        raise DeviceError(
+            f"{what} needs {_size_text(nbytes)}; device '{device.name.strip()}' allows {_size_text(limit)} "
+            f"per buffer: {hint}"
+        )
+
+
+HOST_COPIES = 3.5
+
+
+def check_memory(device: cl.Device, nbytes: int, what: str, hint: str = "lower the resolution") -> None:
+    """Refuses, in one line, buffers that together exceed the device's global memory. On a
+    CPU device that memory is the host's, which also holds what is read back from them and
+    the image computed from it: a 4096x4096 path-traced render with 1.07 GB of film peaked at
+    3.39 GB resident, so shared memory must hold HOST_COPIES times the buffers."""
+    shared = bool(device.type & cl.device_type.CPU)
+    need = int(HOST_COPIES * nbytes) if shared else nbytes
+    limit = device.global_mem_size
+    if need > limit:
+        also = " with its copies on the host" if shared else ""
+        raise DeviceError(
+            f"{what} needs {_size_text(need)}{also}; device '{device.name.strip()}' has {_size_text(limit)}: {hint}"
+        )
+
+
+def checked_buffer(
+    ctx: cl.Context,
+    flags,
+    size: int = 0,
+    hostbuf=None,
+    *,
+    what: str = "a device buffer",
+    hint: str = "lower the resolution",
+) -> cl.Buffer:
+    """``cl.Buffer`` after :func:`check_allocation` on the context's device."""
+    nbytes = int(hostbuf.nbytes) if hostbuf is not None else int(size)
+    check_allocation(ctx.devices[0], nbytes, what, hint)
+    if hostbuf is not None:
+        return cl.Buffer(ctx, flags, hostbuf=hostbuf)
+    return cl.Buffer(ctx, flags, nbytes)

@@ -12,7 +12,7 @@ import numpy as np
 import pyopencl as cl
 
 from .bvh import BVH, build_bvh
-from .device import Device
+from .device import Device, checked_buffer
 from .scene import Scene
 from .textures import MapArrays, pack_maps
 
@@ -396,7 +396,10 @@ def _buffer(ctx: cl.Context, array: np.ndarray) -> cl.Buffer:
     data = np.ascontiguousarray(array)
     if data.nbytes == 0:  # OpenCL forbids empty buffers; the kernel never reads this one
         data = np.zeros(4, np.float32)
-    return cl.Buffer(ctx, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR, hostbuf=data)
+    flags = cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR
+    return checked_buffer(
+        ctx, flags, hostbuf=data, what="a scene buffer", hint="simplify the scene's meshes or textures"
+    )
 
 
 def upload(device: Device, scene: Scene, arrays: SceneArrays | None = None) -> DeviceScene:

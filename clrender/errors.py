@@ -3,8 +3,18 @@
 from __future__ import annotations
 
 
+def printable(text: str, keep_newlines: bool = False) -> str:
+    """``text`` with every control or unprintable character written as its escape (``\\n``,
+    ``\\x1b``): names taken from a scene file cannot move the cursor, recolour the terminal or
+    forge further lines of output."""
+    return "".join(c if c.isprintable() or (keep_newlines and c == "\n") else ascii(c)[1:-1] for c in text)
+
+
 class ClrenderError(Exception):
     """Base class: the CLI prints ``str(err)`` on one line and exits with status 2."""
+
+    def __init__(self, message: str = "") -> None:
+        super().__init__(printable(str(message)))
 
 
 class SceneError(ClrenderError):
@@ -19,8 +29,11 @@ class SceneError(ClrenderError):
 
 
 class DeviceError(ClrenderError):
-    """No usable OpenCL device, or an unknown one was asked for."""
+    """No usable OpenCL device, an unknown one was asked for, or a render does not fit it."""
 
 
 class KernelBuildError(ClrenderError):
     """An OpenCL program failed to build; the message holds the mapped build log."""
+
+    def __init__(self, message: str = "") -> None:
+        Exception.__init__(self, printable(str(message), keep_newlines=True))

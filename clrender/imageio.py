@@ -7,8 +7,11 @@ names the file and the problem.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
+import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +24,8 @@ __all__ = ["save", "load_image", "srgb_to_linear", "linear_to_srgb"]
 PathLike = str | os.PathLike[str]
 
 _LDR_EXTS = {".png", ".jpg", ".jpeg"}
+# 2**100 already maps every radiance a float32 holds above 1e-30 to white.
+MAX_EXPOSURE_STOPS = 100
 _EXR_MAGIC = b"\x76\x2f\x31\x01"
 # PFM header: "PF" or "Pf", width, height, scale, then exactly one whitespace byte.
 _PFM_HEADER = re.compile(rb"\A(P[Ff])\s+(\d+)\s+(\d+)\s+(\S+)\s")
@@ -71,8 +76,8 @@ def check_output_path(path: PathLike, exposure: float = 0.0) -> str:
     if not parent.is_dir():
         what = "is not a folder" if parent.exists() else "does not exist"
         raise ClrenderError(f"{name}: cannot write: folder '{parent}' {what}")
-    if ext in _LDR_EXTS and not np.isfinite(float(exposure)):
-        raise ClrenderError(f"{name}: exposure must be finite, got {exposure}")
+    if ext in _LDR_EXTS and not abs(float(exposure)) <= MAX_EXPOSURE_STOPS:
+        raise ClrenderError(f"{name}: exposure must be within ±{MAX_EXPOSURE_STOPS} stops, got {exposure}")
     return ext
 
 
@@ -87,12 +92,37 @@ def save(img: np.ndarray, path: PathLike, *, exposure: float = 0.0) -> None:
     ext = check_output_path(path, exposure)
     rgb = _to_rgb(img, name)
 
-    if ext in _LDR_EXTS:
-        _write_ldr(rgb, name, float(exposure))
-    elif ext == ".exr":
-        _write_exr(rgb, name)
-    else:
-        _write_pfm(rgb, name)
+    writer = {".exr": _write_exr, ".pfm": _write_pfm}.get(ext)
+    with _atomic(name) as temp:
+        if writer is None:
+            _write_ldr(rgb, temp, float(exposure), jpeg=ext in (".jpg", ".jpeg"))
+        else:
+            writer(rgb, temp)
+
+
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)
+
+
+@contextlib.contextmanager
+def _atomic(name: str) -> Iterator[str]:
+    """A temporary name beside ``name`` (same folder, same extension) to write to; renamed
+    onto ``name`` once complete and flushed to disk. A killed process, a full disk or two
+    renders to one file leave either the old file or a whole new one, never a torn one."""
+    folder, base = os.path.split(os.path.abspath(name))
+    fd, temp = tempfile.mkstemp(prefix=f".{base}.", suffix=Path(base).suffix, dir=folder)
+    os.close(fd)
+    try:
+        yield temp
+        with open(temp, "rb+") as f:
+            os.fsync(f.fileno())
+        os.chmod(temp, 0o666 & ~_UMASK)  # mkstemp makes it 0600; an image is as readable as any file
+        os.replace(temp, name)
+    except OSError as err:
+        raise ClrenderError(f"{name}: cannot write image: {_reason(err)}") from err
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(temp)
 
 
 def _to_rgb(img: np.ndarray, name: str) -> np.ndarray:
@@ -118,13 +148,13 @@ def _to_rgb(img: np.ndarray, name: str) -> np.ndarray:
     return a
 
 
-def _write_ldr(rgb: np.ndarray, name: str, exposure: float) -> None:
+def _write_ldr(rgb: np.ndarray, name: str, exposure: float, jpeg: bool) -> None:
     """8-bit sRGB through Pillow (PNG, or JPEG at quality 95)."""
     from PIL import Image
 
-    scaled = np.clip(rgb.astype(np.float64) * (2.0**exposure), 0.0, 1.0)
+    scaled = np.clip(rgb.astype(np.float64) * 2.0**exposure, 0.0, 1.0)
     codes = np.rint(linear_to_srgb(scaled) * 255.0).astype(np.uint8)
-    options = {"quality": 95} if name.lower().endswith((".jpg", ".jpeg")) else {}
+    options = {"quality": 95} if jpeg else {}
     try:
         Image.fromarray(codes, "RGB").save(name, **options)
     except (OSError, ValueError) as err:
@@ -158,13 +188,21 @@ def _write_pfm(rgb: np.ndarray, name: str) -> None:
 # --------------------------------------------------------------------------- load
 
 
-def load_image(path: PathLike, *, srgb: bool | None = None) -> np.ndarray:
+def _check_side(name: str, width: int, height: int, max_side: int | None) -> None:
+    """Refuses an image larger than ``max_side`` on a side, from its header, before decoding
+    (a 164 KB PNG can hold 13000 x 13000 texels: 2 GB decoded)."""
+    if max_side is not None and max(width, height) > max_side:
+        raise ClrenderError(f"{name}: image is {width}x{height}; at most {max_side} texels on a side")
+
+
+def load_image(path: PathLike, *, srgb: bool | None = None, max_side: int | None = None) -> np.ndarray:
     """Read an image as float32 H×W×3 linear values (alpha dropped, grey broadcast).
 
     ``.exr`` and ``.pfm`` are read as stored; anything else goes through Pillow.
     ``srgb`` says whether stored values are sRGB-encoded and must be decoded: ``None``
     (default) decodes 8- and 16-bit integer images and leaves float data linear;
-    ``True`` or ``False`` forces the choice for every format.
+    ``True`` or ``False`` forces the choice for every format. ``max_side`` refuses, from the
+    file's header, an image larger than that on a side.
     """
     name = os.fspath(path)
     p = Path(name)
@@ -180,15 +218,15 @@ def load_image(path: PathLike, *, srgb: bool | None = None) -> np.ndarray:
 
     ext = p.suffix.lower()
     if head == _EXR_MAGIC:
-        rgb = _read_exr(name)
+        rgb = _read_exr(name, max_side)
     elif head[:2] in (b"PF", b"Pf") and head[2:3].isspace():
-        rgb = _read_pfm(name)
+        rgb = _read_pfm(name, max_side)
     elif ext == ".exr":
         raise ClrenderError(f"{name}: not an OpenEXR file (bad magic number)")
     elif ext == ".pfm":
         raise ClrenderError(f"{name}: not a PFM file (header must start with 'PF' or 'Pf')")
     else:
-        return _read_pillow(name, srgb)
+        return _read_pillow(name, srgb, max_side)
 
     return srgb_to_linear(rgb) if srgb else rgb
 
@@ -198,13 +236,19 @@ def _grey_to_rgb(a: np.ndarray) -> np.ndarray:
     return np.repeat(np.asarray(a, dtype=np.float32)[:, :, None], 3, axis=2)
 
 
-def _read_exr(name: str) -> np.ndarray:
+def _read_exr(name: str, max_side: int | None = None) -> np.ndarray:
     """R, G, B (or Y) channels of the first part, half or float, as float32."""
     import OpenEXR
 
     try:
+        if max_side is not None:
+            with OpenEXR.File(name, header_only=True) as f:
+                (x0, y0), (x1, y1) = f.header()["dataWindow"]
+            _check_side(name, int(x1) - int(x0) + 1, int(y1) - int(y0) + 1, max_side)
         with OpenEXR.File(name, separate_channels=True) as f:
             channels = {k: v.pixels for k, v in f.channels().items()}
+    except ClrenderError:
+        raise
     except Exception as err:  # the bindings raise bare RuntimeErrors
         raise ClrenderError(f"{name}: corrupt or unreadable OpenEXR file ({_reason(err)})") from err
 
@@ -240,17 +284,19 @@ def _pick_exr_channels(channels: dict[str, np.ndarray]) -> list[str] | None:
     return None
 
 
-def _read_pfm(name: str) -> np.ndarray:
+def _read_pfm(name: str, max_side: int | None = None) -> np.ndarray:
     """Portable Float Map: 'PF' colour or 'Pf' grey; the scale's sign gives the byte order."""
     try:
         with open(name, "rb") as f:
+            m = _PFM_HEADER.match(f.read(256))
+            if m is None:
+                raise ClrenderError(f"{name}: corrupt PFM header (expected 'PF|Pf <w> <h> <scale>')")
+            kind, w, h = m.group(1), int(m.group(2)), int(m.group(3))
+            _check_side(name, w, h, max_side)
+            f.seek(0)
             raw = f.read()
     except OSError as err:
         raise ClrenderError(f"{name}: cannot read: {_reason(err)}") from err
-    m = _PFM_HEADER.match(raw[:256])
-    if m is None:
-        raise ClrenderError(f"{name}: corrupt PFM header (expected 'PF|Pf <w> <h> <scale>')")
-    kind, w, h = m.group(1), int(m.group(2)), int(m.group(3))
     try:
         scale = float(m.group(4))
     except ValueError:
@@ -272,12 +318,13 @@ def _read_pfm(name: str) -> np.ndarray:
     return a if nch == 3 else _grey_to_rgb(a[:, :, 0])
 
 
-def _read_pillow(name: str, srgb: bool | None) -> np.ndarray:
+def _read_pillow(name: str, srgb: bool | None, max_side: int | None = None) -> np.ndarray:
     """Any format Pillow reads (first frame): 8/16-bit integer or 32-bit float data."""
     from PIL import Image, UnidentifiedImageError
 
     try:
-        with Image.open(name) as im:
+        with Image.open(name) as im:  # reads the header only: the size is known before decoding
+            _check_side(name, *im.size, max_side)
             im.load()
             mode = im.mode
             if mode in ("I;16", "I;16L", "I;16B", "I;16N", "I"):
@@ -289,6 +336,8 @@ def _read_pillow(name: str, srgb: bool | None) -> np.ndarray:
             else:
                 a = np.asarray(im.convert("RGB"))
                 kind = "int8"
+    except ClrenderError:
+        raise
     except UnidentifiedImageError as err:
         raise ClrenderError(f"{name}: not an image file Pillow can read") from err
     except Exception as err:  # Pillow raises many types for bad or truncated files

@@ -113,6 +113,7 @@ _IGNORED = frozenset(
 )
 
 _SPACE, _NL, _SLASH = 32, 10, 47
+_KEYWORD = re.compile(rb"[A-Za-z_][A-Za-z0-9_]{0,15}")
 _WS_TABLE = bytes.maketrans(b"\t\r\f\v", b"    ")
 _CONTINUATION = re.compile(rb"\\ *(?:\n|\Z)")
 _COMMENT = re.compile(rb"#[^\n]*")
@@ -308,7 +309,10 @@ def _parse(data: bytes, name: str) -> ObjMesh:
     for i in np.flatnonzero(kind == _K_OTHER):
         keyword = data[starts[i] : starts[i] + lens[i]].split(None, 1)[0]
         if keyword not in _IGNORED:
-            errors.add(i, f"unknown statement {_show(keyword)}")
+            # Only a word that looks like a keyword is quoted: a scene pointing at some other
+            # text file must not get its content printed.
+            shown = _show(keyword) if _KEYWORD.fullmatch(keyword) else "(not shown: this is not an OBJ file's line)"
+            errors.add(i, f"unknown statement {shown}")
             break
 
     v = _Group(lines, _K_V, 1)

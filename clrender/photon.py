@@ -20,8 +20,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import pyopencl as cl
 
-from .device import Device, get_device
+from .device import Device, checked_buffer, get_device
 from .program import Program, build
+from .validate import check_request
 
 GRID_ENTRY = "photon_grid.cl"
 PHOTON_DIRECT, PHOTON_CAUSTIC, PHOTON_INDIRECT = 0, 1, 2  # kernels/photon_grid.cl
@@ -36,8 +37,9 @@ LOCAL_SIZE = 64  # pinned, as in render.py: PoCL recompiles a kernel for every n
 _MF = cl.mem_flags
 
 
-def _buf(ctx: cl.Context, nbytes: int) -> cl.Buffer:
-    return cl.Buffer(ctx, _MF.READ_WRITE, max(int(nbytes), 16))
+def _buf(ctx: cl.Context, nbytes: int, what: str = "a photon buffer") -> cl.Buffer:
+    hint = "lower photons, photons_stored or the resolution"
+    return checked_buffer(ctx, _MF.READ_WRITE, max(int(nbytes), 16), what=what, hint=hint)
 
 
 def _launch(queue: cl.CommandQueue, kernel: cl.Kernel, n: int, *args) -> None:
@@ -643,6 +645,7 @@ class _PhotonRendererBase:
         from .device_scene import upload
 
         self.device = device if isinstance(device, Device) else get_device(device)
+        check_request(max_depth=max_depth)
         settings = scene.settings
         if max_depth is not None:
             settings = dataclasses.replace(settings, max_depth=max_depth)
@@ -795,6 +798,7 @@ class _PhotonRendererBase:
 
     def render(self, spp: int | None = None, seed: int | None = None, progress=None) -> np.ndarray:
         """The photon pass, then spp camera samples per pixel; H x W x 3 float32 radiance."""
+        check_request(spp=spp, seed=seed)
         callback = None
         if progress is not None:
             callback = lambda p: progress(p.spp, p.target)  # noqa: E731
@@ -815,6 +819,7 @@ class _PhotonRendererBase:
     ) -> np.ndarray:
         """Renderer.render_progressive's interface (what the CLI calls): spp, time_limit and
         stop halts; checkpoints and the noise halt are not supported by the photon methods."""
+        check_request(spp=spp, seed=seed, time_limit=time_limit, noise=noise)
         spp = self._progressive_target(spp, time_limit, noise, resume, checkpoint)
         seed = self.settings.seed if seed is None else seed
         self._reset_stats()
@@ -1047,6 +1052,7 @@ class SPPMRenderer(_PhotonRendererBase):
     def render(self, spp: int | None = None, seed: int | None = None, progress=None, *, callback=None) -> np.ndarray:
         """spp iterations from scratch; ``callback(renderer, elapsed)`` after each (its own time
         is not counted; a true result stops the render there)."""
+        check_request(spp=spp, seed=seed)
         self._ensure_warm()
         return self._iterations(spp, seed, None, None, progress, callback)
 
@@ -1064,6 +1070,7 @@ class SPPMRenderer(_PhotonRendererBase):
         stop=None,
     ) -> np.ndarray:
         """Renderer.render_progressive's interface: iterations until spp, time_limit or stop()."""
+        check_request(spp=spp, seed=seed, time_limit=time_limit, noise=noise)
         from .progressive import Progress
 
         spp = self._progressive_target(spp, time_limit, noise, resume, checkpoint)

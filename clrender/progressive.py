@@ -34,7 +34,8 @@ import numpy as np
 
 from .camera import camera_record
 from .errors import ClrenderError
-from .scene import Scene
+from .scene import MAX_IMAGE_SIZE, METHODS, Scene
+from .validate import MAX_DEPTH_LIMIT, MAX_SECONDS, MAX_SEED, MAX_SPP_REQUEST, show
 
 MAX_SPP = 1 << 31  # sample indices are uint32 in the kernels; "no spp limit" means this many
 MIN_NOISE_SPP = 8  # below this the two-half estimate is too rough to halt on
@@ -128,6 +129,8 @@ def parse_duration(text: str) -> float:
     seconds = float(m.group(1)) * _UNIT_SECONDS[unit]
     if not math.isfinite(seconds) or seconds <= 0:
         raise ValueError(f"duration must be positive, got {text!r}")
+    if seconds > MAX_SECONDS:
+        raise ValueError(f"duration must be at most {MAX_SECONDS / 86400:g} days, got {text!r}")
     return seconds
 
 
@@ -233,33 +236,103 @@ def save_checkpoint(path: str | os.PathLike[str], state: FilmState, meta: dict[s
         raise
 
 
+# What a checkpoint's metadata may hold: key -> (types, check, what the check says). The file
+# may come from anywhere (a shared folder, a download): every value is checked like a scene's
+# before any of it reaches the renderer or the kernel compiler (max_depth becomes a -D option).
+def _int_in(lo: int, hi: int):
+    return (int,), lambda v: not isinstance(v, bool) and lo <= v <= hi, f"an integer {lo}..{hi}"
+
+
+def _positive_or_none(hi: float):
+    return (
+        (int, float, type(None)),
+        lambda v: v is None or (not isinstance(v, bool) and 0 < v <= hi),
+        f"a number in (0, {hi:g}] or null",
+    )
+
+
+_META_SCHEMA: dict[str, tuple[tuple[type, ...], Any, str]] = {
+    "version": ((int,), lambda v: v == CHECKPOINT_VERSION, f"{CHECKPOINT_VERSION}"),
+    "method": ((str,), lambda v: v in METHODS, f"one of {', '.join(METHODS)}"),
+    "max_depth": _int_in(0, MAX_DEPTH_LIMIT),
+    "width": _int_in(1, MAX_IMAGE_SIZE),
+    "height": _int_in(1, MAX_IMAGE_SIZE),
+    "seed": _int_in(0, MAX_SEED),
+    "spp": _int_in(0, MAX_SPP_REQUEST),
+    "spp_total": _int_in(0, MAX_SPP),
+    "jitter": ((bool,), lambda v: True, "true or false"),
+    "render_seconds": ((int, float), lambda v: not isinstance(v, bool) and 0 <= v <= 1e12, "seconds >= 0"),
+    "target_spp": (
+        (int, type(None)),
+        lambda v: v is None or (not isinstance(v, bool) and 1 <= v <= MAX_SPP_REQUEST),
+        f"an integer 1..{MAX_SPP_REQUEST} or null",
+    ),
+    "time_limit": _positive_or_none(MAX_SECONDS),
+    "noise": _positive_or_none(math.inf),
+    "scene_hash": ((str,), lambda v: len(v) <= 128, "a hash"),
+    "kernel_hash": ((str,), lambda v: len(v) <= 128, "a hash"),
+}
+_MAX_META_BYTES = 1 << 16
+
+
+def _checked_meta(name: str, meta: Any) -> dict[str, Any]:
+    if not isinstance(meta, dict) or meta.get("format", "clrender checkpoint") != "clrender checkpoint":
+        raise ClrenderError(f"{name}: not a clrender checkpoint (no clrender metadata)")
+    if meta.get("version") != CHECKPOINT_VERSION:
+        raise ClrenderError(f"{name}: checkpoint version {show(meta.get('version'))}, expected {CHECKPOINT_VERSION}")
+    for key, (types, ok, what) in _META_SCHEMA.items():
+        if key not in meta:
+            raise ClrenderError(f"{name}: corrupt checkpoint: metadata has no {key!r}")
+        value = meta[key]
+        if not isinstance(value, types) or (isinstance(value, float) and not math.isfinite(value)) or not ok(value):
+            raise ClrenderError(f"{name}: corrupt checkpoint: {key} must be {what}, got {show(value)}")
+    return meta
+
+
 def load_checkpoint(path: str | os.PathLike[str]) -> tuple[FilmState, dict[str, Any]]:
     """Read a checkpoint written by :func:`save_checkpoint`; one-line ClrenderError if the file
-    is missing or is not one."""
+    is missing or is not one. Its metadata is validated, and the sizes of its arrays checked
+    against it, before any array is inflated."""
     name = os.fspath(path)
     if not os.path.exists(name):
         raise ClrenderError(f"{name}: no checkpoint to resume (run without --resume to start one)")
+    if not os.path.isfile(name):
+        raise ClrenderError(f"{name}: not a checkpoint file (a folder, device or FIFO)")
     try:
         with np.load(name, allow_pickle=False) as z:
-            meta = json.loads(str(z["meta"][()]))
+            sizes = {info.filename: info.file_size for info in z.zip.infolist()}
+            if sizes.get("meta.npy", _MAX_META_BYTES + 1) > _MAX_META_BYTES:
+                raise ClrenderError(f"{name}: not a clrender checkpoint (no metadata of a sane size)")
+            meta = _checked_meta(name, json.loads(str(z["meta"][()])))
+            n = meta["width"] * meta["height"]
+            film_bytes = 2 * n * 4 * 4 + 256  # float32 (2, n, 4) and its .npy header
+            for member, limit in (("sums.npy", film_bytes), ("comps.npy", film_bytes), ("counters.npy", 512)):
+                if sizes.get(member, limit + 1) > limit:
+                    raise ClrenderError(
+                        f"{name}: corrupt checkpoint: {member[:-4]} does not fit a {meta['width']}x{meta['height']} film"
+                    )
             sums, comps, counters = z["sums"], z["comps"], z["counters"]
+    except ClrenderError:
+        raise
     except Exception as err:  # zipfile, KeyError, JSON and numpy errors alike
-        raise ClrenderError(f"{name}: not a clrender checkpoint ({type(err).__name__}: {err})") from None
-    if meta.get("version") != CHECKPOINT_VERSION:
-        raise ClrenderError(f"{name}: checkpoint version {meta.get('version')!r}, expected {CHECKPOINT_VERSION}")
-    n = int(meta.get("width", 0)) * int(meta.get("height", 0))
+        reason = " ".join(f"{type(err).__name__}: {err}".split())[:120]
+        raise ClrenderError(f"{name}: not a clrender checkpoint ({reason})") from None
     shape = (2, n, 4)
     if sums.shape != shape or comps.shape != shape or sums.dtype != np.float32 or comps.dtype != np.float32:
         raise ClrenderError(f"{name}: corrupt checkpoint: buffers {sums.shape} do not match {shape}")
+    if counters.shape != (4,) or not np.issubdtype(counters.dtype, np.integer):
+        raise ClrenderError(f"{name}: corrupt checkpoint: counters {counters.shape} are not 4 integers")
+    if not (np.isfinite(sums).all() and np.isfinite(comps).all()):
+        raise ClrenderError(f"{name}: corrupt checkpoint: the film holds NaN or Inf")
     state = FilmState(
         sums=sums,
         comps=comps,
-        spp=int(meta["spp"]),
-        seed=int(meta["seed"]),
-        jitter=bool(meta["jitter"]),
+        spp=meta["spp"],
+        seed=meta["seed"],
+        jitter=meta["jitter"],
         counters=np.asarray(counters, np.int64).copy(),
-        render_seconds=float(meta.get("render_seconds", 0.0)),
-        spp_total=int(meta.get("spp_total", 0)),
+        render_seconds=float(meta["render_seconds"]),
+        spp_total=meta["spp_total"],
     )
     return state, meta
 

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pyopencl as cl
 
-from .device import Device, get_device
+from .device import Device, checked_buffer, get_device
 from .device_scene import upload
 from .errors import ClrenderError
 from .program import build
@@ -205,7 +205,7 @@ def _buf(ctx: cl.Context, array: np.ndarray, write: bool = False) -> cl.Buffer:
     if data.nbytes == 0:
         data = np.zeros(4, np.int32)
     flags = (cl.mem_flags.READ_WRITE if write else cl.mem_flags.READ_ONLY) | cl.mem_flags.COPY_HOST_PTR
-    return cl.Buffer(ctx, flags, hostbuf=data)
+    return checked_buffer(ctx, flags, hostbuf=data, what="a raster buffer")
 
 
 def _padded(n: int) -> tuple[int]:
@@ -269,7 +269,7 @@ class RasterGeometry:
         # Most triangles stay one piece after clipping (at most 6); retry once if more came out.
         capacity = self.n_triangles + self.n_triangles // 4 + self.n_exact + 64
         while True:
-            prims = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, capacity * PRIM_BYTES)
+            prims = checked_buffer(ctx, cl.mem_flags.READ_WRITE, capacity * PRIM_BYTES, what="a raster buffer")
             counter = np.array([self.n_exact], np.int32)
             counter_buf = _buf(ctx, counter, write=True)
             if self.n_exact:
@@ -295,7 +295,7 @@ class RasterGeometry:
         first = np.zeros(tx * ty + 1, np.int32)
         np.cumsum(counts, out=first[1:])
         total = int(first[-1])
-        lists = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, max(total, 1) * 4)
+        lists = checked_buffer(ctx, cl.mem_flags.READ_WRITE, max(total, 1) * 4, what="the tile lists")
         if n and total:
             cursors = _buf(ctx, first[:-1].copy(), write=True)
             self.k_bin.set_args(view_buf, prims, np.int32(n), cursors, lists, np.int32(1))
@@ -344,8 +344,8 @@ class RasterGeometry:
         ctx, q = self.device.context, self.device.queue
         b = self.bin(view)
         n = view.width * view.height
-        gbuf = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, n * 16)
-        depth = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, n * 4)
+        gbuf = checked_buffer(ctx, cl.mem_flags.READ_WRITE, n * 16, what="a raster buffer")
+        depth = checked_buffer(ctx, cl.mem_flags.READ_WRITE, n * 4, what="a raster buffer")
         self.raster(b, gbuf=gbuf, depth=depth, **kw)
         g = np.empty((n, 4), np.int32)
         d = np.empty(n, np.float32)
@@ -398,7 +398,13 @@ class ShadowMaps:
                     views = [cube_face_view(vec, k, size, near) for k in range(6)]
                 else:
                     views = [ortho_view(vec, g.lo, g.hi, size)]
-                depth = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, len(views) * size * size * 4)
+                depth = checked_buffer(
+                    ctx,
+                    cl.mem_flags.READ_WRITE,
+                    len(views) * size * size * 4,
+                    what="the shadow maps",
+                    hint="lower shadow_map_size",
+                )
                 for k, view in enumerate(views):
                     g.raster(g.bin(view), depth=depth, depth_offset=k * size * size)
                     self.rendered += 1
@@ -431,7 +437,9 @@ class ShadowMaps:
                 parts.append((lm.depth, offset, len(lm.views) * size * size))
                 offset += len(lm.views) * size * size
             self.maps_buf = _buf(ctx, np.array(records, SHADOW_MAP_DTYPE) if records else np.zeros(1, SHADOW_MAP_DTYPE))
-            self.depth_buf = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, max(offset, 1) * 4)
+            self.depth_buf = checked_buffer(
+                ctx, cl.mem_flags.READ_WRITE, max(offset, 1) * 4, what="the shadow maps", hint="lower shadow_map_size"
+            )
             for buf, at, count in parts:
                 cl.enqueue_copy(q, self.depth_buf, buf, byte_count=count * 4, dst_offset=at * 4)
             self.light_buf = _buf(ctx, table)
@@ -496,8 +504,8 @@ class ScanlineRenderer(Renderer):
         self.binned: Binned | None = None
         self.shadow_maps = ShadowMaps(self.geometry) if shadows else None
         ctx = self.device.context
-        self.gbuf = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, self.n_pixels * 16)
-        self.gdepth = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, self.n_pixels * 4)
+        self.gbuf = checked_buffer(ctx, cl.mem_flags.READ_WRITE, self.n_pixels * 16, what="a raster buffer")
+        self.gdepth = checked_buffer(ctx, cl.mem_flags.READ_WRITE, self.n_pixels * 4, what="a raster buffer")
         self.prepare_seconds = 0.0  # binning the camera view and rendering shadow maps, in all
         self.rasterised = 0  # primitives set up for the camera view (triangles after clipping)
 

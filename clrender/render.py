@@ -14,7 +14,7 @@ import pyopencl as cl
 
 from . import methods
 from .camera import camera_defines, camera_record
-from .device import Device, get_device
+from .device import Device, check_memory, checked_buffer, get_device
 from .device_scene import DeviceScene, upload
 from .errors import ClrenderError
 from .program import Program, build
@@ -30,6 +30,7 @@ from .progressive import (
     noise_estimate,
 )
 from .scene import SAMPLERS, Scene
+from .validate import check_request
 
 LOCAL_SIZE = 64  # pinned: PoCL recompiles a kernel for every new local size
 PASS_SECONDS = 0.2  # target duration of one launch: no GPU watchdog, smooth progress
@@ -68,11 +69,13 @@ def film_buffers(ctx: cl.Context, cam, settings) -> tuple[cl.Buffer, ...]:
     world[0, :3] = settings.background
     world[1, :3] = settings.ambient
     world[2] = np.full(4, -1, np.int32).view(np.float32)  # material indices as int bits, -1 unused
+    film = f"the {cam.width}x{cam.height} film"
+    check_memory(ctx.devices[0], 2 * (2 * n_pixels * 16), film)  # sums and compensations
     return (
         cl.Buffer(ctx, flags.READ_ONLY | flags.COPY_HOST_PTR, hostbuf=camera_record(cam)),
         cl.Buffer(ctx, flags.READ_WRITE | flags.COPY_HOST_PTR, hostbuf=world),
-        cl.Buffer(ctx, flags.READ_WRITE, 2 * n_pixels * 16),  # even and odd sample indices
-        cl.Buffer(ctx, flags.READ_WRITE, 2 * n_pixels * 16),
+        checked_buffer(ctx, flags.READ_WRITE, 2 * n_pixels * 16, what=film),  # even and odd sample indices
+        checked_buffer(ctx, flags.READ_WRITE, 2 * n_pixels * 16, what=film),
         cl.Buffer(ctx, flags.READ_WRITE, 16),
     )
 
@@ -112,6 +115,7 @@ class Renderer:
         variants: bool = True,
     ) -> None:
         self.device = device if isinstance(device, Device) else get_device(device)
+        check_request(max_depth=max_depth)
         settings = scene.settings
         if max_depth is not None:
             settings = dataclasses.replace(settings, max_depth=max_depth)
@@ -225,6 +229,7 @@ class Renderer:
         must match; its samples count towards ``spp``); ``checkpoint(FilmState)`` every
         ``checkpoint_every`` seconds and once at the end. Returns H x W x 3 float32 linear
         radiance of the samples done; ``stats.halt`` says which condition stopped it."""
+        check_request(spp=spp, seed=seed, time_limit=time_limit, noise=noise)
         if not spp:  # None (or 0, as before): the scene's spp unless another halt is given
             spp = MAX_SPP if (time_limit is not None or noise is not None) else self.settings.spp
         if spp < 1:
@@ -381,6 +386,7 @@ def render(
     device: Device | str | None = None,
 ) -> np.ndarray:
     """Render a scene; returns an H x W x 3 float32 array of linear radiance."""
+    check_request(spp=spp, seed=seed, max_depth=max_depth)
     return make_renderer(scene, method, max_depth=max_depth, device=device).render(spp, seed)
 
 

@@ -7,7 +7,10 @@ device sees only three primitive kinds. The schema is documented in ``docs/scene
 from __future__ import annotations
 
 import math
+import os
+import stat
 import tomllib
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -17,13 +20,13 @@ import numpy as np
 from . import textures as tx
 from . import transform as tf
 from .errors import SceneError
-from .validate import MAX_MAGNITUDE, Fields, magnitude_message, show, suggest
+from .paths import input_roots, resolve_input
+from .validate import MAX_DEPTH_LIMIT, MAX_MAGNITUDE, MAX_SPP_REQUEST, Fields, magnitude_message, show, suggest
 
 METHODS = ("raycast", "whitted", "distributed", "path", "scanline", "hybrid", "photon", "sppm", "illumination-map")
 PHOTON_FILTERS = ("box", "cone", "epanechnikov")  # kernels/photon_gather.cl FILTER_*
 PHOTON_K_MAX = 64  # k-nearest estimates keep at most this many photons (kernels/photon_gather.cl)
 SAMPLERS = ("independent", "stratified", "sobol")  # kernels/sampling.cl SAMPLER_*
-MAX_DEPTH_LIMIT = 64
 MAX_IMAGE_SIZE = 16384
 # Smallest sphere radius (world units): r**2 must stay a normal float32 (> ~1.2e-38) on the device.
 MIN_RADIUS = 1e-18
@@ -156,6 +159,7 @@ class Scene:
     warnings: list[str] = field(default_factory=list)
     environment: tx.Environment | None = None  # [environment]: background and reflection map
     scanline: Any = None  # [scanline]: clrender.raster.ScanlineSettings
+    inputs: list[Path] = field(default_factory=list)  # every file it read (meshes, images): never an output
 
     @property
     def triangle_count(self) -> int:
@@ -330,7 +334,7 @@ def _mesh_arrays(f: Fields, base_dir: Path) -> tuple[np.ndarray, np.ndarray | No
         if present:
             raise f.error(present[0], "cannot be combined with filename (the OBJ file gives the geometry)")
         name = f.string("filename")
-        path = (base_dir / name) if not Path(name).is_absolute() else Path(name)
+        path = resolve_input(f.source, f.field("filename"), name, base_dir)
         obj = load_obj(path, source=f.source, field=f.field("filename"))
         pos = obj.positions[obj.face_pos]
         nrm = None
@@ -549,7 +553,7 @@ def _light(f: Fields) -> Light:
 def _settings(f: Fields) -> Settings:
     s = Settings(
         method=f.string("method", "whitted", choices=METHODS),
-        spp=f.integer("spp", 1, lo=1, hi=1 << 24),
+        spp=f.integer("spp", 1, lo=1, hi=MAX_SPP_REQUEST),
         max_depth=f.integer("max_depth", 8, lo=0, hi=MAX_DEPTH_LIMIT),
         seed=f.integer("seed", 0, lo=0, hi=(1 << 32) - 1),
         background=f.color("background", 0.0),
@@ -572,8 +576,19 @@ def _settings(f: Fields) -> Settings:
     return s
 
 
-def load_dict(data: dict[str, Any], *, source: str = "<dict>", base_dir: str | Path = ".") -> Scene:
-    """Validate a scene dictionary (the same schema as the TOML files) into a Scene."""
+def load_dict(
+    data: dict[str, Any], *, source: str = "<dict>", base_dir: str | Path = ".", allow_paths: Sequence[str | Path] = ()
+) -> Scene:
+    """Validate a scene dictionary (the same schema as the TOML files) into a Scene.
+
+    Files it names are read from ``base_dir`` (and the folders in ``allow_paths``) only."""
+    with input_roots(base_dir, allow_paths) as inputs:
+        scene = _load_dict(data, source, base_dir)
+    scene.inputs = inputs
+    return scene
+
+
+def _load_dict(data: dict[str, Any], source: str, base_dir: str | Path) -> Scene:
     root = Fields(data, source, "")
     camera = _camera(root.sub("camera"))
     materials = _Materials(root, Path(base_dir))
@@ -606,10 +621,22 @@ def load_dict(data: dict[str, Any], *, source: str = "<dict>", base_dir: str | P
     return scene
 
 
-def load(path: str | Path) -> Scene:
-    """Read and validate a TOML scene file; paths inside it are relative to its folder."""
+# A scene file is text that describes a scene; its meshes and images live in files of their own.
+MAX_SCENE_BYTES = 64 << 20
+
+
+def load(path: str | Path, *, allow_paths: Sequence[str | Path] = ()) -> Scene:
+    """Read and validate a TOML scene file; paths inside it are relative to its folder and
+    must lie in it (or in one of ``allow_paths``)."""
     path = Path(path)
     try:
+        st = os.stat(path)
+        if stat.S_ISREG(st.st_mode) and st.st_size > MAX_SCENE_BYTES:
+            raise SceneError(
+                str(path), "", f"scene file is {st.st_size >> 20} MiB; at most {MAX_SCENE_BYTES >> 20} MiB"
+            )
+        if not stat.S_ISREG(st.st_mode) and not stat.S_ISDIR(st.st_mode):
+            raise SceneError(str(path), "", "not a regular file (a device, FIFO or socket)")
         text = path.read_bytes().decode("utf-8")  # TOML is UTF-8 whatever the locale says
     except FileNotFoundError:
         raise SceneError(str(path), "", "no such scene file") from None
@@ -626,7 +653,11 @@ def load(path: str | Path) -> Scene:
     except tomllib.TOMLDecodeError as err:
         reason = " ".join(str(err).split())  # one line whatever the parser says
         raise SceneError(str(path), "", f"invalid TOML: {reason}") from None
-    return load_dict(data, source=str(path), base_dir=path.parent)
+    except RecursionError:
+        raise SceneError(str(path), "", "invalid TOML: nested too deeply") from None
+    scene = load_dict(data, source=str(path), base_dir=path.parent, allow_paths=allow_paths)
+    scene.inputs.append(path)
+    return scene
 
 
 def horizontal_fov(camera: Camera) -> float:

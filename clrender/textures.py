@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from .errors import ClrenderError, SceneError
+from .paths import resolve_input
 from .validate import Fields, check_number, check_vector, show, suggest
 
 PROCEDURALS = ("checker", "fakesphere", "bricks", "noise", "marble")
@@ -38,6 +39,9 @@ CUBE_FACES = ("+x", "-x", "+y", "-y", "+z", "-z")
 SLOTS = ("kd", "ks", "kr", "emission")  # the order of a material's int4 in mat_tex
 MAX_TEXTURE_SIZE = 16384
 MAX_TEXELS = 1 << 28  # all images together: int32 offsets and a sane amount of memory
+# The largest texel value: a sun in an HDR sky is ~1e5-1e9; 3e38 turns into Inf once multiplied
+# by a throughput or added to a pixel (float32's maximum is 3.4e38).
+MAX_TEXEL = 1e18
 
 # Device records (kernels/texture.cl Texture, UvMap; kernels/envmap.cl Environment).
 TEXTURE_DTYPE = np.dtype(
@@ -71,7 +75,7 @@ _DEFAULT_COLORS = {
 def _load_cached(path: str, mtime_ns: int, size: int, srgb: bool | None) -> np.ndarray:
     from .imageio import load_image
 
-    pixels = load_image(path, srgb=srgb)
+    pixels = load_image(path, srgb=srgb, max_side=MAX_TEXTURE_SIZE)
     pixels.setflags(write=False)
     return pixels
 
@@ -87,7 +91,7 @@ def read_image(source: str, where: str, name: Any, base_dir: Path, srgb: bool | 
     with one-line errors."""
     if not isinstance(name, str):
         raise SceneError(source, where, f"must be a string (an image file name), got {show(name)}")
-    path = Path(name) if Path(name).is_absolute() else base_dir / name
+    path = resolve_input(source, where, name, base_dir)
     if not path.is_file():
         what = "is a folder, not an image file" if path.is_dir() else "no such file"
         raise SceneError(source, where, f"{what} {name!r}")
@@ -106,6 +110,10 @@ def read_image(source: str, where: str, name: Any, base_dir: Path, srgb: bool | 
         )
     if not np.isfinite(pixels).all():
         raise SceneError(source, where, f"{name!r} holds non-finite values (NaN or Inf)")
+    if np.abs(pixels).max(initial=0.0) > MAX_TEXEL:
+        raise SceneError(
+            source, where, f"{name!r} holds values above {MAX_TEXEL:g}, which overflow float32 once scaled and summed"
+        )
     return path, pixels
 
 

@@ -5,13 +5,14 @@ from __future__ import annotations
 import difflib
 import json
 import math
+import numbers
 import re
 from collections.abc import Iterable, Sequence
 from typing import Any
 
 import numpy as np
 
-from .errors import SceneError
+from .errors import ClrenderError, SceneError
 
 _MISSING = object()
 
@@ -189,3 +190,43 @@ def show(value: Any) -> str:
 def suggest(word: Any, choices: Iterable[str]) -> str:
     """`` (did you mean 'x'?)`` when a close choice exists, else empty."""
     return _suggest(word, choices)
+
+
+# --------------------------------------------------------------------------- render requests
+# The limits a scene file puts on its [render] table, enforced the same way on the command line
+# and in the Python API (Renderer, clrender.render, every method's renderer).
+
+MAX_SPP_REQUEST = 1 << 24
+MAX_DEPTH_LIMIT = 64
+MAX_SEED = (1 << 32) - 1
+MAX_SECONDS = 30 * 24 * 3600.0  # a month of sampling
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
+def check_request(
+    *,
+    spp: Any = None,
+    seed: Any = None,
+    max_depth: Any = None,
+    time_limit: Any = None,
+    noise: Any = None,
+) -> None:
+    """One-line ClrenderError for the first argument of a render call outside its range
+    (None means "not given" for each)."""
+    if spp is not None and not (_is_int(spp) and 1 <= spp <= MAX_SPP_REQUEST):
+        raise ClrenderError(f"spp: must be an integer 1..{MAX_SPP_REQUEST}, got {_show(spp)}")
+    if seed is not None and not (_is_int(seed) and 0 <= seed <= MAX_SEED):
+        raise ClrenderError(f"seed: must be an integer 0..2^32-1, got {_show(seed)}")
+    if max_depth is not None and not (_is_int(max_depth) and 0 <= max_depth <= MAX_DEPTH_LIMIT):
+        raise ClrenderError(f"max_depth: must be an integer 0..{MAX_DEPTH_LIMIT}, got {_show(max_depth)}")
+    if time_limit is not None and not (
+        isinstance(time_limit, numbers.Real) and not isinstance(time_limit, bool) and 0 < time_limit <= MAX_SECONDS
+    ):
+        raise ClrenderError(f"time_limit: must be seconds in (0, {MAX_SECONDS:g}], got {_show(time_limit)}")
+    if noise is not None and not (
+        isinstance(noise, numbers.Real) and not isinstance(noise, bool) and 0 < noise < math.inf
+    ):
+        raise ClrenderError(f"noise: must be a positive relative error (e.g. 0.01), got {_show(noise)}")

@@ -137,14 +137,30 @@ def test_scene_hash_tracks_what_the_kernels_see() -> None:
     assert h != scene_hash(moved, "whitted", 8)
 
 
+# What CheckpointWriter records besides the film state (a 4x3 Whitted render).
+CHECKPOINT_META = {
+    "format": "clrender checkpoint",
+    "method": "whitted",
+    "max_depth": 3,
+    "width": 4,
+    "height": 3,
+    "scene_hash": "0" * 16,
+    "kernel_hash": "1" * 16,
+    "target_spp": 16,
+    "time_limit": None,
+    "noise": None,
+    "scene": "scene.toml",
+}
+
+
 def test_checkpoint_round_trip_is_atomic(tmp_path: Path) -> None:
     rng = np.random.default_rng(1)
     sums = rng.random((2, 12, 4), dtype=np.float32)
     comps = rng.random((2, 12, 4), dtype=np.float32) * 1e-7
     state = FilmState(sums, comps, 7, 3, True, np.array([5, 1, 0, 0], np.int64), 1.25)
     path = tmp_path / "c.npz"
-    save_checkpoint(path, state, {"width": 4, "height": 3, "method": "whitted"})
-    save_checkpoint(path, state, {"width": 4, "height": 3, "method": "whitted"})  # over an old one
+    save_checkpoint(path, state, CHECKPOINT_META)
+    save_checkpoint(path, state, CHECKPOINT_META)  # over an old one
     assert sorted(p.name for p in tmp_path.iterdir()) == ["c.npz"]  # no temporary left behind
     back, meta = load_checkpoint(path)
     assert np.array_equal(back.sums, sums) and np.array_equal(back.comps, comps)

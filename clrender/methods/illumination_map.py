@@ -20,6 +20,7 @@ import time
 import numpy as np
 import pyopencl as cl
 
+from ..errors import SceneError
 from ..photon import MASK_CAUSTIC, MASK_INDIRECT, _buf, _launch, _PhotonRendererBase
 from ..scene import Settings
 
@@ -39,14 +40,29 @@ def make_renderer(scene, method: str | None = None, **kw):
     return IlluminationMapRenderer(scene, method or "illumination-map", **kw)
 
 
-def texel_layout(arrays, res: int):
+def texel_layout(arrays, res: int, source: str = "<scene>"):
     """Per-primitive texel grids and the area of every texel (one side): tri_first, tri_n,
-    sph_first, sph_res (S, 2), areas (float64, one per texel)."""
-    areas = []
-    at = 0
+    sph_first, sph_res (S, 2), areas (float64, one per texel). The texel count is checked
+    before anything is allocated (smallpt's radius-1e5 walls at illum_res 16 would need 1e13)."""
     p = arrays.tri_pos.astype(np.float64)
     tri_area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1) if len(p) else np.zeros(0)
-    tri_n = np.maximum(1, np.ceil(res * np.sqrt(2 * tri_area))).astype(np.int32)
+    spheres = arrays.spheres.astype(np.float64)
+    radii = spheres[:, 3] if len(spheres) else np.zeros(0)
+    # Grid sizes in float64 first: for huge surfaces they do not fit an int32 (nor memory).
+    tri_nf = np.maximum(1.0, np.ceil(res * np.sqrt(2 * tri_area)))
+    nuf = np.maximum(4.0, np.ceil(res * 2 * math.pi * radii))
+    nvf = np.maximum(2.0, np.ceil(res * math.pi * radii))
+    total = float(np.sum(tri_nf**2) + np.sum(nuf * nvf))
+    if total > MAX_TEXELS:
+        raise SceneError(
+            source,
+            "render.illum_res",
+            f"an illumination map at {res} texels per unit length needs {total:.3g} texels, more than "
+            f"{MAX_TEXELS}: lower illum_res (the scene's largest surface has area {_largest_area(tri_area, radii):.3g})",
+        )
+    areas = []
+    at = 0
+    tri_n = tri_nf.astype(np.int32)
     tri_first = np.zeros(len(p), np.int32)
     for i, (a, n) in enumerate(zip(tri_area, tri_n, strict=True)):
         tri_first[i] = at
@@ -54,21 +70,20 @@ def texel_layout(arrays, res: int):
         cell = np.where(ij <= n - 2, 2 * a / n**2, np.where(ij == n - 1, a / n**2, 0.0))
         areas.append(cell.ravel())
         at += int(n) * int(n)
-    spheres = arrays.spheres.astype(np.float64)
     sph_first = np.zeros(len(spheres), np.int32)
     sph_res = np.zeros((len(spheres), 2), np.int32)
-    for i, sp in enumerate(spheres):
-        r = sp[3]
-        nu, nv = max(4, math.ceil(res * 2 * math.pi * r)), max(2, math.ceil(res * math.pi * r))
+    for i, (r, nu, nv) in enumerate(zip(radii, nuf.astype(np.int64), nvf.astype(np.int64), strict=True)):
         sph_first[i], sph_res[i] = at, (nu, nv)
         cos_v = np.cos(np.pi * np.arange(nv + 1) / nv)
         band = r * r * (2 * np.pi / nu) * (cos_v[:-1] - cos_v[1:])
         areas.append(np.repeat(band, nu))
-        at += nu * nv
-    if at > MAX_TEXELS:
-        raise ValueError(f"illumination map of {at} texels exceeds {MAX_TEXELS}: lower illum_res ({res})")
+        at += int(nu * nv)
     area = np.concatenate(areas) if areas else np.zeros(0)
     return tri_first, tri_n, sph_first, sph_res, area
+
+
+def _largest_area(tri_area: np.ndarray, radii: np.ndarray) -> float:
+    return float(max(tri_area.max(initial=0.0), (4 * math.pi * radii**2).max(initial=0.0)))
 
 
 class IlluminationMapRenderer(_PhotonRendererBase):
@@ -80,7 +95,9 @@ class IlluminationMapRenderer(_PhotonRendererBase):
     def __init__(self, scene, method: str | None = "illumination-map", **kw) -> None:
         super().__init__(scene, method or "illumination-map", **kw)
         ctx = self.device.context
-        tri_first, tri_n, sph_first, sph_res, area = texel_layout(self.dscene.arrays, self.settings.illum_res)
+        tri_first, tri_n, sph_first, sph_res, area = texel_layout(
+            self.dscene.arrays, self.settings.illum_res, scene.source
+        )
         self.texel_area = area
         self.texels = len(area)
 

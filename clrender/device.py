@@ -157,6 +157,17 @@ class Device:
         return self.info.kind == "cpu"
 
     @property
+    def defines(self) -> dict[str, object]:
+        """What every program built for this device is compiled with."""
+        out: dict[str, object] = {}
+        if self.is_cpu:  # kernels/builtins.cl: inline forms of the builtins PoCL calls out of line
+            out["INLINE_BUILTINS"] = True
+        if "oclgrind" in self.info.platform.lower():
+            # Oclgrind's interpreter has no llvm.bitreverse.i32: kernels/sampling.cl shifts instead.
+            out["NO_BITREVERSE_INTRINSIC"] = True
+        return out
+
+    @property
     def has_fp64(self) -> bool:
         return "cl_khr_fp64" in self.device.extensions
 

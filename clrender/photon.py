@@ -375,8 +375,9 @@ class PhotonTracer:
         self.cdf = cl.Buffer(ctx, _MF.READ_ONLY | _MF.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(cdf, np.float32))
         self.depth = int(self.program_defines().get("PHOTON_MAX_DEPTH", 8))
         # Paths per batch: their slots (PHOTON_MAX_DEPTH records each, 28 bytes a record) stay
-        # within 2^22 records (117 MB) on a CPU, 2^24 on a GPU.
-        slot_cap = (1 << 22) if device.is_cpu else (1 << 24)
+        # within 2^22 records (117 MB) on a CPU, 2^24 on a GPU, and the largest (12 bytes a
+        # record) within the device's per-buffer limit.
+        slot_cap = min((1 << 22) if device.is_cpu else (1 << 24), device.device.max_mem_alloc_size // 12)
         self.batch = max(1024, min((1 << 17) if device.is_cpu else (1 << 20), slot_cap // self.depth))
         slots = self.batch * self.depth
         self.slot_pos, self.slot_flux = _buf(ctx, 12 * slots), _buf(ctx, 8 * slots)

@@ -116,8 +116,8 @@ def build(
     """Compile (or fetch from the in-process cache) the program for these entries and defines."""
     source = assemble(entries, extra_source)
     defines = dict(defines or {})
-    if device.is_cpu:  # kernels/builtins.cl: inline forms of the builtins PoCL calls out of line
-        defines.setdefault("INLINE_BUILTINS", True)
+    for key, value in device.defines.items():
+        defines.setdefault(key, value)
     options = define_options(defines) + ["-cl-std=CL1.2"]
     key = hashlib.sha256((source + "\0" + " ".join(options)).encode()).hexdigest()
     cached = device.programs.get(key)

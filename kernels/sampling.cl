@@ -342,13 +342,30 @@ float3 sample_sphere_solid_angle(float2 u, float3 p, float3 centre, float radius
     }
 DEFINE_BIT_REVERSE(bit_reverse32_shifts, uint)
 
+#ifdef NO_BITREVERSE_INTRINSIC
+// Oclgrind's interpreter lacks llvm.bitreverse.i32, into which its optimiser also turns the
+// shifts above: reverse the four bytes through a table instead (the same bits).
+#define R2(n) n, n + 2 * 64, n + 1 * 64, n + 3 * 64
+#define R4(n) R2(n), R2(n + 2 * 16), R2(n + 1 * 16), R2(n + 3 * 16)
+#define R6(n) R4(n), R4(n + 2 * 4), R4(n + 1 * 4), R4(n + 3 * 4)
+__constant uchar BYTE_REVERSED[256] = {R6(0), R6(2), R6(1), R6(3)};
+#undef R2
+#undef R4
+#undef R6
+#endif
+
 inline uint bit_reverse32(uint x) {
+#ifdef NO_BITREVERSE_INTRINSIC
+    return ((uint)BYTE_REVERSED[x & 0xffu] << 24) | ((uint)BYTE_REVERSED[(x >> 8) & 0xffu] << 16) |
+           ((uint)BYTE_REVERSED[(x >> 16) & 0xffu] << 8) | (uint)BYTE_REVERSED[x >> 24];
+#else
 #if defined(__has_builtin)
 #if __has_builtin(__builtin_bitreverse32)
     return __builtin_bitreverse32(x);  // one instruction sequence the backend picks
 #endif
 #endif
     return bit_reverse32_shifts(x);
+#endif
 }
 
 // Laine-Karras style permutation (constants from N. Vegdahl 2021): each operation changes a bit

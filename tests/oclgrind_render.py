@@ -1,0 +1,39 @@
+"""One tiny render of one method on a named device, for tests/test_oclgrind.py.
+
+Run as ``python tests/oclgrind_render.py METHOD DEVICE OUT.npy``: a separate process, because
+Oclgrind reports memory errors on the process's stderr and may abort it. The scenes are the
+bundled ones at 8x8 with small photon counts and shadow maps, so a simulated device renders
+each in seconds.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from pathlib import Path
+
+import numpy as np
+
+import clrender
+
+SCENES = Path(__file__).resolve().parents[1] / "scenes"
+SCENE_OF = {"path": "cornell.toml", "photon": "cornell_caustic.toml", "sppm": "cornell_caustic.toml"}
+SCENE_OF["illumination-map"] = "cornell_caustic.toml"
+SIZE = 8
+
+
+def tiny_scene(method: str) -> clrender.Scene:
+    scene = clrender.load(SCENES / SCENE_OF.get(method, "cornell_whitted.toml"))
+    camera = dataclasses.replace(scene.camera, width=SIZE, height=SIZE)
+    settings = dataclasses.replace(scene.settings, photons=3000, illum_res=2)
+    scanline = dataclasses.replace(scene.scanline, shadow_map_size=16)
+    return dataclasses.replace(scene, camera=camera, settings=settings, scanline=scanline)
+
+
+def main(method: str, device: str, out: str) -> None:
+    image = clrender.render(tiny_scene(method), method=method, spp=2, seed=5, device=device)
+    np.save(out, image)
+
+
+if __name__ == "__main__":
+    main(*sys.argv[1:4])

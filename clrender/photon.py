@@ -590,6 +590,32 @@ def density_radius(area: float, count: int, neighbours: int, fallback: float) ->
     return math.sqrt(neighbours * area / (math.pi * count))
 
 
+def neighbour_radius(positions: np.ndarray, neighbours: int, fallback: float, queries: int = 2048) -> float:
+    """The radius holding ``neighbours`` photons around a typical photon, from the photons' own
+    spacing where they landed.
+
+    Unlike :func:`density_radius`, which spreads them over all the scene's area, this sees
+    where they are: smallpt's walls are spheres of radius 1e5 whose area (1.3e11) lies nearly
+    all outside the room the photons stay in, and the even-spread radius came out 40 times the
+    room (half the indirect light lost at the disk's edges, 27 s of lookups). The median over
+    ``queries`` sampled photons of the distance to their NEAREST-th neighbour among a random
+    subset, scaled as a surface density: r grows as sqrt(photons held / density).
+    Sampling is seeded, so the radius is repeatable."""
+    count = len(positions)
+    if count <= neighbours:
+        return fallback
+    rng = np.random.default_rng(0x5EED)
+    subset = min(count, 16384)
+    nearest = min(8, subset - 1)
+    pts = positions[rng.choice(count, subset, replace=False)].astype(np.float64)
+    q = pts[rng.choice(subset, min(queries, subset), replace=False)]
+    radii = []
+    for chunk in np.array_split(q, max(1, len(q) // 256)):
+        d2 = ((chunk[:, None, :] - pts[None, :, :]) ** 2).sum(-1)
+        radii.append(np.sqrt(np.partition(d2, nearest, axis=1)[:, nearest]))  # [:, 0] is the query itself
+    return float(np.median(np.concatenate(radii))) * math.sqrt(neighbours * subset / (nearest * count))
+
+
 def _render_stats_type():
     from .render import RenderStats
 
@@ -830,6 +856,18 @@ class _PhotonRendererBase:
         self.stats.rays += self.stats.photon_rays  # camera, shadow and photon rays together
         return image
 
+    def _auto_radius(self, rec: Records, neighbours: int) -> float:
+        """A lookup radius holding about ``neighbours`` of ``rec``'s photons where they lie:
+        the smaller of the even-spread estimate over the scene's area and the photons' own
+        spacing (neighbour_radius), which only the positions read back can tell."""
+        fallback = 0.01 * float(np.linalg.norm(self.tracer.hi - self.tracer.lo))
+        spread = density_radius(self.area, rec.count, neighbours, fallback)
+        if rec.count <= neighbours:
+            return spread
+        pos = np.empty((rec.count, 3), np.float32)
+        cl.enqueue_copy(self.device.queue, pos, rec.pos)
+        return min(spread, neighbour_radius(pos, neighbours, fallback))
+
     def _photon_pass(self, seed: int, masks: dict[str, int], first_path: int = 0) -> tuple[dict, PhotonPassStats]:
         """A photon pass with the settings' limits (photons, photons_stored, photons_escaped),
         counted in the render's stats."""
@@ -873,8 +911,7 @@ class PhotonRenderer(_PhotonRendererBase):
         s = self.settings
         gmask = MASK_CAUSTIC | MASK_INDIRECT if s.final_gather > 0 else MASK_INDIRECT
         recs, st = self._photon_pass(seed, {"global": gmask, "caustic": MASK_CAUSTIC})
-        fallback = 0.01 * float(np.linalg.norm(self.tracer.hi - self.tracer.lo))
-        gr = s.radius or density_radius(self.area, recs["global"].count, AUTO_NEIGHBOURS, fallback)
+        gr = s.radius or self._auto_radius(recs["global"], AUTO_NEIGHBOURS)
         cr = s.caustic_radius or 0.5 * gr
         self.radius, self.caustic_radius = gr, cr
         maps = {
@@ -1005,8 +1042,7 @@ class SPPMRenderer(_PhotonRendererBase):
         recs, st = self._photon_pass(seed, {"global": MASK_CAUSTIC | MASK_INDIRECT}, first_path=self.emitted)
         rec = recs["global"]
         if it == 0:
-            fallback = 0.01 * float(np.linalg.norm(self.tracer.hi - self.tracer.lo))
-            self.radius0 = s.radius or density_radius(self.area, rec.count, SPPM_AUTO_NEIGHBOURS, fallback)
+            self.radius0 = s.radius or self._auto_radius(rec, SPPM_AUTO_NEIGHBOURS)
             cl.enqueue_fill_buffer(q, self.rad, np.float32(self.radius0), 0, 4 * self.n_pixels)
             self.stats.radius = self.radius0
             cell = 2 * self.radius0

@@ -614,6 +614,12 @@ def _load_dict(data: dict[str, Any], source: str, base_dir: str | Path) -> Scene
         environment=environment,
         scanline=scanline,
     )
+    emitters = any(m.is_emitter for m in materials.items)
+    if not (lights or emitters or environment or settings.background.any() or settings.ambient.any()):
+        scene.warnings.append(
+            f"{source}: nothing emits light (no lights, emitting materials, environment, background or ambient): "
+            "the image will be black"
+        )
     if builder.degenerate:
         total = sum(n for _, n in builder.degenerate)
         where = ", ".join(f"{path}: {n}" for path, n in builder.degenerate)

@@ -4,6 +4,8 @@ photon methods (photon, photon + final gathering, sppm) against the path tracer.
 from __future__ import annotations
 
 import dataclasses
+import math
+from pathlib import Path
 
 import numpy as np
 import pyopencl as cl
@@ -23,7 +25,9 @@ from clrender.photon import (
     SPPMRenderer,
     oct_decode,
 )
-from clrender.render import Renderer
+from clrender.render import Renderer, make_renderer
+
+REPO = Path(__file__).resolve().parents[1]
 
 MF = cl.mem_flags
 
@@ -429,3 +433,29 @@ def test_photon_settings_are_validated():
             clrender.load_dict({**base, "render": bad})
     s = clrender.load_dict({**base, "render": {"method": "sppm", "alpha": 0.7, "photons": 5000, "final_gather": 4}})
     assert s.settings.alpha == 0.7 and s.settings.photons == 5000 and s.settings.final_gather == 4
+
+
+def test_automatic_radius_follows_where_the_photons_are():
+    """smallpt's walls are spheres of radius 1e5: spread over their whole area the photons'
+    automatic radius came out 40 times the room and lost half the indirect light. From the
+    photons' own spacing, photon mapping and SPPM agree with the path tracer on that room."""
+    scene = clrender.load(REPO / "scenes/hard/smallpt_walls.toml")
+    scene = dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, width=32, height=32))
+    path = float(clrender.render(scene, method="path", spp=256, seed=1).mean())
+    for method in ("photon", "sppm"):
+        renderer = make_renderer(scene, method)
+        mean = float(renderer.render(spp=8, seed=1).mean())
+        assert renderer.stats.radius < 5.0  # the room is 100 units wide
+        assert abs(mean / path - 1) < 0.03, (method, mean, path)
+
+
+def test_neighbour_radius_of_a_uniform_patch():
+    """Photons uniform on a unit square: the radius holding k of them is sqrt(k / (pi n))."""
+    from clrender.photon import neighbour_radius
+
+    rng = np.random.default_rng(3)
+    for n, k in ((50_000, 40), (300_000, 12), (2000, 40)):
+        pts = np.c_[rng.uniform(size=(n, 2)), np.zeros(n)]
+        expected = math.sqrt(k / (math.pi * n))
+        assert abs(neighbour_radius(pts, k, 1.0) / expected - 1) < 0.1
+    assert neighbour_radius(np.zeros((5, 3)), 40, 0.7) == 0.7  # too few photons: the fallback

@@ -557,6 +557,7 @@ def test_obj_relative_to_scene_file_not_cwd(tmp_path: Path, monkeypatch: pytest.
     shutil.copy(CUBE_OBJ, folder / "cube.obj")
     (folder / "s.toml").write_text(
         '[camera]\neye = [0, 0, 5]\nlook_at = [0, 0, 0]\n\n[[shapes]]\ntype = "mesh"\nfilename = "cube.obj"\n'
+        '[[lights]]\ntype = "point"\nposition = [0, 3, 3]\nintensity = 10\n'
     )
     monkeypatch.chdir(tmp_path)  # not the scene's folder
     scene = clrender.load("scene/s.toml")

@@ -8,11 +8,14 @@ clrender.save(img, "out.png")
 from .device import get_device, list_devices
 from .errors import ClrenderError, SceneError
 from .imageio import load_image, save
+from .notebook import LivePreview, RenderedImage
 from .render import Renderer, RenderStats, render
 from .scene import Scene, load, load_dict
 
 __all__ = [
     "ClrenderError",
+    "LivePreview",
+    "RenderedImage",
     "Renderer",
     "RenderStats",
     "Scene",

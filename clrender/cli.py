@@ -1,17 +1,29 @@
-"""Command line: ``clrender render SCENE ...`` and ``clrender devices``."""
+"""clrender: ray casting, Whitted, distributed and path tracing, photon mapping, SPPM,
+illumination maps and scanline rendering, every hot loop an OpenCL kernel.
+
+commands:
+  render SCENE     render a scene (TOML) to PNG, JPEG, EXR or PFM
+  compare SCENE    render methods at increasing budgets and measure their error against time
+  reference SCENE  render a converged reference image with its noise estimate
+  devices          list the OpenCL devices and the one used by default
+  examples         list the example scenes bundled with clrender (render --example NAME)
+
+`clrender COMMAND --help` lists each command's options.
+"""
 
 from __future__ import annotations
 
 import argparse
 import contextlib
 import dataclasses
+import json
 import os
 import sys
 from pathlib import Path
 
 import pyopencl as cl
 
-from . import methods, progressive
+from . import examples, methods, program, progressive
 from .device import get_device, list_devices, why_default
 from .errors import ClrenderError
 from .imageio import check_output_path, save
@@ -75,17 +87,28 @@ def _seed(text: str) -> int:
     return value
 
 
+MAX_DEPTH_HELP = (
+    "ray depth limit: for raycast, whitted, distributed, scanline, hybrid the secondary bounces "
+    "(0: primary rays only); for path the path segments including the camera ray, as Mitsuba counts "
+    "(1: emitters seen directly, 2: direct light); for photon, sppm, illumination-map the segments of "
+    "camera paths and the surface interactions of photon paths"
+)
+
+
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="clrender", description=__doc__)
+    p = argparse.ArgumentParser(
+        prog="clrender", description=__doc__.replace("`", ""), formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("render", help="render a scene to an image")
-    r.add_argument("scene", type=Path, help="scene file (.toml)")
+    r.add_argument("scene", type=Path, nargs="?", help="scene file (.toml)")
+    r.add_argument("--example", metavar="NAME", help="render a bundled example scene instead (see `clrender examples`)")
     r.add_argument("-o", "--output", type=Path, default=Path("out.png"), help="out.png, out.jpg, out.exr or out.pfm")
     r.add_argument("--method", choices=METHODS, help="rendering method (default: the scene's)")
     r.add_argument("--width", type=_size)
     r.add_argument("--height", type=_size)
     r.add_argument("--spp", type=_spp, help="samples per pixel")
-    r.add_argument("--max-depth", type=_depth, help="ray depth limit (secondary bounces)")
+    r.add_argument("--max-depth", type=_depth, help=MAX_DEPTH_HELP)
     r.add_argument("--seed", type=_seed)
     r.add_argument("--sampler", choices=SAMPLERS, help="pixel/lens/time samples (default: the scene's)")
     r.add_argument("--final-gather", type=_count, metavar="N", help="photon: final-gather rays per camera sample")
@@ -101,7 +124,11 @@ def _parser() -> argparse.ArgumentParser:
         help="let the scene read files under DIR too (by default only under the scene's own folder)",
     )
     progressive.add_arguments(r)  # --time --noise --progress --checkpoint --checkpoint-every --resume
+    quiet = r.add_mutually_exclusive_group()
+    quiet.add_argument("-q", "--quiet", action="store_true", help="print nothing but warnings and errors")
+    quiet.add_argument("--json", action="store_true", help="print the summary as one JSON object (for scripts)")
     sub.add_parser("devices", help="list OpenCL devices")
+    sub.add_parser("examples", help="list the bundled example scenes (clrender render --example NAME)")
     from .compare import add_subcommands  # clrender compare, clrender reference
 
     add_subcommands(sub, positive=_positive, size=_size, depth=_depth, seed=_seed)
@@ -120,6 +147,10 @@ def _resized(scene: Scene, width: int | None, height: int | None) -> Scene:
 
 
 def _render(args: argparse.Namespace) -> int:
+    if (args.scene is None) == (args.example is None):
+        raise ClrenderError("render: give a scene file or --example NAME (one of them)")
+    if args.example is not None:
+        args.scene = examples.path(args.example)
     check_output_path(args.output, args.exposure)
     if args.resume and args.checkpoint is None:
         raise ClrenderError("--resume needs --checkpoint FILE")
@@ -139,8 +170,11 @@ def _render(args: argparse.Namespace) -> int:
         scene = dataclasses.replace(scene, settings=dataclasses.replace(scene.settings, final_gather=args.final_gather))
     for warning in scene.warnings:
         print(f"warning: {warning}", file=sys.stderr)
+    say = (lambda *_: None) if args.quiet or args.json else print
+    if not args.quiet:
+        program.BUILD_NOTICE = lambda text: print(text, file=sys.stderr, flush=True)
     device = get_device(args.device)
-    print(f"device: {device.describe()}")
+    say(f"device: {device.describe()}")
     method, max_depth, seed = args.method, args.max_depth, args.seed
     if meta is not None:
         method = method or meta["method"]
@@ -169,7 +203,7 @@ def _render(args: argparse.Namespace) -> int:
                 "warning: the kernels changed since the checkpoint: the image may differ in the last bits",
                 file=sys.stderr,
             )
-        print(f"resumed: {resumed.spp} spp from {args.checkpoint}")
+        say(f"resumed: {resumed.spp} spp from {args.checkpoint}")
         if halts.spp is not None and resumed.spp > halts.spp:
             print(
                 f"warning: the checkpoint already holds {resumed.spp} spp, more than --spp {halts.spp}", file=sys.stderr
@@ -205,19 +239,49 @@ def _render(args: argparse.Namespace) -> int:
         )
         return flag.exit_status
     save(image, args.output, exposure=args.exposure)
-    print(
+    samples = (st.spp - st.resumed_spp) * renderer.width * renderer.height
+    samples_per_second = samples / st.render_seconds if st.render_seconds > 0 else 0.0
+    say(
         f"method: {st.method}{f' ({st.kernel})' if st.kernel else ''}  size: {renderer.width}x{renderer.height}  spp: {st.spp}  "
         f"max_depth: {renderer.settings.max_depth}"
     )
-    print(f"bvh build: {st.bvh_seconds:.3f} s  compile: {st.compile_seconds:.3f} s  render: {st.render_seconds:.3f} s")
-    print(f"rays: {st.rays}  ({st.rays_per_second / 1e6:.2f} Mrays/s)")
+    say(f"bvh build: {st.bvh_seconds:.3f} s  compile: {st.compile_seconds:.3f} s  render: {st.render_seconds:.3f} s")
+    say(
+        f"samples: {samples}  ({samples_per_second / 1e6:.3f} Msamples/s)  "
+        f"rays: {st.rays}  ({st.rays_per_second / 1e6:.2f} Mrays/s)"
+    )
     if hasattr(renderer, "raster_summary"):  # scanline, hybrid
-        print(renderer.raster_summary())
+        say(renderer.raster_summary())
     if halts.time_limit is not None or halts.noise is not None:
         noise = "n/a" if st.noise is None else f"{st.noise:.4g}"
-        print(f"halted: {st.halt}  ({halts.describe()})  noise: {noise}  passes: {st.passes}")
+        say(f"halted: {st.halt}  ({halts.describe()})  noise: {noise}  passes: {st.passes}")
     if writer is not None:
-        print(f"checkpoint: {args.checkpoint}")
+        say(f"checkpoint: {args.checkpoint}")
+    if args.json:
+        summary = {
+            "output": str(args.output),
+            "device": device.describe(),
+            "method": st.method,
+            "kernel": st.kernel,
+            "width": renderer.width,
+            "height": renderer.height,
+            "spp": st.spp,
+            "resumed_spp": st.resumed_spp,
+            "max_depth": renderer.settings.max_depth,
+            "seed": seed,
+            "bvh_seconds": st.bvh_seconds,
+            "compile_seconds": st.compile_seconds,
+            "render_seconds": st.render_seconds,
+            "samples_per_second": samples_per_second,
+            "rays": st.rays,
+            "rays_per_second": st.rays_per_second,
+            "halt": st.halt,
+            "noise": st.noise,
+            "passes": st.passes,
+            "nonfinite_samples": st.nonfinite,
+            "checkpoint": str(args.checkpoint) if writer is not None else None,
+        }
+        print(json.dumps(summary))
     if st.nonfinite:
         print(f"warning: {st.nonfinite} non-finite sample(s) replaced by black", file=sys.stderr)
     if st.stack_overflows:
@@ -230,7 +294,7 @@ def _render(args: argparse.Namespace) -> int:
             f"warning: {st.medium_overflows} ray(s) entered more than 4 nested media: deeper ones use the 4th's index",
             file=sys.stderr,
         )
-    print(f"wrote {args.output}")
+    say(f"wrote {args.output}")
     return 0
 
 
@@ -293,6 +357,9 @@ def _main(argv: list[str] | None) -> int:
             return _render(args)
         elif hasattr(args, "run"):  # subcommands that bring their own handler (compare, reference)
             args.run(args)
+        elif args.command == "examples":
+            for name in examples.names():
+                print(f"{name:22s} {examples.describe(name)}")
         else:
             _devices()
     except ClrenderError as err:

@@ -9,8 +9,11 @@ from __future__ import annotations
 
 import hashlib
 import re
+import threading
 import time
 import warnings
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import cache
 from importlib import resources
@@ -107,6 +110,27 @@ def _map_log(log: str) -> str:
     return "\n".join(errors or lines[:20])
 
 
+# Called with a one-line notice when a build has taken BUILD_NOTICE_SECONDS and goes on (the
+# CLI prints it: a scene's first render can spend 7-22 s compiling on PoCL; cached after that).
+BUILD_NOTICE: Callable[[str], None] | None = None
+BUILD_NOTICE_SECONDS = 1.0
+
+
+@contextmanager
+def build_notice(what: str) -> Iterator[None]:
+    """Within the block, BUILD_NOTICE gets ``what`` once if the block lasts over a second."""
+    notify = BUILD_NOTICE
+    timer = threading.Timer(BUILD_NOTICE_SECONDS, notify, (what,)) if notify else None
+    if timer is not None:
+        timer.daemon = True
+        timer.start()
+    try:
+        yield
+    finally:
+        if timer is not None:
+            timer.cancel()
+
+
 def build(
     device: Device,
     entries: list[str],
@@ -129,7 +153,10 @@ def build(
             # A successful build's log (PoCL's ABI notes on float16 arguments) is not the
             # user's concern; PYOPENCL_COMPILER_OUTPUT=1 still shows it.
             warnings.simplefilter("ignore", cl.CompilerWarning)
-            program = cl.Program(device.context, source).build(options=options)
+            with build_notice(
+                f"compiling kernels ({', '.join(entries)}) for {device.info.name}: once per scene kind, cached after"
+            ):
+                program = cl.Program(device.context, source).build(options=options)
     except cl.RuntimeError as err:
         # pyopencl puts the device's build log into the message; #line markers name the files.
         raise KernelBuildError(f"OpenCL build failed for {', '.join(entries)}:\n{_map_log(str(err))}") from None

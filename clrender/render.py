@@ -17,7 +17,8 @@ from .camera import camera_defines, camera_record
 from .device import Device, check_memory, checked_buffer, get_device
 from .device_scene import DeviceScene, upload
 from .errors import ClrenderError
-from .program import Program, build
+from .notebook import as_image
+from .program import Program, build, build_notice
 from .progressive import (
     HALT_INTERRUPTED,
     HALT_NOISE,
@@ -175,8 +176,9 @@ class Renderer:
             return 0.0
         start = time.perf_counter()
         self._reset()
-        self._launch(0, 1, 0, False)
-        self.device.queue.finish()
+        with build_notice(f"compiling {self.stats.kernel} for its work-group size (first launch)"):
+            self._launch(0, 1, 0, False)
+            self.device.queue.finish()
         self._warm = True
         return time.perf_counter() - start
 
@@ -360,6 +362,12 @@ class Renderer:
         st.nonfinite, st.stack_overflows, st.medium_overflows = int(totals[1]), int(totals[2]), int(totals[3])
         return final.image(self.width, self.height)
 
+    def snapshot(self, spp: int) -> np.ndarray:
+        """The film as it is now, as an image of ``spp`` samples per pixel (a progress callback
+        passes its Progress.spp): for previews while render_progressive runs."""
+        sums, comps = self._read_film()
+        return FilmState(sums, comps, spp, 0, True, np.zeros(4, np.int64)).image(self.width, self.height)
+
     def _read_film(self) -> tuple[np.ndarray, np.ndarray]:
         """Both half-buffers' Kahan sums and compensations, each (2, n_pixels, 4) float32."""
         q = self.device.queue
@@ -385,9 +393,10 @@ def render(
     max_depth: int | None = None,
     device: Device | str | None = None,
 ) -> np.ndarray:
-    """Render a scene; returns an H x W x 3 float32 array of linear radiance."""
+    """Render a scene; returns an H x W x 3 float32 array of linear radiance (a RenderedImage,
+    which Jupyter displays)."""
     check_request(spp=spp, seed=seed, max_depth=max_depth)
-    return make_renderer(scene, method, max_depth=max_depth, device=device).render(spp, seed)
+    return as_image(make_renderer(scene, method, max_depth=max_depth, device=device).render(spp, seed))
 
 
 def make_renderer(scene: Scene, method: str | None = None, **options):

@@ -67,7 +67,7 @@ def test_tiny_render(tmp_path: Path) -> None:
     assert any(line.startswith("method: whitted") and "size: 32x32" in line and "spp: 1" in line for line in out)
     timing = [line for line in out if "compile:" in line]
     assert timing and "render:" in timing[0], proc.stdout
-    assert any(line.startswith("rays: ") and "Mrays/s" in line for line in out), proc.stdout
+    assert any(line.startswith("samples: ") and "Msamples/s" in line and "Mrays/s" in line for line in out), proc.stdout
     assert "wrote out.png" in out
     image = tmp_path / "out.png"
     assert image.is_file()
@@ -200,3 +200,60 @@ def test_devices_lists_a_cpu_device(tmp_path: Path) -> None:
     out = proc.stdout
     assert "pthread" in out or "Portable Computing Language" in out, out
     assert any(line.startswith("default: ") for line in out.splitlines())
+
+
+# --------------------------------------------------------------------------- polish (issue: users' tools)
+
+
+def test_help_lists_every_command_without_markup(tmp_path: Path) -> None:
+    proc = clrender("--help", cwd=tmp_path)
+    assert proc.returncode == 0
+    for command in ("render", "compare", "reference", "devices", "examples"):
+        assert f"  {command} " in proc.stdout, command
+    assert "`" not in proc.stdout
+    render_help = clrender("render", "--help", cwd=tmp_path).stdout
+    assert "path the path segments" in " ".join(render_help.split())
+
+
+def test_summary_gives_samples_per_second_and_json_for_scripts(tmp_path: Path) -> None:
+    import json
+
+    proc = clrender("render", CORNELL, "-o", "a.png", *TINY, cwd=tmp_path)
+    assert proc.returncode == 0 and "Msamples/s" in proc.stdout
+    proc = clrender("render", CORNELL, "-o", "b.png", *TINY, "--json", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout)  # nothing but the JSON object on stdout
+    assert summary["spp"] == 1 and summary["width"] == 32 and summary["samples_per_second"] > 0
+    assert summary["output"] == "b.png" and (tmp_path / "b.png").stat().st_size > 0
+    proc = clrender("render", CORNELL, "-o", "c.png", *TINY, "--quiet", cwd=tmp_path)
+    assert proc.returncode == 0 and proc.stdout == "" and (tmp_path / "c.png").is_file()
+
+
+def test_examples_ship_with_the_package(tmp_path: Path) -> None:
+    proc = clrender("examples", cwd=tmp_path)
+    assert proc.returncode == 0
+    names = [line.split()[0] for line in proc.stdout.splitlines()]
+    assert "cornell_whitted" in names and "hard/smallpt_walls" in names
+    proc = clrender("render", "--example", "cornell_whitted", "-o", "e.png", *TINY, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    proc = clrender("render", "--example", "nope", "-o", "e.png", cwd=tmp_path)
+    assert proc.returncode == 2 and proc.stderr.strip() == (
+        "error: --example: no example scene 'nope'; `clrender examples` lists them"
+    )
+    assert clrender("render", "-o", "e.png", cwd=tmp_path).returncode == 2
+
+
+def test_a_slow_build_announces_itself(monkeypatch: pytest.MonkeyPatch) -> None:
+    import time
+
+    from clrender import program
+
+    said: list[str] = []
+    monkeypatch.setattr(program, "BUILD_NOTICE", said.append)
+    monkeypatch.setattr(program, "BUILD_NOTICE_SECONDS", 0.05)
+    with program.build_notice("compiling x"):
+        time.sleep(0.3)
+    with program.build_notice("compiling y"):
+        pass
+    time.sleep(0.1)
+    assert said == ["compiling x"]

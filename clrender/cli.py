@@ -23,10 +23,10 @@ from pathlib import Path
 
 import pyopencl as cl
 
-from . import examples, methods, program, progressive
+from . import aov, examples, methods, program, progressive
 from .device import get_device, list_devices, why_default
 from .errors import ClrenderError
-from .imageio import check_output_path, save
+from .imageio import check_output_path, save, save_layers
 from .paths import check_not_an_input
 from .render import Renderer
 from .scene import MAX_DEPTH_LIMIT, MAX_IMAGE_SIZE, METHODS, SAMPLERS, Scene, load
@@ -124,6 +124,13 @@ def _parser() -> argparse.ArgumentParser:
         help="let the scene read files under DIR too (by default only under the scene's own folder)",
     )
     progressive.add_arguments(r)  # --time --noise --progress --checkpoint --checkpoint-every --resume
+    r.add_argument(
+        "--aov",
+        metavar="LIST",
+        help="also write albedo,normal,depth,variance (raycast, whitted, distributed, path): layers of an "
+        ".exr output, else OUT.<aov>.exr files",
+    )
+    r.add_argument("--denoise", action="store_true", help="denoise with Intel Open Image Denoise (the denoise extra)")
     quiet = r.add_mutually_exclusive_group()
     quiet.add_argument("-q", "--quiet", action="store_true", help="print nothing but warnings and errors")
     quiet.add_argument("--json", action="store_true", help="print the summary as one JSON object (for scripts)")
@@ -152,6 +159,7 @@ def _render(args: argparse.Namespace) -> int:
     if args.example is not None:
         args.scene = examples.path(args.example)
     check_output_path(args.output, args.exposure)
+    aovs = aov.parse_aovs(args.aov) if args.aov is not None else []
     if args.resume and args.checkpoint is None:
         raise ClrenderError("--resume needs --checkpoint FILE")
     resumed = meta = None
@@ -190,6 +198,11 @@ def _render(args: argparse.Namespace) -> int:
     else:
         renderer = Renderer(scene, method, max_depth=max_depth, device=device)
     seed = renderer.settings.seed if seed is None else seed
+    if (aovs or args.denoise) and renderer.method_name not in aov.AOV_METHODS:
+        flag = "--aov" if aovs else "--denoise"
+        raise ClrenderError(f"{flag}: applies to the {', '.join(aov.AOV_METHODS)} methods, not {renderer.method_name}")
+    if args.denoise:
+        aov.check_denoiser()
     halts = progressive.halts_from(args, meta)
     writer = None
     if args.checkpoint is not None:
@@ -238,7 +251,19 @@ def _render(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return flag.exit_status
-    save(image, args.output, exposure=args.exposure)
+    layers = aov.render_aovs(renderer, sorted({*aovs, *(["albedo", "normal"] if args.denoise else [])}), seed, st.spp)
+    if args.denoise:
+        image = aov.denoise(image, layers["albedo"], layers["normal"])
+    layers = {k: v for k, v in layers.items() if k in aovs}
+    if layers and args.output.suffix.lower() == ".exr":
+        save_layers(args.output, {"": image, **layers})
+    else:
+        save(image, args.output, exposure=args.exposure)
+        for name, layer in layers.items():
+            path = args.output.with_name(f"{args.output.stem}.{name}.exr")
+            check_not_an_input(path, "--aov", scene.inputs)
+            save_layers(path, {"": layer} if layer.ndim == 3 else {"depth": layer})
+            say(f"wrote {path}")
     samples = (st.spp - st.resumed_spp) * renderer.width * renderer.height
     samples_per_second = samples / st.render_seconds if st.render_seconds > 0 else 0.0
     say(

@@ -125,6 +125,35 @@ def _atomic(name: str) -> Iterator[str]:
             os.unlink(temp)
 
 
+def save_layers(path: PathLike, layers: dict[str, np.ndarray]) -> None:
+    """One multi-layer OpenEXR file: ``layers[""]`` is the image (R, G, B), every other entry a
+    layer of its own, named ``<layer>.R/G/B`` (H x W x 3) or ``<layer>.Z`` (H x W), as
+    compositors and Mitsuba's AOV integrator name them."""
+    import OpenEXR
+
+    name = os.fspath(path)
+    if Path(name).suffix.lower() != ".exr":
+        raise ClrenderError(f"{name}: layers need an OpenEXR file (.exr)")
+    channels: dict[str, np.ndarray] = {}
+    for layer, img in layers.items():
+        a = np.ascontiguousarray(img, np.float32)
+        if not np.isfinite(a).all():
+            raise ClrenderError(f"{name}: layer {layer or 'RGB'!r} has non-finite values; not written")
+        prefix = f"{layer}." if layer else ""
+        if a.ndim == 2:
+            channels[f"{prefix}Z"] = a
+        else:
+            for i, c in enumerate("RGB"):
+                channels[f"{prefix}{c}"] = np.ascontiguousarray(a[:, :, i])
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    with _atomic(name) as temp:
+        try:
+            with OpenEXR.File(header, channels) as f:
+                f.write(temp)
+        except Exception as err:  # the bindings raise bare RuntimeErrors
+            raise ClrenderError(f"{name}: cannot write OpenEXR file: {_reason(err)}") from err
+
+
 def _to_rgb(img: np.ndarray, name: str) -> np.ndarray:
     """Validate ``img`` and return it as a C-contiguous float32 H×W×3 array."""
     a = np.asarray(img)

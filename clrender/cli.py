@@ -19,6 +19,7 @@ import dataclasses
 import json
 import os
 import sys
+import time
 from pathlib import Path
 
 import pyopencl as cl
@@ -131,6 +132,9 @@ def _parser() -> argparse.ArgumentParser:
         ".exr output, else OUT.<aov>.exr files",
     )
     r.add_argument("--denoise", action="store_true", help="denoise with Intel Open Image Denoise (the denoise extra)")
+    cluster = r.add_mutually_exclusive_group()
+    cluster.add_argument("--workers", type=_positive, metavar="N", help="render on a local Dask cluster of N processes")
+    cluster.add_argument("--cluster", metavar="ADDRESS", help="render on a Dask scheduler: tcp://host:8786")
     quiet = r.add_mutually_exclusive_group()
     quiet.add_argument("-q", "--quiet", action="store_true", help="print nothing but warnings and errors")
     quiet.add_argument("--json", action="store_true", help="print the summary as one JSON object (for scripts)")
@@ -181,6 +185,8 @@ def _render(args: argparse.Namespace) -> int:
     say = (lambda *_: None) if args.quiet or args.json else print
     if not args.quiet:
         program.BUILD_NOTICE = lambda text: print(text, file=sys.stderr, flush=True)
+    if args.workers or args.cluster:
+        return _render_on_cluster(args, scene, say)
     device = get_device(args.device)
     say(f"device: {device.describe()}")
     method, max_depth, seed = args.method, args.max_depth, args.seed
@@ -318,6 +324,87 @@ def _render(args: argparse.Namespace) -> int:
         print(
             f"warning: {st.medium_overflows} ray(s) entered more than 4 nested media: deeper ones use the 4th's index",
             file=sys.stderr,
+        )
+    say(f"wrote {args.output}")
+    return 0
+
+
+def _render_on_cluster(args: argparse.Namespace, scene: Scene, say) -> int:
+    """``clrender render --workers N`` / ``--cluster ADDRESS``: sample ranges on Dask workers."""
+    from . import distributed
+
+    flag = "--workers" if args.workers else "--cluster"
+    for name, given in (("--resume", args.resume), ("--time", args.time), ("--noise", args.noise)):
+        if given:
+            raise ClrenderError(f"{name}: not with {flag} (a cluster renders a fixed number of samples: use --spp)")
+    if args.aov or args.denoise:
+        raise ClrenderError(f"--aov/--denoise: not with {flag} yet")
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise ClrenderError(f"{flag} needs Dask: pip install 'clrender[distributed]'") from None
+    method = args.method or scene.settings.method
+    spp = args.spp or scene.settings.spp
+    seed = scene.settings.seed if args.seed is None else args.seed
+    max_depth = args.max_depth
+    with contextlib.ExitStack() as stack:
+        if args.workers:
+            cluster = stack.enter_context(
+                LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True, dashboard_address=None)
+            )
+            client = stack.enter_context(Client(cluster))
+        else:
+            try:
+                client = stack.enter_context(Client(args.cluster, timeout=30))
+            except (OSError, TimeoutError, ValueError) as err:
+                raise ClrenderError(
+                    f"--cluster: cannot reach {args.cluster!r} ({' '.join(str(err).split())})"
+                ) from None
+        say(f"cluster: {len(client.scheduler_info()['workers'])} worker(s) at {client.scheduler.address}")
+        show = args.progress if args.progress is not None else sys.stderr.isatty()
+        bar = progressive.ProgressBar(spp) if show else None
+        report = None
+        if bar is not None:
+            report = lambda done, total: bar.bar.update(done - bar.bar.n)  # noqa: E731
+        start = time.perf_counter()
+        try:
+            image, state = distributed.render(
+                scene, client, method, spp, seed, max_depth=max_depth, device=args.device, progress=report
+            )
+        finally:
+            if bar is not None:
+                bar.close()
+        seconds = time.perf_counter() - start
+    if args.checkpoint is not None:  # the merged film, resumable on one machine
+        renderer = Renderer(scene, method, max_depth=max_depth, device=args.device)
+        writer = progressive.CheckpointWriter(
+            args.checkpoint, renderer, progressive.Halts(spp, None, None), str(args.scene)
+        )
+        state.render_seconds = seconds
+        writer(state)
+    save(image, args.output, exposure=args.exposure)
+    samples = spp * scene.camera.width * scene.camera.height
+    noise = distributed.noise(state)
+    say(f"method: {method}  size: {scene.camera.width}x{scene.camera.height}  spp: {spp}  (on the cluster)")
+    say(
+        f"render: {seconds:.3f} s (scene upload, kernel builds and sampling)  samples: {samples}  ({samples / seconds / 1e6:.3f} Msamples/s)"
+    )
+    say(f"rays: {int(state.counters[0])}  noise: {'n/a' if noise is None else f'{noise:.4g}'}")
+    if args.json:
+        print(
+            json.dumps(
+                {
+                    "output": str(args.output),
+                    "method": method,
+                    "spp": spp,
+                    "render_seconds": seconds,
+                    "samples_per_second": samples / seconds,
+                    "rays": int(state.counters[0]),
+                    "noise": noise,
+                    "workers": args.workers,
+                    "cluster": args.cluster,
+                }
+            )
         )
     say(f"wrote {args.output}")
     return 0

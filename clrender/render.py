@@ -8,6 +8,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pyopencl as cl
@@ -98,6 +99,11 @@ def film_args(owner, start: int, count: int, seed: int, sampler: int, spp_total:
         owner.accum_comp,
         owner.counters,
     ]
+
+
+# Samples per launch of render_range: launches short enough that 32-bit device counters never
+# overflow and a killed worker loses little.
+RANGE_PASS_SPP = 16
 
 
 class Renderer:
@@ -362,6 +368,33 @@ class Renderer:
         st.nonfinite, st.stack_overflows, st.medium_overflows = int(totals[1]), int(totals[2]), int(totals[3])
         return final.image(self.width, self.height)
 
+    def render_range(self, start: int, count: int, seed: int, spp_total: int) -> tuple[np.ndarray, np.ndarray]:
+        """Samples ``start .. start + count - 1`` of every pixel into a fresh film: their exact
+        half-buffer sums ((2, n_pixels, 3) float64, even and odd sample indices) and the
+        counters. Random numbers depend on (pixel, sample index, seed) only, so ranges rendered
+        anywhere add up to the render of all of them (clrender/distributed.py). ``spp_total``
+        is the whole render's spp (what stratified samplers spread their strata over)."""
+        check_request(spp=spp_total, seed=seed)
+        if not (start >= 0 and count >= 1 and start + count <= spp_total):
+            raise ClrenderError(f"sample range {start}+{count} lies outside 0..{spp_total}")
+        jitter = spp_total > 1 or getattr(self.method, "ALWAYS_JITTER", False)
+        self.warm_up()
+        self._reset()
+        q = self.device.queue
+        totals = np.zeros(4, np.int64)
+        counters = np.zeros(4, np.int32)
+        done = 0
+        while done < count:
+            step = min(count - done, RANGE_PASS_SPP)
+            self._launch(start + done, step, seed, jitter, spp_total)
+            cl.enqueue_copy(q, counters, self.counters)
+            cl.enqueue_fill_buffer(q, self.counters, np.zeros(1, np.int32), 0, 16)
+            q.finish()
+            totals += counters
+            done += step
+        sums, comps = self._read_film()
+        return sums[..., :3].astype(np.float64) - comps[..., :3], totals
+
     def snapshot(self, spp: int) -> np.ndarray:
         """The film as it is now, as an image of ``spp`` samples per pixel (a progress callback
         passes its Progress.spp): for previews while render_progressive runs."""
@@ -392,10 +425,17 @@ def render(
     *,
     max_depth: int | None = None,
     device: Device | str | None = None,
+    client: Any = None,
 ) -> np.ndarray:
     """Render a scene; returns an H x W x 3 float32 array of linear radiance (a RenderedImage,
-    which Jupyter displays)."""
+    which Jupyter displays). With ``client`` (a ``dask.distributed.Client``) the samples are
+    rendered on its workers (clrender/distributed.py; ``device`` names theirs)."""
     check_request(spp=spp, seed=seed, max_depth=max_depth)
+    if client is not None:
+        from .distributed import render as render_on_cluster
+
+        spec = device.info.spec if isinstance(device, Device) else device
+        return as_image(render_on_cluster(scene, client, method, spp, seed, max_depth=max_depth, device=spec)[0])
     return as_image(make_renderer(scene, method, max_depth=max_depth, device=device).render(spp, seed))
 
 

@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from . import metrics
+from . import aov, metrics
 from .device import Device, get_device
 from .errors import ClrenderError
 from .imageio import check_output_path, load_image, save
@@ -459,6 +459,20 @@ class CompareRow:
     repeats: int
     nonfinite: int
     ref_noise: float
+    flip: float | None = None  # mean HDR-FLIP of the first repeat against the reference (flip-evaluator)
+    denoised: bool = False  # a "+oidn" row: the same renders through OIDN (seconds include it)
+
+
+def flip_error(image: np.ndarray, reference: np.ndarray) -> float | None:
+    """Mean HDR-FLIP (NVIDIA's perceptual difference, over the exposures the reference spans) of
+    ``image`` against ``reference``; None without the flip-evaluator package."""
+    try:
+        import flip_evaluator
+    except ImportError:
+        return None
+    ref = np.ascontiguousarray(np.maximum(reference, 0), np.float32)
+    test = np.ascontiguousarray(np.maximum(image, 0), np.float32)
+    return float(flip_evaluator.evaluate(ref, test, "HDR", applyMagma=False)[1])
 
 
 @dataclass
@@ -488,8 +502,11 @@ def compare_methods(
     max_depth: int | None = None,
     device: Device | str | None = None,
     progress: Callable[[str], None] | None = None,
+    denoise: bool = False,
 ) -> CompareResult:
-    """Render every method at every budget ``repeats`` times and measure it (module text)."""
+    """Render every method at every budget ``repeats`` times and measure it (module text).
+    With ``denoise``, the ray and path tracers get a second row per budget: the same renders
+    denoised by OIDN with the first-hit albedo and normal (clrender/aov.py), its time added."""
     if repeats < 1:
         raise ClrenderError(f"--repeats: must be >= 1, got {repeats}")
     ref = reference.image
@@ -528,36 +545,24 @@ def compare_methods(
                     run = _timed_render(renderer, budget.value, seeds)
                 runs.append(run)
             deterministic = method in DETERMINISTIC_AT_1SPP and runs[0].spp == 1
-            bv = metrics.bias_variance([r.image for r in runs], ref, reference.var, deterministic=deterministic)
-            seconds = float(np.mean([r.seconds for r in runs]))
-            spp = runs[0].spp
             nonfinite = sum(r.nonfinite for r in runs)
             if nonfinite:
                 notes.append(f"{method} at {budget.label}: {nonfinite} non-finite sample(s) replaced by black")
-            row = CompareRow(
-                method=method,
-                kind=method_kind(method),
-                budget=budget.label,
-                budget_seconds=budget.seconds,
-                spp=spp,
-                photons=runs[0].photons,
-                seconds=seconds,
-                compile_seconds=compile_seconds[method],
-                rmse=bv.rmse,
-                rel_mse=bv.relative_mse,
-                mse=bv.mse,
-                bias2=bv.bias2,
-                variance=bv.variance,
-                samples_per_second=spp * w * h / seconds if seconds > 0 else math.nan,
-                rays_per_second=float(np.mean([r.rays / r.seconds for r in runs if r.seconds > 0] or [math.nan])),
-                repeats=repeats,
-                nonfinite=nonfinite,
-                ref_noise=reference.noise,
-            )
-            rows.append(row)
-            images[(method, budget.label)] = runs[0].image
-            if progress is not None:
-                progress(format_row(row))
+            variants = [(method, runs, 0.0)]
+            if denoise and method in aov.AOV_METHODS:
+                guide = aov.first_hit_aovs(renderer, seed)
+                start = time.perf_counter()
+                cleaned = [
+                    dataclasses.replace(r, image=aov.denoise(r.image, guide["albedo"], guide["normal"])) for r in runs
+                ]
+                variants.append((f"{method}+oidn", cleaned, (time.perf_counter() - start) / len(runs)))
+            for label, variant_runs, extra_seconds in variants:
+                row = _row(label, method, budget, variant_runs, extra_seconds, ref, reference, deterministic)
+                row.compile_seconds, row.nonfinite, row.denoised = compile_seconds[method], nonfinite, label != method
+                rows.append(row)
+                images[(label, budget.label)] = variant_runs[0].image
+                if progress is not None:
+                    progress(format_row(row))
     return CompareResult(
         scene=scene.source,
         scene_hash=scene_hash(scene),
@@ -574,11 +579,40 @@ def compare_methods(
     )
 
 
+def _row(label, method, budget, runs, extra_seconds, ref, reference, deterministic) -> CompareRow:
+    """One table row from a budget's repeats (``extra_seconds`` per repeat: the denoiser's)."""
+    h, w = ref.shape[:2]
+    bv = metrics.bias_variance([r.image for r in runs], ref, reference.var, deterministic=deterministic)
+    seconds = float(np.mean([r.seconds for r in runs])) + extra_seconds
+    spp = runs[0].spp
+    return CompareRow(
+        method=label,
+        kind=method_kind(method),
+        budget=budget.label,
+        budget_seconds=budget.seconds,
+        spp=spp,
+        photons=runs[0].photons,
+        seconds=seconds,
+        compile_seconds=0.0,
+        rmse=bv.rmse,
+        rel_mse=bv.relative_mse,
+        mse=bv.mse,
+        bias2=bv.bias2,
+        variance=bv.variance,
+        samples_per_second=spp * w * h / seconds if seconds > 0 else math.nan,
+        rays_per_second=float(np.mean([r.rays / r.seconds for r in runs if r.seconds > 0] or [math.nan])),
+        repeats=len(runs),
+        nonfinite=0,
+        ref_noise=reference.noise,
+        flip=flip_error(runs[0].image, ref),
+    )
+
+
 # --------------------------------------------------------------------------- output
 
 TABLE_HEADER = (
     f"{'method':<12} {'kind':<8} {'budget':>8} {'spp':>8} {'photons':>9} {'seconds':>8} {'RMSE':>10} "
-    f"{'relMSE':>10} {'bias^2':>10} {'variance':>10} {'Msamples/s':>10}"
+    f"{'relMSE':>10} {'bias^2':>10} {'variance':>10} {'Msamples/s':>10} {'FLIP':>7}"
 )
 
 
@@ -593,7 +627,8 @@ def format_row(row: CompareRow) -> str:
     rate = row.samples_per_second / 1e6 if row.samples_per_second == row.samples_per_second else math.nan
     return (
         f"{row.method:<12} {row.kind:<8} {row.budget:>8} {row.spp:>8} {photons:>9} {row.seconds:>8.3f} "
-        f"{_g(row.rmse):>10} {_g(row.rel_mse):>10} {_g(row.bias2):>10} {_g(row.variance):>10} {rate:>10.3f}"
+        f"{_g(row.rmse):>10} {_g(row.rel_mse):>10} {_g(row.bias2):>10} {_g(row.variance):>10} {rate:>10.3f} "
+        f"{'n/a' if row.flip is None else f'{row.flip:.4f}':>7}"
     )
 
 
@@ -731,6 +766,11 @@ def add_subcommands(sub: Any, *, positive: Callable, size: Callable, depth: Call
     c.add_argument("--budgets", default="1s,4s,16s", help="render budgets: 1s,4s,16s or 250ms or 64spp")
     c.add_argument("--repeats", type=positive, default=3, help="independent renders per budget (bias/variance)")
     c.add_argument("--out", type=Path, default=Path("compare_out"), help="output folder (default compare_out/)")
+    c.add_argument(
+        "--denoise",
+        action="store_true",
+        help="add a denoised (OIDN) row per budget for raycast/whitted/distributed/path",
+    )
     _common(c, size, depth, seed)
     c.set_defaults(run=run_compare)
     r = sub.add_parser("reference", help="render a converged reference with a noise estimate")
@@ -848,6 +888,8 @@ def run_compare(args: Any) -> None:
         ref_desc = f"{meta.get('method', '?')}, {meta.get('spp', '?')} spp" if meta else "no metadata"
         print(f"reference: {args.reference} ({ref_desc})")
     print(f"reference noise floor (mean variance): {reference.noise:.3e}")
+    if args.denoise:
+        aov.check_denoiser()
     print(TABLE_HEADER)
     result = compare_methods(
         scene,
@@ -859,6 +901,7 @@ def run_compare(args: Any) -> None:
         max_depth=args.max_depth,
         device=device,
         progress=print,
+        denoise=args.denoise,
     )
     result.scene = str(args.scene)
     info = write_outputs(result, args.out)

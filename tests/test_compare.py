@@ -287,6 +287,25 @@ def test_compare_rows(small_compare):
     assert set(result.compile_seconds) == {"raycast", "whitted"}
 
 
+def test_compare_denoised_rows_and_flip(small_compare):
+    """--denoise adds a "+oidn" row per budget of the same renders through OIDN, its time
+    included; FLIP is the mean perceptual error of each row's first repeat."""
+    pytest.importorskip("pyoidn", reason="the denoise extra is not installed")
+    pytest.importorskip("flip_evaluator", reason="the denoise extra is not installed")
+    scene, ref, _ = small_compare
+    result = compare.compare_methods(
+        scene, ["whitted"], compare.parse_budgets("4spp"), ref, repeats=2, seed=1, denoise=True
+    )
+    rows = {r.method: r for r in result.rows}
+    assert set(rows) == {"whitted", "whitted+oidn"} and rows["whitted+oidn"].denoised
+    plain, clean = rows["whitted"], rows["whitted+oidn"]
+    assert clean.spp == plain.spp and clean.seconds > plain.seconds
+    assert 0 < plain.flip < 1 and 0 < clean.flip < 1
+    assert clean.variance < plain.variance  # what a denoiser trades: variance for bias
+    assert ("whitted+oidn", "4spp") in result.images
+    assert compare.flip_error(ref.image, ref.image) == pytest.approx(0.0, abs=1e-6)
+
+
 def test_compare_outputs(small_compare, tmp_path):
     _, _, result = small_compare
     info = compare.write_outputs(result, tmp_path / "out")

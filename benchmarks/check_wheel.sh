@@ -12,16 +12,18 @@ wheel=$(ls "$dist"/clrender-*.whl)
 status=0
 for py in "${pythons[@]}"; do
     if ! command -v "$py" >/dev/null; then echo "$py: not found"; status=1; continue; fi
-    venv="$dist/venv-$py"
-    work="$dist/work-$py"
+    tag=$(basename "$py")
+    venv="$dist/venv-$tag"
+    work="$dist/work-$tag"
+    log="$dist/$tag.log"
     mkdir -p "$work"
-    if "$py" -m venv "$venv" && "$venv/bin/pip" install -q "$wheel" >"$dist/$py.log" 2>&1 \
+    if "$py" -m venv "$venv" && "$venv/bin/pip" install -q "$wheel" >"$log" 2>&1 \
         && (cd "$work" && "$venv/bin/clrender" examples >/dev/null \
             && "$venv/bin/clrender" render --example cornell_whitted --width 32 -o x.png -q) \
         && test -s "$work/x.png"; then
         echo "$py ($("$py" --version 2>&1)): installed and rendered"
     else
-        echo "$py: FAILED (see $dist/$py.log)"; tail -3 "$dist/$py.log"; status=1
+        echo "$py: FAILED (see $log)"; tail -3 "$log"; status=1
     fi
 done
 exit $status

@@ -102,7 +102,15 @@ def _parser() -> argparse.ArgumentParser:
     )
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("render", help="render a scene to an image")
-    r.add_argument("scene", type=Path, nargs="?", help="scene file (.toml)")
+    r.add_argument("scene", type=Path, nargs="?", help="scene file (.toml, or Mitsuba 3 .xml)")
+    r.add_argument(
+        "-D",
+        dest="defines",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="Mitsuba XML scenes: set the $NAME parameter, as Mitsuba's -D does",
+    )
     r.add_argument("--example", metavar="NAME", help="render a bundled example scene instead (see `clrender examples`)")
     r.add_argument("-o", "--output", type=Path, default=Path("out.png"), help="out.png, out.jpg, out.exr or out.pfm")
     r.add_argument("--method", choices=METHODS, help="rendering method (default: the scene's)")
@@ -172,7 +180,13 @@ def _render(args: argparse.Namespace) -> int:
     width, height = args.width, args.height
     if meta is not None and width is None and height is None:  # settings not given: the checkpoint's
         width, height = meta["width"], meta["height"]
-    scene = _resized(load(args.scene, allow_paths=args.allow_path), width, height)
+    defines = {}
+    for item in args.defines:
+        name, eq, value = item.partition("=")
+        if not eq or not name.isidentifier():
+            raise ClrenderError(f"-D: expected NAME=VALUE, got {item!r}")
+        defines[name] = value
+    scene = _resized(load(args.scene, allow_paths=args.allow_path, defines=defines or None), width, height)
     check_not_an_input(args.output, "-o", scene.inputs)
     if args.checkpoint is not None:
         check_not_an_input(args.checkpoint, "--checkpoint", [*scene.inputs, args.output])

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from . import mitsuba
 from . import textures as tx
 from . import transform as tf
 from .errors import SceneError
@@ -579,12 +580,17 @@ def _settings(f: Fields) -> Settings:
 def load_dict(
     data: dict[str, Any], *, source: str = "<dict>", base_dir: str | Path = ".", allow_paths: Sequence[str | Path] = ()
 ) -> Scene:
-    """Validate a scene dictionary (the same schema as the TOML files) into a Scene.
+    """Validate a scene dictionary (the same schema as the TOML files, or a Mitsuba 3 dictionary
+    ``{"type": "scene", ...}`` as ``mi.load_dict`` takes) into a Scene.
 
     Files it names are read from ``base_dir`` (and the folders in ``allow_paths``) only."""
+    warnings: list[str] = []
     with input_roots(base_dir, allow_paths) as inputs:
+        if isinstance(data, dict) and data.get("type") == "scene":
+            data, warnings = mitsuba.convert(data, source, base_dir)
         scene = _load_dict(data, source, base_dir)
     scene.inputs = inputs
+    scene.warnings[:0] = warnings
     return scene
 
 
@@ -631,10 +637,19 @@ def _load_dict(data: dict[str, Any], source: str, base_dir: str | Path) -> Scene
 MAX_SCENE_BYTES = 64 << 20
 
 
-def load(path: str | Path, *, allow_paths: Sequence[str | Path] = ()) -> Scene:
-    """Read and validate a TOML scene file; paths inside it are relative to its folder and
-    must lie in it (or in one of ``allow_paths``)."""
+def load(path: str | Path, *, allow_paths: Sequence[str | Path] = (), defines: dict[str, str] | None = None) -> Scene:
+    """Read and validate a TOML scene file, or a Mitsuba 3 XML file (``.xml``; ``defines``
+    set its ``$name`` parameters as Mitsuba's ``-D``); paths inside it are relative to its
+    folder and must lie in it (or in one of ``allow_paths``)."""
     path = Path(path)
+    if path.suffix.lower() == ".xml":
+        with input_roots(path.parent, allow_paths) as inputs:
+            data = mitsuba.parse_xml(path, defines)
+        scene = load_dict(data, source=str(path), base_dir=path.parent, allow_paths=allow_paths)
+        scene.inputs += [*inputs, path]
+        return scene
+    if defines:
+        raise SceneError(str(path), "", "-D defines apply to Mitsuba XML scenes only")
     try:
         st = os.stat(path)
         if stat.S_ISREG(st.st_mode) and st.st_size > MAX_SCENE_BYTES:

@@ -378,6 +378,45 @@ def test_mutated_toml_files(scratch, name, rng):
     check_text(mutate_text(EXAMPLE_TEXTS[name], rng), scratch)
 
 
+# Mitsuba XML (clrender/mitsuba.py): the repository's XML scenes, mutated as the TOML files are
+# (byte flips, truncation, line edits, numbers swapped for nan, 1e999, "x"), and with XML's own
+# edits (a tag renamed, an attribute dropped). The promise is the same: a Scene that renders,
+# or one line naming the file.
+XML_TEXTS = {p.name: p.read_bytes() for p in (REPO / "tests" / "data" / "mitsuba").glob("*.xml")}
+XML_EDITS = [(b'type="rectangle"', b'type="cube"'), (b'type="diffuse"', b'type="hair"'), (b"<ref ", b"<rfe "),
+             (b'name="to_world"', b'name="to_world2"'), (b"</shape>", b""), (b'id="white"', b'id="grey"'),
+             (b'value="$spp"', b'value="$nope"'), (b"<rgb ", b"<spectrum ")]  # fmt: skip
+
+
+def mutate_xml(data: bytes, rng: random.Random) -> bytes:
+    if rng.random() < 0.5:
+        old, new = rng.choice(XML_EDITS)
+        spots = [m.start() for m in re.finditer(re.escape(old), data)]
+        if spots:
+            i = rng.choice(spots)
+            data = data[:i] + new + data[i + len(old) :]
+    return mutate_text(data, rng) if rng.random() < 0.7 else data
+
+
+def check_xml(data: bytes, folder: Path) -> str:
+    path = folder / "fuzzed.xml"
+    path.write_bytes(data)
+    return check_outcome(lambda: clrender.load(path, defines={"res": "8", "spp": "1"}), str(path))
+
+
+@CI
+@given(st.sampled_from(sorted(XML_TEXTS)), st.randoms(use_true_random=False))
+def test_mutated_mitsuba_xml_files(scratch, name, rng):
+    check_xml(mutate_xml(XML_TEXTS[name], rng), scratch)
+
+
+@pytest.mark.slow
+@SLOW
+@given(st.sampled_from(sorted(XML_TEXTS)), st.randoms(use_true_random=False))
+def test_mutated_mitsuba_xml_files_long(scratch, name, rng):
+    check_xml(mutate_xml(XML_TEXTS[name], rng), scratch)
+
+
 @pytest.mark.slow
 @SLOW
 @given(scene_dict)

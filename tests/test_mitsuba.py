@@ -1,0 +1,262 @@
+"""Mitsuba 3 scenes in (clrender/mitsuba.py): XML files and load_dict dictionaries read into the
+one scene model. Mitsuba's own Cornell box, as the peer dictionary and as XML, renders bit for
+bit what scenes/cornell.toml (written number for number from it) renders; the XML machinery
+(defaults, -D, includes, refs, transforms, spectra) against hand-computed values; what is not
+supported says so in one line naming file and line; hostile files fail in one line."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import struct
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import clrender
+from clrender import mitsuba
+from clrender.errors import SceneError
+
+REPO = Path(__file__).resolve().parents[1]
+PEER = REPO.parent / "shared" / "peers" / "mitsuba_cornell.json"
+CORNELL_XML = REPO / "tests" / "data" / "mitsuba" / "cornell_box.xml"
+
+
+def small(scene, size=24):
+    return dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, width=size, height=size))
+
+
+@pytest.fixture(scope="module")
+def cornell_toml_image():
+    return clrender.render(small(clrender.load(REPO / "scenes/cornell.toml")), "path", spp=16, seed=3)
+
+
+@pytest.mark.skipif(not PEER.exists(), reason="../shared/peers is not beside the clone")
+def test_the_peer_dictionary_renders_as_scenes_cornell(cornell_toml_image):
+    scene = clrender.load_dict(json.loads(PEER.read_text()), source="peer.json")
+    assert scene.warnings == []
+    np.testing.assert_array_equal(clrender.render(small(scene), "path", spp=16, seed=3), cornell_toml_image)
+
+
+def test_the_xml_cornell_box_renders_as_scenes_cornell(cornell_toml_image):
+    scene = clrender.load(CORNELL_XML, defines={"res": "24"})
+    assert scene.warnings == [] and (scene.camera.width, scene.settings.spp) == (24, 64)
+    np.testing.assert_array_equal(clrender.render(scene, "path", spp=16, seed=3), cornell_toml_image)
+
+
+def write(folder: Path, name: str, body: str, version: str = "3.0.0") -> Path:
+    path = folder / name
+    path.write_text(f'<scene version="{version}">\n{body}\n</scene>\n')
+    return path
+
+
+SENSOR = """
+<sensor type="perspective">
+    <float name="fov" value="$fov"/>
+    <transform name="to_world"><lookat origin="1, 2, 3" target="1, 2, 0" up="0, 1, 0"/></transform>
+    <film type="hdrfilm"><integer name="width" value="40"/><integer name="height" value="20"/><rfilter type="box"/></film>
+</sensor>
+"""
+
+
+def test_defaults_substitution_and_command_line_defines(tmp_path):
+    path = write(tmp_path, "s.xml", '<default name="fov" value="60"/>' + SENSOR)
+    scene = clrender.load(path)
+    # fov_axis x (Mitsuba's default): 60 degrees across 40 pixels is this much across 20
+    assert scene.camera.fov == pytest.approx(math.degrees(2 * math.atan(math.tan(math.radians(30)) * 0.5)))
+    assert np.allclose(scene.camera.eye, [1, 2, 3]) and np.allclose(scene.camera.look_at, [1, 2, 2])
+    wide = clrender.load(path, defines={"fov": "90"})
+    assert wide.camera.fov == pytest.approx(math.degrees(2 * math.atan(0.5)))
+    with pytest.raises(SceneError, match=r"\$fov is not defined"):
+        clrender.load(write(tmp_path, "t.xml", SENSOR))
+
+
+@pytest.mark.parametrize(
+    ("axis", "tan_half"),
+    [("x", 0.5), ("y", 1.0), ("smaller", 1.0), ("larger", 0.5), ("diagonal", 1 / math.sqrt(5))],
+)
+def test_fov_axis(tmp_path, axis, tan_half):
+    body = SENSOR.replace(
+        '<float name="fov" value="$fov"/>', f'<float name="fov" value="90"/><string name="fov_axis" value="{axis}"/>'
+    )
+    scene = clrender.load(write(tmp_path, "s.xml", body))
+    assert math.tan(math.radians(scene.camera.fov) / 2) == pytest.approx(tan_half)
+
+
+def test_transforms_compose_in_the_order_written(tmp_path):
+    shapes = """
+    <shape type="sphere"><float name="radius" value="0.5"/>
+        <transform name="to_world"><translate x="2"/><rotate y="1" angle="90"/><scale value="2"/></transform></shape>
+    <shape type="sphere"><float name="radius" value="0.5"/>
+        <transform name="to_world"><scale value="2"/><rotate y="1" angle="90"/><translate x="2"/></transform></shape>
+    <shape type="rectangle"><transform name="to_world"><matrix value="1 0 0 5  0 1 0 0  0 0 1 0  0 0 0 1"/></transform></shape>
+    """
+    scene = clrender.load(write(tmp_path, "s.xml", '<default name="fov" value="40"/>' + SENSOR + shapes))
+    a, b = scene.spheres
+    # translate then rotate by +90 about y then scale: (2,0,0) -> (0,0,-2) -> (0,0,-4)
+    assert np.allclose(a.center, [0, 0, -4]) and a.radius == pytest.approx(1.0)
+    assert np.allclose(b.center, [2, 0, 0]) and b.radius == pytest.approx(1.0)
+    assert np.allclose(scene.meshes[0].positions.reshape(-1, 3).mean(0), [5, 0, 0])
+
+
+def test_includes_refs_and_spectra(tmp_path):
+    (tmp_path / "parts").mkdir()
+    write(
+        tmp_path / "parts",
+        "mats.xml",
+        """
+    <bsdf type="diffuse" id="grey"><spectrum name="reflectance" value="0.25"/></bsdf>
+    <bsdf type="diffuse" id="flat"><spectrum name="reflectance" value="400:0.5, 700:0.5"/></bsdf>
+    """,
+    )
+    body = (
+        '<default name="fov" value="40"/>'
+        + SENSOR
+        + """
+    <include filename="parts/mats.xml"/>
+    <shape type="sphere"><ref id="grey"/></shape>
+    <shape type="sphere"><point name="center" x="3" y="0" z="0"/><ref id="flat"/></shape>
+    <emitter type="point"><point name="position" value="0, 5, 0"/><rgb name="intensity" value="2, 3, 4"/></emitter>
+    <emitter type="constant"><rgb name="radiance" value="0.1"/></emitter>
+    """
+    )
+    scene = clrender.load(write(tmp_path, "s.xml", body))
+    kd = [scene.materials[s.material].kd for s in scene.spheres]
+    assert np.allclose(kd[0], 0.25)
+    assert np.allclose(kd[1], 0.5, atol=2e-3)  # a flat spectrum is grey (the CIE fit is within 1 %)
+    assert np.allclose(scene.lights[0].vector, [0, 5, 0]) and np.allclose(scene.lights[0].power, [2, 3, 4])
+    assert np.allclose(scene.settings.background, 0.1)
+    red = mitsuba.spectrum_to_rgb(np.array([[360, 0], [599, 0], [600, 1], [830, 1]]))
+    assert red[0] > 0.7 and red[0] > 3 * abs(red[1]) and abs(red[2]) < 0.05  # long wavelengths are red
+
+
+def test_unsupported_plugins_are_one_line_each(tmp_path):
+    body = (
+        '<default name="fov" value="40"/>'
+        + SENSOR
+        + """
+    <shape type="sphere"><bsdf type="hair"/></shape>
+    <shape type="sphere"><bsdf type="plastic"><rgb name="diffuse_reflectance" value="0.3"/></bsdf></shape>
+    <emitter type="spot"><point name="position" value="0,1,0"/></emitter>
+    <integrator type="path"/>
+    """
+    )
+    path = write(tmp_path, "s.xml", body)
+    scene = clrender.load(path)
+    lines = scene.warnings
+    assert all(line.startswith(f"{path}:") and "\n" not in line for line in lines), lines
+    text = "\n".join(lines)
+    hair = next(i for i, line in enumerate(path.read_text().splitlines(), 1) if "hair" in line)
+    assert f"{path}:{hair}: bsdf type 'hair' is not supported (rendered as diffuse 0.5)" in text
+    assert "bsdf 'plastic': rendered as diffuse_reflectance under a constant" in text
+    assert "emitter 'spot': rendered as a point light" in text
+    assert "max_depth -1 (unlimited) is rendered with max_depth 64" in text
+    assert scene.settings.max_depth == 64 and len(scene.spheres) == 2
+
+
+@pytest.mark.parametrize(
+    ("body", "message"),
+    [
+        ('<shape type="sphere"><ref id="nope"/></shape>', "names no object declared before it"),
+        ("<bogus/>", "unknown element <bogus>"),
+        ('<shape type="sphere"><float name="radius" value="big"/></shape>', "not a number: 'big'"),
+        ('<shape><float name="radius" value="1"/></shape>', "needs a 'type' attribute"),
+        ('<include filename="/etc/passwd"/>', "lies outside the scene's folder"),
+        ('<shape type="ply"><string name="filename" value="../x.ply"/></shape>', "lies outside the scene's folder"),
+        ('<shape type="sphere"><transform name="to_world"><rotate angle="3"/></transform></shape>', "non-zero axis"),
+    ],
+)
+def test_bad_xml_is_one_line_naming_file_and_line(tmp_path, body, message):
+    path = write(tmp_path, "s.xml", '<default name="fov" value="40"/>' + SENSOR + body)
+    with pytest.raises(SceneError) as err:
+        clrender.load(path)
+    text = str(err.value)
+    assert "\n" not in text and text.startswith(str(path)) and message in text, text
+
+
+def test_hostile_xml(tmp_path):
+    bomb = '<?xml version="1.0"?><!DOCTYPE lolz [<!ENTITY lol "lol">]><scene version="3.0.0">&lol;</scene>'
+    (tmp_path / "bomb.xml").write_text(bomb)
+    with pytest.raises(SceneError, match="DOCTYPE declarations are not accepted"):
+        clrender.load(tmp_path / "bomb.xml")
+    (tmp_path / "broken.xml").write_text('<scene version="3.0.0"><shape type="sphere">')
+    with pytest.raises(SceneError, match=r"broken.xml: line 1: invalid XML"):
+        clrender.load(tmp_path / "broken.xml")
+    (tmp_path / "loop.xml").write_text('<scene version="3.0.0"><include filename="loop.xml"/></scene>')
+    with pytest.raises(SceneError, match="nested more than 16 deep"):
+        clrender.load(tmp_path / "loop.xml")
+    (tmp_path / "deep.xml").write_text('<scene version="3.0.0">' + "<shape>" * 20000 + "</shape>" * 20000 + "</scene>")
+    with pytest.raises(SceneError):
+        clrender.load(tmp_path / "deep.xml")
+
+
+def test_ply_ascii_and_binary_and_serialized(tmp_path):
+    verts = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], float)
+    uv = verts[:, :2]
+    head = "ply\nformat {}\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\n"
+    head += "property float u\nproperty float v\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n"
+    ascii_body = "".join(f"{x} {y} {z} {u} {v}\n" for (x, y, z), (u, v) in zip(verts, uv, strict=True)) + "4 0 1 2 3\n"
+    (tmp_path / "a.ply").write_text(head.format("ascii 1.0") + ascii_body)
+    binary = np.c_[verts, uv].astype("<f4").tobytes() + struct.pack("<B4i", 4, 0, 1, 2, 3)
+    (tmp_path / "b.ply").write_bytes(head.format("binary_little_endian 1.0").encode() + binary)
+    for name in ("a.ply", "b.ply"):
+        v, f, n, t = mitsuba.read_ply(tmp_path / name)
+        np.testing.assert_allclose(v, verts)
+        np.testing.assert_array_equal(f, [[0, 1, 2], [0, 2, 3]])
+        assert n is None and np.allclose(t, uv)
+    # Mitsuba's .serialized: header, then a zlib stream with flags, name, counts and arrays;
+    # a table of mesh offsets and their count at the end.
+    flags = 0x0001  # per-vertex normals, float32
+    payload = struct.pack("<I", flags) + b"quad\x00" + struct.pack("<QQ", 4, 2)
+    payload += verts.astype("<f4").tobytes() + np.tile([0, 0, 1], (4, 1)).astype("<f4").tobytes()
+    payload += np.array([[0, 1, 2], [0, 2, 3]], "<u4").tobytes()
+    blob = struct.pack("<HH", 0x041C, 4) + zlib.compress(payload)
+    (tmp_path / "m.serialized").write_bytes(blob + struct.pack("<QI", 0, 1))
+    v, f, n, t = mitsuba.read_serialized(tmp_path / "m.serialized")
+    np.testing.assert_allclose(v, verts) and np.testing.assert_allclose(n, [[0, 0, 1]] * 4)
+    assert t is None and f.tolist() == [[0, 1, 2], [0, 2, 3]]
+    body = (
+        '<default name="fov" value="40"/>'
+        + SENSOR
+        + """
+    <shape type="ply"><string name="filename" value="a.ply"/></shape>
+    <shape type="serialized"><string name="filename" value="m.serialized"/></shape>
+    <emitter type="directional"><vector name="direction" value="0, 0, -1"/></emitter>"""
+    )
+    scene = clrender.load(write(tmp_path, "s.xml", body))
+    assert scene.triangle_count == 4 and scene.warnings == []
+    with pytest.raises(SceneError, match="shape_index 3 out of range"):
+        clrender.load(
+            write(
+                tmp_path,
+                "t.xml",
+                body.replace('value="m.serialized"/>', 'value="m.serialized"/><integer name="shape_index" value="3"/>'),
+            )
+        )
+
+
+def test_cli_renders_xml_with_defines(tmp_path):
+    import subprocess
+    import sys
+
+    cmd = [
+        sys.executable,
+        "-m",
+        "clrender.cli",
+        "render",
+        str(CORNELL_XML),
+        "-o",
+        "c.png",
+        "-D",
+        "res=16",
+        "-D",
+        "spp=2",
+    ]
+    proc = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert "size: 16x16  spp: 2" in proc.stdout
+    proc = subprocess.run([*cmd[:7], "-D", "oops"], cwd=tmp_path, capture_output=True, text=True)
+    assert proc.returncode == 2 and "-D: expected NAME=VALUE" in proc.stderr

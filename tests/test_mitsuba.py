@@ -260,3 +260,23 @@ def test_cli_renders_xml_with_defines(tmp_path):
     assert "size: 16x16  spp: 2" in proc.stdout
     proc = subprocess.run([*cmd[:7], "-D", "oops"], cwd=tmp_path, capture_output=True, text=True)
     assert proc.returncode == 2 and "-D: expected NAME=VALUE" in proc.stderr
+
+
+@pytest.mark.parametrize("name", ["cornell_box", "materials", "shapes"])
+def test_imported_scenes_match_mitsuba_per_pixel(device, name):
+    """Per-pixel Z-test against Mitsuba 3.9.1's own render of the same XML (16 batches of 256 spp
+    each side at 32x32: references by benchmarks/mitsuba_references.py, committed). Covers
+    rectangle, cube, disk, cylinder, sphere, glass with named iors, mirror and rough conductors,
+    two-sided diffuse, area, point, directional and constant emitters."""
+    from clrender import metrics
+
+    path = REPO / "tests" / "data" / "mitsuba" / f"{name}.xml"
+    ref = clrender.load_image(path.with_suffix(".ref.exr"))
+    ref_var = clrender.load_image(path.with_suffix(".ref.var.exr"))
+    scene = clrender.load(path, defines={"res": "32"})
+    renderer = clrender.Renderer(scene, "path", device=device)
+    stack = np.stack([renderer.render(spp=256, seed=1000 + i).astype(np.float64) for i in range(16)])
+    img, img_var = stack.mean(0), metrics.sample_variance(stack) / 16
+    ok, fraction, _ = metrics.z_test(img, img_var, ref, ref_var, dof=15)
+    assert ok, f"{name}: {fraction:.4f} of pixels pass"
+    assert abs(img.mean() / ref.mean() - 1) < 0.005

@@ -71,12 +71,17 @@ def test_files_outside_the_scene_folder_are_refused(tmp_path: Path, name: str) -
         clrender.load_dict(texture_scene(name), source="s.toml", base_dir=folder)
 
 
-def test_allow_paths_lets_a_trusted_folder_in(tmp_path: Path) -> None:
-    shared = tmp_path / "shared"
+def shared_and_scene_folders(tmp_path: Path) -> tuple[Path, Path]:
+    """tmp/shared/tri.obj (one triangle) and an empty tmp/scene folder beside it."""
+    shared, folder = tmp_path / "shared", tmp_path / "scene"
     shared.mkdir()
-    (shared / "tri.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
-    folder = tmp_path / "scene"
     folder.mkdir()
+    (shared / "tri.obj").write_text("v -1 -1 0\nv 1 -1 0\nv 0 1 0\nf 1 2 3\n")
+    return shared, folder
+
+
+def test_allow_paths_lets_a_trusted_folder_in(tmp_path: Path) -> None:
+    shared, folder = shared_and_scene_folders(tmp_path)
     name = str(shared / "tri.obj")
     with pytest.raises(SceneError, match="outside"):
         clrender.load_dict(mesh_scene(name), base_dir=folder)
@@ -121,11 +126,7 @@ def test_control_characters_in_names_are_escaped(tmp_path: Path) -> None:
 
 
 def test_cli_refuses_outside_paths_then_allows_them(tmp_path: Path) -> None:
-    shared = tmp_path / "shared"
-    shared.mkdir()
-    (shared / "tri.obj").write_text("v -1 -1 0\nv 1 -1 0\nv 0 1 0\nf 1 2 3\n")
-    folder = tmp_path / "scene"
-    folder.mkdir()
+    shared, folder = shared_and_scene_folders(tmp_path)
     (folder / "s.toml").write_text(
         "[camera]\neye = [0, 0, 5]\nlook_at = [0, 0, 0]\nwidth = 8\nheight = 8\n"
         f'[[shapes]]\ntype = "mesh"\nfilename = "{shared / "tri.obj"}"\n'

@@ -353,27 +353,11 @@ def _render_on_cluster(args: argparse.Namespace, scene: Scene, say) -> int:
             raise ClrenderError(f"{name}: not with {flag} (a cluster renders a fixed number of samples: use --spp)")
     if args.aov or args.denoise:
         raise ClrenderError(f"--aov/--denoise: not with {flag} yet")
-    try:
-        from distributed import Client, LocalCluster
-    except ImportError:
-        raise ClrenderError(f"{flag} needs Dask: pip install 'clrender[distributed]'") from None
     method = args.method or scene.settings.method
     spp = args.spp or scene.settings.spp
     seed = scene.settings.seed if args.seed is None else args.seed
     max_depth = args.max_depth
-    with contextlib.ExitStack() as stack:
-        if args.workers:
-            cluster = stack.enter_context(
-                LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True, dashboard_address=None)
-            )
-            client = stack.enter_context(Client(cluster))
-        else:
-            try:
-                client = stack.enter_context(Client(args.cluster, timeout=30))
-            except (OSError, TimeoutError, ValueError) as err:
-                raise ClrenderError(
-                    f"--cluster: cannot reach {args.cluster!r} ({' '.join(str(err).split())})"
-                ) from None
+    with distributed.open_client(args.workers, args.cluster) as client:
         say(f"cluster: {len(client.scheduler_info()['workers'])} worker(s) at {client.scheduler.address}")
         show = args.progress if args.progress is not None else sys.stderr.isatty()
         bar = progressive.ProgressBar(spp) if show else None

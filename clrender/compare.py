@@ -26,6 +26,7 @@ tracer's light transport); anything not listed counts as biased.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import hashlib
@@ -42,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from . import aov, metrics
+from . import aov, distributed, metrics
 from .device import Device, get_device
 from .errors import ClrenderError
 from .imageio import check_output_path, load_image, save
@@ -211,9 +212,11 @@ def render_reference(
     device: Device | str | None = None,
     scene_path: str | None = None,
     progress: Callable[[str], None] | None = None,
+    client: Any = None,
 ) -> Reference:
     """Two independent half-buffers of spp // 2 and spp - spp // 2 samples; their weighted mean
-    and its per-pixel variance (see ``clrender.metrics.half_buffer_variance``)."""
+    and its per-pixel variance (see ``clrender.metrics.half_buffer_variance``). With ``client``
+    (a ``dask.distributed.Client``) each half is rendered on its workers (clrender/distributed.py)."""
     if spp < 4:
         raise ClrenderError(f"--spp: a reference needs at least 4 samples per pixel (two half-buffers), got {spp}")
     if spp > MAX_TOTAL_SPP:
@@ -222,28 +225,42 @@ def render_reference(
         method = reference_method()[0]
     if method not in METHODS:
         raise ClrenderError(f"unknown method {method!r}: choose one of {', '.join(METHODS)}")
-    dev = device if isinstance(device, Device) else get_device(device)
-    try:
-        renderer = make_renderer(scene, method, max_depth=max_depth, device=dev)
-    except ImportError as err:  # a method listed before its code landed
-        raise ClrenderError(f"{method}: unavailable ({_first_line(err)})") from None
-    compile_seconds = renderer.stats.compile_seconds + renderer.warm_up()
     n_a = spp // 2
     n_b = spp - n_a
     seeds = [derive_seed(seed, "reference", half) for half in (0, 1)]
     halves, seconds, rays, nonfinite = [], 0.0, 0, 0
-    for n, s in zip((n_a, n_b), seeds, strict=True):
-        halves.append(renderer.render(spp=n, seed=s).astype(np.float64))
-        st = renderer.stats
-        seconds += st.render_seconds
-        rays += st.rays
-        nonfinite += st.nonfinite
-        if progress is not None:
-            progress(f"half-buffer of {n} spp: {st.render_seconds:.2f} s")
+    if client is not None:
+        spec = device.info.spec if isinstance(device, Device) else device
+        where, compile_seconds = f"Dask cluster at {client.scheduler.address}", 0.0
+        for n, s in zip((n_a, n_b), seeds, strict=True):
+            start = time.perf_counter()
+            image, state = distributed.render(scene, client, method, n, s, max_depth=max_depth, device=spec)
+            halves.append(image.astype(np.float64))
+            seconds += time.perf_counter() - start
+            rays += int(state.counters[0])
+            nonfinite += int(state.counters[1])
+            if progress is not None:
+                progress(f"half-buffer of {n} spp on the cluster: {time.perf_counter() - start:.2f} s")
+        max_depth_used = scene.settings.max_depth if max_depth is None else max_depth
+    else:
+        dev = device if isinstance(device, Device) else get_device(device)
+        try:
+            renderer = make_renderer(scene, method, max_depth=max_depth, device=dev)
+        except ImportError as err:  # a method listed before its code landed
+            raise ClrenderError(f"{method}: unavailable ({_first_line(err)})") from None
+        compile_seconds = renderer.stats.compile_seconds + renderer.warm_up()
+        where, max_depth_used = dev.describe(), renderer.settings.max_depth
+        for n, s in zip((n_a, n_b), seeds, strict=True):
+            halves.append(renderer.render(spp=n, seed=s).astype(np.float64))
+            st = renderer.stats
+            seconds += st.render_seconds
+            rays += st.rays
+            nonfinite += st.nonfinite
+            if progress is not None:
+                progress(f"half-buffer of {n} spp: {st.render_seconds:.2f} s")
     a, b = halves
     image = ((n_a * a + n_b * b) / spp).astype(np.float32)
     var = metrics.half_buffer_variance(a, b, n_a, n_b).astype(np.float32)
-    settings = renderer.settings
     meta = {
         "scene": scene_path or scene.source,
         "scene_hash": scene_hash(scene),
@@ -251,14 +268,14 @@ def render_reference(
         "spp": spp,
         "seed": seed,
         "half_buffers": [{"spp": n_a, "seed": seeds[0]}, {"spp": n_b, "seed": seeds[1]}],
-        "max_depth": settings.max_depth,
+        "max_depth": max_depth_used,
         "width": scene.camera.width,
         "height": scene.camera.height,
         "render_seconds": seconds,
         "compile_seconds": compile_seconds,
         "rays": rays,
         "nonfinite_samples": nonfinite,
-        "device": dev.describe(),
+        "device": where,
         "noise_mean_variance": float(np.mean(var, dtype=np.float64)),
         "noise_rmse": math.sqrt(float(np.mean(var, dtype=np.float64))),
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
@@ -778,6 +795,9 @@ def add_subcommands(sub: Any, *, positive: Callable, size: Callable, depth: Call
     r.add_argument("-o", "--output", type=Path, default=Path("ref.exr"), help="ref.exr (ref.var.exr, ref.json beside)")
     r.add_argument("--spp", type=positive, default=1024, help="samples per pixel (>= 4)")
     r.add_argument("--method", choices=METHODS, help="default: path if available, else whitted")
+    cluster = r.add_mutually_exclusive_group()
+    cluster.add_argument("--workers", type=positive, metavar="N", help="render on a local Dask cluster of N processes")
+    cluster.add_argument("--cluster", metavar="ADDRESS", help="render on a Dask scheduler: tcp://host:8786")
     _common(r, size, depth, seed)
     r.set_defaults(run=run_reference)
 
@@ -816,18 +836,26 @@ def run_reference(args: Any) -> None:
         method, note = reference_method()
         if note:
             print(note)
-    device = get_device(args.device)
-    print(f"device: {device.describe()}")
-    ref = render_reference(
-        scene,
-        args.spp,
-        seed=args.seed,
-        method=method,
-        max_depth=args.max_depth,
-        device=device,
-        scene_path=str(args.scene),
-        progress=lambda s: print(f"  {s}"),
-    )
+    with contextlib.ExitStack() as stack:
+        client = None
+        if args.workers or args.cluster:
+            client = stack.enter_context(distributed.open_client(args.workers, args.cluster))
+            print(f"cluster: {len(client.scheduler_info()['workers'])} worker(s) at {client.scheduler.address}")
+            device = args.device
+        else:
+            device = get_device(args.device)
+            print(f"device: {device.describe()}")
+        ref = render_reference(
+            scene,
+            args.spp,
+            seed=args.seed,
+            method=method,
+            max_depth=args.max_depth,
+            device=device,
+            scene_path=str(args.scene),
+            client=client,
+            progress=lambda s: print(f"  {s}"),
+        )
     written = save_reference(ref, out)
     m = ref.meta
     print(

@@ -20,8 +20,9 @@ and a kernel compile per worker process (seconds on PoCL, cached in its disk cac
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
@@ -86,6 +87,27 @@ def merge(results: list[tuple[int, int, np.ndarray, np.ndarray]], spp: int, seed
     sums[..., :3] = total.astype(np.float32)
     comps[..., :3] = (sums[..., :3].astype(np.float64) - total).astype(np.float32)  # sums - comps == total
     return FilmState(sums, comps, spp, seed, jitter, counters, spp_total=spp)
+
+
+@contextlib.contextmanager
+def open_client(workers: int | None = None, address: str | None = None) -> Iterator[Any]:
+    """A Dask client: on a local cluster of ``workers`` processes, or on the scheduler at
+    ``address`` (``tcp://host:8786``); one-line errors without Dask or without the scheduler."""
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise ClrenderError("distributed rendering needs Dask: pip install 'clrender[distributed]'") from None
+    with contextlib.ExitStack() as stack:
+        if workers:
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
+            stack.enter_context(cluster)
+            yield stack.enter_context(Client(cluster))
+            return
+        try:
+            client = stack.enter_context(Client(address, timeout=30))
+        except (OSError, TimeoutError, ValueError) as err:
+            raise ClrenderError(f"--cluster: cannot reach {address!r} ({' '.join(str(err).split())})") from None
+        yield client
 
 
 def render(

@@ -93,3 +93,24 @@ def test_cli_workers(tmp_path: Path):
     assert "cluster: 2 worker(s)" in proc.stdout and (tmp_path / "c.pfm").stat().st_size > 0
     proc = subprocess.run([*cmd, "--workers", "2", "--time", "2s"], cwd=tmp_path, capture_output=True, text=True)
     assert proc.returncode == 2 and "--time: not with --workers" in proc.stderr
+
+
+def test_reference_on_the_cluster_is_the_local_one(client, device, tmp_path: Path):
+    from clrender.compare import render_reference
+
+    s = scene(16)
+    local = render_reference(s, 32, seed=5, method="path", device=device)
+    remote = render_reference(s, 32, seed=5, method="path", client=client)
+    np.testing.assert_allclose(remote.image, local.image, rtol=2e-6, atol=1e-7)
+    np.testing.assert_allclose(remote.var, local.var, rtol=1e-4, atol=1e-9)
+    assert remote.meta["device"].startswith("Dask cluster") and remote.meta["rays"] == local.meta["rays"]
+    cmd = [sys.executable, "-m", "clrender.cli", "reference", str(REPO / "scenes/cornell.toml"), "-o", "r.exr"]
+    proc = subprocess.run(
+        [*cmd, "--width", "16", "--spp", "8", "--workers", "2"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "cluster: 2 worker(s)" in proc.stdout and (tmp_path / "r.var.exr").is_file()

@@ -358,7 +358,7 @@ def _render_on_cluster(args: argparse.Namespace, scene: Scene, say) -> int:
     seed = scene.settings.seed if args.seed is None else args.seed
     max_depth = args.max_depth
     with distributed.open_client(args.workers, args.cluster) as client:
-        say(f"cluster: {len(client.scheduler_info()['workers'])} worker(s) at {client.scheduler.address}")
+        say(f"cluster: {distributed.describe(client)}")
         show = args.progress if args.progress is not None else sys.stderr.isatty()
         bar = progressive.ProgressBar(spp) if show else None
         report = None

@@ -840,7 +840,7 @@ def run_reference(args: Any) -> None:
         client = None
         if args.workers or args.cluster:
             client = stack.enter_context(distributed.open_client(args.workers, args.cluster))
-            print(f"cluster: {len(client.scheduler_info()['workers'])} worker(s) at {client.scheduler.address}")
+            print(f"cluster: {distributed.describe(client)}")
             device = args.device
         else:
             device = get_device(args.device)

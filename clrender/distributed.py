@@ -110,6 +110,11 @@ def open_client(workers: int | None = None, address: str | None = None) -> Itera
         yield client
 
 
+def describe(client: Any) -> str:
+    """``2 worker(s) at tcp://...``: what the CLI prints about the cluster it renders on."""
+    return f"{len(client.scheduler_info().get('workers', {}))} worker(s) at {client.scheduler.address}"
+
+
 def render(
     scene: Scene,
     client: Any,

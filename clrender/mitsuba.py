@@ -810,7 +810,7 @@ class _Converter:
             if isinstance(value, dict):
                 if value.get("type") == "ref":
                     ident = value.get("id")
-                    if ident not in named:
+                    if not isinstance(ident, str) or ident not in named:
                         raise self.error(value, f"reference to '{ident}', which the scene does not define")
                     return named[ident]
                 return {k: walk(v, depth + 1) for k, v in value.items()}
@@ -827,14 +827,20 @@ class _Converter:
                 self.warnings.append(f"{self.where(d)}: scene property '{key}' ignored")
                 continue
             kind = _kind(value)
-            if kind == "shape":
-                self.shape(value)
-            elif kind == "emitter":
-                self.emitter(value)
-            elif kind == "sensor":
-                self.sensor(value)
-            elif kind == "integrator":
-                self.integrator(value)
+            handler = {
+                "shape": self.shape,
+                "emitter": self.emitter,
+                "sensor": self.sensor,
+                "integrator": self.integrator,
+            }.get(kind)
+            if handler is not None:
+                try:
+                    handler(value)
+                except (TypeError, ValueError, KeyError, IndexError, AttributeError, OverflowError) as err:
+                    # A value of the wrong type or shape somewhere inside the plugin: its line.
+                    raise self.error(
+                        value, f"{kind} '{value.get('type')}' ('{key}'): bad value ({' '.join(str(err).split())[:100]})"
+                    ) from None
             elif kind in ("bsdf", "texture"):
                 continue  # named for <ref>s: used where referenced
             else:
@@ -850,7 +856,7 @@ class _Converter:
 
 def convert(d: dict, source: str = "<dict>", base_dir: str | Path = ".") -> tuple[dict, list[str]]:
     """A Mitsuba scene dictionary as clrender's, and one warning line per substitution made."""
-    if d.get("type") != "scene":
+    if not isinstance(d, dict) or d.get("type") != "scene":
         raise SceneError(source, "", "a Mitsuba scene dictionary has type 'scene'")
     try:
         c = _Converter(source, Path(base_dir))

@@ -80,18 +80,17 @@ def test_methods_with_passes_of_their_own_are_refused(client):
         dist.render(scene(), client, "sppm", 4, 0)
 
 
+def cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "clrender.cli", *args]
+    return subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=300)
+
+
 def test_cli_workers(tmp_path: Path):
-    cmd = [sys.executable, "-m", "clrender.cli", "render", str(REPO / "scenes/cornell.toml"), "-o", "c.pfm"]
-    proc = subprocess.run(
-        [*cmd, "--width", "16", "--spp", "8", "--workers", "2"],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    cornell = str(REPO / "scenes/cornell.toml")
+    proc = cli("render", cornell, "-o", "c.pfm", "--width", "16", "--spp", "8", "--workers", "2", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert "cluster: 2 worker(s)" in proc.stdout and (tmp_path / "c.pfm").stat().st_size > 0
-    proc = subprocess.run([*cmd, "--workers", "2", "--time", "2s"], cwd=tmp_path, capture_output=True, text=True)
+    proc = cli("render", cornell, "-o", "c.pfm", "--workers", "2", "--time", "2s", cwd=tmp_path)
     assert proc.returncode == 2 and "--time: not with --workers" in proc.stderr
 
 
@@ -104,13 +103,18 @@ def test_reference_on_the_cluster_is_the_local_one(client, device, tmp_path: Pat
     np.testing.assert_allclose(remote.image, local.image, rtol=2e-6, atol=1e-7)
     np.testing.assert_allclose(remote.var, local.var, rtol=1e-4, atol=1e-9)
     assert remote.meta["device"].startswith("Dask cluster") and remote.meta["rays"] == local.meta["rays"]
-    cmd = [sys.executable, "-m", "clrender.cli", "reference", str(REPO / "scenes/cornell.toml"), "-o", "r.exr"]
-    proc = subprocess.run(
-        [*cmd, "--width", "16", "--spp", "8", "--workers", "2"],
+    proc = cli(
+        "reference",
+        str(REPO / "scenes/cornell.toml"),
+        "-o",
+        "r.exr",
+        "--width",
+        "16",
+        "--spp",
+        "8",
+        "--workers",
+        "2",
         cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=300,
     )
     assert proc.returncode == 0, proc.stderr
     assert "cluster: 2 worker(s)" in proc.stdout and (tmp_path / "r.var.exr").is_file()

@@ -417,6 +417,37 @@ def test_mutated_mitsuba_xml_files_long(scratch, name, rng):
     check_xml(mutate_xml(XML_TEXTS[name], rng), scratch)
 
 
+# Mitsuba dictionaries (load_dict of {"type": "scene", ...}): the peer Cornell box with 1-3 values
+# replaced by junk of every type or removed.
+PEER = REPO.parent / "shared" / "peers" / "mitsuba_cornell.json"
+MITSUBA_JUNK = [None, "x", -1, 1e999, [1, 2], {"type": "rgb"}, {"type": "ref", "id": "nope"}, True,
+                {"matrix4x4": [[1]]}, [], {"type": "bitmap"}, math.nan, 10**30, {"type": "spectrum", "value": "x"},
+                {"type": "ref", "id": ["a"]}, {"type": "sphere"}, {"type": "hair"}]  # fmt: skip
+
+
+def mutate_mitsuba_dict(d: dict, rng: random.Random) -> dict:
+    d = copy.deepcopy(d)
+    for _ in range(rng.randint(1, 3)):
+        spots = [p for p in paths(d) if p]
+        where = rng.choice(spots)
+        parent = get(d, where[:-1])
+        if rng.random() < 0.2 and isinstance(parent, dict):
+            del parent[where[-1]]
+        else:
+            parent[where[-1]] = copy.deepcopy(rng.choice(MITSUBA_JUNK))
+    return d
+
+
+@pytest.mark.skipif(not PEER.exists(), reason="../shared/peers is not beside the clone")
+@CI
+@given(st.randoms(use_true_random=False))
+def test_mutated_mitsuba_dicts(rng):
+    import json
+
+    d = mutate_mitsuba_dict(json.loads(PEER.read_text()), rng)
+    check_outcome(lambda: clrender.load_dict(d, source="<fuzz>"), "<fuzz>")
+
+
 @pytest.mark.slow
 @SLOW
 @given(scene_dict)

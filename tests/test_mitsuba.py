@@ -280,3 +280,15 @@ def test_imported_scenes_match_mitsuba_per_pixel(device, name):
     ok, fraction, _ = metrics.z_test(img, img_var, ref, ref_var, dof=15)
     assert ok, f"{name}: {fraction:.4f} of pixels pass"
     assert abs(img.mean() / ref.mean() - 1) < 0.005
+
+
+@pytest.mark.parametrize("name", ["materials", "shapes"])
+def test_every_method_renders_an_imported_scene(device, name):
+    """Whitted, scanline, the photon methods and the rest read the imported materials too."""
+    from clrender.render import make_renderer
+    from clrender.scene import METHODS
+
+    scene = clrender.load(REPO / "tests" / "data" / "mitsuba" / f"{name}.xml", defines={"res": "8"})
+    for method in METHODS:
+        image = make_renderer(scene, method, device=device).render(spp=2, seed=1)
+        assert image.shape == (8, 8, 3) and np.isfinite(image).all() and image.mean() > 0.05, method

@@ -18,7 +18,7 @@ from .textures import MapArrays, pack_maps
 
 LIGHT_KIND = {"point": 0, "directional": 1}
 LIGHT_AREA_TRIANGLES, LIGHT_AREA_SPHERE = 2, 3
-MAT_FRESNEL, MAT_TWO_SIDED, MAT_RELATIVE_IOR = 1, 2, 4  # kernels/types.cl
+MAT_FRESNEL, MAT_TWO_SIDED, MAT_RELATIVE_IOR, MAT_PLASTIC, MAT_NONLINEAR = 1, 2, 4, 8, 16  # kernels/types.cl
 
 
 def pack_bvh(bvh: BVH) -> np.ndarray:
@@ -283,6 +283,7 @@ def flatten(scene: Scene) -> SceneArrays:
     for i, m in enumerate(scene.materials):
         flags = (MAT_FRESNEL if m.fresnel else 0) | (MAT_TWO_SIDED if m.two_sided else 0)
         flags |= MAT_RELATIVE_IOR if m.int_ior is not None else 0
+        flags |= (MAT_PLASTIC if m.plastic else 0) | (MAT_NONLINEAR if m.nonlinear else 0)
         materials[i] = [
             [*m.kd, m.exponent],
             [*m.ks, m.ior],
@@ -369,6 +370,7 @@ def feature_defines(arrays: SceneArrays, scene: Scene) -> dict[str, object]:
         "HAS_REFRACTION": kt,
         "HAS_AREA_LIGHTS": arrays.has_area_lights,
         "HAS_MOTION": arrays.has_motion,
+        "HAS_PLASTIC": any(m.plastic for m in scene.materials),  # kernels/bsdf.cl's coated lobe
         **scene_maps(arrays, scene).defines,  # HAS_TEXTURES, HAS_UVS, HAS_UV_MAPPINGS, HAS_ENVMAP
     }
 

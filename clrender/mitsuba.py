@@ -545,7 +545,19 @@ class _Converter:
             self.warn(bsdf, f"bsdf 'thindielectric': rendered as a sheet reflecting {r:.3f} and transmitting "
                       f"{1 - r:.3f} at every angle (no Fresnel angle dependence)")  # fmt: skip
             m = {"kr": r, "kt": 1 - r, "ior": 1.0, "two_sided": True}
-        elif t in ("plastic", "roughplastic"):
+        elif t == "plastic":
+            m = {
+                "type": "plastic",
+                "diffuse_reflectance": self.color(bsdf, "diffuse_reflectance", 0.5),
+                "specular_reflectance": self.color(bsdf, "specular_reflectance", 1.0),
+                "int_ior": self.ior(bsdf, "int_ior", IOR["polypropylene"]),
+                "ext_ior": self.ior(bsdf, "ext_ior", IOR["air"]),
+                "nonlinear": bool(bsdf.get("nonlinear", False)),
+            }
+            if isinstance(m["specular_reflectance"], dict):
+                self.warn(bsdf, "bsdf 'plastic': a textured specular_reflectance is rendered as 1")
+                m["specular_reflectance"] = 1.0
+        elif t == "roughplastic":
             eta = self.ior(bsdf, "int_ior", 1.49) / self.ior(bsdf, "ext_ior", IOR["air"])
             f0 = ((eta - 1) / (eta + 1)) ** 2
             self.warn(bsdf, f"bsdf '{t}': rendered as diffuse_reflectance under a constant {f0:.3f} specular "
@@ -592,7 +604,10 @@ class _Converter:
                 self.shape(s, m)
             return
         key = bsdfs[0].get("__id__") if bsdfs else None
-        material = self.material(bsdfs[0] if bsdfs else None, key or "")
+        if not bsdfs and emitters:  # Mitsuba gives an emitter without a bsdf a black diffuse one
+            material = {"type": "diffuse", "reflectance": 0.0}
+        else:
+            material = self.material(bsdfs[0] if bsdfs else None, key or "")
         for e in emitters:
             if e.get("type") != "area":
                 raise self.error(e, f"a shape's emitter must be 'area', got '{e.get('type')}'")

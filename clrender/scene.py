@@ -78,6 +78,8 @@ class Material:
     # ratio. None for whitted materials, whose ior is absolute (the ray tracers track the medium).
     int_ior: float | None = None
     two_sided: bool = True  # False: the back side reflects and emits nothing (Mitsuba's diffuse)
+    plastic: bool = False  # Mitsuba's smooth plastic: kd under a Fresnel coat (kernels/bsdf.cl); kr is F0
+    nonlinear: bool = False  # plastic: Mitsuba's `nonlinear` flag
     # Channels (kd, ks, kr, emission) given by a texture; the colour field then holds its upper bound.
     textures: dict[str, tx.TextureRef] = field(default_factory=dict)
 
@@ -221,7 +223,7 @@ def _motion(f: Fields, default_pivot: np.ndarray) -> Motion:
     return Motion(translate, axis, angle, pivot)
 
 
-MATERIAL_TYPES = ("whitted", "diffuse", "conductor", "roughconductor", "dielectric", "roughdielectric")
+MATERIAL_TYPES = ("whitted", "diffuse", "conductor", "roughconductor", "dielectric", "roughdielectric", "plastic")
 
 
 def _material(f: Fields, name: str, base_dir: Path = Path(".")) -> Material:
@@ -253,6 +255,17 @@ def _material(f: Fields, name: str, base_dir: Path = Path(".")) -> Material:
         m = Material(name, zero, zero, 1.0, zero, zero, 1.0, emission, two_sided=f.boolean("two_sided", False))
         if kind == "diffuse":
             m.kd = channel("reflectance", 0.5, 1.0, "kd")
+        elif kind == "plastic":
+            # The path tracer and photon tracing evaluate the coat's Fresnel (kernels/bsdf.cl); the
+            # other methods see kd under a mirror of the coat's normal-incidence reflectance kr.
+            eta = f.number("int_ior", 1.49, lo=1.0, hi=10.0, lo_open=True) / f.number(
+                "ext_ior", 1.000277, lo=0.0, hi=10.0, lo_open=True
+            )
+            if not eta > 1.0:
+                raise f.error("int_ior", f"must exceed ext_ior for a plastic coat, got ratio {eta:g}")
+            m.kd = channel("diffuse_reflectance", 0.5, 1.0, "kd")
+            m.kr = ((eta - 1) / (eta + 1)) ** 2 * f.color("specular_reflectance", 1.0, hi=1.0)
+            m.ior, m.plastic, m.nonlinear = eta, True, f.boolean("nonlinear", False)
         elif kind in ("conductor", "roughconductor"):
             m.kr = channel("specular_reflectance", 1.0, 1.0, "kr")
         else:

@@ -54,6 +54,49 @@ LobeChoice lobe_choice(__global const Material* m, const SurfaceHit* sh) {
 
 inline bool is_smooth(__global const Material* m) { return material_roughness(m) == 0.0f; }
 
+#ifdef HAS_PLASTIC
+// Smooth plastic (Mitsuba 3's `plastic`): a dielectric coat over a diffuse base. The coat reflects
+// F(cos) of the light as a mirror (tinted by the specular reflectance); the rest enters, scatters
+// diffusely below and leaves through the coat:
+//   f = kd / (1 - Fdr) * (1 - F(cos_o)) (1 - F(cos_i)) / (pi eta^2)    (kd Fdr with `nonlinear`)
+// where Fdr is the coat's diffuse internal reflectance. The mirror is picked with probability
+// F(cos_o) w / (F(cos_o) w + (1 - F(cos_o))(1 - w)), w = mean(tint) / (mean(tint) + mean(kd)).
+
+// Hemispherical average of the dielectric Fresnel reflectance (Egan & Hilgeman 1973 below
+// eta = 1, d'Eon & Irving 2011 above).
+inline float fresnel_diffuse_reflectance(float eta) {
+    if (eta < 1.0f) return -1.4399f * eta * eta + 0.7099f * eta + 0.6681f + 0.0636f / eta;
+    float x = 1.0f / eta;
+    return 0.919317f + x * (-3.4793f + x * (6.75335f + x * (-7.80989f + x * (4.98554f + x * -1.36881f))));
+}
+
+typedef struct {
+    float eta;
+    float3 tint;     // the coat's specular reflectance
+    float3 diffuse;  // f of the base as seen through the coat, before the two (1 - F) factors
+    float weight;    // w of the mirror's selection probability
+} Plastic;
+
+inline Plastic plastic_at(__global const Material* m, const SurfaceHit* sh) {
+    Plastic p;
+    p.eta = m->ks_ior.w;
+    float r = (p.eta - 1.0f) / (p.eta + 1.0f);
+    p.tint = material_kr(m, sh) / (r * r);  // kr holds the reflectance at normal incidence
+    float3 kd = material_kd(m, sh);
+    float fdr = fresnel_diffuse_reflectance(1.0f / p.eta);
+    float3 inner = (material_flags(m) & MAT_NONLINEAR) ? 1.0f - kd * fdr : (float3)(1.0f - fdr);
+    p.diffuse = kd / inner * (1.0f / (M_PI_F * p.eta * p.eta));
+    float s_mean = (p.tint.x + p.tint.y + p.tint.z) / 3.0f, d_mean = (kd.x + kd.y + kd.z) / 3.0f;
+    p.weight = s_mean + d_mean > 0.0f ? s_mean / (s_mean + d_mean) : 0.0f;
+    return p;
+}
+
+inline float plastic_mirror_probability(const Plastic* p, float fo) {
+    float ps = fo * p->weight, pd = (1.0f - fo) * (1.0f - p->weight);
+    return ps + pd > 0.0f ? ps / (ps + pd) : 0.0f;
+}
+#endif
+
 // GGX reflection f for microfacet normal h (without the Fresnel/tint factor).
 inline float ggx_reflect_f(float3 n, float3 wo, float3 wi, float3 h, float alpha) {
     float co = dot(n, wo), ci = dot(n, wi);
@@ -83,6 +126,15 @@ float3 bsdf_eval(__global const Material* m, const SurfaceHit* sh, float3 wo, fl
     float3 n = sh->ns;
     float co = dot(n, wo), ci = dot(n, wi);
     if (co <= 0.0f) return f;
+#ifdef HAS_PLASTIC
+    if (material_flags(m) & MAT_PLASTIC) {
+        if (!(ci > 0.0f && dot(sh->ng, wi) > 0.0f)) return f;
+        Plastic p = plastic_at(m, sh);
+        float fo = fresnel_dielectric(co, p.eta), fi = fresnel_dielectric(ci, p.eta);
+        *pdf = (1.0f - plastic_mirror_probability(&p, fo)) * pdf_cosine_hemisphere(n, wi);
+        return p.diffuse * ((1.0f - fo) * (1.0f - fi));
+    }
+#endif
     LobeChoice c = lobe_choice(m, sh);
     float3 kr = material_kr(m, sh), kt = m->kt.xyz;
     bool fresnel = material_flags(m) & MAT_FRESNEL;
@@ -138,12 +190,31 @@ BsdfSample bsdf_sample(__global const Material* m, const SurfaceHit* sh, float3 
     float3 n = sh->ns;
     float co = dot(n, wo);
     if (co <= 0.0f) return bs;
+    float2 uv = u.yz;
+#ifdef HAS_PLASTIC
+    if (material_flags(m) & MAT_PLASTIC) {
+        Plastic p = plastic_at(m, sh);
+        float fo = fresnel_dielectric(co, p.eta);
+        float ps = plastic_mirror_probability(&p, fo);
+        if (u.x < ps) {
+            bs.wi = reflect_dir(-wo, n);
+            bs.weight = p.tint * (fo / ps);
+            bs.pdf = ps;
+            bs.delta = true;
+            return bs;
+        }
+        float q;
+        bs.wi = sample_cosine_hemisphere(uv, n, &q);
+        float3 f = bsdf_eval(m, sh, wo, bs.wi, &bs.pdf);
+        if (bs.pdf > 0.0f) bs.weight = f * dot(n, bs.wi) / bs.pdf;
+        return bs;
+    }
+#endif
     LobeChoice c = lobe_choice(m, sh);
     bool fresnel = material_flags(m) & MAT_FRESNEL;
     float alpha = material_roughness(m);
     float eta = relative_eta(m, sh->front);
     float3 kr = material_kr(m, sh), kt = m->kt.xyz;
-    float2 uv = u.yz;
     if (fresnel && alpha == 0.0f) {
         // Smooth dielectric: reflect with probability F, else refract; both delta.
         float fr = fresnel_dielectric(co, eta);

@@ -67,7 +67,7 @@ typedef struct {
 inline PhotonBsdf photon_bsdf_prepare(__global const Material* m, const SurfaceHit* sh) {
     PhotonBsdf pb;
     LobeChoice c = lobe_choice(m, sh);
-    pb.lambert = is_smooth(m) && !(material_flags(m) & MAT_FRESNEL) && c.glossy == 0.0f;
+    pb.lambert = is_smooth(m) && !(material_flags(m) & (MAT_FRESNEL | MAT_PLASTIC)) && c.glossy == 0.0f;
     pb.f = (1.0f - material_kr(m, sh)) * (1.0f - m->kt.xyz) * material_kd(m, sh) * (1.0f / M_PI_F);
     return pb;
 }

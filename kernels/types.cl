@@ -56,6 +56,9 @@ typedef struct {
 #define MAT_FRESNEL 1    // kr / kt split by the dielectric Fresnel term
 #define MAT_TWO_SIDED 2  // the back side scatters and emits like the front
 #define MAT_RELATIVE_IOR 4  // ior is int_ior / ext_ior of the interface (Mitsuba's dielectric)
+#define MAT_PLASTIC 8  // Mitsuba's smooth plastic (kernels/bsdf.cl): ior the coat's int/ext ratio, kr
+                       // the coat's reflectance at normal incidence (what the non-Monte-Carlo methods use)
+#define MAT_NONLINEAR 16  // plastic: Mitsuba's `nonlinear` (internal scattering shifts colours)
 
 typedef struct {
     float4 kd_exponent;  // diffuse reflectance rgb, Phong exponent

@@ -139,7 +139,7 @@ def test_unsupported_plugins_are_one_line_each(tmp_path):
         + SENSOR
         + """
     <shape type="sphere"><bsdf type="hair"/></shape>
-    <shape type="sphere"><bsdf type="plastic"><rgb name="diffuse_reflectance" value="0.3"/></bsdf></shape>
+    <shape type="sphere"><bsdf type="roughplastic"><rgb name="diffuse_reflectance" value="0.3"/></bsdf></shape>
     <emitter type="spot"><point name="position" value="0,1,0"/></emitter>
     <integrator type="path"/>
     """
@@ -151,7 +151,7 @@ def test_unsupported_plugins_are_one_line_each(tmp_path):
     text = "\n".join(lines)
     hair = next(i for i, line in enumerate(path.read_text().splitlines(), 1) if "hair" in line)
     assert f"{path}:{hair}: bsdf type 'hair' is not supported (rendered as diffuse 0.5)" in text
-    assert "bsdf 'plastic': rendered as diffuse_reflectance under a constant" in text
+    assert "bsdf 'roughplastic': rendered as diffuse_reflectance under a constant" in text
     assert "emitter 'spot': rendered as a point light" in text
     assert "max_depth -1 (unlimited) is rendered with max_depth 64" in text
     assert scene.settings.max_depth == 64 and len(scene.spheres) == 2
@@ -262,12 +262,13 @@ def test_cli_renders_xml_with_defines(tmp_path):
     assert proc.returncode == 2 and "-D: expected NAME=VALUE" in proc.stderr
 
 
-@pytest.mark.parametrize("name", ["cornell_box", "materials", "shapes"])
+@pytest.mark.parametrize("name", ["cornell_box", "materials", "shapes", "plastic"])
 def test_imported_scenes_match_mitsuba_per_pixel(device, name):
     """Per-pixel Z-test against Mitsuba 3.9.1's own render of the same XML (16 batches of 256 spp
     each side at 32x32: references by benchmarks/mitsuba_references.py, committed). Covers
     rectangle, cube, disk, cylinder, sphere, glass with named iors, mirror and rough conductors,
-    two-sided diffuse, area, point, directional and constant emitters."""
+    two-sided diffuse, smooth plastic (linear, nonlinear, tinted), area, point, directional and
+    constant emitters, and an emitter's default (black) bsdf."""
     from clrender import metrics
 
     path = REPO / "tests" / "data" / "mitsuba" / f"{name}.xml"

@@ -283,7 +283,7 @@ def test_imported_scenes_match_mitsuba_per_pixel(device, name):
     assert abs(img.mean() / ref.mean() - 1) < 0.005
 
 
-@pytest.mark.parametrize("name", ["materials", "shapes"])
+@pytest.mark.parametrize("name", ["materials", pytest.param("shapes", marks=pytest.mark.slow)])
 def test_every_method_renders_an_imported_scene(device, name):
     """Whitted, scanline, the photon methods and the rest read the imported materials too."""
     from clrender.render import make_renderer

@@ -52,17 +52,24 @@ MARKERS = ("Invalid read", "Invalid write", "OCLGRIND", "out-of-bounds", "Uninit
 def test_the_gpu_code_path_agrees_with_pocl(method: str, device, tmp_path: Path) -> None:
     out = tmp_path / "oclgrind.npy"
     env = {**os.environ, "OCLGRIND_CHECK_API": "1"}
-    proc = subprocess.run(
+    # The simulator interprets on one core while PoCL builds and renders the reference on the
+    # other: the two run side by side (both are mostly single-threaded compiles here).
+    proc = subprocess.Popen(
         [sys.executable, str(DRIVER), method, "oclgrind", str(out)],
-        capture_output=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
         text=True,
-        timeout=300,
         env=env,
     )
-    messages = [line for line in proc.stderr.splitlines() if any(m in line for m in MARKERS)]
-    assert proc.returncode == 0 and not messages, f"rc {proc.returncode}:\n{proc.stderr[-3000:]}"
+    try:
+        reference = clrender.render(tiny_scene(method), method=method, spp=2, seed=5, device=device)
+        _, stderr = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    messages = [line for line in stderr.splitlines() if any(m in line for m in MARKERS)]
+    assert proc.returncode == 0 and not messages, f"rc {proc.returncode}:\n{stderr[-3000:]}"
     simulated = np.load(out)
-    reference = clrender.render(tiny_scene(method), method=method, spp=2, seed=5, device=device)
     assert simulated.shape == reference.shape and np.isfinite(simulated).all()
     assert reference.mean() > 0.01  # a lit image, not two black ones
     np.testing.assert_allclose(simulated, reference, rtol=1e-4, atol=1e-5)

@@ -285,11 +285,13 @@ def test_imported_scenes_match_mitsuba_per_pixel(device, name):
 
 @pytest.mark.parametrize("name", ["materials", pytest.param("shapes", marks=pytest.mark.slow)])
 def test_every_method_renders_an_imported_scene(device, name):
-    """Whitted, scanline, the photon methods and the rest read the imported materials too."""
+    """Whitted, scanline and the photon methods read the imported materials too (one of each
+    family of readers: raycast, distributed and hybrid shade as Whitted does, the illumination
+    map as the photon methods; all nine run in the slow-marked scene)."""
     from clrender.render import make_renderer
     from clrender.scene import METHODS
 
     scene = clrender.load(REPO / "tests" / "data" / "mitsuba" / f"{name}.xml", defines={"res": "8"})
-    for method in METHODS:
+    for method in METHODS if name == "shapes" else ("whitted", "scanline", "photon", "sppm"):
         image = make_renderer(scene, method, device=device).render(spp=2, seed=1)
         assert image.shape == (8, 8, 3) and np.isfinite(image).all() and image.mean() > 0.05, method

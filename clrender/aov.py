@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 import pyopencl as cl
 
+from . import metrics
 from .camera import camera_defines
 from .errors import ClrenderError
 from .program import build
@@ -67,15 +68,11 @@ def first_hit_aovs(renderer: Renderer, seed: int, spp: int = AOV_SPP) -> dict[st
 def variance_image(renderer: Renderer, spp: int) -> np.ndarray:
     """Per-pixel, per-channel variance of the rendered mean (H x W x 3), from the film's two
     half-buffers as the render left them."""
-    from .progressive import FilmState
-
-    sums, comps = renderer._read_film()
-    halves = FilmState(sums, comps, spp, 0, True, np.zeros(4, np.int64)).halves()
-    n_a, n_b = (spp + 1) // 2, spp // 2
+    halves = renderer.film_state(spp).halves()
+    n_a, n_b = (spp + 1) // 2, spp // 2  # sample 0 goes to the even half
     if n_b == 0:
         return np.zeros((renderer.height, renderer.width, 3), np.float32)
-    a, b = halves[0] / n_a, halves[1] / n_b
-    var = (a - b) ** 2 * n_a * n_b / spp**2
+    var = metrics.half_buffer_variance(halves[0] / n_a, halves[1] / n_b, n_a, n_b)
     return var.astype(np.float32).reshape(renderer.height, renderer.width, 3)
 
 

@@ -175,6 +175,17 @@ class Renderer:
         self.kernel.set_args(*self.dscene.args, *film_args(self, start, count, seed, sampler, spp_total))
         cl.enqueue_nd_range_kernel(self.device.queue, self.kernel, self.global_size, (LOCAL_SIZE,))
 
+    def _counted_pass(self, start: int, count: int, seed: int, jitter: bool, spp_total: int) -> np.ndarray:
+        """One launch, waited for; returns its counters (rays, non-finite, overflows), which
+        are reset each pass so 32-bit device counts never overflow."""
+        q = self.device.queue
+        counters = np.zeros(4, np.int32)
+        self._launch(start, count, seed, jitter, spp_total)
+        cl.enqueue_copy(q, counters, self.counters)
+        cl.enqueue_fill_buffer(q, self.counters, np.zeros(1, np.int32), 0, 16)
+        q.finish()
+        return counters
+
     def warm_up(self) -> float:
         """First launch compiles for the pinned local size on PoCL; keep it out of timings.
         Returns the seconds it took (0 once warm)."""
@@ -275,7 +286,6 @@ class Renderer:
         if resume is not None and done > 0:
             cl.enqueue_copy(q, self.accum, np.ascontiguousarray(resume.sums, np.float32))
             cl.enqueue_copy(q, self.accum_comp, np.ascontiguousarray(resume.comps, np.float32))
-        counters = np.zeros(4, np.int32)
         session_rays = 0
         per_pass, passes = 1, 0
         sec_per_spp: float | None = None
@@ -319,11 +329,7 @@ class Renderer:
                 needed = math.ceil(done * (noise_value / noise) ** 2)
                 count = min(count, max(needed - done, done // 8, 1))
             t0 = time.perf_counter()
-            self._launch(done, count, seed, jitter, spp_total)
-            # Counters are reset each pass so 32-bit device counts never overflow.
-            cl.enqueue_copy(q, counters, self.counters)
-            cl.enqueue_fill_buffer(q, self.counters, np.zeros(1, np.int32), 0, 16)
-            q.finish()
+            counters = self._counted_pass(done, count, seed, jitter, spp_total)
             dt = time.perf_counter() - t0
             totals += counters
             session_rays += int(counters[0])
@@ -380,26 +386,24 @@ class Renderer:
         jitter = spp_total > 1 or getattr(self.method, "ALWAYS_JITTER", False)
         self.warm_up()
         self._reset()
-        q = self.device.queue
         totals = np.zeros(4, np.int64)
-        counters = np.zeros(4, np.int32)
         done = 0
         while done < count:
             step = min(count - done, RANGE_PASS_SPP)
-            self._launch(start + done, step, seed, jitter, spp_total)
-            cl.enqueue_copy(q, counters, self.counters)
-            cl.enqueue_fill_buffer(q, self.counters, np.zeros(1, np.int32), 0, 16)
-            q.finish()
-            totals += counters
+            totals += self._counted_pass(start + done, step, seed, jitter, spp_total)
             done += step
         sums, comps = self._read_film()
         return sums[..., :3].astype(np.float64) - comps[..., :3], totals
 
-    def snapshot(self, spp: int) -> np.ndarray:
-        """The film as it is now, as an image of ``spp`` samples per pixel (a progress callback
-        passes its Progress.spp): for previews while render_progressive runs."""
+    def film_state(self, spp: int) -> FilmState:
+        """The film as it is now, holding ``spp`` samples per pixel (a progress callback passes
+        its Progress.spp)."""
         sums, comps = self._read_film()
-        return FilmState(sums, comps, spp, 0, True, np.zeros(4, np.int64)).image(self.width, self.height)
+        return FilmState(sums, comps, spp, 0, True, np.zeros(4, np.int64))
+
+    def snapshot(self, spp: int) -> np.ndarray:
+        """The film as an image of ``spp`` samples per pixel: previews while render_progressive runs."""
+        return self.film_state(spp).image(self.width, self.height)
 
     def _read_film(self) -> tuple[np.ndarray, np.ndarray]:
         """Both half-buffers' Kahan sums and compensations, each (2, n_pixels, 4) float32."""

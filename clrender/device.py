@@ -168,6 +168,16 @@ class Device:
         return out
 
     @property
+    def build_options(self) -> list[str]:
+        """Compiler options every program for this device gets besides the defines."""
+        if "oclgrind" in self.info.platform.lower():
+            # Oclgrind's optimiser leaves llvm.experimental.noalias.scope.decl calls behind when it
+            # inlines some of kernels/bsdf.cl's helpers (seen: mf_reflect_pdf inside surface_eval), and
+            # its interpreter then rejects the kernel. Measured: tests/test_oclgrind.py 47 -> 80 s.
+            return ["-cl-opt-disable"]
+        return []
+
+    @property
     def has_fp64(self) -> bool:
         return "cl_khr_fp64" in self.device.extensions
 

@@ -11,14 +11,18 @@ from dataclasses import dataclass, field
 import numpy as np
 import pyopencl as cl
 
+from . import microfacet
 from .bvh import BVH, build_bvh
 from .device import Device, checked_buffer
-from .scene import Scene
+from .scene import Light, Material, Scene
 from .textures import MapArrays, pack_maps
 
-LIGHT_KIND = {"point": 0, "directional": 1}
+LIGHT_KIND = {"point": 0, "spot": 0, "directional": 1}
 LIGHT_AREA_TRIANGLES, LIGHT_AREA_SPHERE = 2, 3
 MAT_FRESNEL, MAT_TWO_SIDED, MAT_RELATIVE_IOR, MAT_PLASTIC, MAT_NONLINEAR = 1, 2, 4, 8, 16  # kernels/types.cl
+MAT_CONDUCTOR, MAT_BECKMANN, MAT_THIN, MAT_MASK, MAT_BLEND = 32, 64, 128, 256, 512
+MATERIAL_ROWS = 8  # float4 rows of a Material
+PLASTIC_TABLE_ROWS = microfacet.TABLE_SIZE // 4 // MATERIAL_ROWS  # a rough plastic's T table, after the materials
 
 
 def pack_bvh(bvh: BVH) -> np.ndarray:
@@ -138,6 +142,9 @@ class SceneArrays:
     tri_motion: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))  # (T,) or -1
     sphere_motion: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))  # (S,) or -1
     maps: MapArrays | None = None  # textures, uvs, uv mappings, environment map (see scene_maps)
+    # (T,4) float32 dp/du of each triangle (Mitsuba's: from its uvs, else its first edge), for
+    # anisotropic microfacets; None when no material is anisotropic
+    tri_tangent: np.ndarray | None = None
 
     @property
     def has_motion(self) -> bool:
@@ -148,9 +155,17 @@ class SceneArrays:
         return bool(len(self.light_tris)) or bool((self.sphere_light >= 0).any())
 
 
+def _light_record(light: Light) -> list[list[float]]:
+    """Point and directional lights; a spot is a point light with a cone (kernels/lights.cl)."""
+    axis, cutoff, beam = [0.0, 0.0, 1.0], np.pi, np.pi
+    if light.cone is not None:
+        axis, cutoff, beam = [*light.cone[0]], light.cone[1], light.cone[2]
+    return [[*light.vector, LIGHT_KIND[light.kind]], [*light.power, beam], [*axis, cutoff]]
+
+
 def _lights(scene: Scene, tri_pos: np.ndarray, tri_mat: np.ndarray, sphere_mat: np.ndarray):
     """Point and directional lights first, then one area light per emissive shape."""
-    records = [[[*light.vector, LIGHT_KIND[light.kind]], [*light.power, 0], [0, 0, 0, 0]] for light in scene.lights]
+    records = [_light_record(light) for light in scene.lights]
     as_f = lambda v: np.int32(v).view(np.float32)  # noqa: E731
     tri_light = np.full(len(tri_pos), -1, np.int32)
     light_tris, light_cdf = [], []
@@ -257,6 +272,50 @@ def degenerate_triangles(tri_pos: np.ndarray) -> np.ndarray:
     return (c == 0).all(axis=1)
 
 
+def _material_flags(m: Material) -> int:
+    flags = (MAT_FRESNEL if m.fresnel else 0) | (MAT_TWO_SIDED if m.two_sided else 0)
+    flags |= MAT_RELATIVE_IOR if m.int_ior is not None else 0
+    flags |= (MAT_PLASTIC if m.plastic else 0) | (MAT_NONLINEAR if m.nonlinear else 0)
+    flags |= (MAT_CONDUCTOR if m.eta is not None else 0) | (MAT_BECKMANN if m.beckmann else 0)
+    flags |= (MAT_THIN if m.thin else 0) | (MAT_MASK if m.opacity < 1.0 else 0)
+    return flags
+
+
+def _materials(scene: Scene) -> np.ndarray:
+    """The Material rows of kernels/types.cl: the scene's, then the partners of blends, then the
+    transmittance tables of rough plastics. Records reach what they need by offsets."""
+    records = list(scene.materials)
+    partner = {}
+    for i, m in enumerate(scene.materials):
+        if m.blend is not None:
+            partner[i] = len(records)
+            records.append(m.blend[1])
+    rows = np.zeros((max(len(records), 1), MATERIAL_ROWS, 4), np.float32)
+    tables = []
+    as_f = lambda v: np.int32(v).view(np.float32)  # noqa: E731
+    for i, m in enumerate(records):
+        table_offset, extra = 0, m.opacity
+        if m.plastic and m.roughness > 0:
+            table, extra = microfacet.plastic_tables(m.roughness, m.ior, m.beckmann)
+            table_offset = len(rows) + PLASTIC_TABLE_ROWS * len(tables) - i
+            tables.append(table.reshape(PLASTIC_TABLE_ROWS, MATERIAL_ROWS, 4))
+        eta = m.eta if m.eta is not None else np.zeros(3)
+        k = m.k if m.k is not None else np.zeros(3)
+        weight = m.blend[0] if m.blend is not None else 0.0
+        flags = _material_flags(m) | (MAT_BLEND if m.blend is not None else 0)
+        rows[i] = [
+            [*m.kd, m.exponent],
+            [*m.ks, m.ior],
+            [*m.kr, m.alpha_v or 0.0],  # w: anisotropic microfacets' alpha along dp/dv (0: isotropic)
+            [*m.kt, m.ior if m.int_ior is None else m.int_ior],  # w: index inside (kernels/media.cl)
+            [*m.emission, 0],
+            [m.roughness, as_f(flags), as_f(table_offset), extra],
+            [*eta, weight],
+            [*k, as_f(partner.get(i, i) - i)],
+        ]
+    return np.concatenate([rows, *tables]) if tables else rows
+
+
 def flatten(scene: Scene) -> SceneArrays:
     """Pack the scene's primitives, materials and lights, and build the BVH."""
     if scene.meshes:
@@ -279,19 +338,7 @@ def flatten(scene: Scene) -> SceneArrays:
     planes = np.array([[*p.normal, np.dot(p.normal, p.point)] for p in scene.planes], np.float32).reshape(-1, 4)
     plane_mat = np.array([p.material for p in scene.planes], np.int32)
 
-    materials = np.zeros((max(len(scene.materials), 1), 6, 4), np.float32)
-    for i, m in enumerate(scene.materials):
-        flags = (MAT_FRESNEL if m.fresnel else 0) | (MAT_TWO_SIDED if m.two_sided else 0)
-        flags |= MAT_RELATIVE_IOR if m.int_ior is not None else 0
-        flags |= (MAT_PLASTIC if m.plastic else 0) | (MAT_NONLINEAR if m.nonlinear else 0)
-        materials[i] = [
-            [*m.kd, m.exponent],
-            [*m.ks, m.ior],
-            [*m.kr, 0],
-            [*m.kt, m.ior if m.int_ior is None else m.int_ior],  # w: index inside (kernels/media.cl)
-            [*m.emission, 0],
-            [m.roughness, np.int32(flags).view(np.float32), 0, 0],
-        ]
+    materials = _materials(scene)
     lights, num_lights, light_tris, light_cdf, tri_light, sphere_light = _lights(scene, tri_pos, tri_mat, sphere_mat)
 
     motions, tri_motion, sphere_motion = _motions(scene)
@@ -347,7 +394,33 @@ def flatten(scene: Scene) -> SceneArrays:
         motions,
         tri_motion,
         sphere_motion,
+        tri_tangent=_triangle_tangents(scene) if any(m.alpha_v is not None for m in _parts(scene)) else None,
     )
+
+
+def _triangle_tangents(scene: Scene) -> np.ndarray:
+    """dp/du per triangle as Mitsuba's meshes define it: the change of variables from
+    barycentrics to the uv parameterisation, or the edge p1 - p0 without uvs."""
+    parts = []
+    for mesh in scene.meshes:
+        p = mesh.positions.astype(np.float64)
+        e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
+        tangent = e1
+        if mesh.uvs is not None:
+            uv = mesh.uvs.astype(np.float64)
+            d0, d1 = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
+            det = d0[:, 0] * d1[:, 1] - d0[:, 1] * d1[:, 0]
+            inv = np.divide(1.0, det, out=np.zeros_like(det), where=det != 0)
+            tangent = (d1[:, 1:2] * e1 - d0[:, 1:2] * e2) * inv[:, None]
+        out = np.zeros((len(p), 4), np.float32)
+        out[:, :3] = tangent
+        parts.append(out)
+    return np.concatenate(parts) if parts else np.zeros((0, 4), np.float32)
+
+
+def _parts(scene: Scene) -> list[Material]:
+    """Every material record, blend partners included."""
+    return [*scene.materials, *(m.blend[1] for m in scene.materials if m.blend is not None)]
 
 
 def scene_maps(arrays: SceneArrays, scene: Scene) -> MapArrays:
@@ -359,8 +432,9 @@ def scene_maps(arrays: SceneArrays, scene: Scene) -> MapArrays:
 
 def feature_defines(arrays: SceneArrays, scene: Scene) -> dict[str, object]:
     """Which code paths this scene needs: kernels compile only those."""
-    kr = any(m.kr.max() > 0 for m in scene.materials)
-    kt = any(m.kt.max() > 0 for m in scene.materials)
+    parts = _parts(scene)
+    kr = any(m.kr.max() > 0 for m in parts)
+    kt = any(m.kt.max() > 0 for m in parts)
     return {
         "HAS_TRIANGLES": len(arrays.tri_pos) > 0,
         "HAS_SPHERES": len(arrays.spheres) > 0,
@@ -370,7 +444,14 @@ def feature_defines(arrays: SceneArrays, scene: Scene) -> dict[str, object]:
         "HAS_REFRACTION": kt,
         "HAS_AREA_LIGHTS": arrays.has_area_lights,
         "HAS_MOTION": arrays.has_motion,
-        "HAS_PLASTIC": any(m.plastic for m in scene.materials),  # kernels/bsdf.cl's coated lobe
+        "HAS_PLASTIC": any(m.plastic for m in parts),  # kernels/bsdf.cl's coated lobe
+        "HAS_CONDUCTORS": any(m.eta is not None for m in parts),  # their Fresnel term
+        "HAS_BECKMANN": any(m.beckmann and m.roughness > 0 for m in parts),
+        "HAS_THIN": any(m.thin for m in parts),
+        "HAS_MASK": any(m.opacity < 1.0 for m in scene.materials),
+        "HAS_BLEND": any(m.blend is not None for m in scene.materials),
+        "HAS_ANISOTROPIC": arrays.tri_tangent is not None,  # microfacets with alpha_u != alpha_v
+        "HAS_SPOT_LIGHTS": any(light.cone is not None for light in scene.lights),
         **scene_maps(arrays, scene).defines,  # HAS_TEXTURES, HAS_UVS, HAS_UV_MAPPINGS, HAS_ENVMAP
     }
 
@@ -422,6 +503,8 @@ def upload(device: Device, scene: Scene, arrays: SceneArrays | None = None) -> D
         args += [_buffer(ctx, _as_float4(arrays.tri_pos)), _buffer(ctx, arrays.tri_mat)]
     if defines["HAS_VERTEX_NORMALS"]:
         args.append(_buffer(ctx, arrays.tri_nrm))
+    if defines.get("HAS_ANISOTROPIC"):
+        args.append(_buffer(ctx, arrays.tri_tangent if len(arrays.tri_tangent) else np.zeros((1, 4), np.float32)))
     if defines["HAS_SPHERES"]:
         args += [_buffer(ctx, arrays.spheres), _buffer(ctx, arrays.sphere_mat)]
     if defines["HAS_PLANES"]:

@@ -31,6 +31,7 @@ from xml.parsers import expat
 
 import numpy as np
 
+from .conductors import CONDUCTORS
 from .errors import SceneError
 from .paths import resolve_input
 
@@ -377,6 +378,11 @@ INTEGRATORS = ("path", "direct", "moment", "volpath", "volpathmis", "aov", "dept
 DISK_SEGMENTS = 128  # disks and cylinders become triangle fans and strips: area within 0.04 %
 
 
+def _has_key(table: dict, key: str) -> bool:
+    """Whether a material table, or a part of a blend, sets key."""
+    return key in table or any(isinstance(v, dict) and _has_key(v, key) for v in table.values())
+
+
 def _kind(value: dict) -> str:
     if "__kind__" in value:
         return value["__kind__"]
@@ -504,15 +510,38 @@ class _Converter:
         if bsdf is None:
             return {"type": "diffuse", "reflectance": 0.5}
         t = bsdf.get("type")
-        two_sided = False
+        two_sided, opacity = False, 1.0
         while t in ("twosided", "mask", "bumpmap", "normalmap", "blendbsdf"):
             inner = [v for k, v in bsdf.items() if isinstance(v, dict) and _kind(v) == "bsdf"]
             if t == "twosided":
                 two_sided = True
             elif t == "mask":
-                self.warn(bsdf, "bsdf 'mask': opacity is not supported (rendered opaque)")
+                value = self.color(bsdf, "opacity", 0.5)
+                if isinstance(value, dict):
+                    self.warn(bsdf, "bsdf 'mask': a textured opacity is rendered as its mean 0.5")
+                    value = 0.5
+                opacity *= float(np.mean(value))
             elif t == "blendbsdf":
-                self.warn(bsdf, "bsdf 'blendbsdf': rendered as its first bsdf")
+                if len(inner) != 2:
+                    raise self.error(bsdf, f"bsdf 'blendbsdf' needs two nested bsdfs, got {len(inner)}")
+                weight = self.color(bsdf, "weight", 0.5)
+                if isinstance(weight, dict):
+                    self.warn(bsdf, "bsdf 'blendbsdf': a textured weight is rendered as 0.5")
+                    weight = 0.5
+                parts = [self.material(b, name_hint) for b in inner]
+                if any(p.get("type") == "blend" for p in parts):
+                    self.warn(bsdf, "bsdf 'blendbsdf': a blend inside a blend is rendered as its first bsdf")
+                    parts = [p["bsdf_0"] if p.get("type") == "blend" else p for p in parts]
+                if sum(any(isinstance(v, dict) for v in p.values()) for p in parts) > 1:
+                    self.warn(bsdf, "bsdf 'blendbsdf': both parts are textured; rendered as its first bsdf")
+                    bsdf, t = inner[0], inner[0].get("type")
+                    continue
+                for p in parts:
+                    p["two_sided"] = p.get("two_sided", False) or two_sided
+                m = {"type": "blend", "weight": float(np.mean(weight)), "bsdf_0": parts[0], "bsdf_1": parts[1]}
+                if opacity < 1.0:
+                    m["opacity"] = opacity
+                return m
             else:
                 self.warn(bsdf, f"bsdf '{t}': the map is not supported (rendered without it)")
             if not inner:
@@ -521,14 +550,21 @@ class _Converter:
         if t == "diffuse":
             m = {"type": "diffuse", "reflectance": self.color(bsdf, "reflectance", 0.5)}
         elif t in ("conductor", "roughconductor"):
-            material = bsdf.get("material", "none")
-            if material != "none" or "eta" in bsdf or "k" in bsdf:
-                self.warn(bsdf, f"bsdf '{t}': conductor Fresnel ('{material}', eta/k) is not supported "
-                          "(rendered as a mirror of specular_reflectance)")  # fmt: skip
             m = {"type": t, "specular_reflectance": self.color(bsdf, "specular_reflectance", 1.0)}
+            material = bsdf.get("material", "none")
+            if "eta" in bsdf or "k" in bsdf:
+                if material != "none":
+                    raise self.error(bsdf, f"bsdf '{t}': give either material or eta and k, not both")
+                m["eta"], m["k"] = self.color(bsdf, "eta", 0.0), self.color(bsdf, "k", 1.0)
+                if isinstance(m["eta"], dict) or isinstance(m["k"], dict):
+                    raise self.error(bsdf, f"bsdf '{t}': textured eta or k are not supported")
+            elif material != "none":
+                if material not in CONDUCTORS:
+                    raise self.error(bsdf, f"bsdf '{t}': unknown conductor '{material}'")
+                m["material"] = material
             if t == "roughconductor":
-                m["alpha"] = self.alpha(bsdf)
-        elif t in ("dielectric", "roughdielectric"):
+                m.update(self.microfacet(bsdf))
+        elif t in ("dielectric", "roughdielectric", "thindielectric"):
             m = {
                 "type": t,
                 "int_ior": self.ior(bsdf, "int_ior", IOR["bk7"]),
@@ -537,17 +573,10 @@ class _Converter:
                 "specular_transmittance": self.color(bsdf, "specular_transmittance", 1.0),
             }
             if t == "roughdielectric":
-                m["alpha"] = self.alpha(bsdf)
-        elif t == "thindielectric":
-            eta = self.ior(bsdf, "int_ior", IOR["bk7"]) / self.ior(bsdf, "ext_ior", IOR["air"])
-            r = ((eta - 1) / (eta + 1)) ** 2
-            r = 2 * r / (1 + r)  # both faces, light bouncing between them, at normal incidence
-            self.warn(bsdf, f"bsdf 'thindielectric': rendered as a sheet reflecting {r:.3f} and transmitting "
-                      f"{1 - r:.3f} at every angle (no Fresnel angle dependence)")  # fmt: skip
-            m = {"kr": r, "kt": 1 - r, "ior": 1.0, "two_sided": True}
-        elif t == "plastic":
+                m.update(self.microfacet(bsdf))
+        elif t in ("plastic", "roughplastic"):
             m = {
-                "type": "plastic",
+                "type": t,
                 "diffuse_reflectance": self.color(bsdf, "diffuse_reflectance", 0.5),
                 "specular_reflectance": self.color(bsdf, "specular_reflectance", 1.0),
                 "int_ior": self.ior(bsdf, "int_ior", IOR["polypropylene"]),
@@ -555,34 +584,34 @@ class _Converter:
                 "nonlinear": bool(bsdf.get("nonlinear", False)),
             }
             if isinstance(m["specular_reflectance"], dict):
-                self.warn(bsdf, "bsdf 'plastic': a textured specular_reflectance is rendered as 1")
+                self.warn(bsdf, f"bsdf '{t}': a textured specular_reflectance is rendered as 1")
                 m["specular_reflectance"] = 1.0
-        elif t == "roughplastic":
-            eta = self.ior(bsdf, "int_ior", 1.49) / self.ior(bsdf, "ext_ior", IOR["air"])
-            f0 = ((eta - 1) / (eta + 1)) ** 2
-            self.warn(bsdf, f"bsdf '{t}': rendered as diffuse_reflectance under a constant {f0:.3f} specular "
-                      "layer (no Fresnel angle dependence, no internal scattering)")  # fmt: skip
-            m = {"kd": self.color(bsdf, "diffuse_reflectance", 0.5), "kr": f0, "two_sided": False}
             if t == "roughplastic":
-                m["roughness"] = self.alpha(bsdf)
+                m.update(self.microfacet(bsdf, anisotropic=False))
         else:
             self.warn(bsdf, f"bsdf type '{t}' is not supported (rendered as diffuse 0.5)")
             m = {"type": "diffuse", "reflectance": 0.5}
         if two_sided:
             m["two_sided"] = True
+        if opacity < 1.0:
+            m["opacity"] = opacity
         return m
 
-    def alpha(self, bsdf: dict) -> float:
-        if bsdf.get("distribution", "beckmann") != "ggx":
-            self.warn(bsdf, f"bsdf '{bsdf.get('type')}': the {bsdf.get('distribution', 'beckmann')} distribution "
-                      "is rendered as GGX of the same alpha")  # fmt: skip
+    def microfacet(self, bsdf: dict, anisotropic: bool = True) -> dict:
+        """alpha and distribution of a rough plugin (Mitsuba's defaults: beckmann, 0.1)."""
+        distribution = bsdf.get("distribution", "beckmann")
+        if distribution not in ("beckmann", "ggx"):
+            raise self.error(bsdf, f"bsdf '{bsdf.get('type')}': distribution '{distribution}' is not beckmann or ggx")
         if "alpha_u" in bsdf or "alpha_v" in bsdf:
-            au, av = self.number(bsdf, "alpha_u", 0.1), self.number(bsdf, "alpha_v", 0.1)
-            if au != av:
-                self.warn(bsdf, f"bsdf '{bsdf.get('type')}': anisotropic alpha ({au}, {av}) rendered isotropic "
-                          f"{math.sqrt(au * av):.4g}")  # fmt: skip
-            return max(min(math.sqrt(au * av), 1.0), 1e-4)
-        return max(min(self.number(bsdf, "alpha", 0.1), 1.0), 1e-4)
+            if not anisotropic:
+                raise self.error(bsdf, f"bsdf '{bsdf.get('type')}' has no anisotropic form (as in Mitsuba)")
+            if "alpha" in bsdf or "alpha_u" not in bsdf or "alpha_v" not in bsdf:
+                raise self.error(bsdf, f"bsdf '{bsdf.get('type')}': give either alpha or both alpha_u and alpha_v")
+            au, av = (max(min(self.number(bsdf, k, 0.1), 1.0), 1e-4) for k in ("alpha_u", "alpha_v"))
+            return {"alpha_u": au, "alpha_v": av, "distribution": distribution}
+        else:
+            alpha = self.number(bsdf, "alpha", 0.1)
+        return {"alpha": max(min(alpha, 1.0), 1e-4), "distribution": distribution}
 
     def children(self, obj: dict, kind: str) -> list[dict]:
         return [v for k, v in obj.items() if not k.startswith("_") and isinstance(v, dict) and _kind(v) == kind]
@@ -624,6 +653,9 @@ class _Converter:
             scales = np.linalg.norm(m[:3, :3], axis=0)
             if not np.allclose(scales, scales[0], rtol=1e-6):
                 self.warn(obj, f"sphere: non-uniform scale {scales.round(4).tolist()} rendered as their mean")
+            rotated = not np.allclose(m[:3, :3] / scales.mean(), np.eye(3), atol=1e-6)
+            if rotated and _has_key(material, "alpha_u"):
+                self.warn(obj, "sphere: the tangents of an anisotropic bsdf are rendered unrotated (about z)")
             shape = {
                 "type": "sphere",
                 "center": (m[:3, :3] @ c + m[:3, 3]).tolist(),
@@ -691,12 +723,23 @@ class _Converter:
     def emitter(self, obj: dict) -> None:
         t = obj.get("type")
         m = _matrix(obj["to_world"]) if "to_world" in obj else np.eye(4)
-        if t in ("point", "spot"):
+        if t == "point":
             pos = obj.get("position", (m[:3, 3]).tolist())
-            if t == "spot":
-                self.warn(obj, "emitter 'spot': rendered as a point light of its intensity (no cone falloff)")
             self.lights.append(
                 {"type": "point", "position": [float(x) for x in pos], "intensity": self.color(obj, "intensity", 1.0)}
+            )
+        elif t == "spot":  # it shines along its local +z
+            pos, axis = m[:3, 3], m[:3, 2]
+            cutoff = self.number(obj, "cutoff_angle", 20.0)
+            self.lights.append(
+                {
+                    "type": "spot",
+                    "position": pos.tolist(),
+                    "look_at": (pos + axis).tolist(),
+                    "intensity": self.color(obj, "intensity", 1.0),
+                    "cutoff_angle": cutoff,
+                    "beam_width": self.number(obj, "beam_width", 0.75 * cutoff),
+                }
             )
         elif t == "directional":
             d = obj.get("direction", (m[:3, 2]).tolist())

@@ -293,6 +293,17 @@ def scene_bounds(arrays) -> tuple[np.ndarray, np.ndarray]:
     return -np.ones(3), np.ones(3)
 
 
+def spot_solid_angle(cutoff: float, beam: float) -> float:
+    """Integral of a spot's falloff over the sphere (4 pi for a point light, cutoff pi)."""
+    if cutoff >= np.pi:
+        return 4 * np.pi
+    theta = np.linspace(0.0, cutoff, 4097)
+    ramp = np.clip((cutoff - theta) / max(cutoff - beam, 1e-12), 0.0, 1.0)
+    falloff = np.where(theta <= beam, 1.0, ramp)
+    y = falloff * np.sin(theta)
+    return float(2 * np.pi * np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(theta)))  # trapezoids
+
+
 def light_powers(arrays, bounds: np.ndarray) -> np.ndarray:
     """Emitted power (W, rgb) of every light, as ``sample_light_emission`` in lights.cl has it:
     point 4 pi I, directional E pi R^2 (R the bounding sphere's radius), area pi Le A per side."""
@@ -301,7 +312,7 @@ def light_powers(arrays, bounds: np.ndarray) -> np.ndarray:
         rec = arrays.lights[i].astype(np.float32)
         kind = int(rec[0, 3])
         if kind == LIGHT_POINT:
-            powers[i] = 4 * np.pi * rec[1, :3]
+            powers[i] = spot_solid_angle(float(rec[2, 3]), float(rec[1, 3])) * rec[1, :3]
         elif kind == LIGHT_DIRECTIONAL:
             powers[i] = np.pi * float(bounds[3]) ** 2 * rec[1, :3]
         else:

@@ -142,7 +142,7 @@ def build(
     defines = dict(defines or {})
     for key, value in device.defines.items():
         defines.setdefault(key, value)
-    options = define_options(defines) + ["-cl-std=CL1.2"]
+    options = define_options(defines) + ["-cl-std=CL1.2"] + device.build_options
     key = hashlib.sha256((source + "\0" + " ".join(options)).encode()).hexdigest()
     cached = device.programs.get(key)
     if cached is not None:

@@ -161,6 +161,7 @@ def scene_hash(scene: Scene, method: str, max_depth: int, arrays: Any | None = N
         "tri_pos",
         "tri_mat",
         "tri_nrm",
+        "tri_tangent",
         "spheres",
         "sphere_mat",
         "planes",

@@ -20,6 +20,7 @@ import numpy as np
 from . import mitsuba
 from . import textures as tx
 from . import transform as tf
+from .conductors import CONDUCTORS
 from .errors import SceneError
 from .paths import input_roots, resolve_input
 from .validate import MAX_DEPTH_LIMIT, MAX_MAGNITUDE, MAX_SPP_REQUEST, Fields, magnitude_message, show, suggest
@@ -80,6 +81,16 @@ class Material:
     two_sided: bool = True  # False: the back side reflects and emits nothing (Mitsuba's diffuse)
     plastic: bool = False  # Mitsuba's smooth plastic: kd under a Fresnel coat (kernels/bsdf.cl); kr is F0
     nonlinear: bool = False  # plastic: Mitsuba's `nonlinear` flag
+    eta: np.ndarray | None = None  # conductor: complex relative index eta + i k (None: kr alone)
+    k: np.ndarray | None = None
+    beckmann: bool = False  # rough lobes: Beckmann's distribution instead of GGX
+    thin: bool = False  # a thin dielectric sheet (Mitsuba's thindielectric)
+    opacity: float = 1.0  # below 1: a mask letting the rest of the light through (Mitsuba's mask)
+    # (w, other): the BSDF is (1 - w) this one's + w other's (Mitsuba's blendbsdf); the other has
+    # no textures and no blend of its own. Non-Monte-Carlo methods see this one's coefficients.
+    blend: tuple[float, Material] | None = None
+    # anisotropic microfacets: roughness is alpha along dp/du (Mitsuba's alpha_u), this along dp/dv
+    alpha_v: float | None = None
     # Channels (kd, ks, kr, emission) given by a texture; the colour field then holds its upper bound.
     textures: dict[str, tx.TextureRef] = field(default_factory=dict)
 
@@ -120,9 +131,12 @@ class Mesh:
 
 @dataclass
 class Light:
-    kind: str  # "point" or "directional"
-    vector: np.ndarray  # position (point) or direction of travel (directional)
-    power: np.ndarray  # intensity W/sr (point) or irradiance W/m^2 (directional)
+    kind: str  # "point", "spot" or "directional"
+    vector: np.ndarray  # position (point, spot) or direction of travel (directional)
+    power: np.ndarray  # intensity W/sr (point; a spot's on its axis) or irradiance W/m^2 (directional)
+    # spot: (unit axis, cutoff angle, beam width) in radians: intensity falls linearly in angle from
+    # the beam's edge to 0 at the cutoff (Mitsuba's spot)
+    cone: tuple[np.ndarray, float, float] | None = None
 
 
 @dataclass
@@ -223,7 +237,33 @@ def _motion(f: Fields, default_pivot: np.ndarray) -> Motion:
     return Motion(translate, axis, angle, pivot)
 
 
-MATERIAL_TYPES = ("whitted", "diffuse", "conductor", "roughconductor", "dielectric", "roughdielectric", "plastic")
+MATERIAL_TYPES = (
+    "whitted",
+    "diffuse",
+    "conductor",
+    "roughconductor",
+    "dielectric",
+    "roughdielectric",
+    "thindielectric",
+    "plastic",
+    "roughplastic",
+    "blend",
+)
+
+
+def _conductor_index(f: Fields) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """A conductor's (eta, k): a named one of Mitsuba's (`material`), or given, or none (a mirror)."""
+    name = f.string("material", "none")
+    if name != "none":
+        if f.has("eta") or f.has("k"):
+            raise f.error("material", f"give either material or eta and k, not both (material is {name!r})")
+        if name not in CONDUCTORS:
+            raise f.error("material", f"unknown conductor {name!r}{suggest(name, list(CONDUCTORS))}")
+        eta, k = CONDUCTORS[name]
+        return np.array(eta), np.array(k)
+    if f.has("eta") or f.has("k"):
+        return f.color("eta", 0.0, hi=100.0), f.color("k", 1.0, hi=100.0)
+    return None, None
 
 
 def _material(f: Fields, name: str, base_dir: Path = Path(".")) -> Material:
@@ -235,6 +275,8 @@ def _material(f: Fields, name: str, base_dir: Path = Path(".")) -> Material:
         return tx.channel(f, key, default, hi=hi, base_dir=base_dir, into=textures, slot=slot)
 
     kind = f.string("type", "whitted", choices=MATERIAL_TYPES)
+    if kind == "blend":
+        return _blend(f, name, base_dir)
     emission = channel("emission", 0.0, None, "emission")
     if kind == "whitted":
         m = Material(
@@ -255,7 +297,7 @@ def _material(f: Fields, name: str, base_dir: Path = Path(".")) -> Material:
         m = Material(name, zero, zero, 1.0, zero, zero, 1.0, emission, two_sided=f.boolean("two_sided", False))
         if kind == "diffuse":
             m.kd = channel("reflectance", 0.5, 1.0, "kd")
-        elif kind == "plastic":
+        elif kind in ("plastic", "roughplastic"):
             # The path tracer and photon tracing evaluate the coat's Fresnel (kernels/bsdf.cl); the
             # other methods see kd under a mirror of the coat's normal-incidence reflectance kr.
             eta = f.number("int_ior", 1.49, lo=1.0, hi=10.0, lo_open=True) / f.number(
@@ -268,6 +310,13 @@ def _material(f: Fields, name: str, base_dir: Path = Path(".")) -> Material:
             m.ior, m.plastic, m.nonlinear = eta, True, f.boolean("nonlinear", False)
         elif kind in ("conductor", "roughconductor"):
             m.kr = channel("specular_reflectance", 1.0, 1.0, "kr")
+            m.eta, m.k = _conductor_index(f)
+        elif kind == "thindielectric":
+            int_ior = f.number("int_ior", 1.5, lo=0.0, hi=10.0, lo_open=True)
+            m.ior = int_ior / f.number("ext_ior", 1.0, lo=0.0, hi=10.0, lo_open=True)
+            m.kr = channel("specular_reflectance", 1.0, 1.0, "kr")
+            m.kt = f.color("specular_transmittance", 1.0, hi=1.0)
+            m.thin = m.two_sided = True
         else:
             int_ior = f.number("int_ior", 1.5, lo=0.0, hi=10.0, lo_open=True)
             ext_ior = f.number("ext_ior", 1.0, lo=0.0, hi=10.0, lo_open=True)
@@ -278,10 +327,47 @@ def _material(f: Fields, name: str, base_dir: Path = Path(".")) -> Material:
             m.fresnel = True
             m.two_sided = True  # an interface has two sides by nature
         if kind.startswith("rough"):
-            m.roughness = f.number("alpha", 0.1, lo=0.0, hi=1.0, lo_open=True)
+            if f.has("alpha_u") or f.has("alpha_v"):
+                if kind == "roughplastic":
+                    raise f.error("alpha_u", "roughplastic has no anisotropic form (as in Mitsuba)")
+                if f.has("alpha"):
+                    raise f.error("alpha", "give either alpha or alpha_u and alpha_v")
+                m.roughness = f.number("alpha_u", lo=0.0, hi=1.0, lo_open=True)
+                m.alpha_v = f.number("alpha_v", lo=0.0, hi=1.0, lo_open=True)
+                if m.alpha_v == m.roughness:
+                    m.alpha_v = None
+            else:
+                m.roughness = f.number("alpha", 0.1, lo=0.0, hi=1.0, lo_open=True)
+            m.beckmann = f.string("distribution", "ggx", choices=("ggx", "beckmann")) == "beckmann"
+    m.opacity = f.number("opacity", 1.0, lo=0.0, hi=1.0)
     m.textures = textures
     f.done()
     return m
+
+
+def _blend(f: Fields, name: str, base_dir: Path) -> Material:
+    """{type = "blend", weight, bsdf_0, bsdf_1}: (1 - weight) bsdf_0 + weight bsdf_1."""
+    weight = f.number("weight", 0.5, lo=0.0, hi=1.0)
+    opacity = f.number("opacity", 1.0, lo=0.0, hi=1.0)
+    parts = [_material(f.sub(key), f"{name}.{key}", base_dir) for key in ("bsdf_0", "bsdf_1")]
+    f.done()
+    for part in parts:
+        part.opacity *= opacity
+    for key, part in zip(("bsdf_0", "bsdf_1"), parts, strict=True):
+        if part.blend is not None:
+            raise f.error(key, "a blend inside a blend is not supported")
+    if weight in (0.0, 1.0):
+        return parts[int(weight)]
+    first, second = parts
+    if second.textures:
+        if first.textures:
+            raise f.error("bsdf_1", "only one part of a blend may have textures")
+        first, second, weight = second, first, 1.0 - weight
+    if second.opacity < 1.0 and opacity == 1.0:
+        raise f.error("bsdf_1", "give the blend's opacity on the blend, not on a part")
+    first.blend = (weight, second)
+    first.name = name
+    return first
 
 
 class _Materials:
@@ -554,9 +640,19 @@ class _Builder:
 
 
 def _light(f: Fields) -> Light:
-    kind = f.string("type", choices=("point", "directional"))
+    kind = f.string("type", choices=("point", "spot", "directional"))
     if kind == "point":
         light = Light(kind, f.vector("position"), f.color("intensity", 1.0))
+    elif kind == "spot":
+        position = f.vector("position")
+        target = f.vector("look_at")
+        axis = target - position
+        if not np.linalg.norm(axis) > 0:
+            raise f.error("look_at", f"must differ from position, both are {position.tolist()}")
+        cutoff = f.number("cutoff_angle", 20.0, lo=0.0, hi=180.0, lo_open=True)
+        beam = f.number("beam_width", 0.75 * cutoff, lo=0.0, hi=cutoff)
+        cone = (axis / np.linalg.norm(axis), math.radians(cutoff), math.radians(beam))
+        light = Light(kind, position, f.color("intensity", 1.0), cone)
     else:
         d = f.vector("direction", nonzero=True)
         light = Light(kind, d / np.linalg.norm(d), f.color("irradiance", 1.0))

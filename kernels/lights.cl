@@ -40,6 +40,22 @@ float area_light_pdf(const Scene* s, const Light* l, float3 p, float3 x, float3 
 }
 #endif
 
+// A point light's cone (Mitsuba's spot): full intensity within beam_width (power.w) of the axis
+// (shape.xyz), falling linearly in angle to 0 at cutoff (shape.w). Plain point lights have cutoff
+// pi: no cone. w is the unit direction from the light.
+inline float spot_falloff(const Light* l, float3 w) {
+#ifdef HAS_SPOT_LIGHTS
+    float cutoff = l->shape.w, beam = l->power.w;
+    if (cutoff >= M_PI_F) return 1.0f;
+    float c = dot(l->shape.xyz, w);
+    if (!(c > cos(cutoff))) return 0.0f;
+    if (c >= cos(beam) || !(cutoff > beam)) return 1.0f;
+    return (cutoff - acos(fmin(c, 1.0f))) / (cutoff - beam);
+#else
+    return 1.0f;
+#endif
+}
+
 // Samples light i as seen from p at time `time` (u in [0,1)^2).
 LightSample sample_one_light(const Scene* s, int i, float3 p, float2 u, float time) {
     Light l = s->lights[i];
@@ -60,7 +76,7 @@ LightSample sample_one_light(const Scene* s, int i, float3 p, float2 u, float ti
         float d2 = dot(to, to);
         ls.wi = to / sqrt(d2);
         ls.point = l.pos_type.xyz;
-        ls.li = l.power.xyz / d2;
+        ls.li = l.power.xyz * (spot_falloff(&l, -ls.wi) / d2);
         return ls;
     }
     ls.delta = false;
@@ -165,7 +181,8 @@ float3 direct_light(const Scene* s, const SurfaceHit* sh, float3 wv, bool shadow
 // Photon emission (kernels/photon.cl; clrender/photon.py light_powers computes the same powers on
 // the host for the power-proportional light pick). One photon ray leaves light i: u.xy picks the
 // point on the light, u.zw the direction. *power is the light's whole emitted power in W (rgb):
-// point 4 pi I, directional E pi R^2 over the disk of the scene's bounding sphere (bounds = centre,
+// point 4 pi I (a spot: its cone's solid angle times I times the falloff of each photon's direction,
+// whose mean is the spot's power), directional E pi R^2 over the disk of the scene's bounding sphere (bounds = centre,
 // radius), area lights pi Le A per emitting side, so with the point uniform by area and the
 // direction cosine-distributed every photon of a light carries the same share. Emission textures
 // are not applied. *origin is already offset off the light's surface; false when nothing leaves.
@@ -176,6 +193,16 @@ bool sample_light_emission(const Scene* s, int i, float4 u, float time, float4 b
     *power = (float3)(0.0f);
     if (kind == LIGHT_POINT) {
         *origin = l.pos_type.xyz;
+#ifdef HAS_SPOT_LIGHTS
+        if (l.shape.w < M_PI_F) {  // a spot: uniform in its cone, the falloff carried by the photon
+            float cos_cut = cos(l.shape.w);
+            float cos_t = 1.0f - u.z * (1.0f - cos_cut);
+            float sin_t = sqrt(fmax(0.0f, 1.0f - cos_t * cos_t));
+            *dir = frame_to_world(l.shape.xyz, spherical_direction(sin_t, cos_t, 2.0f * M_PI_F * u.w));
+            *power = (2.0f * M_PI_F * (1.0f - cos_cut) * spot_falloff(&l, *dir)) * l.power.xyz;
+            return true;
+        }
+#endif
         *dir = sample_uniform_sphere(u.zw);
         *power = (4.0f * M_PI_F) * l.power.xyz;
         return true;

@@ -49,3 +49,36 @@ float fresnel_dielectric(float cos_i, float eta) {
     float r_perp = (cos_i - eta * cos_t) / (cos_i + eta * cos_t);
     return 0.5f * (r_par * r_par + r_perp * r_perp);
 }
+
+// Unpolarised Fresnel reflectance of a conductor of complex relative index eta + i k, per channel
+// (the closed form of Mitsuba's and pbrt-v3's conductor, with a^2 + b^2 from one square root).
+float3 fresnel_conductor(float cos_i, float3 eta, float3 k) {
+    float c = clamp(cos_i, 0.0f, 1.0f);
+    float c2 = c * c, s2 = 1.0f - c2;
+    float3 t0 = eta * eta - k * k - s2;
+    float3 a2pb2 = sqrt(t0 * t0 + 4.0f * eta * eta * k * k);
+    float3 a = sqrt(fmax(0.5f * (a2pb2 + t0), 0.0f));
+    float3 t1 = a2pb2 + c2, t2 = 2.0f * c * a;
+    float3 rs = (t1 - t2) / (t1 + t2);
+    float3 t3 = c2 * a2pb2 + s2 * s2, t4 = t2 * s2;
+    float3 rp = rs * (t3 - t4) / (t3 + t4);
+    return 0.5f * (rs + rp);
+}
+
+// Reflectance of a thin dielectric sheet: light bounces between its two faces, so of the F
+// reflected by one face the sheet returns R = F + (1 - F)^2 F / (1 - F^2) = 2F / (1 + F) and
+// transmits 1 - R straight through (Mitsuba's thindielectric).
+inline float fresnel_thin(float cos_i, float eta) {
+    float f = fresnel_dielectric(cos_i, eta);
+    return f < 1.0f ? 2.0f * f / (1.0f + f) : 1.0f;
+}
+
+// The mirror coefficient of a reflection at cosine cos_i (to the normal, or to the microfacet
+// normal of a rough lobe): kr, scaled by the Fresnel term of a conductor (MAT_CONDUCTOR).
+inline float3 material_mirror(__global const Material* m, const SurfaceHit* sh, float cos_i) {
+    float3 kr = material_kr(m, sh);
+#ifdef HAS_CONDUCTORS
+    if (material_flags(m) & MAT_CONDUCTOR) kr *= fresnel_conductor(cos_i, m->eta.xyz, m->k.xyz);
+#endif
+    return kr;
+}

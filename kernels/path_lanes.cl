@@ -95,7 +95,7 @@ typedef struct {
     int8 two_sided;
 } Lambert8;
 
-#define MATERIAL_ROWS 6  // float4 rows of a Material (kernels/types.cl)
+#define MATERIAL_ROWS 8  // float4 rows of a Material (kernels/types.cl)
 #define LIGHT_ROWS 3     // float4 rows of a Light
 
 inline int8 two_sided_x8(const Scene* s, int8 mat) {

@@ -37,20 +37,9 @@ inline float photon_rand(uint path, uint bounce, uint k, uint seed) {
     return rand_unit(path, bounce, k, seed ^ PHOTON_SALT);
 }
 
-// A lobe light sampling or photon lookups can reach: anything but smooth mirrors and glass.
+// A lobe light sampling or photon lookups can reach: anything but mirrors, glass and thin sheets.
 inline bool has_nondelta_lobe(__global const Material* m, const SurfaceHit* sh) {
-    if (!is_smooth(m)) return true;
-    if (material_flags(m) & MAT_FRESNEL) return false;
-    LobeChoice c = lobe_choice(m, sh);
-    return c.diffuse > 0.0f || c.glossy > 0.0f;
-}
-
-// Probability that bsdf_sample picks a non-delta lobe (1 for rough materials).
-inline float nondelta_probability(__global const Material* m, const SurfaceHit* sh) {
-    if (!is_smooth(m)) return 1.0f;
-    if (material_flags(m) & MAT_FRESNEL) return 0.0f;
-    LobeChoice c = lobe_choice(m, sh);
-    return c.diffuse + c.glossy;
+    return (bsdf_lobes(m, sh) & BSDF_NONDELTA) != 0;
 }
 
 // Light index by power: cdf holds the running sums of the lights' powers, normalised (last = 1).

@@ -87,7 +87,7 @@ bool camera_path_hit(const Scene* s, CameraPath* cp, float3 background, int* ray
 // with the full beta (or, SPPM, having kept sh as its visible point). False when the path ends.
 bool camera_path_delta(const Scene* s, CameraPath* cp, const SurfaceHit* sh) {
     __global const Material* m = &s->materials[sh->material];
-    if (nondelta_probability(m, sh) >= 1.0f) return false;  // no delta lobe: skip the sampling
+    if (bsdf_nondelta_probability(m, sh, cp->wo) >= 1.0f) return false;  // no delta lobe: skip the sampling
     float3 u = (float3)(camera_path_rand(cp, CAMERA_DIM_PICK), camera_path_rand(cp, 4), camera_path_rand(cp, 5));
     BsdfSample bs = bsdf_sample(m, sh, cp->wo, u);
     if (!bs.delta || !(max3(bs.weight) > 0.0f)) return false;

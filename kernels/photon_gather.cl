@@ -66,9 +66,7 @@ typedef struct {
 
 inline PhotonBsdf photon_bsdf_prepare(__global const Material* m, const SurfaceHit* sh) {
     PhotonBsdf pb;
-    LobeChoice c = lobe_choice(m, sh);
-    pb.lambert = is_smooth(m) && !(material_flags(m) & (MAT_FRESNEL | MAT_PLASTIC)) && c.glossy == 0.0f;
-    pb.f = (1.0f - material_kr(m, sh)) * (1.0f - m->kt.xyz) * material_kd(m, sh) * (1.0f / M_PI_F);
+    pb.lambert = bsdf_lambert(m, sh, &pb.f);
     return pb;
 }
 
@@ -185,7 +183,7 @@ float3 fg_radiance(const Scene* s, const PhotonMap* gmap, float gr, Ray r, uint 
             L += tp * (direct_shadow_ray(s, mb, &bh, wob, ul, rays) +
                        photon_estimate(gmap, mb, &bh, wob, gr, (1 << PHOTON_CAUSTIC) | (1 << PHOTON_INDIRECT)));
         }
-        if (nondelta_probability(mb, &bh) >= 1.0f) break;
+        if (bsdf_nondelta_probability(mb, &bh, wob) >= 1.0f) break;
         float3 ub = (float3)(pgather_rand(pixel, index, seed, d + 3), pgather_rand(pixel, index, seed, d + 64),
                              pgather_rand(pixel, index, seed, d + 65));
         BsdfSample bs = bsdf_sample(mb, &bh, wob, ub);

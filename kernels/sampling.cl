@@ -199,6 +199,100 @@ float3 sample_ggx_normal(float2 u, float3 n, float alpha, float* pdf) {
     return frame_to_world(n, spherical_direction(sin_t, cos_t, SAMPLING_2PI * u.y));
 }
 
+// Beckmann (Gaussian slopes): D = exp(-tan^2 / alpha^2) / (pi alpha^2 cos^4), the default of
+// Mitsuba's rough plugins. tan^2 = |n x h|^2 / cos^2 as for ggx_D.
+float beckmann_D(float3 n, float3 h, float alpha) {
+    float c = dot(n, h);
+    if (!(c > 0.0f)) return 0.0f;
+    float3 x = cross(n, h);
+    float a2 = ggx_alpha2(alpha), c2 = c * c;
+    return exp(-dot(x, x) / (c2 * a2)) / (M_PI_F * a2 * c2 * c2);
+}
+
+// Smith masking for Beckmann slopes by Walter et al. 2007's rational fit in a = 1 / (alpha tan),
+// exactly 1 from a = 1.6 on (the form Mitsuba evaluates). Sides as in ggx_G1.
+float beckmann_G1(float3 n, float3 v, float3 h, float alpha) {
+    float vn = dot(v, n), vh = dot(v, h);
+    if (!((vn > 0.0f && vh > 0.0f) || (vn < 0.0f && vh < 0.0f))) return 0.0f;
+    float3 x = cross(n, v);
+    float s = sqrt(dot(x, x));
+    float a_alpha = fabs(vn);  // a * alpha * sin, so a = |cos| / (alpha sin)
+    float alpha_s = sqrt(ggx_alpha2(alpha)) * s;
+    if (a_alpha >= 1.6f * alpha_s) return 1.0f;
+    float a = a_alpha / alpha_s;
+    return (3.535f * a + 2.181f * a * a) / (1.0f + 2.276f * a + 2.577f * a * a);
+}
+
+inline float pdf_beckmann_normal(float3 n, float3 h, float alpha) {
+    return beckmann_D(n, h, alpha) * fmax(dot(n, h), 0.0f);
+}
+
+// Inverting the cdf of D cos: tan^2 = -alpha^2 log(1 - u); the density is (1 - u) / (pi alpha^2
+// cos^3). log1p keeps small u (h near n) exact.
+float3 sample_beckmann_normal(float2 u, float3 n, float alpha, float* pdf) {
+    u = clamp_unit2(u);
+    float a2 = ggx_alpha2(alpha);
+    float tan2 = -a2 * log1p(-u.x);
+    float cos2 = 1.0f / (1.0f + tan2);
+    float cos_t = sqrt(cos2);
+    float sin_t = sqrt(tan2 * cos2);
+    *pdf = (1.0f - u.x) / (M_PI_F * a2 * cos2 * cos_t);
+    return frame_to_world(n, spherical_direction(sin_t, cos_t, SAMPLING_2PI * u.y));
+}
+
+// Anisotropic microfacets (Mitsuba's alpha_u / alpha_v), in the local frame of the surface: x
+// along dp/du, y along dp/dv, z the normal; alpha ax along x and ay along y.
+float ggx_D_aniso(float3 h, float ax, float ay) {
+    if (!(h.z > 0.0f)) return 0.0f;
+    float x = h.x / ax, y = h.y / ay;
+    float d = x * x + y * y + h.z * h.z;
+    return 1.0f / (M_PI_F * ax * ay * d * d);
+}
+
+float beckmann_D_aniso(float3 h, float ax, float ay) {
+    if (!(h.z > 0.0f)) return 0.0f;
+    float x = h.x / ax, y = h.y / ay, z2 = h.z * h.z;
+    return exp(-(x * x + y * y) / z2) / (M_PI_F * ax * ay * z2 * z2);
+}
+
+// Smith masking with the roughness projected on v's azimuth: alpha^2 tan^2 = (ax^2 vx^2 + ay^2 vy^2)
+// / vz^2, then GGX's closed form or Beckmann's rational fit (as ggx_G1, beckmann_G1).
+float microfacet_G1_aniso(float3 v, float3 h, float ax, float ay, bool beckmann) {
+    float vh = dot(v, h);
+    if (!((v.z > 0.0f && vh > 0.0f) || (v.z < 0.0f && vh < 0.0f))) return 0.0f;
+    float xy = ax * ax * v.x * v.x + ay * ay * v.y * v.y;
+    if (!(xy > 0.0f)) return 1.0f;
+    float c = fabs(v.z);
+    if (beckmann) {
+        float a = c / sqrt(xy);
+        if (a >= 1.6f) return 1.0f;
+        return (3.535f * a + 2.181f * a * a) / (1.0f + 2.276f * a + 2.577f * a * a);
+    }
+    return 2.0f * c / (c + sqrt(c * c + xy));
+}
+
+// A normal with density D cos: the azimuth from tan(phi) = (ay / ax) tan(2 pi u.y), written as the
+// direction of (ax cos, ay sin) so it has its quadrant and no infinity; then the elevation of the
+// isotropic distribution whose alpha is the one of that azimuth.
+float3 sample_microfacet_aniso(float2 u, float ax, float ay, bool beckmann) {
+    u = clamp_unit2(u);
+    float2 dir = (float2)(ax * cos(SAMPLING_2PI * u.y), ay * sin(SAMPLING_2PI * u.y));
+    dir *= rsqrt(dot(dir, dir));
+    float a2 = 1.0f / ((dir.x / ax) * (dir.x / ax) + (dir.y / ay) * (dir.y / ay));
+    float cos2, sin2;
+    if (beckmann) {
+        float tan2 = -a2 * log1p(-u.x);
+        cos2 = 1.0f / (1.0f + tan2);
+        sin2 = tan2 * cos2;
+    } else {
+        float q = (1.0f - u.x) + a2 * u.x;
+        cos2 = (1.0f - u.x) / q;
+        sin2 = a2 * u.x / q;
+    }
+    float sin_t = sqrt(sin2);
+    return (float3)(sin_t * dir.x, sin_t * dir.y, sqrt(cos2));
+}
+
 // Uniform by area (pdf 1/area is the caller's). Heitz 2019's low-distortion square-to-triangle
 // map: area-preserving and piecewise linear, so stratified u stay stratified on the triangle.
 // *bary = (b1, b2), the weights of p1 and p2 as in Hit; the point is b0 p0 + b1 p1 + b2 p2.

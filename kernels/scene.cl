@@ -18,6 +18,13 @@
 #define NRM_PARAMS
 #define NRM_INIT
 #endif
+#ifdef HAS_ANISOTROPIC
+#define TAN_PARAMS , __global const float4* tri_tangent
+#define TAN_INIT s.tri_tangent = tri_tangent;
+#else
+#define TAN_PARAMS
+#define TAN_INIT
+#endif
 #ifdef HAS_SPHERES
 #define SPH_PARAMS , __global const float4* spheres, __global const int* sphere_mat
 #define SPH_INIT s.spheres = spheres; s.sphere_mat = sphere_mat;
@@ -54,14 +61,14 @@
     __global const float4* bvh_nodes, __global const int* prim_refs,                      \
     __global const Material* materials, __global const Light* lights,                     \
     int num_lights, int num_planes                                                         \
-    TRI_PARAMS NRM_PARAMS SPH_PARAMS PLN_PARAMS AREA_PARAMS MOTION_PARAMS MAPS_PARAMS
+    TRI_PARAMS NRM_PARAMS TAN_PARAMS SPH_PARAMS PLN_PARAMS AREA_PARAMS MOTION_PARAMS MAPS_PARAMS
 
 #define SCENE_INIT(s)                                                                      \
     Scene s;                                                                               \
     s.bvh_nodes = bvh_nodes; s.prim_refs = prim_refs;                                      \
     s.materials = materials; s.lights = lights;                                            \
     s.num_lights = num_lights; s.num_planes = num_planes;                                  \
-    TRI_INIT NRM_INIT SPH_INIT PLN_INIT AREA_INIT MOTION_INIT MAPS_INIT(s)
+    TRI_INIT NRM_INIT TAN_INIT SPH_INIT PLN_INIT AREA_INIT MOTION_INIT MAPS_INIT(s)
 
 typedef struct {
     __global const float4* bvh_nodes;  // 4-wide records, see pack_bvh() in clrender/device_scene.py
@@ -76,6 +83,9 @@ typedef struct {
 #endif
 #ifdef HAS_VERTEX_NORMALS
     __global const float* tri_nrm;  // 9 floats per triangle, one normal per corner
+#endif
+#ifdef HAS_ANISOTROPIC
+    __global const float4* tri_tangent;  // dp/du per triangle (clrender/device_scene.py)
 #endif
 #ifdef HAS_SPHERES
     __global const float4* spheres;  // centre, radius
@@ -233,6 +243,13 @@ SurfaceHit surface_at(const Scene* s, const Ray* r, const Hit* h) {
 #ifdef HAS_SPHERES
     if (h->kind == PRIM_SPHERE)
         sh.uv = (float2)(0.5f + atan2pi(sh.ng.z, sh.ng.x) * 0.5f, acospi(clamp(sh.ng.y, -1.0f, 1.0f)));
+#endif
+#ifdef HAS_ANISOTROPIC
+    // Mitsuba's tangents: a triangle's dp/du; a sphere's along its azimuth about z, (-y, x, 0)
+    sh.dpdu = (float3)(-sh.ng.y, sh.ng.x, 0.0f);
+#ifdef HAS_TRIANGLES
+    if (h->kind == PRIM_TRIANGLE) sh.dpdu = s->tri_tangent[h->index].xyz;
+#endif
 #endif
 #ifdef HAS_TEXTURES
     texture_surface(&s->maps, &s->materials[sh.material], h, &sh);

@@ -34,7 +34,7 @@ __kernel void sppm_camera(SCENE_PARAMS, FILM_PARAMS, __global float4* vp_p, __gl
         SurfaceHit sh;
         while (camera_path_hit(&s, &cp, world[0].xyz, &rays, &h, &sh)) {
             __global const Material* m = &s.materials[sh.material];
-            float p_nd = has_nondelta_lobe(m, &sh) ? nondelta_probability(m, &sh) : 0.0f;
+            float p_nd = has_nondelta_lobe(m, &sh) ? bsdf_nondelta_probability(m, &sh, cp.wo) : 0.0f;
             if (camera_path_rand(&cp, CAMERA_DIM_PICK) < p_nd) {  // the pick of camera_path_delta
                 float3 b = cp.beta / p_nd;
                 float3 ul = (float3)(camera_path_rand(&cp, 0), camera_path_rand(&cp, 1), camera_path_rand(&cp, 2));

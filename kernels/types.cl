@@ -49,6 +49,9 @@ typedef struct {
 #ifdef HAS_TEXTURES
     float3 kd, ks, kr, emission;  // the material's coefficients here, textures applied (texture.cl)
 #endif
+#ifdef HAS_ANISOTROPIC
+    float3 dpdu;   // the surface's tangent along u (Mitsuba's dp_du), for anisotropic microfacets
+#endif
 } SurfaceHit;
 
 // One material: Whitted's coefficients plus what the Monte Carlo methods need
@@ -59,15 +62,27 @@ typedef struct {
 #define MAT_PLASTIC 8  // Mitsuba's smooth plastic (kernels/bsdf.cl): ior the coat's int/ext ratio, kr
                        // the coat's reflectance at normal incidence (what the non-Monte-Carlo methods use)
 #define MAT_NONLINEAR 16  // plastic: Mitsuba's `nonlinear` (internal scattering shifts colours)
+#define MAT_CONDUCTOR 32  // the mirror lobe (kr) is scaled by the conductor Fresnel term of eta + i k
+#define MAT_BECKMANN 64   // rough lobes use Beckmann's microfacet distribution instead of GGX
+#define MAT_THIN 128      // a thin dielectric sheet: kr reflects, kt passes straight through (fresnel_thin)
+#define MAT_MASK 256      // params.w is the opacity: the rest of the light passes through untouched
+#define MAT_BLEND 512     // (1 - w) this material's BSDF + w another's (Mitsuba's blendbsdf): w in
+                          // eta.w, the other's offset from this record in k.w (int bits)
 
 typedef struct {
     float4 kd_exponent;  // diffuse reflectance rgb, Phong exponent
     float4 ks_ior;       // specular (Phong) reflectance rgb, index of refraction (relative with
                          // MAT_RELATIVE_IOR, else absolute; the path tracer takes it as relative)
-    float4 kr;           // mirror reflection coefficient rgb
+    float4 kr;           // mirror reflection coefficient rgb; w: anisotropic microfacets: alpha
+                         // along dp/dv (x then along dp/du), 0 when isotropic
     float4 kt;           // transmission colour rgb, w: absolute index inside (kernels/media.cl)
     float4 emission;     // emitted radiance rgb
-    float4 params;       // x: roughness (GGX alpha, 0 = smooth), y: MAT_* flags as int bits
+    float4 params;       // x: roughness (microfacet alpha, 0 = smooth), y: MAT_* flags as int bits,
+                         // z: rough plastic: offset (int bits) from this material to its
+                         //    transmittance table, two rows after the materials (kernels/bsdf.cl)
+                         // w: rough plastic: the coat's internal diffuse reflectance; mask: opacity
+    float4 eta;          // conductor: real part of the relative index, rgb; w: blend weight
+    float4 k;            // conductor: imaginary part (extinction), rgb; w: blend partner offset
 } Material;
 
 inline int material_flags(__global const Material* m) { return as_int(m->params.y); }

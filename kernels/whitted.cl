@@ -106,17 +106,29 @@ float3 whitted_radiance_from(const Scene* s, Ray primary, const Hit* first, cons
         __global const Material* m = &s->materials[sh.material];
         if (!material_active_side(m, sh.front)) continue;  // back of a one-sided surface: black
         float3 d = normalize(e.ray.d);
-        float3 kr = material_kr(m, &sh), kt = m->kt.xyz;
+        float cos_o = -dot(d, sh.ns);
+        float3 kr = material_mirror(m, &sh, cos_o), kt = m->kt.xyz;  // conductors: kr times Fresnel
         Media beyond = e.media;  // the media past the surface, for a refracted ray
         int dropped = 0;
         float2 n12 = (float2)(1.0f);  // indices on the near and far side, where they matter
-        if (max3(kt) > 0.0f || (material_flags(m) & MAT_FRESNEL))
+        bool thin = (material_flags(m) & MAT_THIN) != 0;  // a sheet: no medium inside, no bending
+        if (!thin && (max3(kt) > 0.0f || (material_flags(m) & MAT_FRESNEL)))
             n12 = interface_iors(s, &sh, &beyond, &dropped);
         if (material_flags(m) & MAT_FRESNEL) {  // a dielectric: the Fresnel term splits kr and kt
-            float fr = fresnel_dielectric(-dot(d, sh.ns), n12.y / n12.x);
+            float fr = fresnel_dielectric(cos_o, n12.y / n12.x);
             kr *= fr;
             kt *= 1.0f - fr;
         }
+        if (thin) {
+            float fr = fresnel_thin(cos_o, m->ks_ior.w);
+            kr *= fr;
+            kt *= 1.0f - fr;
+        }
+        // A mask's clear part (1 - opacity) passes the ray on unchanged; the rest is the surface's.
+        float opacity = (material_flags(m) & MAT_MASK) ? m->params.w : 1.0f;
+        if (opacity < 1.0f && e.depth < MAX_DEPTH)
+            *overflow += push_ray(stack, &top, spawn_ray(&sh, d), e.weight * (1.0f - opacity), e.depth + 1, &e.media);
+        e.weight *= opacity;
 #ifdef DISTRIBUTED
         float2 u_light = event_rand2(pixel, index, seed, event, 0);
         float2 u_reflect = event_rand2(pixel, index, seed, event, 2);
@@ -141,6 +153,7 @@ float3 whitted_radiance_from(const Scene* s, Ray primary, const Hit* first, cons
             float3 wt;
             bool through = refract_dir(d, n, n12.x / n12.y, &wt);
             if (!through) wt = reflect_dir(d, n);  // total internal reflection: stays in its medium
+            if (thin) wt = d;
             *media_overflow += through ? dropped : 0;
             const Media* media = through ? &beyond : &e.media;
             *overflow += push_ray(stack, &top, spawn_ray(&sh, wt), e.weight * kt, e.depth + 1, media);

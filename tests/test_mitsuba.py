@@ -139,8 +139,8 @@ def test_unsupported_plugins_are_one_line_each(tmp_path):
         + SENSOR
         + """
     <shape type="sphere"><bsdf type="hair"/></shape>
-    <shape type="sphere"><bsdf type="roughplastic"><rgb name="diffuse_reflectance" value="0.3"/></bsdf></shape>
-    <emitter type="spot"><point name="position" value="0,1,0"/></emitter>
+    <shape type="sphere"><bsdf type="bumpmap"><bsdf type="diffuse"/></bsdf></shape>
+    <emitter type="projector"><point name="position" value="0,1,0"/></emitter>
     <integrator type="path"/>
     """
     )
@@ -151,8 +151,8 @@ def test_unsupported_plugins_are_one_line_each(tmp_path):
     text = "\n".join(lines)
     hair = next(i for i, line in enumerate(path.read_text().splitlines(), 1) if "hair" in line)
     assert f"{path}:{hair}: bsdf type 'hair' is not supported (rendered as diffuse 0.5)" in text
-    assert "bsdf 'roughplastic': rendered as diffuse_reflectance under a constant" in text
-    assert "emitter 'spot': rendered as a point light" in text
+    assert "bsdf 'bumpmap': the map is not supported (rendered without it)" in text
+    assert "emitter type 'projector' is not supported (skipped)" in text
     assert "max_depth -1 (unlimited) is rendered with max_depth 64" in text
     assert scene.settings.max_depth == 64 and len(scene.spheres) == 2
 
@@ -262,13 +262,17 @@ def test_cli_renders_xml_with_defines(tmp_path):
     assert proc.returncode == 2 and "-D: expected NAME=VALUE" in proc.stderr
 
 
-@pytest.mark.parametrize("name", ["cornell_box", "materials", "shapes", "plastic"])
+@pytest.mark.parametrize(
+    "name", ["cornell_box", "materials", "shapes", "plastic", "conductors", "sheets", "anisotropic"]
+)
 def test_imported_scenes_match_mitsuba_per_pixel(device, name):
     """Per-pixel Z-test against Mitsuba 3.9.1's own render of the same XML (16 batches of 256 spp
     each side at 32x32: references by benchmarks/mitsuba_references.py, committed). Covers
     rectangle, cube, disk, cylinder, sphere, glass with named iors, mirror and rough conductors,
-    two-sided diffuse, smooth plastic (linear, nonlinear, tinted), area, point, directional and
-    constant emitters, and an emitter's default (black) bsdf."""
+    named (Au, Cu, Ag, Al) and explicit eta/k conductors, Beckmann and GGX, anisotropic alpha_u /
+    alpha_v, blendbsdf, two-sided diffuse, smooth and
+    rough plastic (linear, nonlinear, tinted), thin dielectric, rough dielectric, mask, area,
+    point, spot, directional and constant emitters, and an emitter's default (black) bsdf."""
     from clrender import metrics
 
     path = REPO / "tests" / "data" / "mitsuba" / f"{name}.xml"
@@ -283,7 +287,7 @@ def test_imported_scenes_match_mitsuba_per_pixel(device, name):
     assert abs(img.mean() / ref.mean() - 1) < 0.005
 
 
-@pytest.mark.parametrize("name", ["materials", pytest.param("shapes", marks=pytest.mark.slow)])
+@pytest.mark.parametrize("name", ["materials", "sheets", pytest.param("shapes", marks=pytest.mark.slow)])
 def test_every_method_renders_an_imported_scene(device, name):
     """Whitted, scanline and the photon methods read the imported materials too (one of each
     family of readers: raycast, distributed and hybrid shade as Whitted does, the illumination

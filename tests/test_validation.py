@@ -279,7 +279,7 @@ CASES: dict[str, tuple[Callable[[dict[str, Any]], None], str]] = {
     "shape-type-not-string": (set_(f"{S}.type", 1), "x.toml: shapes[3].type: must be a string, got 1"),
     "unknown-light-type": (
         set_("lights[0].type", "pont"),
-        "x.toml: lights[0].type: must be one of point, directional, got 'pont' (did you mean 'point'?)",
+        "x.toml: lights[0].type: must be one of point, spot, directional, got 'pont' (did you mean 'point'?)",
     ),
     "unknown-method": (
         set_("render.method", "whited"),

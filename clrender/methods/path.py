@@ -23,6 +23,11 @@ _LANES_EXCLUDED = (
     "HAS_MOTION",
     "HAS_TEXTURES",
     "HAS_ENVMAP",
+    "HAS_PLASTIC",
+    "HAS_CONDUCTORS",
+    "HAS_THIN",
+    "HAS_MASK",
+    "HAS_BLEND",
 )
 
 

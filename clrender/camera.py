@@ -1,4 +1,4 @@
-"""Pinhole camera: the image-plane vectors the camera kernel needs."""
+"""Pinhole, thin-lens and orthographic cameras: the image-plane vectors the camera kernel needs."""
 
 from __future__ import annotations
 
@@ -18,11 +18,17 @@ def _frame(cam: Camera, eye: np.ndarray, look_at: np.ndarray) -> tuple[np.ndarra
     right = np.cross(forward, cam.up)
     right /= np.linalg.norm(right)
     down = -np.cross(right, forward)
-    half_h = math.tan(math.radians(cam.fov) / 2)
-    half_w = half_h * cam.width / cam.height
-    du = right * (2 * half_w / cam.width)
-    dv = down * (2 * half_h / cam.height)
+    if cam.ortho_size is not None:  # the image plane through the eye, in world units
+        half_w, half_h = 0.5 * cam.ortho_size[0], 0.5 * cam.ortho_size[1]
+        forward = np.zeros(3)
+    else:  # the image plane at distance 1 along the view
+        half_h = math.tan(math.radians(cam.fov) / 2)
+        half_w = half_h * cam.frame_width / cam.frame_height
+    du = right * (2 * half_w / cam.frame_width)
+    dv = down * (2 * half_h / cam.frame_height)
     corner = forward - right * half_w - down * half_h
+    if cam.window is not None:  # a crop: the image starts at its window's corner
+        corner = corner + cam.window[0] * du + cam.window[1] * dv
     return eye, corner, du, dv
 
 
@@ -46,4 +52,8 @@ def is_moving(cam: Camera) -> bool:
 
 def camera_defines(cam: Camera) -> dict[str, bool]:
     """Compile-time facts kernels/film.cl and camera.cl use to skip unused work."""
-    return {"PINHOLE_CAMERA": cam.aperture <= 0.0, "STATIC_CAMERA": not is_moving(cam)}
+    return {
+        "PINHOLE_CAMERA": cam.aperture <= 0.0,
+        "STATIC_CAMERA": not is_moving(cam),
+        "ORTHOGRAPHIC_CAMERA": cam.ortho_size is not None,
+    }

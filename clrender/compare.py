@@ -117,7 +117,7 @@ def resized(scene: Scene, width: int | None, height: int | None) -> Scene:
         height = max(1, round(width * cam.height / cam.width))
     if height is not None and width is None:
         width = max(1, round(height * cam.width / cam.height))
-    return dataclasses.replace(scene, camera=dataclasses.replace(cam, width=width, height=height))
+    return dataclasses.replace(scene, camera=cam.resized(width, height))
 
 
 # --------------------------------------------------------------------------- arguments

@@ -644,8 +644,9 @@ class _Converter:
             if material.get("type") not in (None, "whitted", "diffuse", "conductor", "roughconductor"):
                 self.warn(e, "an area emitter on a dielectric: the emitter is rendered, the dielectric not")
                 material = {"type": "diffuse", "reflectance": 0.0, "emission": material["emission"]}
-        if obj.get("flip_normals", False):
-            self.warn(obj, f"shape '{t}': flip_normals is not supported (ignored)")
+        flip = bool(obj.get("flip_normals", False))
+        if flip and t == "sphere":
+            self.warn(obj, "sphere: flip_normals is not supported (ignored)")
         shape: dict[str, Any]
         if t == "sphere":
             c = np.array(obj.get("center", [0.0, 0.0, 0.0]), float)
@@ -674,7 +675,7 @@ class _Converter:
             name = self.filename(obj)
             shape = {"type": "mesh", "filename": name, "transform": [{"matrix": m.tolist()}]}
             if obj.get("face_normals", False):
-                self.warn(obj, "obj: face_normals is not supported for OBJ files (their vn are used)")
+                shape["face_normals"] = True
         elif t in ("ply", "serialized"):
             path = resolve_input(self.source, f"{self.where(obj)} filename", self.filename(obj), self.base_dir)
             reader = read_ply if t == "ply" else lambda p: read_serialized(p, int(obj.get("shape_index", 0)))
@@ -692,6 +693,8 @@ class _Converter:
             self.warn(obj, f"shape type '{t}' is not supported (skipped)")
             return
         shape["material"] = material
+        if flip and t != "sphere":
+            shape["flip_normals"] = True
         self.shapes.append(shape)
 
     def filename(self, obj: dict) -> str:
@@ -758,12 +761,12 @@ class _Converter:
         elif t == "envmap":
             name = self.filename(obj)
             env = {"type": "latlong", "file": name, "scale": self.number(obj, "scale", 1.0)}
-            r = m[:3, :3]
-            angle = math.degrees(math.atan2(r[0, 2], r[2, 2]))
-            if not np.allclose(r, _rotation(np.array([0.0, 1.0, 0.0]), angle)[:3, :3], atol=1e-6):
-                self.warn(obj, "emitter 'envmap': only rotations about +y are supported (the rest of to_world ignored)")
-            if angle:
-                env["rotate"] = angle
+            r = m[:3, :3] / np.linalg.norm(m[:3, :3], axis=0)  # a scale does not change directions
+            if np.allclose(r @ r.T, np.eye(3), atol=1e-5) and np.linalg.det(r) > 0:
+                if not np.allclose(r, np.eye(3), atol=1e-9):
+                    env["rotation"] = r.tolist()
+            else:
+                self.warn(obj, "emitter 'envmap': a to_world that shears or mirrors is rendered unrotated")
             self.environment = env
         elif t == "area":
             raise self.error(obj, "an 'area' emitter belongs inside a <shape>")
@@ -772,13 +775,15 @@ class _Converter:
 
     def sensor(self, obj: dict) -> None:
         t = obj.get("type")
-        if t not in ("perspective", "thinlens"):
-            raise self.error(obj, f"sensor type '{t}' is not supported (perspective and thinlens are)")
+        if t not in ("perspective", "thinlens", "orthographic"):
+            raise self.error(obj, f"sensor type '{t}' is not supported (perspective, thinlens and orthographic are)")
         films = self.children(obj, "film")
         film = films[0] if films else {}
         width, height = int(film.get("width", 768)), int(film.get("height", 576))
+        crop = None
         if any(k in film for k in ("crop_offset_x", "crop_offset_y", "crop_width", "crop_height")):
-            self.warn(film, "hdrfilm crop is not supported (the whole frame is rendered)")
+            ox, oy = int(film.get("crop_offset_x", 0)), int(film.get("crop_offset_y", 0))
+            crop = [ox, oy, int(film.get("crop_width", width - ox)), int(film.get("crop_height", height - oy))]
         filters = [v for v in film.values() if isinstance(v, dict) and v.get("type") not in (None,)]
         rfilter = next((f for f in filters if _kind(f) in ("rfilter", "unknown")), None)
         if rfilter is not None and rfilter.get("type") != "box":
@@ -789,6 +794,23 @@ class _Converter:
         eye, forward, up, left = m[:3, 3], m[:3, 2], m[:3, 1], m[:3, 0]
         if np.dot(np.cross(up, forward), left) < 0:
             self.warn(obj, "sensor to_world mirrors the image (a negative scale): rendered unmirrored")
+        if t == "orthographic":
+            # Mitsuba's view: x in [-1, 1], y in [-1/aspect, 1/aspect] of the camera's frame, scaled
+            # by to_world; its columns then carry that scale, their direction the frame's axes.
+            size = [2 * float(np.linalg.norm(left)), 2 * float(np.linalg.norm(up)) * height / width]
+            self.camera = {
+                "eye": eye.tolist(),
+                "look_at": (eye + forward / np.linalg.norm(forward)).tolist(),
+                "up": (up / np.linalg.norm(up)).tolist(),
+                "projection": "orthographic",
+                "ortho_size": size,
+                "width": width,
+                "height": height,
+            }
+            if crop is not None:
+                self.camera["crop"] = crop
+            self.sampling(obj)
+            return
         fov = self.number(obj, "fov", 0.0) if "fov" in obj else None
         if fov is None:
             focal = str(obj.get("focal_length", "50mm")).removesuffix("mm")
@@ -815,10 +837,16 @@ class _Converter:
             "width": width,
             "height": height,
         }
+        if crop is not None:
+            cam["crop"] = crop
         if t == "thinlens":
             cam["aperture"] = self.number(obj, "aperture_radius", 0.0)
             cam["focus_distance"] = self.number(obj, "focus_distance", 1.0)
         self.camera = cam
+        self.sampling(obj)
+
+    def sampling(self, obj: dict) -> None:
+        """The sensor's sampler: clrender's nearest, and the spp."""
         samplers = self.children(obj, "sampler")
         if samplers:
             s = samplers[0]
@@ -854,7 +882,7 @@ class _Converter:
         self.render["max_depth"] = max(depth, 1)
         self.render["rr_depth"] = max(1, min(int(obj.get("rr_depth", 5)), 64))
         if obj.get("hide_emitters", False):
-            self.warn(obj, "integrator hide_emitters is not supported (emitters are visible)")
+            self.render["hide_emitters"] = True
 
     def resolve_refs(self, d: dict) -> dict:
         """``{"type": "ref", "id": name}`` (load_dict's references) replaced by the named

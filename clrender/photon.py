@@ -690,7 +690,8 @@ class _PhotonRendererBase:
         self.method_name = method or settings.method
         self.scene, self.settings = scene, settings
         self.dscene = device_scene or upload(self.device, scene)
-        defines = {**self.dscene.defines, **photon_defines(settings), **self.EXTRA_DEFINES}
+        camera = {"ORTHOGRAPHIC_CAMERA": scene.camera.ortho_size is not None}  # kernels/camera.cl
+        defines = {**self.dscene.defines, **camera, **photon_defines(settings), **self.EXTRA_DEFINES}
         self.program = build(self.device, [PROGRAM_ENTRY], defines)
         self.grid = GridBuilder(self.device, self.program)
         self.tracer = PhotonTracer(self.device, self.dscene, settings, self.program, self.grid)
@@ -741,7 +742,7 @@ class _PhotonRendererBase:
         """World size of one pixel at the look-at distance."""
         cam = self.scene.camera
         dist = float(np.linalg.norm(np.asarray(cam.look_at) - np.asarray(cam.eye)))
-        return 2 * math.tan(math.radians(cam.fov) / 2) * dist / cam.height
+        return 2 * math.tan(math.radians(cam.fov) / 2) * dist / cam.frame_height
 
     def _reset_stats(self) -> None:
         st = self.stats

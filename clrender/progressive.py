@@ -180,6 +180,7 @@ def scene_hash(scene: Scene, method: str, max_depth: int, arrays: Any | None = N
     add("background", np.asarray(s.background, np.float64))
     add("ambient", np.asarray(s.ambient, np.float64))
     add("rr_depth", np.int64(s.rr_depth))
+    add("hide_emitters", np.int64(s.hide_emitters))
     h.update(f"sampler={getattr(s, 'sampler', 'independent')}".encode())
     add("max_depth", np.int64(max_depth))
     h.update(f"method={method}".encode())

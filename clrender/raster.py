@@ -135,7 +135,27 @@ def camera_view(cam: Camera, near: float) -> View:
 
     rec = camera_record(cam)
     eye, corner, du, dv = (rec[name][0, :3].astype(np.float64) for name in ("eye", "corner", "du", "dv"))
+    if cam.ortho_size is not None:
+        return parallel_view(eye, corner, du, dv, cam.width, cam.height)
     return perspective_view(eye, corner, du, dv, cam.width, cam.height, near)
+
+
+def parallel_view(eye, corner, du, dv, width: int, height: int) -> View:
+    """The orthographic projection whose pixel (px, py) is the ray from eye + corner + px du +
+    py dv along du x dv (kernels/camera.cl's ORTHOGRAPHIC_CAMERA); depth is measured from the eye."""
+    origin = np.asarray(eye, np.float64) + corner
+    f = np.cross(du, dv)
+    f /= np.linalg.norm(f)
+    m = np.zeros((4, 4))
+    for row, axis in enumerate((du, dv)):
+        m[row, :3] = axis / np.dot(axis, axis)
+        m[row, 3] = -m[row, :3] @ origin
+    m[2, :3], m[2, 3] = f, -f @ eye
+    m[3, 3] = 1.0
+    zero = np.zeros(3)
+    return View(
+        m, (origin, np.asarray(du), np.asarray(dv), f, zero, zero), width, height, True, 0.0, float(np.linalg.norm(du))
+    )
 
 
 def cube_face_view(position, k: int, size: int, near: float) -> View:
@@ -610,6 +630,7 @@ def render_cube_map(scene: Scene, centre, size: int, method: str = "whitted", sp
             aperture=0.0,
             end_eye=None,
             end_look_at=None,
+            window=None,
         )
         images.append(make_renderer(dataclasses.replace(scene, camera=cam), method, **kw).render(spp))
     return Environment("cube", images, [None] * 6, np.ones(3), np.eye(3), "bilinear")

@@ -6,6 +6,7 @@ device sees only three primitive kinds. The schema is documented in ``docs/scene
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import stat
@@ -46,6 +47,28 @@ class Camera:
     focus_distance: float = 1.0  # distance of the plane in focus
     end_eye: np.ndarray | None = None  # pose at shutter close, for camera motion blur
     end_look_at: np.ndarray | None = None
+    # A crop (Mitsuba's hdrfilm crop): the image is the width x height window at pixel (x, y) of a
+    # frame of frame_width x frame_height pixels, which fov describes; None: the whole frame.
+    window: tuple[float, float, float, float] | None = None
+    # Orthographic projection (Mitsuba's orthographic): the frame's (width, height) in world units,
+    # rays parallel to the view; None: perspective, through the eye.
+    ortho_size: tuple[float, float] | None = None
+
+    @property
+    def frame_width(self) -> float:
+        return self.window[2] if self.window else self.width
+
+    @property
+    def frame_height(self) -> float:
+        return self.window[3] if self.window else self.height
+
+    def resized(self, width: int, height: int) -> Camera:
+        """The same view at another image size (a crop window scales with it)."""
+        window = self.window
+        if window is not None:
+            sx, sy = width / self.width, height / self.height
+            window = (window[0] * sx, window[1] * sy, window[2] * sx, window[3] * sy)
+        return dataclasses.replace(self, width=width, height=height, window=window)
 
 
 @dataclass
@@ -148,6 +171,7 @@ class Settings:
     background: np.ndarray = field(default_factory=lambda: np.zeros(3))
     ambient: np.ndarray = field(default_factory=lambda: np.zeros(3))
     rr_depth: int = 5  # path tracing: Russian roulette from this many segments on
+    hide_emitters: bool = False  # path tracing: camera rays see through area lights, not the background
     sampler: str = "independent"  # pixel, lens and light samples: independent, stratified or sobol
     # Photon methods (photon, sppm, illumination-map: clrender/photon.py).
     photons: int = 200_000  # photon paths a photon pass emits (photon: the maps; sppm: each iteration)
@@ -211,6 +235,30 @@ def _camera(f: Fields) -> Camera:
         aperture=f.number("aperture", 0.0, lo=0.0),
         focus_distance=f.number("focus_distance", float(np.linalg.norm(view)), lo=0.0, lo_open=True),
     )
+    if f.string("projection", "perspective", choices=("perspective", "orthographic")) == "orthographic":
+        size = f.items("ortho_size")
+        if not (
+            len(size) == 2 and all(isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0 for v in size)
+        ):
+            raise f.error("ortho_size", f"must be [width, height] in world units, both > 0, got {show(size)}")
+        if not all(math.isfinite(v) and v <= MAX_MAGNITUDE for v in size):
+            raise f.error("ortho_size", f"must be finite and at most {MAX_MAGNITUDE:g}, got {show(size)}")
+        if cam.aperture > 0:
+            raise f.error("aperture", "an orthographic camera has no lens")
+        cam.ortho_size = (float(size[0]), float(size[1]))
+    if f.has("crop"):
+        crop = f.items("crop")
+        if not (
+            isinstance(crop, list)
+            and len(crop) == 4
+            and all(isinstance(v, int) and not isinstance(v, bool) for v in crop)
+        ):
+            raise f.error("crop", f"must be [x, y, width, height] in whole pixels, got {show(crop)}")
+        x, y, w, h = crop
+        if not (x >= 0 and y >= 0 and w >= 1 and h >= 1 and x + w <= cam.width and y + h <= cam.height):
+            raise f.error("crop", f"must lie inside the {cam.width}x{cam.height} frame, got {crop}")
+        cam.window = (float(x), float(y), float(cam.width), float(cam.height))
+        cam.width, cam.height = w, h
     if f.has("motion"):
         mf = f.sub("motion")
         cam.end_eye = mf.vector("eye", list(eye))
@@ -601,10 +649,17 @@ class _Builder:
             self.add_mesh(f, m, pos, None, uv, material)
         else:
             pos, nrm, uv = _mesh_arrays(f, self.base_dir)
+            if f.boolean("face_normals", False):  # flat shading: the file's normals are not used
+                nrm = None
             self.add_mesh(f, m, pos, nrm, uv, material)
         f.done()
 
     def add_mesh(self, f: Fields, m: np.ndarray, pos, nrm, uv, material: int) -> None:
+        if f.boolean("flip_normals", False):  # the other side becomes the front (Mitsuba's flip_normals)
+            corners = [0, 2, 1]
+            pos = pos[:, corners]
+            nrm = None if nrm is None else -nrm[:, corners]
+            uv = None if uv is None else uv[:, corners]
         uv_spec = tx.uv_mapping_spec(f)
         uv_map = tx.uv_mapping(uv_spec, m, pos.reshape(-1, 3).min(axis=0), pos.reshape(-1, 3).max(axis=0))
         with np.errstate(over="ignore", invalid="ignore"):
@@ -669,6 +724,7 @@ def _settings(f: Fields) -> Settings:
         background=f.color("background", 0.0),
         ambient=f.color("ambient", 0.0),
         rr_depth=f.integer("rr_depth", 5, lo=1, hi=MAX_DEPTH_LIMIT),
+        hide_emitters=f.boolean("hide_emitters", False),
         sampler=f.string("sampler", "independent", choices=SAMPLERS),
         photons=f.integer("photons", 200_000, lo=1, hi=1 << 30),
         photons_stored=f.integer("photons_stored", 0, lo=0, hi=1 << 30),
@@ -791,4 +847,5 @@ def load(path: str | Path, *, allow_paths: Sequence[str | Path] = (), defines: d
 
 
 def horizontal_fov(camera: Camera) -> float:
-    return math.degrees(2 * math.atan(math.tan(math.radians(camera.fov) / 2) * camera.width / camera.height))
+    aspect = camera.frame_width / camera.frame_height
+    return math.degrees(2 * math.atan(math.tan(math.radians(camera.fov) / 2) * aspect))

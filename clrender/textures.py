@@ -366,10 +366,21 @@ def parse_environment(f: Fields, base_dir: Path) -> Environment:
             raise f.error("faces", f'only cube maps take faces; a {kind} map takes file = "image"')
         path, img = read_image(f.source, f.field("file"), f.raw("file"), base_dir, srgb)
         paths, images = [path], [img]
-    angle = math.radians(f.number("rotate", 0.0))
-    c, s = math.cos(angle), math.sin(angle)
-    # Turning the environment by +angle about +y turns directions by -angle into its frame.
-    rotation = np.array([[c, 0.0, -s], [0.0, 1.0, 0.0], [s, 0.0, c]])
+    if f.has("rotation"):  # the map's frame in the world: world directions turn by its transpose
+        if f.has("rotate"):
+            raise f.error("rotate", "give either rotate or rotation")
+        rows = f.items("rotation")
+        r = np.array(rows, float) if all(isinstance(row, list) and len(row) == 3 for row in rows) else None
+        if r is None or r.shape != (3, 3) or not np.isfinite(r).all():
+            raise f.error("rotation", f"must be 3 rows of 3 numbers, got {rows!r}"[:200])
+        if not (np.allclose(r @ r.T, np.eye(3), atol=1e-5) and np.linalg.det(r) > 0):
+            raise f.error("rotation", f"must be a rotation (orthonormal, no mirroring), got {r.round(4).tolist()}")
+        rotation = r.T
+    else:
+        angle = math.radians(f.number("rotate", 0.0))
+        c, s = math.cos(angle), math.sin(angle)
+        # Turning the environment by +angle about +y turns directions by -angle into its frame.
+        rotation = np.array([[c, 0.0, -s], [0.0, 1.0, 0.0], [s, 0.0, c]])
     env = Environment(
         kind,
         images,

@@ -1,4 +1,5 @@
-// Camera rays: a pinhole or a thin lens (depth of field, slide 23), optionally moving over the
+// Camera rays: a pinhole, a thin lens (depth of field, slide 23) or parallel rays (orthographic,
+// ORTHOGRAPHIC_CAMERA: corner, du, dv then span the image plane through the eye), optionally moving over the
 // shutter interval (motion blur, slide 25). The camera is given at shutter open and close by its
 // eye point and the vectors from the eye to the image plane (at distance 1 along the view) top-left
 // corner and along one pixel right and down (see clrender/camera.py).
@@ -31,6 +32,13 @@ Ray camera_ray(const Camera* cam, float px, float py, float2 u_lens, float t) {
     r.o = eye;
     r.tmax = INFINITY;
     r.time = t;
+#ifdef ORTHOGRAPHIC_CAMERA
+    // Parallel rays: from the point of the image plane (through the eye) along the view, which is
+    // right x down.
+    r.o = eye + d;
+    r.d = normalize(cross(du, dv));
+    return r;
+#endif
     float aperture = cam->eye.w;
     if (aperture > 0.0f) {
         // Every ray through the lens meets the pinhole ray on the plane in focus.

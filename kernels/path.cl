@@ -61,6 +61,23 @@ float hit_light_pdf(const Scene* s, const Hit* h, const SurfaceHit* sh, float3 f
 }
 #endif
 
+#ifdef HIDE_EMITTERS
+// Whether the hit shape emits (on either side), as Mitsuba asks of a shape with an emitter.
+inline bool hit_is_emitter(const Scene* s, const Hit* h) {
+    int m = -1;
+#ifdef HAS_TRIANGLES
+    if (h->kind == PRIM_TRIANGLE) m = s->tri_mat[h->index];
+#endif
+#ifdef HAS_SPHERES
+    if (h->kind == PRIM_SPHERE) m = s->sphere_mat[h->index];
+#endif
+#ifdef HAS_PLANES
+    if (h->kind == PRIM_PLANE) m = s->plane_mat[h->index];
+#endif
+    return m >= 0 && max3(s->materials[m].emission.xyz) > 0.0f;
+}
+#endif
+
 float3 path_radiance(const Scene* s, Ray ray, float3 background, uint pixel, uint index, uint seed, PathSampler ps,
                      int* rays) {
     float3 L = (float3)(0.0f), beta = (float3)(1.0f);
@@ -71,7 +88,19 @@ float3 path_radiance(const Scene* s, Ray ray, float3 background, uint pixel, uin
     for (int depth = 0; depth < MAX_DEPTH; ++depth) {
         Hit h;
         *rays += 1;
-        if (!intersect_scene(s, &ray, &h)) {
+        bool found = intersect_scene(s, &ray, &h);
+#ifdef HIDE_EMITTERS
+        // Mitsuba's hide_emitters: camera rays pass through area emitters and do not see the
+        // background; light still arrives from both by every later bounce.
+        for (int skip = 0; depth == 0 && found && skip < 16 && hit_is_emitter(s, &h); ++skip) {
+            SurfaceHit through = surface_at(s, &ray, &h);
+            ray = spawn_ray(&through, ray.d);
+            *rays += 1;
+            found = intersect_scene(s, &ray, &h);
+        }
+        if (!found && depth == 0) break;
+#endif
+        if (!found) {
             L += beta * scene_background(s, ray.d, background);
             break;
         }

@@ -263,7 +263,7 @@ def test_cli_renders_xml_with_defines(tmp_path):
 
 
 @pytest.mark.parametrize(
-    "name", ["cornell_box", "materials", "shapes", "plastic", "conductors", "sheets", "anisotropic"]
+    "name", ["cornell_box", "materials", "shapes", "plastic", "conductors", "sheets", "anisotropic", "orthographic"]
 )
 def test_imported_scenes_match_mitsuba_per_pixel(device, name):
     """Per-pixel Z-test against Mitsuba 3.9.1's own render of the same XML (16 batches of 256 spp
@@ -287,7 +287,9 @@ def test_imported_scenes_match_mitsuba_per_pixel(device, name):
     assert abs(img.mean() / ref.mean() - 1) < 0.005
 
 
-@pytest.mark.parametrize("name", ["materials", "sheets", pytest.param("shapes", marks=pytest.mark.slow)])
+@pytest.mark.parametrize(
+    "name", ["materials", "sheets", "orthographic", pytest.param("shapes", marks=pytest.mark.slow)]
+)
 def test_every_method_renders_an_imported_scene(device, name):
     """Whitted, scanline and the photon methods read the imported materials too (one of each
     family of readers: raycast, distributed and hybrid shade as Whitted does, the illumination
@@ -295,7 +297,54 @@ def test_every_method_renders_an_imported_scene(device, name):
     from clrender.render import make_renderer
     from clrender.scene import METHODS
 
-    scene = clrender.load(REPO / "tests" / "data" / "mitsuba" / f"{name}.xml", defines={"res": "8"})
+    res = "32" if name == "orthographic" else "8"  # its film crops 26x24 out of 32x32 pixels
+    scene = clrender.load(REPO / "tests" / "data" / "mitsuba" / f"{name}.xml", defines={"res": res})
+    size = (scene.camera.height, scene.camera.width, 3)
     for method in METHODS if name == "shapes" else ("whitted", "scanline", "photon", "sppm"):
         image = make_renderer(scene, method, device=device).render(spp=2, seed=1)
-        assert image.shape == (8, 8, 3) and np.isfinite(image).all() and image.mean() > 0.05, method
+        assert image.shape == size and np.isfinite(image).all() and image.mean() > 0.05, method
+
+
+def test_film_crop_is_a_window_of_the_full_frame(device, tmp_path):
+    """hdrfilm crop_offset/crop_width/crop_height: the pixels of the window, nothing else (ray
+    casting is deterministic, so the crop equals the same pixels of the full render)."""
+    src = (REPO / "tests" / "data" / "mitsuba" / "materials.xml").read_text()
+    full_scene = clrender.load(REPO / "tests" / "data" / "mitsuba" / "materials.xml", defines={"res": "24"})
+    full = clrender.render(full_scene, method="raycast", spp=1, device=device)
+    crop = '<integer name="crop_offset_x" value="5"/><integer name="crop_offset_y" value="7"/>'
+    crop += '<integer name="crop_width" value="11"/><integer name="crop_height" value="9"/>'
+    path = tmp_path / "cropped.xml"
+    path.write_text(src.replace('<rfilter type="box"/>', '<rfilter type="box"/>' + crop))
+    scene = clrender.load(path, defines={"res": "24"})
+    assert (scene.camera.width, scene.camera.height) == (11, 9)
+    part = clrender.render(scene, method="raycast", spp=1, device=device)
+    np.testing.assert_allclose(part, full[7:16, 5:16], rtol=1e-4, atol=1e-5)
+    # a crop scales with the image when the CLI resizes it
+    assert scene.camera.resized(22, 18).window == (10.0, 14.0, 48.0, 48.0)
+
+
+def test_flip_normals_and_face_normals(tmp_path):
+    """flip_normals turns a mesh's front (an area light shining away lights the floor once
+    flipped); face_normals drops a mesh's vertex normals. Spheres cannot flip (one warning)."""
+    light = """<shape type="rectangle">
+        <transform name="to_world"><rotate x="1" angle="-90"/><translate y="2"/></transform>
+        <emitter type="area"><rgb name="radiance" value="5"/></emitter>{flip}</shape>"""
+    floor = '<shape type="rectangle"><transform name="to_world"><scale value="3"/><rotate x="1" angle="-90"/></transform></shape>'
+    cam = SENSOR.replace("$fov", "60").replace('origin="1, 2, 3" target="1, 2, 0"', 'origin="0, 1, 3" target="0, 0, 0"')
+    images = []
+    for flip in ("", '<boolean name="flip_normals" value="true"/>'):
+        scene = clrender.load(write(tmp_path, "f.xml", cam + floor + light.format(flip=flip)))
+        images.append(clrender.render(scene, method="path", spp=16))
+    assert images[0].mean() < 0.05 and images[1].mean() > 5 * max(images[0].mean(), 0.01)
+    ply = tmp_path / "tri.ply"
+    ply.write_text("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
+                   "property float nx\nproperty float ny\nproperty float nz\nelement face 1\n"
+                   "property list uchar int vertex_indices\nend_header\n0 0 0 0 0 1\n1 0 0 0 0 1\n0 1 0 0 0 1\n"
+                   "3 0 1 2\n")  # fmt: skip
+    body = cam + '<shape type="ply"><string name="filename" value="tri.ply"/>{}</shape>'
+    smooth = clrender.load(write(tmp_path, "p.xml", body.format("")))
+    flat = clrender.load(write(tmp_path, "q.xml", body.format('<boolean name="face_normals" value="true"/>')))
+    assert smooth.meshes[0].normals is not None and flat.meshes[0].normals is None
+    sphere = '<shape type="sphere"><boolean name="flip_normals" value="true"/></shape>'
+    scene = clrender.load(write(tmp_path, "s.xml", cam + sphere))
+    assert any("sphere: flip_normals is not supported" in w for w in scene.warnings)

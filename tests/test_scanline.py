@@ -623,3 +623,21 @@ def test_render_and_cli_dispatch_the_raster_methods(tmp_path, capsys):
     args = ["render", str(SCENES / "checker_floor.toml"), "-o", str(out), "--width", "32", "--affine"]
     assert main([*args, "--method", "whitted"]) == 2
     assert "--affine applies to the scanline and hybrid methods only" in capsys.readouterr().err
+
+
+def test_environment_rotation_matrix_is_the_frame_of_the_map():
+    """rotation = R (the map's frame in the world) turns the sky as R does: R about +y by 30
+    degrees is rotate = 30, and a tilt about +x moves the horizon (the image changes)."""
+    d = {"camera": camera([0, 0, 0], [0.2, 0.1, -1.0], 24, 18, fov=80), "environment": dict(ENVS["latlong"])}
+    d["environment"]["rotate"] = 30
+    by_angle = clrender.render(clrender.load_dict(d, base_dir=TEXTURES), method="raycast")
+    c, s = np.cos(np.radians(30)), np.sin(np.radians(30))
+    d["environment"] = {**ENVS["latlong"], "rotation": [[c, 0, s], [0, 1, 0], [-s, 0, c]]}
+    by_matrix = clrender.render(clrender.load_dict(d, base_dir=TEXTURES), method="raycast")
+    np.testing.assert_allclose(by_matrix, by_angle, rtol=1e-5, atol=1e-6)
+    d["environment"] = {**ENVS["latlong"], "rotation": [[1, 0, 0], [0, c, -s], [0, s, c]]}
+    tilted = clrender.render(clrender.load_dict(d, base_dir=TEXTURES), method="raycast")
+    assert np.abs(tilted - by_angle).mean() > 1e-2
+    d["environment"] = {**ENVS["latlong"], "rotation": [[1, 0, 0], [0, 1, 0], [0, 0, -1]]}
+    with pytest.raises(clrender.SceneError, match="must be a rotation"):
+        clrender.load_dict(d, base_dir=TEXTURES)

@@ -32,7 +32,7 @@ _LANES_EXCLUDED = (
 
 
 def defines(settings: Settings) -> dict[str, object]:
-    return {"MAX_DEPTH": settings.max_depth, "RR_DEPTH": settings.rr_depth}
+    return {"MAX_DEPTH": settings.max_depth, "RR_DEPTH": settings.rr_depth, "HIDE_EMITTERS": settings.hide_emitters}
 
 
 @dataclass(frozen=True)
@@ -68,4 +68,4 @@ def lanes_supported(dscene, is_cpu: bool) -> bool:
 
 def variant(device, dscene, settings: Settings) -> Variant | None:
     """The eight-lane kernel where it applies (CPU devices, see lanes_supported)."""
-    return LANES if lanes_supported(dscene, device.is_cpu) else None
+    return LANES if lanes_supported(dscene, device.is_cpu) and not settings.hide_emitters else None

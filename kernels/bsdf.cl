@@ -187,9 +187,10 @@ inline float mf_transmit_f(const Microfacet* d, float3 n, float3 wo, float3 wi, 
            (denom * denom * fabs(ci * co)) / (eta * eta);
 }
 
-// Density of reflecting wo to wi about a sampled microfacet normal h.
-inline float mf_reflect_pdf(const Microfacet* d, float3 n, float3 wo, float3 h) {
-    return mf_pdf(d, n, h) / (4.0f * fabs(dot(wo, h)));
+// Density of reflecting wo to wi about a microfacet normal h that a lobe picked with probability
+// p samples (p D cos / (4 |wo.h|), rounded in that order).
+inline float mf_reflect_pdf(const Microfacet* d, float p, float3 n, float3 wo, float3 h) {
+    return p * mf_pdf(d, n, h) / (4.0f * fabs(dot(wo, h)));
 }
 
 // Half vector of a refraction pair, on wo's side of the surface (n faces wo).
@@ -275,7 +276,7 @@ float3 plastic_eval(__global const Material* m, const SurfaceHit* sh, float3 wo,
         float3 h = normalize(wo + wi);
         float fr = fresnel_dielectric(dot(wo, h), p.eta);
         f += p.tint * (fr * mf_reflect_f(&p.mf, n, wo, wi, h));
-        *pdf += ps * mf_reflect_pdf(&p.mf, n, wo, h);
+        *pdf += mf_reflect_pdf(&p.mf, ps, n, wo, h);
     }
     return f;
 }
@@ -352,7 +353,7 @@ float3 surface_eval(__global const Material* m, const SurfaceHit* sh, float3 wo,
             float fr = fresnel ? fresnel_dielectric(dot(wo, h), relative_eta(m, sh->front)) : 1.0f;
             float3 tint = fresnel ? material_kr(m, sh) * fr : material_mirror(m, sh, dot(wo, h));
             f += tint * mf_reflect_f(&mf, n, wo, wi, h);
-            *pdf += (fresnel ? fr : c.reflect) * mf_reflect_pdf(&mf, n, wo, h);
+            *pdf += mf_reflect_pdf(&mf, fresnel ? fr : c.reflect, n, wo, h);
         }
         if (!reflection && ci < 0.0f && c.transmit > 0.0f) {
             float eta = relative_eta(m, sh->front);
@@ -685,10 +686,11 @@ inline bool bsdf_is_delta(__global const Material* m, const SurfaceHit* sh) {
     return !(bsdf_lobes(m, sh) & BSDF_NONDELTA);
 }
 
-// True when the BSDF is the Lambertian kd / pi (on its active side), *f set to it: what the
-// photon estimates may evaluate without bsdf_eval.
+// True when the non-delta part of the BSDF is the Lambertian (1 - kr)(1 - kt) kd / pi (on its
+// active side), *f set to it: what the photon estimates may evaluate without bsdf_eval (a smooth
+// mixture without glossy lobes; its mirror and refraction are delta lobes no estimate reaches).
 inline bool bsdf_lambert(__global const Material* m, const SurfaceHit* sh, float3* f) {
-    *f = material_kd(m, sh) * (1.0f / M_PI_F);
-    if (material_flags(m) & (MAT_PLASTIC | MAT_MASK | MAT_BLEND)) return false;
-    return bsdf_lobes(m, sh) == (BSDF_DIFFUSE | BSDF_REFLECTION);
+    *f = (1.0f - material_kr(m, sh)) * (1.0f - m->kt.xyz) * material_kd(m, sh) * (1.0f / M_PI_F);
+    if (material_flags(m) & (MAT_FRESNEL | MAT_PLASTIC | MAT_THIN | MAT_MASK | MAT_BLEND)) return false;
+    return is_smooth(m) && !(bsdf_lobes(m, sh) & BSDF_GLOSSY);
 }

@@ -76,7 +76,7 @@ LightSample sample_one_light(const Scene* s, int i, float3 p, float2 u, float ti
         float d2 = dot(to, to);
         ls.wi = to / sqrt(d2);
         ls.point = l.pos_type.xyz;
-        ls.li = l.power.xyz * (spot_falloff(&l, -ls.wi) / d2);
+        ls.li = l.power.xyz * spot_falloff(&l, -ls.wi) / d2;  // exactly power / d2 without a cone
         return ls;
     }
     ls.delta = false;

@@ -151,6 +151,16 @@ def look_at(origin: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.ndarra
     return m
 
 
+def find(name: str, folders: list[Path]) -> Path:
+    """The first folder holding file ``name`` (relative), else the first folder (whose error the
+    reader then reports)."""
+    if not Path(name).is_absolute():
+        for folder in folders:
+            if (folder / name).exists():
+                return folder
+    return folders[0]
+
+
 class _XmlReader:
     def __init__(self, source: str, defines: dict[str, str], allow_paths: list[Path]) -> None:
         self.source = source
@@ -158,6 +168,7 @@ class _XmlReader:
         self.allow_paths = allow_paths
         self.ids: dict[str, dict] = {}
         self.counter = 0
+        self.search: list[Path] = []  # <path> folders, the latest first (Mitsuba's file resolver)
 
     def error(self, node: _Node, message: str) -> SceneError:
         return SceneError(node.file, f"line {node.line}", message)
@@ -188,11 +199,14 @@ class _XmlReader:
                 if depth >= MAX_INCLUDE_DEPTH:
                     raise self.error(child, f"<include> nested more than {MAX_INCLUDE_DEPTH} deep")
                 name = self.attr(child, "filename", required=True)
-                path = resolve_input(self.source, f"{child.where()} include", name, base)
+                path = resolve_input(self.source, f"{child.where()} include", name, find(name, [base, *self.search]))
                 sub = _parse_file(path, str(path))
                 self._children(sub, out, path.parent, depth + 1)
             elif child.tag == "path":
-                continue  # search paths: files are found relative to the scene file here
+                # A search folder, relative to the file that names it: files not found beside the
+                # file naming them are looked up there (the latest <path> first), as Mitsuba does.
+                value = Path(self.attr(child, "value", required=True))
+                self.search.insert(0, value if value.is_absolute() else base / value)
             else:
                 key, value = self._entry(child, base, depth)
                 if key in out and child.tag not in ("shape", "emitter", "bsdf", "texture"):
@@ -205,6 +219,8 @@ class _XmlReader:
     def _object(self, node: _Node, base: Path, depth: int) -> dict:
         kind = self.attr(node, "type", required=True)
         obj: dict[str, Any] = {"type": kind, "__line__": node.where(), "__kind__": node.tag, "__base__": str(base)}
+        if self.search:
+            obj["__search__"] = [str(p) for p in self.search]
         self._children(node, obj, base, depth)
         ident = self.attr(node, "id")
         if ident is not None:
@@ -465,10 +481,7 @@ class _Converter:
                 c0, c1 = self.color(v, "color0", 0.4), self.color(v, "color1", 0.2)
                 if isinstance(c0, dict) or isinstance(c1, dict):
                     raise self.error(v, "checkerboard: nested textures are not supported")
-                out = {"procedural": "checker", "checks": 2, "colors": [c0, c1]}
-                if "to_uv" in v:
-                    self.warn(v, "checkerboard 'to_uv' is not supported (ignored)")
-                return out
+                return {"procedural": "checker", "checks": 2, "colors": [c0, c1], **self.to_uv(v)}
             self.warn(v, f"texture type '{t}' is not supported (rendered as 0.5)")
             return 0.5
         raise self.error(obj, f"{obj.get('type')} '{key}': not a colour: {v!r}")
@@ -477,7 +490,7 @@ class _Converter:
         name = v.get("filename")
         if not isinstance(name, str):
             raise self.error(v, "bitmap needs a 'filename'")
-        base = Path(v.get("__base__", self.base_dir))
+        base = self.folder_of(v, name)
         path = (base / name) if not Path(name).is_absolute() else Path(name)
         out: dict[str, Any] = {
             "texture": os.path.relpath(path, self.base_dir) if not Path(name).is_absolute() else name
@@ -488,11 +501,16 @@ class _Converter:
         out["wrap"] = {"repeat": "repeat", "clamp": "clamp", "mirror": "mirror"}.get(wrap, "repeat")
         if v.get("raw", False):
             out["srgb"] = False
-        if "to_uv" in v:
-            m = _matrix(v["to_uv"])
-            out["scale"] = [float(m[0, 0]), float(m[1, 1])]
-            out["offset"] = [float(m[0, 3]), float(m[1, 3])]
-        return out
+        return {**out, **self.to_uv(v)}
+
+    def to_uv(self, v: dict) -> dict:
+        """A texture's to_uv as clrender's uv scale and offset (a rotation or shear: warning)."""
+        if "to_uv" not in v:
+            return {}
+        m = _matrix(v["to_uv"])
+        if abs(m[0, 1]) > 1e-9 or abs(m[1, 0]) > 1e-9:
+            self.warn(v, f"texture '{v.get('type')}': a rotated or sheared to_uv is rendered with its scale only")
+        return {"scale": [float(m[0, 0]), float(m[1, 1])], "offset": [float(m[0, 3]), float(m[1, 3])]}
 
     def ior(self, obj: dict, key: str, default: float) -> float:
         v = obj.get(key, default)
@@ -701,8 +719,13 @@ class _Converter:
         name = obj.get("filename")
         if not isinstance(name, str):
             raise self.error(obj, f"{obj.get('type')} needs a 'filename'")
-        base = Path(obj.get("__base__", self.base_dir))
+        base = self.folder_of(obj, name)
         return os.path.relpath(base / name, self.base_dir) if not Path(name).is_absolute() else name
+
+    def folder_of(self, obj: dict, name: str) -> Path:
+        """Where the file an object names is: beside its XML file, else in a <path> folder."""
+        base = Path(obj.get("__base__", self.base_dir))
+        return find(name, [base, *(Path(p) for p in obj.get("__search__", []))])
 
     def tessellate(self, obj: dict, t: str) -> dict:
         n = DISK_SEGMENTS
@@ -760,7 +783,7 @@ class _Converter:
             self.render["background"] = radiance
         elif t == "envmap":
             name = self.filename(obj)
-            env = {"type": "latlong", "file": name, "scale": self.number(obj, "scale", 1.0)}
+            env = {"type": "latlong", "file": name, "scale": self.number(obj, "scale", 1.0), "poles": True}
             r = m[:3, :3] / np.linalg.norm(m[:3, :3], axis=0)  # a scale does not change directions
             if np.allclose(r @ r.T, np.eye(3), atol=1e-5) and np.linalg.det(r) > 0:
                 if not np.allclose(r, np.eye(3), atol=1e-9):
@@ -1040,7 +1063,10 @@ def read_serialized(path: Path, index: int = 0) -> tuple[np.ndarray, np.ndarray,
     count = struct.unpack_from("<I", data, len(data) - 4)[0]
     if not 0 <= index < count or count > 1 << 20:
         raise ValueError(f"shape_index {index} out of range (the file holds {count} meshes)")
-    offsets = struct.unpack_from(f"<{count}Q", data, len(data) - 4 - 8 * count)
+    # The table of mesh offsets before the count: 64-bit in version 4 files, 32-bit in version 3.
+    _, first_version = struct.unpack_from("<HH", data, 0)
+    wide = first_version >= 4
+    offsets = struct.unpack_from(f"<{count}{'Q' if wide else 'I'}", data, len(data) - 4 - (8 if wide else 4) * count)
     start = offsets[index]
     ident, version = struct.unpack_from("<HH", data, start)
     if ident != 0x041C or version not in (3, 4):

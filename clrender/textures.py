@@ -334,9 +334,10 @@ class Environment:
     scale: np.ndarray  # rgb multiplier
     rotation: np.ndarray  # (3, 3) world direction -> map frame
     filter: str = "bilinear"
+    poles: bool = False  # lat-long: the first and last rows lie on the poles (Mitsuba's envmap)
 
     def key(self) -> tuple:
-        return (self.kind, tuple(str(p) for p in self.paths), self.scale.tobytes(), self.rotation.tobytes())
+        return (self.kind, tuple(str(p) for p in self.paths), self.scale.tobytes(), self.rotation.tobytes(), self.poles)
 
 
 def parse_environment(f: Fields, base_dir: Path) -> Environment:
@@ -388,7 +389,10 @@ def parse_environment(f: Fields, base_dir: Path) -> Environment:
         f.color("scale", 1.0),
         rotation,
         f.string("filter", "bilinear", choices=FILTERS),
+        f.boolean("poles", False),
     )
+    if env.poles and kind != "latlong":
+        raise f.error("poles", f"applies to latlong maps only, this one is {kind}")
     f.done()
     return env
 
@@ -455,6 +459,7 @@ def environment_record(env: Environment, texels: _Texels) -> np.ndarray:
     rec = np.zeros(1, ENV_DTYPE)
     rec["info"][0, 0] = ENV_TYPES.index(env.kind)
     rec["info"][0, 1] = FILTERS.index(env.filter)
+    rec["info"][0, 2] = int(env.poles)
     for k, img in enumerate(env.images):
         first, w, h = texels.add(img)
         rec["face"][0, k] = (TEX_KIND["image"], first, w, h)

@@ -377,6 +377,26 @@ void surface_sample(__global const Material* m, const SurfaceHit* sh, float3 wo,
     if (!material_active_side(m, sh->front)) return;
     float3 n = sh->ns;
     float co = dot(n, wo);
+#ifdef HAS_THIN
+    if (material_flags(m) & MAT_THIN) {
+        // A thin sheet: reflect with probability R, else pass straight through; both delta. Both
+        // sides alike, so a view below a tilted shading normal scatters too (as in Mitsuba).
+        float r = fresnel_thin(fabs(co), m->ks_ior.w);
+        bs->delta = true;
+        if (u.x < r) {
+            bs->wi = reflect_dir(-wo, n);
+            bs->weight = material_kr(m, sh);
+            bs->pdf = r;
+            bs->lobe = BSDF_SPECULAR | BSDF_REFLECTION;
+        } else {
+            bs->wi = -wo;
+            bs->weight = m->kt.xyz;
+            bs->pdf = 1.0f - r;
+            bs->lobe = BSDF_SPECULAR | BSDF_TRANSMISSION;
+        }
+        return;
+    }
+#endif
     if (co <= 0.0f) return;
     float2 uv = u.yz;
 #ifdef HAS_PLASTIC
@@ -386,25 +406,6 @@ void surface_sample(__global const Material* m, const SurfaceHit* sh, float3 wo,
     }
 #endif
     float3 kr = material_kr(m, sh), kt = m->kt.xyz;
-#ifdef HAS_THIN
-    if (material_flags(m) & MAT_THIN) {
-        // A thin sheet: reflect with probability R, else pass straight through; both delta.
-        float r = fresnel_thin(co, m->ks_ior.w);
-        bs->delta = true;
-        if (u.x < r) {
-            bs->wi = reflect_dir(-wo, n);
-            bs->weight = kr;
-            bs->pdf = r;
-            bs->lobe = BSDF_SPECULAR | BSDF_REFLECTION;
-        } else {
-            bs->wi = -wo;
-            bs->weight = kt;
-            bs->pdf = 1.0f - r;
-            bs->lobe = BSDF_SPECULAR | BSDF_TRANSMISSION;
-        }
-        return;
-    }
-#endif
     LobeChoice c = lobe_choice(m, sh);
     bool fresnel = material_flags(m) & MAT_FRESNEL;
     Microfacet mf = material_microfacet(m, sh);

@@ -10,7 +10,7 @@
 //   looking up (+y) and up +z looking down (-y);
 // - mirror ball: the ball seen from +z, image up = +y;
 // - lat-long: the centre column looks along +z, columns run towards -x (to the right, seen from
-//   inside), the top row is +y.
+//   inside), the top row is +y (half a row below it, or on it with info.z as Mitsuba has it).
 // requires: types.cl texture.cl
 
 #define ENV_CUBE 0
@@ -18,7 +18,7 @@
 #define ENV_LATLONG 2
 
 typedef struct {
-    int4 info;     // x: ENV_*, y: FILTER_*
+    int4 info;     // x: ENV_*, y: FILTER_*, z: lat-long rows on the poles (Mitsuba's)
     int4 face[6];  // per face (sphere maps: face[0]): (TEX_IMAGE, first texel, C, R)
     float4 rot[3]; // rows: world direction -> map frame
     float4 scale;  // rgb radiance multiplier
@@ -59,6 +59,10 @@ float3 environment_lookup(__global const Environment* env, __global const float4
         st = m > 0.0f ? (float2)(d.x / m + 0.5f, d.y / m + 0.5f) : (float2)(0.5f, 0.0f);
     } else {
         st = (float2)(0.5f - 0.5f * atan2pi(d.x, d.z), 1.0f - acospi(clamp(d.y, -1.0f, 1.0f)));
+        if (env->info.z) {  // rows on the poles: row i from the top at latitude pi i / (R - 1)
+            float rows = (float)img.w;
+            st.y = (st.y * (rows - 1.0f) + 0.5f) / rows;
+        }
         wrap = WRAP_REPEAT;  // longitude wraps around; latitude stays inside [0, 1] anyway
     }
     float4 c = filter == FILTER_NEAREST ? image_nearest(texels, img, wrap, st) : image_bilinear(texels, img, wrap, st);

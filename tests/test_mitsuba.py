@@ -348,3 +348,34 @@ def test_flip_normals_and_face_normals(tmp_path):
     sphere = '<shape type="sphere"><boolean name="flip_normals" value="true"/></shape>'
     scene = clrender.load(write(tmp_path, "s.xml", cam + sphere))
     assert any("sphere: flip_normals is not supported" in w for w in scene.warnings)
+
+
+DOC_SCENES = ["bsdf_conductor_gold", "bsdf_roughconductor_anisotropic_aluminium", "bsdf_roughplastic_beckmann",
+              "bsdf_thindielectric_glass", "bsdf_roughdielectric_rough"]  # fmt: skip
+
+
+@pytest.mark.parametrize("name", DOC_SCENES)
+def test_mitsuba_documentation_scenes_match_mitsuba(device, name):
+    """Mitsuba's own material previews (its documentation's scenes, unchanged: a serialized mesh
+    under a rotated museum environment, <path> search folders, includes, a checkerboard with
+    to_uv) pass the per-pixel Z-test against Mitsuba's render at 40x30 with a box filter
+    (benchmarks/mitsuba_doc_scenes.py)."""
+    import dataclasses
+
+    from clrender import metrics
+
+    root = REPO / "tests" / "data" / "mitsuba" / "mitsuba-data"
+    scene = clrender.load(root / "docs" / "scenes" / f"{name}.xml", allow_paths=[root / "common"])
+    assert [w.split(": ", 1)[1] for w in scene.warnings] == [
+        "integrator max_depth -1 (unlimited) is rendered with max_depth 64",
+        "rfilter 'gaussian' is rendered with a box filter",
+    ]
+    scene = dataclasses.replace(scene, camera=scene.camera.resized(40, 30))
+    ref = clrender.load_image(root / "refs" / f"{name}.ref.exr")
+    ref_var = clrender.load_image(root / "refs" / f"{name}.ref.var.exr")
+    renderer = clrender.Renderer(scene, "path", device=device)
+    stack = np.stack([renderer.render(spp=256, seed=1000 + i).astype(np.float64) for i in range(16)])
+    img, img_var = stack.mean(0), metrics.sample_variance(stack) / 16
+    ok, fraction, _ = metrics.z_test(img, img_var, ref, ref_var, dof=15)
+    assert ok, f"{name}: {fraction:.4f} of pixels pass"
+    assert abs(img.mean() / ref.mean() - 1) < 0.005

@@ -17,15 +17,17 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
-import statistics
+import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 
 import clrender
 from clrender import metrics
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from mitsuba_references import mitsuba_scene_batches, scene_batches  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent / "tests" / "data" / "mitsuba" / "mitsuba-data"
 SCENES = ROOT / "docs" / "scenes"
@@ -76,25 +78,11 @@ def mitsuba_batches(name: str, batches: int, spp: int, variant: str) -> tuple[np
             text = text.replace(old, new)
         include.write_text(text)
         scene = mi.load_file(str(Path(tmp) / "d" / "docs" / "scenes" / f"{name}.xml"), spp=str(spp))
-        images, seconds = [], []
-        for seed in range(batches):
-            start = time.perf_counter()
-            images.append(np.array(mi.render(scene, seed=seed, spp=spp), np.float64)[..., :3])
-            seconds.append(time.perf_counter() - start)
-    stack = np.stack(images)
-    return stack.mean(0), metrics.sample_variance(stack) / batches, spp * WIDTH * HEIGHT / statistics.median(seconds)
+        return mitsuba_scene_batches(scene, batches, spp)
 
 
 def clrender_batches(name: str, batches: int, spp: int) -> tuple[np.ndarray, np.ndarray, float]:
-    renderer = clrender.Renderer(load_small(name), "path")
-    renderer.render(spp=1)
-    images, seconds = [], []
-    for seed in range(batches):
-        start = time.perf_counter()
-        images.append(renderer.render(spp=spp, seed=1000 + seed).astype(np.float64))
-        seconds.append(time.perf_counter() - start)
-    stack = np.stack(images)
-    return stack.mean(0), metrics.sample_variance(stack) / batches, spp * WIDTH * HEIGHT / statistics.median(seconds)
+    return scene_batches(load_small(name), batches, spp)
 
 
 def main() -> None:

@@ -32,7 +32,13 @@ def mitsuba_batches(path: Path, batches: int, spp: int, variant: str, res: int) 
     import mitsuba as mi
 
     mi.set_variant(variant)
-    scene = mi.load_file(str(path), spp=str(spp), res=str(res))
+    return mitsuba_scene_batches(mi.load_file(str(path), spp=str(spp), res=str(res)), batches, spp)
+
+
+def mitsuba_scene_batches(scene, batches: int, spp: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """``batches`` Mitsuba renders of a loaded scene (seeds 0..): mean, variance of it, samples/s."""
+    import mitsuba as mi
+
     images, seconds = [], []
     for seed in range(batches):
         start = time.perf_counter()
@@ -44,7 +50,12 @@ def mitsuba_batches(path: Path, batches: int, spp: int, variant: str, res: int) 
 
 
 def clrender_batches(path: Path, batches: int, spp: int, res: int) -> tuple[np.ndarray, np.ndarray, float]:
-    scene = clrender.load(path, defines={"res": str(res)})
+    return scene_batches(clrender.load(path, defines={"res": str(res)}), batches, spp)
+
+
+def scene_batches(scene: clrender.Scene, batches: int, spp: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """``batches`` path-traced renders of ``spp`` (seeds 1000..): their mean, the variance of that
+    mean, and the median samples/s."""
     renderer = clrender.Renderer(scene, "path")
     renderer.render(spp=1)
     images, seconds = [], []

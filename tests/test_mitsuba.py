@@ -273,17 +273,22 @@ def test_imported_scenes_match_mitsuba_per_pixel(device, name):
     alpha_v, blendbsdf, two-sided diffuse, smooth and
     rough plastic (linear, nonlinear, tinted), thin dielectric, rough dielectric, mask, area,
     point, spot, directional and constant emitters, and an emitter's default (black) bsdf."""
+    path = REPO / "tests" / "data" / "mitsuba" / f"{name}.xml"
+    assert_matches_reference(clrender.load(path, defines={"res": "32"}), path.with_suffix(""), device)
+
+
+def assert_matches_reference(scene, stem: Path, device) -> None:
+    """16 renders of 256 spp against Mitsuba's reference STEM.ref.exr with its variance
+    STEM.ref.var.exr: the per-pixel Z-test passes and the means agree to 0.5 %."""
     from clrender import metrics
 
-    path = REPO / "tests" / "data" / "mitsuba" / f"{name}.xml"
-    ref = clrender.load_image(path.with_suffix(".ref.exr"))
-    ref_var = clrender.load_image(path.with_suffix(".ref.var.exr"))
-    scene = clrender.load(path, defines={"res": "32"})
+    ref = clrender.load_image(stem.with_name(stem.name + ".ref.exr"))
+    ref_var = clrender.load_image(stem.with_name(stem.name + ".ref.var.exr"))
     renderer = clrender.Renderer(scene, "path", device=device)
     stack = np.stack([renderer.render(spp=256, seed=1000 + i).astype(np.float64) for i in range(16)])
     img, img_var = stack.mean(0), metrics.sample_variance(stack) / 16
     ok, fraction, _ = metrics.z_test(img, img_var, ref, ref_var, dof=15)
-    assert ok, f"{name}: {fraction:.4f} of pixels pass"
+    assert ok, f"{stem.name}: {fraction:.4f} of pixels pass"
     assert abs(img.mean() / ref.mean() - 1) < 0.005
 
 
@@ -362,8 +367,6 @@ def test_mitsuba_documentation_scenes_match_mitsuba(device, name):
     (benchmarks/mitsuba_doc_scenes.py)."""
     import dataclasses
 
-    from clrender import metrics
-
     root = REPO / "tests" / "data" / "mitsuba" / "mitsuba-data"
     scene = clrender.load(root / "docs" / "scenes" / f"{name}.xml", allow_paths=[root / "common"])
     assert [w.split(": ", 1)[1] for w in scene.warnings] == [
@@ -371,11 +374,4 @@ def test_mitsuba_documentation_scenes_match_mitsuba(device, name):
         "rfilter 'gaussian' is rendered with a box filter",
     ]
     scene = dataclasses.replace(scene, camera=scene.camera.resized(40, 30))
-    ref = clrender.load_image(root / "refs" / f"{name}.ref.exr")
-    ref_var = clrender.load_image(root / "refs" / f"{name}.ref.var.exr")
-    renderer = clrender.Renderer(scene, "path", device=device)
-    stack = np.stack([renderer.render(spp=256, seed=1000 + i).astype(np.float64) for i in range(16)])
-    img, img_var = stack.mean(0), metrics.sample_variance(stack) / 16
-    ok, fraction, _ = metrics.z_test(img, img_var, ref, ref_var, dof=15)
-    assert ok, f"{name}: {fraction:.4f} of pixels pass"
-    assert abs(img.mean() / ref.mean() - 1) < 0.005
+    assert_matches_reference(scene, root / "refs" / name, device)

@@ -1,0 +1,107 @@
+"""Two checkouts of clrender against each other: render times interleaved, and images compared.
+
+    git worktree add /tmp/old REV
+    python benchmarks/ab_commits.py --old /tmp/old [--rounds 3]     # the timing table
+    python benchmarks/ab_commits.py --old /tmp/old --images         # every bundled scene x method
+
+Each render runs in its own process with that checkout's Python code and kernels (its own PoCL
+cache folder), old and new alternating, so a slow moment of the machine hits both. A case's time
+is the median over rounds of the median of 5 renders after a warm-up. Images are compared by a
+hash of their float32 bytes (``--images``: 24x24, 2 spp, seed 3).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import os
+import statistics
+import subprocess
+import sys
+from pathlib import Path
+
+NEW = Path(__file__).resolve().parent.parent
+CASES = [  # scene (relative to a checkout), method, spp, size
+    ("scenes/cornell_caustic.toml", "path", 128, 128),
+    ("scenes/cornell.toml", "path", 128, 128),
+    ("tests/data/mitsuba/materials.xml", "path", 1024, 64),
+    ("scenes/cornell_whitted.toml", "whitted", 32, 128),
+    ("scenes/cornell_caustic.toml", "photon", 8, 64),
+    ("scenes/cornell_caustic.toml", "sppm", 8, 64),
+]
+
+# Runs inside a checkout: ROOT's kernels, ROOT's package (PYTHONPATH).
+CHILD = r"""
+import dataclasses, hashlib, os, statistics, sys, time
+from pathlib import Path
+import numpy as np
+import clrender, clrender.program as program
+root = Path(os.environ["AB_ROOT"])
+program.kernel_dir = lambda: root / "kernels"
+from clrender.render import make_renderer
+
+def resized(scene, size):
+    return dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, width=size, height=size))
+
+def digest(img):
+    return hashlib.sha1(np.ascontiguousarray(img, np.float32).tobytes()).hexdigest()[:12]
+
+if sys.argv[1] == "time":
+    name, method, spp, size = sys.argv[2], sys.argv[3], int(sys.argv[4]), int(sys.argv[5])
+    path = root / name
+    scene = clrender.load(path, defines={"res": str(size)}) if path.suffix == ".xml" else resized(clrender.load(path), size)
+    r = make_renderer(scene, method)
+    r.render(spp=2)
+    times = []
+    for i in range(5):
+        t = time.perf_counter(); img = r.render(spp=spp, seed=i); times.append(time.perf_counter() - t)
+    print(statistics.median(times), digest(img))
+else:
+    from clrender.scene import METHODS
+    for path in sorted((root / "scenes").glob("*.toml")) + sorted((root / "scenes" / "hard").glob("*.toml")):
+        scene = resized(clrender.load(path), 24)
+        for method in METHODS:
+            try:
+                print(path.name, method, digest(make_renderer(scene, method).render(spp=2, seed=3)), flush=True)
+            except Exception as err:
+                print(path.name, method, "error", type(err).__name__, flush=True)
+"""
+
+
+def run(root: Path, *args: str) -> str:
+    env = {**os.environ, "AB_ROOT": str(root), "PYTHONPATH": str(root),
+           "POCL_CACHE_DIR": f"/tmp/ab_commits_pocl_{hashlib.sha1(str(root).encode()).hexdigest()[:8]}"}  # fmt: skip
+    out = subprocess.run([sys.executable, "-c", CHILD, *args], cwd=root, env=env, capture_output=True, text=True)
+    if out.returncode:
+        raise SystemExit(f"{root}: {out.stderr.strip().splitlines()[-1]}")
+    return out.stdout
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--old", type=Path, required=True, help="the other checkout (git worktree add ...)")
+    p.add_argument("--rounds", type=int, default=3)
+    p.add_argument("--images", action="store_true")
+    args = p.parse_args()
+    if args.images:
+        old, new = run(args.old, "images").splitlines(), run(NEW, "images").splitlines()
+        differ = [f"{a} -> {b.split()[-1]}" for a, b in zip(old, new, strict=True) if a != b]
+        print(f"{len(old) - len(differ)} of {len(old)} images identical")
+        print("\n".join(differ))
+        return
+    print(f"{'case':58s} {'old s':>8s} {'new s':>8s} {'new/old':>8s} image")
+    for name, method, spp, size in CASES:
+        times: dict[str, list[float]] = {"old": [], "new": []}
+        digests: dict[str, str] = {}
+        for _ in range(args.rounds):
+            for side, root in (("old", args.old), ("new", NEW)):
+                seconds, digest = run(root, "time", name, method, str(spp), str(size)).split()
+                times[side].append(float(seconds))
+                digests[side] = digest
+        a, b = statistics.median(times["old"]), statistics.median(times["new"])
+        same = "identical" if digests["old"] == digests["new"] else "differs"
+        print(f"{f'{name} {method} {size}x{size} {spp} spp':58s} {a:8.4f} {b:8.4f} {b / a:8.2f} {same}")
+
+
+if __name__ == "__main__":
+    main()

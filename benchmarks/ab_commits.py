@@ -38,7 +38,10 @@ import numpy as np
 import clrender, clrender.program as program
 root = Path(os.environ["AB_ROOT"])
 program.kernel_dir = lambda: root / "kernels"
-from clrender.render import make_renderer
+try:
+    from clrender.methods import make_renderer
+except ImportError:  # a checkout from before the method registry
+    from clrender.render import make_renderer
 
 def resized(scene, size):
     return dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, width=size, height=size))

@@ -23,7 +23,7 @@ import numpy as np
 
 import clrender
 import clrender.program as program
-from clrender.render import make_renderer
+from clrender.methods import make_renderer
 
 REPO = Path(__file__).resolve().parent.parent
 

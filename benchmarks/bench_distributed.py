@@ -34,7 +34,7 @@ def main() -> None:
 
     scene = clrender.load(REPO / "scenes/cornell.toml")
     scene = dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, width=args.size, height=args.size))
-    renderer = clrender.Renderer(scene, "path")
+    renderer = clrender.make_renderer(scene, "path")
     renderer.render(spp=1)
     clusters = {
         n: LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None) for n in (1, 2)

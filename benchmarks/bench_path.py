@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 import clrender
-from clrender.render import Renderer
+from clrender.methods import make_renderer
 
 REPO = Path(__file__).resolve().parent.parent
 PEER = REPO.parent / "shared" / "peers" / "mitsuba_cornell.json"
@@ -88,12 +88,12 @@ def main() -> None:
     scene = clrender.load(REPO / "scenes/cornell.toml")
     w, h = scene.camera.width, scene.camera.height
     rows: list[Row] = []
-    general = Renderer(scene, "path", device=args.device, variants=False)  # kernels/path.cl everywhere
+    general = make_renderer(scene, "path", device=args.device, variants=False)  # kernels/path.cl everywhere
     for sampler in ("independent", "sobol"):
         sc = dataclasses.replace(scene, settings=dataclasses.replace(scene.settings, sampler=sampler))
-        r = Renderer(sc, "path", device=args.device)
+        r = make_renderer(sc, "path", device=args.device)
         r.render(spp=4)  # warm-up
-        kernel = r.variant.kernel if r.variant else "render_path"
+        kernel = r.image_kernel.name
         rows.append(Row(f"clrender path ({kernel}), {sampler}", lambda spp, seed, r=r: r.render(spp=spp, seed=seed)))
     print(f"device: {r.device.describe()}  compile {r.stats.compile_seconds:.2f} s")
     try:
@@ -111,7 +111,7 @@ def main() -> None:
             rule = square_power_of_two if sampler == "ldsampler" else (lambda spp: spp)
             render = lambda spp, seed, ms=ms: np.array(mi.render(ms, spp=spp, seed=seed))  # noqa: E731
             rows.append(Row(f"Mitsuba 3 llvm_ad_rgb, {sampler}", render, rule))
-    if r.variant is not None:  # the general kernel, for comparison
+    if r.image_kernel.name != general.image_kernel.name:  # the general kernel, for comparison
         general.render(spp=4)
         rows.append(
             Row("clrender path (render_path), independent", lambda spp, seed: general.render(spp=spp, seed=seed))

@@ -28,8 +28,11 @@ from pathlib import Path
 import numpy as np
 
 import clrender
-from clrender.photon import MASK_CAUSTIC, MASK_DIRECT, MASK_INDIRECT, PhotonRenderer, SPPMRenderer
-from clrender.render import Renderer
+from clrender.methods import make_renderer
+from clrender.methods.illumination_map import IlluminationMapRenderer
+from clrender.methods.photon import PhotonRenderer
+from clrender.methods.sppm import SPPMRenderer
+from clrender.photon_map import MASK_CAUSTIC, MASK_DIRECT, MASK_INDIRECT
 
 REPO = Path(__file__).resolve().parent.parent
 PEER = REPO.parent / "shared" / "peers" / "mitsuba_cornell.json"
@@ -101,7 +104,7 @@ def times_to(curve: list[tuple[float, float, float]], full: bool = False) -> dic
 
 
 def run_path(scene, metric: Metric, budget: float, label: str) -> dict:
-    r = Renderer(scene, "path")
+    r = make_renderer(scene, "path")
     r.warm_up()
     curve: list[tuple[float, float, float]] = []
     last = [0.0]
@@ -139,16 +142,20 @@ def run_sppm(scene, metric: Metric, budget: float, photons: int) -> dict:
     r.warm_up()
     curve: list[tuple[float, float, float]] = []
     next_at = [1]
+    paused = [0.0]  # seconds spent measuring, left out of the curve's times
+    done = [False]
 
-    def cb(rr, elapsed) -> bool:
-        if rr.iterations >= next_at[0]:
-            m, f = metric(rr.image())
+    def cb(p) -> None:  # after each iteration (one a pass)
+        if r.iterations >= next_at[0]:
+            c0 = time.perf_counter()
+            m, f = metric(r.image())
+            elapsed = p.elapsed - paused[0]
             curve.append((elapsed, m, f))
-            next_at[0] = max(rr.iterations + 1, int(rr.iterations * 1.15))
-            return max(m, f) <= THRESHOLDS[-1] or elapsed > budget
-        return False
+            next_at[0] = max(r.iterations + 1, int(r.iterations * 1.15))
+            done[0] = max(m, f) <= THRESHOLDS[-1] or elapsed > budget
+            paused[0] += time.perf_counter() - c0
 
-    r.render(spp=1 << 20, seed=1, callback=cb)
+    r.render_progressive(spp=1 << 20, seed=1, callback=cb, stop=lambda: done[0])
     st = r.stats
     return {
         "label": f"sppm ({photons // 1000}k photons/iteration)",
@@ -189,8 +196,6 @@ def noise_and_bias(scene, metric: Metric, method: str, configs: list[dict], titl
     """Two renders per configuration (seeds 1 and 2, photon pass included): their difference
     gives the noise (graininess, per-render RMSE), the rest of the error against the reference
     is bias (blur, leaks, missed detail). Masked RMSE."""
-    from clrender.methods.illumination_map import IlluminationMapRenderer
-
     cls = {"photon": PhotonRenderer, "illumination-map": IlluminationMapRenderer}[method]
     rows = []
     print(f"\n{title}\n| settings | seconds | RMSE | noise | bias |\n|---|---|---|---|---|")

@@ -1,5 +1,5 @@
 """The photon methods' automatic lookup radius: the even spread over the scene's area against
-the photons' own spacing (clrender/photon.py neighbour_radius), and what each does to the mean.
+the photons' own spacing (clrender/photon_map.py neighbour_radius), and what each does to the mean.
 
     python benchmarks/bench_photon_radius.py [--scenes hard/smallpt_walls,cornell_caustic] [--size 64]
 
@@ -15,8 +15,8 @@ import time
 from pathlib import Path
 
 import clrender
-import clrender.photon as photon
-from clrender.render import make_renderer
+import clrender.photon_map as photon
+from clrender.methods import make_renderer
 
 REPO = Path(__file__).resolve().parent.parent
 

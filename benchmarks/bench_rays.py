@@ -24,9 +24,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_bvh_build import make_mesh  # noqa: E402
 
 import clrender  # noqa: E402
-from clrender.device_scene import upload  # noqa: E402
+from clrender.device_scene import (
+    LOCAL_SIZE,
+    upload,  # noqa: E402
+)
+from clrender.methods import make_renderer  # noqa: E402
 from clrender.program import build  # noqa: E402
-from clrender.render import LOCAL_SIZE, Renderer  # noqa: E402
 from clrender.scene import Camera, Material, Mesh, Scene, Settings  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
@@ -126,9 +129,9 @@ def bench_embree(verts: np.ndarray, rays: dict, repeats: int) -> dict | None:
 def compile_times(device_spec: str | None) -> tuple[float, float]:
     """Whitted program for the default scene, in fresh processes with an empty PoCL cache, twice."""
     code = (
-        "import clrender, time; from clrender.render import Renderer;"
+        "import clrender, time; from clrender.methods import make_renderer;"
         "s = clrender.load('scenes/cornell_whitted.toml');"
-        f"r = Renderer(s, 'whitted', device={device_spec!r}); print(r.program.build_seconds + r.warm_up())"
+        f"r = make_renderer(s, 'whitted', device={device_spec!r}); print(r.program.build_seconds + r.warm_up())"
     )
     with tempfile.TemporaryDirectory() as cache:
         env = {**os.environ, "POCL_CACHE_DIR": cache}
@@ -177,7 +180,7 @@ def main() -> None:
     rows.append(("compile whitted (cold PoCL cache)", f"{cold:.3f} s", "build + first launch"))
     rows.append(("compile whitted (warm PoCL cache)", f"{warm:.3f} s", f"{files} files in the cache"))
     default = clrender.load(REPO / "scenes/cornell_whitted.toml")
-    r = Renderer(default, "whitted", device=device)
+    r = make_renderer(default, "whitted", device=device)
     r.render(spp=1)
     t = median_time(lambda: r.render(spp=1), 3)
     rows.append(

@@ -29,7 +29,8 @@ from bench_bvh_build import make_mesh  # noqa: E402
 import clrender  # noqa: E402
 from clrender.device import get_device  # noqa: E402
 from clrender.device_scene import flatten  # noqa: E402
-from clrender.raster import RasterGeometry, camera_view, make_renderer  # noqa: E402
+from clrender.methods import make_renderer  # noqa: E402
+from clrender.raster import RasterGeometry, camera_view  # noqa: E402
 from clrender.scene import Camera, Material, Mesh, Scene, Settings  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
@@ -66,7 +67,7 @@ def scenes_table(width: int, device, repeats: int) -> None:
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for name in SCENES:
         scene = sized(clrender.load(REPO / "scenes" / f"{name}.toml"), width)
-        ref, t_w = timed_render(clrender.Renderer(scene, "whitted", device=device), repeats)
+        ref, t_w = timed_render(clrender.make_renderer(scene, "whitted", device=device), repeats)
         scan = make_renderer(scene, "scanline", device=device)
         img, t_s = timed_render(scan, repeats)
         hyb = make_renderer(scene, "hybrid", device=device)
@@ -129,7 +130,7 @@ def shadow_table(width: int, device) -> None:
         opts = dataclasses.replace(scene.scanline, shadow_map_size=size, shadow_pcf=0)
         s = dataclasses.replace(scene, scanline=opts)
         r = make_renderer(s, "scanline", device=device)
-        r.prepare()  # bins the camera view and renders the maps
+        r.prepare_views()  # bins the camera view and renders the maps
         maps_ms = 1e3 * r.shadow_maps.seconds
         img, t = timed_render(r, 3)
         mask = img.max(-1) <= 1e-7

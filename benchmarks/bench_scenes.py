@@ -52,7 +52,7 @@ def main() -> None:
     samples = args.spp * args.res * args.res
     for path in scenes:
         defines = {"res": str(args.res), "spp": str(args.spp)}
-        ours = clrender.Renderer(clrender.load(path, defines=defines), "path")
+        ours = clrender.make_renderer(clrender.load(path, defines=defines), "path")
         theirs = mi.load_file(str(path), **defines)
         ours.render(spp=1)
         mi.render(theirs, spp=1)

@@ -25,7 +25,7 @@ import numpy as np
 
 import clrender
 from clrender.device import get_device
-from clrender.render import make_renderer
+from clrender.methods import make_renderer
 from clrender.scene import METHODS
 
 REPO = Path(__file__).resolve().parent.parent

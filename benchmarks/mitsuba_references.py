@@ -56,7 +56,7 @@ def clrender_batches(path: Path, batches: int, spp: int, res: int) -> tuple[np.n
 def scene_batches(scene: clrender.Scene, batches: int, spp: int) -> tuple[np.ndarray, np.ndarray, float]:
     """``batches`` path-traced renders of ``spp`` (seeds 1000..): their mean, the variance of that
     mean, and the median samples/s."""
-    renderer = clrender.Renderer(scene, "path")
+    renderer = clrender.make_renderer(scene, "path")
     renderer.render(spp=1)
     images, seconds = [], []
     for seed in range(batches):

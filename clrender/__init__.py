@@ -5,11 +5,13 @@ img = clrender.render(scene, method="whitted", spp=1, seed=0)
 clrender.save(img, "out.png")
 """
 
+from .api import render, render_cube_map
 from .device import get_device, list_devices
 from .errors import ClrenderError, SceneError
 from .imageio import load_image, save
+from .methods import make_renderer
 from .notebook import LivePreview, RenderedImage
-from .render import Renderer, RenderStats, render
+from .render import Renderer, RenderStats
 from .scene import Scene, load, load_dict
 
 __all__ = [
@@ -25,6 +27,8 @@ __all__ = [
     "load",
     "load_dict",
     "load_image",
+    "make_renderer",
     "render",
+    "render_cube_map",
     "save",
 ]

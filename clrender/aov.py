@@ -16,9 +16,10 @@ import pyopencl as cl
 
 from . import metrics
 from .camera import camera_defines
+from .device_scene import LOCAL_SIZE
 from .errors import ClrenderError
 from .program import build
-from .render import LOCAL_SIZE, Renderer
+from .render import Renderer
 from .scene import SAMPLERS
 
 AOVS = ("albedo", "normal", "depth", "variance")

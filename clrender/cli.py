@@ -24,12 +24,12 @@ from pathlib import Path
 
 import pyopencl as cl
 
-from . import aov, examples, methods, program, progressive
+from . import aov, distributed, examples, methods, program, progressive
+from .compare import add_subcommands
 from .device import get_device, list_devices, why_default
 from .errors import ClrenderError
 from .imageio import check_output_path, save, save_layers
 from .paths import check_not_an_input
-from .render import Renderer
 from .scene import MAX_DEPTH_LIMIT, MAX_IMAGE_SIZE, METHODS, SAMPLERS, Scene, load
 from .validate import MAX_SPP_REQUEST
 
@@ -148,8 +148,6 @@ def _parser() -> argparse.ArgumentParser:
     quiet.add_argument("--json", action="store_true", help="print the summary as one JSON object (for scripts)")
     sub.add_parser("devices", help="list OpenCL devices")
     sub.add_parser("examples", help="list the bundled example scenes (clrender render --example NAME)")
-    from .compare import add_subcommands  # clrender compare, clrender reference
-
     add_subcommands(sub, positive=_positive, size=_size, depth=_depth, seed=_seed)
     return p
 
@@ -208,26 +206,24 @@ def _render(args: argparse.Namespace) -> int:
         method = method or meta["method"]
         max_depth = meta["max_depth"] if max_depth is None else max_depth
         seed = meta["seed"] if seed is None else seed
-    module = methods.get(method or scene.settings.method)
-    make = getattr(module, "make_renderer", None)  # methods with passes of their own (scanline, photon)
     extra = {"affine": True} if args.affine else {}
     if extra and (method or scene.settings.method) not in ("scanline", "hybrid"):
         raise ClrenderError("--affine applies to the scanline and hybrid methods only")
-    if make is not None:
-        renderer = make(scene, method, max_depth=max_depth, device=device, **extra)
-    else:
-        renderer = Renderer(scene, method, max_depth=max_depth, device=device)
+    halts = progressive.halts_from(args, meta)
+    method_class = methods.get(method or scene.settings.method)
+    if halts.noise is not None:  # refused before anything compiles
+        method_class.require("noise")
+    if args.checkpoint is not None:
+        method_class.require("checkpoint")
+    renderer = methods.make_renderer(scene, method, max_depth=max_depth, device=device, **extra)
     seed = renderer.settings.seed if seed is None else seed
     if (aovs or args.denoise) and renderer.method_name not in aov.AOV_METHODS:
         flag = "--aov" if aovs else "--denoise"
         raise ClrenderError(f"{flag}: applies to the {', '.join(aov.AOV_METHODS)} methods, not {renderer.method_name}")
     if args.denoise:
         aov.check_denoiser()
-    halts = progressive.halts_from(args, meta)
     writer = None
     if args.checkpoint is not None:
-        if not getattr(renderer, "CHECKPOINTS", False):
-            raise ClrenderError(f"--checkpoint: the {renderer.method_name} method does not support checkpoints")
         writer = progressive.CheckpointWriter(args.checkpoint, renderer, halts, str(args.scene))
     if meta is not None and resumed is not None and writer is not None:
         progressive.check_checkpoint(args.checkpoint, meta, writer.expected(seed))
@@ -295,8 +291,8 @@ def _render(args: argparse.Namespace) -> int:
         f"samples: {samples}  ({samples_per_second / 1e6:.3f} Msamples/s)  "
         f"rays: {st.rays}  ({st.rays_per_second / 1e6:.2f} Mrays/s)"
     )
-    if hasattr(renderer, "raster_summary"):  # scanline, hybrid
-        say(renderer.raster_summary())
+    if renderer.summary():
+        say(renderer.summary())
     if halts.time_limit is not None or halts.noise is not None:
         noise = "n/a" if st.noise is None else f"{st.noise:.4g}"
         say(f"halted: {st.halt}  ({halts.describe()})  noise: {noise}  passes: {st.passes}")
@@ -345,8 +341,6 @@ def _render(args: argparse.Namespace) -> int:
 
 def _render_on_cluster(args: argparse.Namespace, scene: Scene, say) -> int:
     """``clrender render --workers N`` / ``--cluster ADDRESS``: sample ranges on Dask workers."""
-    from . import distributed
-
     flag = "--workers" if args.workers else "--cluster"
     for name, given in (("--resume", args.resume), ("--time", args.time), ("--noise", args.noise)):
         if given:
@@ -354,6 +348,7 @@ def _render_on_cluster(args: argparse.Namespace, scene: Scene, say) -> int:
     if args.aov or args.denoise:
         raise ClrenderError(f"--aov/--denoise: not with {flag} yet")
     method = args.method or scene.settings.method
+    methods.get(method).require("range")
     spp = args.spp or scene.settings.spp
     seed = scene.settings.seed if args.seed is None else args.seed
     max_depth = args.max_depth
@@ -374,7 +369,7 @@ def _render_on_cluster(args: argparse.Namespace, scene: Scene, say) -> int:
                 bar.close()
         seconds = time.perf_counter() - start
     if args.checkpoint is not None:  # the merged film, resumable on one machine
-        renderer = Renderer(scene, method, max_depth=max_depth, device=args.device)
+        renderer = methods.make_renderer(scene, method, max_depth=max_depth, device=args.device)
         writer = progressive.CheckpointWriter(
             args.checkpoint, renderer, progressive.Halts(spp, None, None), str(args.scene)
         )

@@ -30,7 +30,6 @@ import contextlib
 import csv
 import dataclasses
 import hashlib
-import inspect
 import json
 import math
 import re
@@ -47,8 +46,9 @@ from . import aov, distributed, metrics
 from .device import Device, get_device
 from .errors import ClrenderError
 from .imageio import check_output_path, load_image, save
-from .render import Renderer, make_renderer
-from .scene import METHODS, Scene
+from .methods import make_renderer
+from .render import Renderer
+from .scene import METHODS, Scene, load
 
 # Unbiased estimators of the full light transport; everything else (ray casting, Whitted,
 # distributed ray tracing without indirect diffuse, photon mapping, final gathering,
@@ -377,7 +377,7 @@ def _render_chunks(renderer: Renderer, chunks: Sequence[int], seeds: Sequence[in
         seconds += st.render_seconds
         rays += st.rays
         nonfinite += st.nonfinite
-        ph = getattr(st, "photons", None)
+        ph = st.photons
         if ph is not None:
             photons = (photons or 0) + int(ph)
         done.append(k)
@@ -386,20 +386,17 @@ def _render_chunks(renderer: Renderer, chunks: Sequence[int], seeds: Sequence[in
 
 
 def _timed_render(renderer: Renderer, budget: float, seeds: Callable[[int], int]) -> Run:
-    """``budget`` seconds of sampling: one time-limited render where the renderer supports it
-    (samples accumulate on the device), else ``_timed_schedule``."""
-    try:
-        timed = "time_limit" in inspect.signature(renderer.render).parameters
-    except (TypeError, ValueError):
-        timed = False
-    if not timed:
+    """``budget`` seconds of sampling: one time-limited render where more samples of one render
+    converge (they accumulate on the device), else ``_timed_schedule`` (photon maps: renders with
+    fresh photon passes, averaged)."""
+    if not renderer.converges_in_one_render:
         return _timed_schedule(renderer, budget, seeds)
     img = renderer.render(spp=None, seed=seeds(0), time_limit=budget)
     st = renderer.stats
     if st.spp < 2:  # replays render exactly this many spp: 1 would be the unjittered centre sample
         img = renderer.render(spp=2, seed=seeds(0))
         st = renderer.stats
-    ph = getattr(st, "photons", None)
+    ph = st.photons
     return Run(img, st.spp, st.render_seconds, st.rays, None if ph is None else int(ph), st.nonfinite, [st.spp])
 
 
@@ -419,7 +416,7 @@ def _timed_schedule(renderer: Renderer, budget: float, seeds: Callable[[int], in
         seconds += st.render_seconds
         rays += st.rays
         nonfinite += st.nonfinite
-        ph = getattr(st, "photons", None)
+        ph = st.photons
         if ph is not None:
             photons = (photons or 0) + int(ph)
         chunks.append(k)
@@ -815,8 +812,6 @@ def _warn(text: str) -> None:
 
 
 def _load_scene(args: Any) -> Scene:
-    from .scene import load
-
     scene = resized(load(args.scene), args.width, args.height)
     for w in scene.warnings:
         _warn(w)

@@ -23,6 +23,17 @@ MAT_FRESNEL, MAT_TWO_SIDED, MAT_RELATIVE_IOR, MAT_PLASTIC, MAT_NONLINEAR = 1, 2,
 MAT_CONDUCTOR, MAT_BECKMANN, MAT_THIN, MAT_MASK, MAT_BLEND = 32, 64, 128, 256, 512
 MATERIAL_ROWS = 8  # float4 rows of a Material
 PLASTIC_TABLE_ROWS = microfacet.TABLE_SIZE // 4 // MATERIAL_ROWS  # a rough plastic's T table, after the materials
+PRIM_TRIANGLE, PRIM_SPHERE, PRIM_PLANE = 1, 2, 3  # kernels/types.cl
+LOCAL_SIZE = 64  # work-group size, pinned: PoCL compiles a kernel again for every new local size
+
+
+def launch_items(queue: cl.CommandQueue, kernel: cl.Kernel, n: int, *args) -> None:
+    """Launch ``kernel`` over n work-items (rounded up to whole groups of LOCAL_SIZE; kernels
+    check their bounds), with ``args`` if given."""
+    if args:
+        kernel.set_args(*args)
+    size = max(-(-int(n) // LOCAL_SIZE), 1) * LOCAL_SIZE
+    cl.enqueue_nd_range_kernel(queue, kernel, (size,), (LOCAL_SIZE,))
 
 
 def pack_bvh(bvh: BVH) -> np.ndarray:

@@ -28,7 +28,8 @@ from typing import Any
 import numpy as np
 
 from .errors import ClrenderError
-from .progressive import FilmState, noise_estimate
+from .methods import make_renderer
+from .progressive import FilmState, noise_estimate, scene_hash
 from .scene import Scene
 from .validate import check_request
 
@@ -50,13 +51,11 @@ def _worker_render(
     spp_total: int,
 ):
     """Runs on a worker: the range's half sums and counters."""
-    from .render import Renderer
-
     cache_key = (key, method, max_depth, device)
     renderer = _RENDERERS.get(cache_key)
     if renderer is None:
         _RENDERERS.clear()  # one scene at a time per worker: device memory is finite
-        renderer = _RENDERERS[cache_key] = Renderer(scene, method, max_depth=max_depth, device=device)
+        renderer = _RENDERERS[cache_key] = make_renderer(scene, method, max_depth=max_depth, device=device)
     halves, counters = renderer.render_range(start, count, seed, spp_total)
     return start, count, halves, counters
 
@@ -141,8 +140,6 @@ def render(
     check_request(spp=spp, seed=seed, max_depth=max_depth)
     spp = spp or scene.settings.spp
     seed = scene.settings.seed if seed is None else seed
-    from .progressive import scene_hash
-
     key = scene_hash(scene, method, max_depth if max_depth is not None else scene.settings.max_depth)
     workers = max(1, len(client.scheduler_info().get("workers", {})))
     scene_future = client.scatter(scene, broadcast=True)

@@ -59,7 +59,7 @@ class LivePreview:
 
     def __call__(self, progress: Any) -> None:
         now = time.perf_counter()
-        if now - self.last < self.every or not hasattr(self.renderer, "snapshot"):
+        if now - self.last < self.every:
             return
         self.last = now
         from IPython.display import Image

@@ -33,7 +33,9 @@ from typing import Any
 import numpy as np
 
 from .camera import camera_record
+from .device_scene import flatten
 from .errors import ClrenderError
+from .program import assemble
 from .scene import MAX_IMAGE_SIZE, METHODS, Scene
 from .validate import MAX_DEPTH_LIMIT, MAX_SECONDS, MAX_SEED, MAX_SPP_REQUEST, show
 
@@ -64,6 +66,7 @@ class FilmState:
     counters: np.ndarray = field(default_factory=lambda: np.zeros(4, np.int64))  # rays, nonfinite, overflow
     render_seconds: float = 0.0  # sampling time over every session of this render
     spp_total: int = 0  # the sampler's planned spp (stratified strata); 0: unknown, use the target
+    arrays: dict[str, np.ndarray] = field(default_factory=dict)  # a method's state beyond the film (SPPM's)
 
     def halves(self) -> np.ndarray:
         """The exact per-half sums, (2, n_pixels, 3) float64."""
@@ -143,8 +146,6 @@ def scene_hash(scene: Scene, method: str, max_depth: int, arrays: Any | None = N
     (so also the resolution), world colours and the method settings. ``arrays`` is the
     scene's :class:`~clrender.device_scene.SceneArrays` when already flattened."""
     if arrays is None:
-        from .device_scene import flatten
-
         arrays = flatten(scene)
     h = hashlib.sha256()
 
@@ -181,7 +182,7 @@ def scene_hash(scene: Scene, method: str, max_depth: int, arrays: Any | None = N
     add("ambient", np.asarray(s.ambient, np.float64))
     add("rr_depth", np.int64(s.rr_depth))
     add("hide_emitters", np.int64(s.hide_emitters))
-    h.update(f"sampler={getattr(s, 'sampler', 'independent')}".encode())
+    h.update(f"sampler={s.sampler}".encode())
     add("max_depth", np.int64(max_depth))
     h.update(f"method={method}".encode())
     return h.hexdigest()
@@ -190,9 +191,7 @@ def scene_hash(scene: Scene, method: str, max_depth: int, arrays: Any | None = N
 def kernel_hash(renderer: Any) -> str:
     """SHA-256 of the renderer's kernel source and build options: a resumed render is
     bit-identical only with the same kernels."""
-    from .program import assemble
-
-    source = assemble([getattr(renderer, "entry", renderer.method.ENTRY)])
+    source = assemble([renderer.entry])
     return hashlib.sha256((source + "\0" + " ".join(renderer.program.options)).encode()).hexdigest()
 
 
@@ -224,6 +223,7 @@ def save_checkpoint(path: str | os.PathLike[str], state: FilmState, meta: dict[s
                 sums=state.sums,
                 comps=state.comps,
                 counters=np.asarray(state.counters, np.int64),
+                **{f"state_{name}": a for name, a in state.arrays.items()},
                 meta=np.array(json.dumps(info, sort_keys=True)),
             )
             f.flush()
@@ -313,7 +313,13 @@ def load_checkpoint(path: str | os.PathLike[str]) -> tuple[FilmState, dict[str, 
                     raise ClrenderError(
                         f"{name}: corrupt checkpoint: {member[:-4]} does not fit a {meta['width']}x{meta['height']} film"
                     )
+            for member, limit in sizes.items():
+                if member.startswith("state_") and limit > 4 * film_bytes:
+                    raise ClrenderError(
+                        f"{name}: corrupt checkpoint: {member[:-4]} does not fit a {meta['width']}x{meta['height']} film"
+                    )
             sums, comps, counters = z["sums"], z["comps"], z["counters"]
+            arrays = {m[6:-4]: z[m[:-4]] for m in sizes if m.startswith("state_") and m.endswith(".npy")}
     except ClrenderError:
         raise
     except Exception as err:  # zipfile, KeyError, JSON and numpy errors alike
@@ -335,6 +341,7 @@ def load_checkpoint(path: str | os.PathLike[str]) -> tuple[FilmState, dict[str, 
         counters=np.asarray(counters, np.int64).copy(),
         render_seconds=float(meta["render_seconds"]),
         spp_total=meta["spp_total"],
+        arrays=arrays,
     )
     return state, meta
 

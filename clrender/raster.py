@@ -8,64 +8,25 @@ the ray tracers. The same rasteriser renders shadow maps from the lights.
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import math
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 import pyopencl as cl
 
-from .device import Device, checked_buffer, get_device
-from .device_scene import upload
-from .errors import ClrenderError
+from .camera import camera_record
+from .device import Device, checked_buffer
+from .device_scene import LOCAL_SIZE, PRIM_PLANE, PRIM_SPHERE, PRIM_TRIANGLE, SceneArrays
 from .program import build
-from .render import LOCAL_SIZE, Renderer, film_args
-from .scene import SAMPLERS
-from .validate import Fields
-
-if TYPE_CHECKING:
-    from .device_scene import SceneArrays
-    from .scene import Camera, Scene
-
-
-@dataclass
-class ScanlineSettings:
-    """The ``[scanline]`` table (docs/scene-format.md, "Scanline and hybrid")."""
-
-    sphere_segments: int = 48  # longitude segments of tessellated spheres (latitude: half)
-    affine: bool = False  # interpolate attributes linearly in screen space (shows the distortion)
-    shadows: bool = True  # shadow maps (False: every light facing a surface is visible)
-    shadow_map_size: int = 1024  # texels on a side, per map (cube maps: per face)
-    shadow_bias: float = 0.5  # constant bias, in texels (world size of one texel at the point)
-    shadow_slope_bias: float = 1.0  # slope-scaled bias: texels per unit tan(angle of incidence)
-    shadow_pcf: int = 0  # percentage-closer filtering radius in texels (0: one comparison)
-    near: float | None = None  # near clipping distance (world units); default: scene size * 1e-5
-
-
-def parse_scanline_settings(f: Fields) -> ScanlineSettings:
-    s = ScanlineSettings(
-        sphere_segments=f.integer("sphere_segments", 48, lo=4, hi=4096),
-        affine=f.boolean("affine", False),
-        shadows=f.boolean("shadows", True),
-        shadow_map_size=f.integer("shadow_map_size", 1024, lo=8, hi=16384),
-        shadow_bias=f.number("shadow_bias", 0.5, lo=0.0, hi=1e6),
-        shadow_slope_bias=f.number("shadow_slope_bias", 1.0, lo=0.0, hi=1e6),
-        shadow_pcf=f.integer("shadow_pcf", 0, lo=0, hi=8),
-        near=f.number("near", 0.0, lo=0.0, lo_open=True) if f.has("near") else None,
-    )
-    f.done()
-    return s
-
+from .scene import Camera, ScanlineSettings, Scene
+from .textures import cube_face_frame
 
 # --------------------------------------------------------------------------- views and binning
 
 TILE = 8  # kernels/raster.cl RASTER_TILE
 PRIM_BYTES = 112  # sizeof(RasterPrim)
-PRIM_TRIANGLE, PRIM_SPHERE, PRIM_PLANE = 1, 2, 3  # kernels/types.cl
-LOCAL = 64
 
 VIEW_DTYPE = np.dtype(
     [
@@ -131,8 +92,6 @@ def perspective_view(eye, corner, du, dv, width: int, height: int, near: float) 
 
 def camera_view(cam: Camera, near: float) -> View:
     """The scene camera at shutter open, as a pinhole (kernels/camera.cl's rays through (px, py))."""
-    from .camera import camera_record
-
     rec = camera_record(cam)
     eye, corner, du, dv = (rec[name][0, :3].astype(np.float64) for name in ("eye", "corner", "du", "dv"))
     if cam.ortho_size is not None:
@@ -160,8 +119,6 @@ def parallel_view(eye, corner, du, dv, width: int, height: int) -> View:
 
 def cube_face_view(position, k: int, size: int, near: float) -> View:
     """Face k (+x, -x, +y, -y, +z, -z) of a cube map around position: 90 degrees, size^2 texels."""
-    from .textures import cube_face_frame
-
     f, u, r = cube_face_frame(k)
     return perspective_view(position, f - r + u, r * (2 / size), -u * (2 / size), size, size, near)
 
@@ -229,7 +186,7 @@ def _buf(ctx: cl.Context, array: np.ndarray, write: bool = False) -> cl.Buffer:
 
 
 def _padded(n: int) -> tuple[int]:
-    return (max(1, -(-n // LOCAL)) * LOCAL,)
+    return (max(1, -(-n // LOCAL_SIZE)) * LOCAL_SIZE,)
 
 
 class RasterGeometry:
@@ -294,11 +251,11 @@ class RasterGeometry:
             counter_buf = _buf(ctx, counter, write=True)
             if self.n_exact:
                 self.k_setup_exact.set_args(view_buf, self.exact_buf, np.int32(self.n_exact), self.spheres_buf, prims)
-                cl.enqueue_nd_range_kernel(q, self.k_setup_exact, _padded(self.n_exact), (LOCAL,))
+                cl.enqueue_nd_range_kernel(q, self.k_setup_exact, _padded(self.n_exact), (LOCAL_SIZE,))
             if self.n_triangles:
                 args = (view_buf, self.tri_buf, self.src_buf, np.int32(self.n_triangles), prims, counter_buf)
                 self.k_setup_tri.set_args(*args, np.int32(capacity))
-                cl.enqueue_nd_range_kernel(q, self.k_setup_tri, _padded(self.n_triangles), (LOCAL,))
+                cl.enqueue_nd_range_kernel(q, self.k_setup_tri, _padded(self.n_triangles), (LOCAL_SIZE,))
             cl.enqueue_copy(q, counter, counter_buf)
             if int(counter[0]) <= capacity:
                 break
@@ -310,7 +267,7 @@ class RasterGeometry:
         unused = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, 4)
         if n:
             self.k_bin.set_args(view_buf, prims, np.int32(n), counts_buf, unused, np.int32(0))
-            cl.enqueue_nd_range_kernel(q, self.k_bin, _padded(n), (LOCAL,))
+            cl.enqueue_nd_range_kernel(q, self.k_bin, _padded(n), (LOCAL_SIZE,))
         cl.enqueue_copy(q, counts, counts_buf)
         first = np.zeros(tx * ty + 1, np.int32)
         np.cumsum(counts, out=first[1:])
@@ -319,7 +276,7 @@ class RasterGeometry:
         if n and total:
             cursors = _buf(ctx, first[:-1].copy(), write=True)
             self.k_bin.set_args(view_buf, prims, np.int32(n), cursors, lists, np.int32(1))
-            cl.enqueue_nd_range_kernel(q, self.k_bin, _padded(n), (LOCAL,))
+            cl.enqueue_nd_range_kernel(q, self.k_bin, _padded(n), (LOCAL_SIZE,))
         tile_first = _buf(ctx, first)
         q.finish()
         return Binned(view, view_buf, prims, tile_first, lists, n, total, time.perf_counter() - start)
@@ -469,168 +426,3 @@ class ShadowMaps:
 
     def args(self) -> list:
         return [self.maps_buf, self.depth_buf, self.light_buf]
-
-
-# --------------------------------------------------------------------------- renderers
-
-
-def _has_shadow_lights(arrays: SceneArrays) -> bool:
-    return any(int(arrays.lights[i, 0, 3]) in (0, 1) for i in range(arrays.num_lights))
-
-
-RASTER_METHODS = ("scanline", "hybrid")
-
-
-class ScanlineRenderer(Renderer):
-    """The scanline ("scanline") and hybrid ("hybrid") methods: rasterised primary
-    visibility, then shading from the G-buffer with shadow and environment maps (scanline) or
-    Whitted's shadow, reflection and refraction rays (hybrid). Same interface as Renderer;
-    the film, progress and halting logic are Renderer's. ``affine`` overrides the scene's
-    ``[scanline] affine``."""
-
-    def __init__(
-        self,
-        scene: Scene,
-        method: str | None = None,
-        *,
-        max_depth: int | None = None,
-        device=None,
-        device_scene=None,
-        affine: bool | None = None,
-    ) -> None:
-        method = method or (scene.settings.method if scene.settings.method in RASTER_METHODS else "scanline")
-        if method not in RASTER_METHODS:
-            raise ClrenderError(f"ScanlineRenderer renders {', '.join(RASTER_METHODS)}, not {method!r}")
-        device = device if isinstance(device, Device) else get_device(device)
-        self.options = dataclasses.replace(scene.scanline or ScanlineSettings())
-        if affine is not None:
-            self.options.affine = affine
-        dscene = device_scene or upload(device, scene)
-        self.hybrid = method == "hybrid"
-        shadows = not self.hybrid and self.options.shadows and _has_shadow_lights(dscene.arrays)
-        dscene = dataclasses.replace(dscene, defines={**dscene.defines, "HAS_SHADOW_MAPS": shadows})
-        super().__init__(scene, method, max_depth=max_depth, device=device, device_scene=dscene)
-        start = time.perf_counter()
-        self.geometry = RasterGeometry(
-            self.device,
-            scene,
-            self.dscene.arrays,
-            segments=self.options.sphere_segments,
-            exact_spheres=self.hybrid,
-        )
-        self.stats.compile_seconds += time.perf_counter() - start
-        near = self.options.near or self.geometry.size * 1e-5
-        self.view = camera_view(scene.camera, near)
-        self.binned: Binned | None = None
-        self.shadow_maps = ShadowMaps(self.geometry) if shadows else None
-        ctx = self.device.context
-        self.gbuf = checked_buffer(ctx, cl.mem_flags.READ_WRITE, self.n_pixels * 16, what="a raster buffer")
-        self.gdepth = checked_buffer(ctx, cl.mem_flags.READ_WRITE, self.n_pixels * 4, what="a raster buffer")
-        self.prepare_seconds = 0.0  # binning the camera view and rendering shadow maps, in all
-        self.rasterised = 0  # primitives set up for the camera view (triangles after clipping)
-
-    def prepare(self) -> None:
-        """Bins the camera view and renders the shadow maps that are not current."""
-        start = time.perf_counter()
-        if self.binned is None:
-            self.binned = self.geometry.bin(self.view)
-            self.rasterised = self.binned.n_prims
-        if self.shadow_maps is not None:
-            a = self.dscene.arrays
-            self.shadow_maps.update(a.lights, a.num_lights, self.options)
-        self.prepare_seconds += time.perf_counter() - start
-
-    def raster_summary(self) -> str:
-        """One line for the CLI: what was rasterised, and the shadow maps."""
-        b = self.binned
-        text = f"raster: {self.geometry.n_triangles} triangles, {self.rasterised} primitives after clipping"
-        if b is not None:
-            text += f", {b.n_refs} tile references"
-        if self.shadow_maps is not None:
-            size = self.options.shadow_map_size
-            text += f"  shadow maps: {self.shadow_maps.rendered} of {size}^2 in {self.shadow_maps.seconds:.3f} s"
-        return text
-
-    def _launch(self, start: int, count: int, seed: int, jitter: bool, spp_total: int = 1) -> None:
-        self.prepare()
-        sampler = SAMPLERS.index(self.settings.sampler) if jitter else -1
-        q = self.device.queue
-        extra = [self.geometry_view_buf(), self.gbuf, self.gdepth]
-        if self.shadow_maps is not None:
-            extra += self.shadow_maps.args()
-        for index in range(start, start + count):
-            self.geometry.raster(
-                self.binned,
-                index=index,
-                seed=seed,
-                sampler=sampler,
-                spp_total=spp_total,
-                affine=self.options.affine,
-                gbuf=self.gbuf,
-                depth=self.gdepth,
-            )
-            self.kernel.set_args(*self.dscene.args, *film_args(self, index, 1, seed, sampler, spp_total), *extra)
-            cl.enqueue_nd_range_kernel(q, self.kernel, self.global_size, (LOCAL_SIZE,))
-
-    def geometry_view_buf(self) -> cl.Buffer:
-        return self.binned.view_buf
-
-    def update_scene(self, scene: Scene) -> None:
-        """Moves to a changed scene (a new frame): the geometry and lights are re-uploaded;
-        shadow maps are re-rendered only for lights whose position or geometry changed."""
-        old = self.shadow_maps
-        self.__init__(
-            scene, self.method_name, max_depth=self.settings.max_depth, device=self.device, affine=self.options.affine
-        )
-        if old is not None and self.shadow_maps is not None:
-            old.geometry = self.geometry
-            self.shadow_maps = old
-
-    def gbuffer(self, index: int = 0, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-        """The camera G-buffer (kind, index, b1, b2 bits) and view depth, for tests."""
-        self.prepare()
-        return self.geometry.gbuffer(self.view, index=index, seed=seed, affine=self.options.affine)
-
-
-def make_renderer(scene: Scene, method: str | None = None, **kw):
-    """A Renderer for any method: ScanlineRenderer for scanline and hybrid."""
-    name = method or scene.settings.method
-    if name in RASTER_METHODS:
-        return ScanlineRenderer(scene, name, **kw)
-    kw.pop("affine", None)
-    return Renderer(scene, name, **kw)
-
-
-def render(
-    scene: Scene, method: str | None = None, spp: int | None = None, seed: int | None = None, **kw
-) -> np.ndarray:
-    """clrender.render for every method, the raster ones included."""
-    return make_renderer(scene, method, **kw).render(spp, seed)
-
-
-def render_cube_map(scene: Scene, centre, size: int, method: str = "whitted", spp: int = 1, **kw):
-    """An environment cube map (textures.Environment) of the scene seen from ``centre``: six
-    90 degree pinhole renders, one per face (kernels/envmap.cl's face conventions) -- the
-    "rendering images that imitate the reflection seen by the surfaces" of slide 37. Leave the
-    reflecting object out of ``scene``."""
-    from .textures import Environment, cube_face_frame
-
-    centre = np.asarray(centre, np.float64)
-    images = []
-    for k in range(6):
-        f, u, _ = cube_face_frame(k)
-        cam = dataclasses.replace(
-            scene.camera,
-            eye=centre,
-            look_at=centre + f,
-            up=u,
-            fov=90.0,
-            width=size,
-            height=size,
-            aperture=0.0,
-            end_eye=None,
-            end_look_at=None,
-            window=None,
-        )
-        images.append(make_renderer(dataclasses.replace(scene, camera=cam), method, **kw).render(spp))
-    return Environment("cube", images, [None] * 6, np.ones(3), np.eye(3), "bilinear")

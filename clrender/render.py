@@ -1,24 +1,31 @@
-"""Orchestrates image methods: uploads the scene, builds the specialised kernel and runs
-sample passes into compensated accumulation buffers on the device."""
+"""The Renderer every method is: one scene on one device, the method's program, the film buffers
+and the one progressive sample loop (spp, time, noise and stop halts, progress, checkpoints and
+resume). A method (``clrender/methods/<m>.py``) is a subclass that names its kernel and
+overrides the hooks it needs; this module knows no method by name and never imports
+``clrender.methods``.
+
+Hooks, in the order the loop calls them: ``prepare(seed)`` once per render (photon maps, shadow
+maps, SPPM's state), ``launch(start, count, seed, jitter, spp_total)`` per pass (samples
+``start .. start + count - 1`` of every pixel into the film), ``film_image(state)`` for the
+image. ``unsupported`` maps a halt or feature ("noise", "checkpoint", "range") to why the method
+cannot offer it; ``require`` refuses it in one line."""
 
 from __future__ import annotations
 
 import dataclasses
 import math
 import time
-from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Any
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 import pyopencl as cl
 
-from . import methods
 from .camera import camera_defines, camera_record
 from .device import Device, check_memory, checked_buffer, get_device
-from .device_scene import DeviceScene, upload
+from .device_scene import LOCAL_SIZE, DeviceScene, upload
 from .errors import ClrenderError
-from .notebook import as_image
 from .program import Program, build, build_notice
 from .progressive import (
     HALT_INTERRUPTED,
@@ -31,11 +38,13 @@ from .progressive import (
     Progress,
     noise_estimate,
 )
-from .scene import SAMPLERS, Scene
+from .scene import SAMPLERS, Scene, Settings
 from .validate import check_request
 
-LOCAL_SIZE = 64  # pinned: PoCL recompiles a kernel for every new local size
 PASS_SECONDS = 0.2  # target duration of one launch: no GPU watchdog, smooth progress
+# Samples per launch of render_range: launches short enough that 32-bit device counters never
+# overflow and a killed worker loses little.
+RANGE_PASS_SPP = 16
 
 
 @dataclass
@@ -60,10 +69,26 @@ class RenderStats:
     def rays_per_second(self) -> float:
         return self.rays / self.render_seconds if self.render_seconds > 0 else 0.0
 
+    @property
+    def photons(self) -> int | None:
+        """Photons emitted by the last render (None: the method traces none)."""
+        return None
+
+
+@dataclass(frozen=True)
+class ImageKernel:
+    """The kernel a renderer runs per pass: its entry file, name, extra defines, and how many
+    pixels one work-item renders."""
+
+    entry: str
+    name: str
+    defines: Mapping[str, object] = field(default_factory=dict)
+    pixels_per_item: int = 1
+
 
 def film_buffers(ctx: cl.Context, cam, settings) -> tuple[cl.Buffer, ...]:
     """The FILM_PARAMS buffers of kernels/film.cl: camera, world (background, ambient, the media
-    around the camera: none until a method's EYE_MEDIA kernel finds them), the two half-buffer
+    around the camera: none until a method's eye-media kernel finds them), the two half-buffer
     accumulators (sums and Kahan compensations) and the counters."""
     flags = cl.mem_flags
     n_pixels = cam.width * cam.height
@@ -82,122 +107,170 @@ def film_buffers(ctx: cl.Context, cam, settings) -> tuple[cl.Buffer, ...]:
     )
 
 
-def film_args(owner, start: int, count: int, seed: int, sampler: int, spp_total: int) -> list:
-    """The FILM_PARAMS arguments (kernels/film.cl) of a renderer holding film_buffers' buffers as
-    camera_buf, world_buf, accum, accum_comp, counters, and its width and height."""
-    return [
-        owner.camera_buf,
-        owner.world_buf,
-        np.int32(owner.width),
-        np.int32(owner.height),
-        np.uint32(start),
-        np.uint32(count),
-        np.uint32(seed),
-        np.int32(sampler),
-        np.uint32(max(spp_total, 1)),
-        owner.accum,
-        owner.accum_comp,
-        owner.counters,
-    ]
-
-
-# Samples per launch of render_range: launches short enough that 32-bit device counters never
-# overflow and a killed worker loses little.
-RANGE_PASS_SPP = 16
-
-
 class Renderer:
-    """One scene on one device with one method; render() may be called repeatedly."""
+    """One scene on one device with one method; render() may be called repeatedly. Subclasses
+    (clrender/methods/) set the class attributes and override the hooks."""
 
-    CHECKPOINTS = True  # render_progressive can checkpoint and resume (clrender/progressive.py)
+    name: ClassVar[str] = ""  # the method's name (clrender.methods registers it)
+    entry: ClassVar[str] = ""  # kernels/<file>.cl holding the image kernel
+    kernel_name: ClassVar[str] = ""
+    always_jitter: ClassVar[bool] = False  # every sample draws its own pixel position (and lens, time)
+    eye_media_kernel: ClassVar[str | None] = None  # finds the media around the camera, once (kernels/media.cl)
+    unsupported: ClassVar[Mapping[str, str]] = {}  # "noise" / "checkpoint" / "range" -> why not
+    # More samples of one render converge to the method's limit (False: the photon maps of a
+    # render are fixed, so clrender.compare averages renders with fresh photon passes instead).
+    converges_in_one_render: ClassVar[bool] = True
+    max_pass_samples: ClassVar[int | None] = None  # at most this many samples a pass (SPPM: 1 iteration)
+
+    @classmethod
+    def defines(cls, settings: Settings) -> dict[str, object]:
+        """The method's -D defines for the scene's settings."""
+        return {}
 
     def __init__(
         self,
         scene: Scene,
-        method: str | None = None,
         *,
         max_depth: int | None = None,
         device: Device | str | None = None,
         device_scene: DeviceScene | None = None,
-        variants: bool = True,
     ) -> None:
         self.device = device if isinstance(device, Device) else get_device(device)
         check_request(max_depth=max_depth)
         settings = scene.settings
         if max_depth is not None:
             settings = dataclasses.replace(settings, max_depth=max_depth)
-        self.method_name = method or settings.method
-        self.method = methods.get(self.method_name)
+        self.method_name = self.name
         self.scene = scene
         self.settings = settings
         self.dscene = device_scene or upload(self.device, scene)
-        defines = {**self.dscene.defines, **camera_defines(scene.camera), **self.method.defines(settings)}
-        # A method may have a faster kernel for some scenes and devices (path: eight lanes on
-        # CPUs); variants=False keeps the general one, for comparisons.
-        choose = getattr(self.method, "variant", None) if variants else None
-        self.variant = choose(self.device, self.dscene, settings) if choose else None
-        self.entry = self.variant.entry if self.variant else self.method.ENTRY
-        kernel_name = self.variant.kernel if self.variant else self.method.KERNEL
-        if self.variant:
-            defines.update(self.variant.defines)
+        self.image_kernel = self.choose_kernel()
+        self.entry = self.image_kernel.entry
+        defines = {
+            **self.dscene.defines,
+            **camera_defines(scene.camera),
+            **self.defines(settings),
+            **self.image_kernel.defines,
+        }
         self.program: Program = build(self.device, [self.entry], defines)
-        self.kernel = self.program.kernel(kernel_name)
+        self.kernel = self.program.kernel(self.image_kernel.name)
         ctx = self.device.context
         cam = scene.camera
         self.width, self.height = cam.width, cam.height
         self.n_pixels = cam.width * cam.height
         self.camera_buf, self.world_buf, self.accum, self.accum_comp, self.counters = film_buffers(ctx, cam, settings)
-        items = -(-self.n_pixels // (self.variant.pixels_per_item if self.variant else 1))
+        items = -(-self.n_pixels // self.image_kernel.pixels_per_item)
         self.global_size = (-(-items // LOCAL_SIZE) * LOCAL_SIZE,)
         self._warm = False
-        self.stats = RenderStats(self.method_name, self.device.describe(), kernel=kernel_name)
+        self.stats = self.new_stats()
         self.stats.compile_seconds = self.program.build_seconds
         self.stats.bvh_seconds = self.dscene.arrays.build_seconds
         self._find_eye_media()
+
+    # ------------------------------------------------------------------ what a method overrides
+
+    def choose_kernel(self) -> ImageKernel:
+        """The image kernel for this scene and device: the method's general one (a method may
+        have a faster one for some scenes)."""
+        return ImageKernel(self.entry, self.kernel_name)
+
+    def new_stats(self) -> RenderStats:
+        return RenderStats(self.method_name, self.device.describe(), kernel=self.image_kernel.name)
+
+    def prepare(self, seed: int) -> None:
+        """Work each render needs before its first pass (a photon pass, shadow maps)."""
+
+    def launch(self, start: int, count: int, seed: int, jitter: bool, spp_total: int) -> None:
+        """Enqueue samples start .. start + count - 1 of every pixel into the film."""
+        self.kernel.set_args(*self.dscene.args, *self.film_args(start, count, seed, jitter, spp_total))
+        cl.enqueue_nd_range_kernel(self.device.queue, self.kernel, self.global_size, (LOCAL_SIZE,))
+
+    def film_image(self, state: FilmState) -> np.ndarray:
+        """H x W x 3 float32 radiance of a film state."""
+        return state.image(self.width, self.height)
+
+    def summary(self) -> str:
+        """One line for the CLI on the method's own passes ("" if none)."""
+        return ""
+
+    def extra_rays(self) -> int:
+        """Rays of the last render traced outside the film's counters (photon passes)."""
+        return 0
+
+    def state_arrays(self) -> dict[str, np.ndarray]:
+        """Per-pixel state beyond the film that a checkpoint must hold (SPPM's)."""
+        return {}
+
+    def restore_arrays(self, arrays: Mapping[str, np.ndarray]) -> None:
+        """Loads state_arrays() of a checkpoint back onto the device."""
+
+    # ------------------------------------------------------------------ shared machinery
+
+    @classmethod
+    def require(cls, feature: str) -> None:
+        """One-line ClrenderError if the method cannot offer ``feature``."""
+        if feature in cls.unsupported:
+            raise ClrenderError(f"{cls.name}: {cls.unsupported[feature]}")
+
+    def film_args(self, start: int, count: int, seed: int, jitter: bool, spp_total: int) -> list:
+        """The FILM_PARAMS arguments (kernels/film.cl). The film's sampler -1 puts every sample
+        at the pixel centre."""
+        sampler = SAMPLERS.index(self.settings.sampler) if jitter else -1
+        return [
+            self.camera_buf,
+            self.world_buf,
+            np.int32(self.width),
+            np.int32(self.height),
+            np.uint32(start),
+            np.uint32(count),
+            np.uint32(seed),
+            np.int32(sampler),
+            np.uint32(max(spp_total, 1)),
+            self.accum,
+            self.accum_comp,
+            self.counters,
+        ]
 
     def _find_eye_media(self) -> None:
         """Methods that track nested media (whitted, distributed, hybrid) start camera rays in
         the media around the eye: found once here by one work-item (kernels/media.cl) rather
         than by every pixel. Only scenes with transmitting materials have media."""
-        name = getattr(self.method, "EYE_MEDIA_KERNEL", None)
-        if name is None or not self.dscene.defines.get("HAS_REFRACTION"):
+        if self.eye_media_kernel is None or not self.dscene.defines.get("HAS_REFRACTION"):
             return
         start = time.perf_counter()
-        kernel = self.program.kernel(name)
+        kernel = self.program.kernel(self.eye_media_kernel)
         kernel.set_args(*self.dscene.args, self.camera_buf, self.world_buf)
         cl.enqueue_nd_range_kernel(self.device.queue, kernel, (1,), (1,))
         self.device.queue.finish()
         self.stats.compile_seconds += time.perf_counter() - start  # mostly its first-launch build
-
-    def _launch(self, start: int, count: int, seed: int, jitter: bool, spp_total: int = 1) -> None:
-        # The film's sampler: -1 puts every sample at the pixel centre (kernels/film.cl).
-        sampler = SAMPLERS.index(self.settings.sampler) if jitter else -1
-        self.kernel.set_args(*self.dscene.args, *film_args(self, start, count, seed, sampler, spp_total))
-        cl.enqueue_nd_range_kernel(self.device.queue, self.kernel, self.global_size, (LOCAL_SIZE,))
 
     def _counted_pass(self, start: int, count: int, seed: int, jitter: bool, spp_total: int) -> np.ndarray:
         """One launch, waited for; returns its counters (rays, non-finite, overflows), which
         are reset each pass so 32-bit device counts never overflow."""
         q = self.device.queue
         counters = np.zeros(4, np.int32)
-        self._launch(start, count, seed, jitter, spp_total)
+        self.launch(start, count, seed, jitter, spp_total)
         cl.enqueue_copy(q, counters, self.counters)
         cl.enqueue_fill_buffer(q, self.counters, np.zeros(1, np.int32), 0, 16)
         q.finish()
         return counters
 
     def warm_up(self) -> float:
-        """First launch compiles for the pinned local size on PoCL; keep it out of timings.
+        """First launches compile for the pinned local size on PoCL; keep them out of timings.
         Returns the seconds it took (0 once warm)."""
         if self._warm:
             return 0.0
         start = time.perf_counter()
-        self._reset()
         with build_notice(f"compiling {self.stats.kernel} for its work-group size (first launch)"):
-            self._launch(0, 1, 0, False)
+            self.warm_launches()
             self.device.queue.finish()
         self._warm = True
         return time.perf_counter() - start
+
+    def warm_launches(self) -> None:
+        """What warm_up runs: one pass of one centre sample."""
+        self._reset()
+        self.launch(0, 1, 0, False, 1)
 
     def _reset(self) -> None:
         q = self.device.queue
@@ -205,6 +278,9 @@ class Renderer:
         cl.enqueue_fill_buffer(q, self.accum, zero, 0, 2 * self.n_pixels * 16)
         cl.enqueue_fill_buffer(q, self.accum_comp, zero, 0, 2 * self.n_pixels * 16)
         cl.enqueue_fill_buffer(q, self.counters, np.zeros(1, np.int32), 0, 16)
+
+    def reset_stats(self) -> None:
+        """Per-render counts back to zero at the start of a render."""
 
     def render(
         self,
@@ -239,23 +315,28 @@ class Renderer:
     ) -> np.ndarray:
         """Sample passes of k spp each, k adapted so a launch takes about PASS_SECONDS, until
         the first halt condition holds: ``spp`` samples per pixel in all, ``time_limit``
-        seconds of sampling (over all sessions of a resumed render), relative noise estimate
-        (see :mod:`clrender.progressive`) at most ``noise`` (checked from MIN_NOISE_SPP on), or
-        ``stop()`` true (checked between passes). With none of spp, time_limit and noise given
-        the scene's spp is the target; with only time_limit or noise there is no spp limit.
+        seconds (over all sessions of a resumed render, each render's prepare() included),
+        relative noise estimate (see :mod:`clrender.progressive`) at most ``noise`` (checked
+        from MIN_NOISE_SPP on), or ``stop()`` true (checked between passes). With none of spp,
+        time_limit and noise given the scene's spp is the target; with only time_limit or
+        noise there is no spp limit.
 
         ``callback(Progress)`` after each pass; ``resume`` continues from a film state (its seed
         must match; its samples count towards ``spp``); ``checkpoint(FilmState)`` every
         ``checkpoint_every`` seconds and once at the end. Returns H x W x 3 float32 linear
         radiance of the samples done; ``stats.halt`` says which condition stopped it."""
         check_request(spp=spp, seed=seed, time_limit=time_limit, noise=noise)
+        if noise is not None:
+            self.require("noise")
+        if resume is not None or checkpoint is not None:
+            self.require("checkpoint")
         if not spp:  # None (or 0, as before): the scene's spp unless another halt is given
             spp = MAX_SPP if (time_limit is not None or noise is not None) else self.settings.spp
         if spp < 1:
             raise ClrenderError(f"spp must be positive, got {spp}")
         target = min(spp, MAX_SPP)
         seed = self.settings.seed if seed is None else seed
-        jitter = target > 1 or getattr(self.method, "ALWAYS_JITTER", False)
+        jitter = target > 1 or self.always_jitter
         # What stratified samplers spread their strata over: fixed for the whole render, so a
         # resumed render keeps its checkpoint's (later samples fall back to independent ones).
         spp_total = target
@@ -277,15 +358,19 @@ class Renderer:
             done, prior_seconds = resume.spp, resume.render_seconds
             totals += resume.counters
         q = self.device.queue
-        st = self.stats
+        warm_seconds = self.warm_up() if done < target else 0.0
+        st = self.stats  # (a photon method's warm-up starts its stats afresh)
+        st.compile_seconds += warm_seconds
         st.spp, st.passes, st.halt, st.noise, st.resumed_spp = done, 0, "", None, done
         st.rays = 0
-        if done < target:
-            st.compile_seconds += self.warm_up()
+        self.reset_stats()
+        start = last_checkpoint = time.perf_counter()
         self._reset()
+        self.prepare(seed)
         if resume is not None and done > 0:
             cl.enqueue_copy(q, self.accum, np.ascontiguousarray(resume.sums, np.float32))
             cl.enqueue_copy(q, self.accum_comp, np.ascontiguousarray(resume.comps, np.float32))
+            self.restore_arrays(resume.arrays)
         session_rays = 0
         per_pass, passes = 1, 0
         sec_per_spp: float | None = None
@@ -293,12 +378,13 @@ class Renderer:
         noise_cost, noise_at = 0.0, -math.inf
         if noise is not None and done >= 2:  # a resumed film may already be quiet enough
             noise_value = noise_estimate(*self._read_film(), done)
-        start = last_checkpoint = time.perf_counter()
 
         def state() -> FilmState:
             sums, comps = self._read_film()
             seconds = prior_seconds + time.perf_counter() - start
-            return FilmState(sums, comps, done, seed, jitter, totals.copy(), seconds, spp_total)
+            return FilmState(
+                sums, comps, done, seed, jitter, totals.copy(), seconds, spp_total, arrays=self.state_arrays()
+            )
 
         halt = ""
         while True:
@@ -310,13 +396,13 @@ class Renderer:
             if noise is not None and noise_value is not None and done >= MIN_NOISE_SPP and noise_value <= noise:
                 halt = HALT_NOISE
                 break
-            if time_limit is not None and elapsed >= time_limit:
+            if time_limit is not None and elapsed >= time_limit and done > 0:
                 halt = HALT_TIME
                 break
             if stop is not None and stop():
                 halt = HALT_INTERRUPTED
                 break
-            count = min(per_pass, target - done)
+            count = min(per_pass, target - done, self.max_pass_samples or per_pass)
             if time_limit is not None and sec_per_spp is not None:
                 fit = int((time_limit - elapsed) / sec_per_spp + 0.5)  # end near the limit, not past it
                 if fit < 1:
@@ -369,10 +455,10 @@ class Renderer:
             checkpoint(final)
         elapsed = time.perf_counter() - start
         st.spp, st.render_seconds, st.passes, st.halt = done, elapsed, passes, halt
-        st.noise = final.noise()
-        st.rays = session_rays
+        st.noise = None if "noise" in self.unsupported else final.noise()
+        st.rays = session_rays + self.extra_rays()
         st.nonfinite, st.stack_overflows, st.medium_overflows = int(totals[1]), int(totals[2]), int(totals[3])
-        return final.image(self.width, self.height)
+        return self.film_image(final)
 
     def render_range(self, start: int, count: int, seed: int, spp_total: int) -> tuple[np.ndarray, np.ndarray]:
         """Samples ``start .. start + count - 1`` of every pixel into a fresh film: their exact
@@ -380,12 +466,15 @@ class Renderer:
         counters. Random numbers depend on (pixel, sample index, seed) only, so ranges rendered
         anywhere add up to the render of all of them (clrender/distributed.py). ``spp_total``
         is the whole render's spp (what stratified samplers spread their strata over)."""
+        self.require("range")
         check_request(spp=spp_total, seed=seed)
         if not (start >= 0 and count >= 1 and start + count <= spp_total):
             raise ClrenderError(f"sample range {start}+{count} lies outside 0..{spp_total}")
-        jitter = spp_total > 1 or getattr(self.method, "ALWAYS_JITTER", False)
+        jitter = spp_total > 1 or self.always_jitter
         self.warm_up()
+        self.reset_stats()
         self._reset()
+        self.prepare(seed)
         totals = np.zeros(4, np.int64)
         done = 0
         while done < count:
@@ -403,7 +492,7 @@ class Renderer:
 
     def snapshot(self, spp: int) -> np.ndarray:
         """The film as an image of ``spp`` samples per pixel: previews while render_progressive runs."""
-        return self.film_state(spp).image(self.width, self.height)
+        return self.film_image(self.film_state(spp))
 
     def _read_film(self) -> tuple[np.ndarray, np.ndarray]:
         """Both half-buffers' Kahan sums and compensations, each (2, n_pixels, 4) float32."""
@@ -419,34 +508,3 @@ class Renderer:
         """Relative noise of the film as it is now (see :mod:`clrender.progressive`)."""
         sums, comps = self._read_film()
         return noise_estimate(sums, comps, self.stats.spp)
-
-
-def render(
-    scene: Scene,
-    method: str | None = None,
-    spp: int | None = None,
-    seed: int | None = None,
-    *,
-    max_depth: int | None = None,
-    device: Device | str | None = None,
-    client: Any = None,
-) -> np.ndarray:
-    """Render a scene; returns an H x W x 3 float32 array of linear radiance (a RenderedImage,
-    which Jupyter displays). With ``client`` (a ``dask.distributed.Client``) the samples are
-    rendered on its workers (clrender/distributed.py; ``device`` names theirs)."""
-    check_request(spp=spp, seed=seed, max_depth=max_depth)
-    if client is not None:
-        from .distributed import render as render_on_cluster
-
-        spec = device.info.spec if isinstance(device, Device) else device
-        return as_image(render_on_cluster(scene, client, method, spp, seed, max_depth=max_depth, device=spec)[0])
-    return as_image(make_renderer(scene, method, max_depth=max_depth, device=device).render(spp, seed))
-
-
-def make_renderer(scene: Scene, method: str | None = None, **options):
-    """The renderer of any method: ``Renderer`` for the one-kernel image methods, the method
-    module's own (``make_renderer``) where it orchestrates passes of its own (scanline, photon)."""
-    module = methods.get(method or scene.settings.method)
-    if hasattr(module, "make_renderer"):
-        return module.make_renderer(scene, method, **options)
-    return Renderer(scene, method, **options)

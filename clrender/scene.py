@@ -23,6 +23,7 @@ from . import textures as tx
 from . import transform as tf
 from .conductors import CONDUCTORS
 from .errors import SceneError
+from .obj import load_obj
 from .paths import input_roots, resolve_input
 from .validate import MAX_DEPTH_LIMIT, MAX_MAGNITUDE, MAX_SPP_REQUEST, Fields, magnitude_message, show, suggest
 
@@ -199,7 +200,7 @@ class Scene:
     settings: Settings
     warnings: list[str] = field(default_factory=list)
     environment: tx.Environment | None = None  # [environment]: background and reflection map
-    scanline: Any = None  # [scanline]: clrender.raster.ScanlineSettings
+    scanline: ScanlineSettings | None = None  # [scanline]
     inputs: list[Path] = field(default_factory=list)  # every file it read (meshes, images): never an output
 
     @property
@@ -477,8 +478,6 @@ _INLINE_MESH_KEYS = ("vertices", "triangles", "normals", "uvs")
 def _mesh_arrays(f: Fields, base_dir: Path) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
     present = [k for k in _INLINE_MESH_KEYS if f.has(k)]
     if f.has("filename"):
-        from .obj import load_obj
-
         if present:
             raise f.error(present[0], "cannot be combined with filename (the OBJ file gives the geometry)")
         name = f.string("filename")
@@ -759,6 +758,35 @@ def load_dict(
     return scene
 
 
+@dataclass
+class ScanlineSettings:
+    """The ``[scanline]`` table (docs/scene-format.md, "Scanline and hybrid")."""
+
+    sphere_segments: int = 48  # longitude segments of tessellated spheres (latitude: half)
+    affine: bool = False  # interpolate attributes linearly in screen space (shows the distortion)
+    shadows: bool = True  # shadow maps (False: every light facing a surface is visible)
+    shadow_map_size: int = 1024  # texels on a side, per map (cube maps: per face)
+    shadow_bias: float = 0.5  # constant bias, in texels (world size of one texel at the point)
+    shadow_slope_bias: float = 1.0  # slope-scaled bias: texels per unit tan(angle of incidence)
+    shadow_pcf: int = 0  # percentage-closer filtering radius in texels (0: one comparison)
+    near: float | None = None  # near clipping distance (world units); default: scene size * 1e-5
+
+
+def parse_scanline_settings(f: Fields) -> ScanlineSettings:
+    s = ScanlineSettings(
+        sphere_segments=f.integer("sphere_segments", 48, lo=4, hi=4096),
+        affine=f.boolean("affine", False),
+        shadows=f.boolean("shadows", True),
+        shadow_map_size=f.integer("shadow_map_size", 1024, lo=8, hi=16384),
+        shadow_bias=f.number("shadow_bias", 0.5, lo=0.0, hi=1e6),
+        shadow_slope_bias=f.number("shadow_slope_bias", 1.0, lo=0.0, hi=1e6),
+        shadow_pcf=f.integer("shadow_pcf", 0, lo=0, hi=8),
+        near=f.number("near", 0.0, lo=0.0, lo_open=True) if f.has("near") else None,
+    )
+    f.done()
+    return s
+
+
 def _load_dict(data: dict[str, Any], source: str, base_dir: str | Path) -> Scene:
     root = Fields(data, source, "")
     camera = _camera(root.sub("camera"))
@@ -769,8 +797,6 @@ def _load_dict(data: dict[str, Any], source: str, base_dir: str | Path) -> Scene
     lights = [_light(Fields(item, source, f"lights[{i}]")) for i, item in enumerate(root.items("lights", []))]
     settings = _settings(root.sub("render", {}))
     environment = tx.parse_environment(root.sub("environment"), Path(base_dir)) if root.has("environment") else None
-    from .raster import parse_scanline_settings  # late: raster needs the device layer
-
     scanline = parse_scanline_settings(root.sub("scanline", {}))
     root.done()
     scene = Scene(

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from .errors import ClrenderError, SceneError
+from .imageio import load_image
 from .paths import resolve_input
 from .validate import Fields, check_number, check_vector, show, suggest
 
@@ -73,8 +74,6 @@ _DEFAULT_COLORS = {
 
 @lru_cache(maxsize=64)
 def _load_cached(path: str, mtime_ns: int, size: int, srgb: bool | None) -> np.ndarray:
-    from .imageio import load_image
-
     pixels = load_image(path, srgb=srgb, max_side=MAX_TEXTURE_SIZE)
     pixels.setflags(write=False)
     return pixels

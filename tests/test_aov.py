@@ -30,7 +30,7 @@ WALL = {
 
 def test_first_hit_aovs_are_the_scene_s_values(device):
     scene = clrender.load_dict(WALL)
-    renderer = clrender.Renderer(scene, "whitted", device=device)
+    renderer = clrender.make_renderer(scene, "whitted", device=device)
     a = first_hit_aovs(renderer, seed=1, spp=1)  # pixel centres: no edge mixes two surfaces
     h, w = 10, 12
     assert a["albedo"].shape == (h, w, 3) and a["normal"].shape == (h, w, 3) and a["depth"].shape == (h, w)
@@ -57,7 +57,7 @@ def test_variance_image_matches_repeated_renders(device):
     scene = clrender.load(REPO / "scenes/distributed.toml")
     settings = dataclasses.replace(scene.settings, sampler="independent")
     scene = dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, width=16, height=16), settings=settings)
-    renderer = clrender.Renderer(scene, "distributed", device=device)
+    renderer = clrender.make_renderer(scene, "distributed", device=device)
     means, estimates = [], []
     for seed in range(16):
         means.append(renderer.render(spp=16, seed=seed))
@@ -99,7 +99,7 @@ def test_denoising_brings_a_noisy_render_closer_to_the_converged_one(device):
 
     scene = clrender.load(REPO / "scenes/cornell.toml")
     scene = dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, width=64, height=64))
-    renderer = clrender.Renderer(scene, "path", device=device)
+    renderer = clrender.make_renderer(scene, "path", device=device)
     shown = lambda x: linear_to_srgb(np.clip(x, 0, 1))  # noqa: E731
     reference = shown(renderer.render(spp=1024, seed=9))
     noisy = renderer.render(spp=8, seed=1)

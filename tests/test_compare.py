@@ -17,7 +17,7 @@ import pytest
 import clrender
 from clrender import compare, metrics
 from clrender.errors import ClrenderError
-from clrender.render import Renderer
+from clrender.methods import make_renderer
 
 REPO = Path(__file__).resolve().parents[1]
 CORNELL = REPO / "scenes" / "cornell_whitted.toml"
@@ -217,7 +217,7 @@ def test_reference_half_buffers_and_files(tmp_path):
     assert m["method"] == "whitted" and m["scene_hash"] == compare.scene_hash(scene)
     assert m["noise_mean_variance"] == pytest.approx(float(ref.var.mean()), rel=1e-5)
     # the image is the sample-weighted mean of the halves; rebuild it from its recorded seeds
-    r = Renderer(scene, "whitted")
+    r = make_renderer(scene, "whitted")
     a = r.render(spp=4, seed=m["half_buffers"][0]["seed"]).astype(np.float64)
     b = r.render(spp=5, seed=m["half_buffers"][1]["seed"]).astype(np.float64)
     np.testing.assert_allclose(ref.image, (4 * a + 5 * b) / 9, rtol=1e-6, atol=1e-7)
@@ -359,7 +359,7 @@ def z_reference():
 
 def test_z_test_accepts_an_unbiased_estimate_of_the_reference(z_reference):
     scene, ref = z_reference
-    img, var = compare.estimate_with_variance(Renderer(scene, "whitted"), 16, 32, seed=5)
+    img, var = compare.estimate_with_variance(make_renderer(scene, "whitted"), 16, 32, seed=5)
     ok, frac, z = metrics.z_test(img, var, ref.image, ref.var, dof=31)
     assert ok, f"only {frac:.4f} of pixels pass"
     assert (var.max(-1) == 0).sum() > 10  # background-only pixels: exact agreement was required
@@ -368,7 +368,7 @@ def test_z_test_accepts_an_unbiased_estimate_of_the_reference(z_reference):
 @pytest.mark.parametrize(("method", "max_depth"), [("raycast", None), ("whitted", 0)], ids=["no-shadows", "no-mirror"])
 def test_z_test_rejects_a_biased_method(z_reference, method, max_depth):
     scene, ref = z_reference
-    img, var = compare.estimate_with_variance(Renderer(scene, method, max_depth=max_depth), 16, 16, seed=6)
+    img, var = compare.estimate_with_variance(make_renderer(scene, method, max_depth=max_depth), 16, 16, seed=6)
     ok, frac, _ = metrics.z_test(img, var, ref.image, ref.var, dof=15)
     assert not ok and frac < 0.97
 
@@ -395,7 +395,7 @@ def test_z_test_path_tracer_against_whitted_without_indirect_light():
     }
     scene = clrender.load_dict(d)
     ref = compare.render_reference(scene, 1024, seed=1, method="whitted")
-    img, var = compare.estimate_with_variance(Renderer(scene, "path"), 16, 16, seed=2)
+    img, var = compare.estimate_with_variance(make_renderer(scene, "path"), 16, 16, seed=2)
     ok, frac, _ = metrics.z_test(img, var, ref.image, ref.var, dof=15)
     assert ok, f"only {frac:.4f} of pixels pass"
 

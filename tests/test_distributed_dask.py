@@ -44,7 +44,7 @@ def test_sample_ranges_cover_every_sample_once():
 
 def test_ranges_merge_into_the_single_machine_image(client, device):
     s = scene()
-    single = clrender.Renderer(s, "path", device=device)
+    single = clrender.make_renderer(s, "path", device=device)
     expected = single.render(spp=48, seed=4)
     image = clrender.render(s, "path", spp=48, seed=4, client=client)
     # one float32 Kahan sum against a float64 sum of per-range Kahan sums: float32 rounding

@@ -34,7 +34,7 @@ from hypothesis.errors import InvalidArgument
 import clrender
 from clrender.compare import resized
 from clrender.errors import ClrenderError
-from clrender.render import Renderer
+from clrender.methods import make_renderer
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLE_SCENES = sorted((REPO / "scenes").glob("**/*.toml"))
@@ -69,7 +69,7 @@ def check_outcome(make, source: str) -> str:
     assert isinstance(scene, clrender.Scene)
     scene = resized(scene, 8, 8)
     try:
-        renderer = Renderer(scene, "whitted", max_depth=2)
+        renderer = make_renderer(scene, "whitted", max_depth=2)
         img = renderer.render(spp=1, seed=0)
     except ClrenderError as err:  # allowed only as one clear line
         msg = str(err)

@@ -24,10 +24,10 @@ import pytest
 
 import clrender
 from clrender.camera import camera_record
-from clrender.device_scene import upload
+from clrender.device_scene import LOCAL_SIZE, upload
 from clrender.errors import SceneError
+from clrender.methods import make_renderer
 from clrender.program import build
-from clrender.render import LOCAL_SIZE, Renderer
 from clrender.scene import METHODS
 
 REPO = Path(__file__).resolve().parents[1]
@@ -55,7 +55,7 @@ def lambert(p: np.ndarray, n: np.ndarray, light: np.ndarray, intensity: float, k
 
 
 def render(scene: clrender.Scene, method: str, **kw) -> np.ndarray:
-    r = Renderer(scene, method, max_depth=kw.pop("max_depth", None))
+    r = make_renderer(scene, method, max_depth=kw.pop("max_depth", None))
     img = r.render(spp=kw.pop("spp", 1))
     assert np.isfinite(img).all(), f"{method}: non-finite pixels"
     assert r.stats.nonfinite == 0, f"{method}: {r.stats.nonfinite} non-finite samples"
@@ -409,7 +409,7 @@ def test_nested_dielectrics_glass_in_water_absolute_ior(method):
     its two sides, so Snell's law holds through both."""
     scene = clrender.load_dict(glass_in_water(N_GLASS))
     if method == "hybrid":  # rasterised primary hits, then whitted's rays
-        from clrender.raster import make_renderer
+        from clrender.methods import make_renderer
 
         img = make_renderer(scene, method).render(spp=1)
     else:
@@ -430,12 +430,12 @@ def test_more_nested_media_than_tracked_are_counted():
         "shapes": [{"type": "sphere", "radius": 2.0 - 0.3 * i, "material": f"g{i}"} for i in range(6)],
         "render": {"background": [1.0, 1.0, 1.0], "max_depth": 12},
     }
-    r = Renderer(clrender.load_dict(d), "whitted")
+    r = make_renderer(clrender.load_dict(d), "whitted")
     img = r.render(spp=1)
     assert np.isfinite(img).all() and r.stats.nonfinite == 0
     assert r.stats.medium_overflows > 0
     d["shapes"] = d["shapes"][:4]
-    r = Renderer(clrender.load_dict(d), "whitted")
+    r = make_renderer(clrender.load_dict(d), "whitted")
     r.render(spp=1)
     assert r.stats.medium_overflows == 0
 
@@ -753,7 +753,7 @@ def emitter_pixel(value: float) -> clrender.Scene:
 
 
 def check_no_drift(value: float, spp: int) -> None:
-    img = Renderer(emitter_pixel(value), "raycast").render(spp=spp, seed=1)
+    img = make_renderer(emitter_pixel(value), "raycast").render(spp=spp, seed=1)
     exact = float(np.float32(value))
     np.testing.assert_allclose(img.ravel(), exact, rtol=1e-6)
 

@@ -191,7 +191,7 @@ def test_api_arguments_are_checked_like_scene_fields(kwargs: dict, message: str,
     [({"time_limit": -1}, "time_limit"), ({"time_limit": math.nan}, "time_limit"), ({"noise": 0}, "noise")],
 )
 def test_progressive_halts_are_checked(kwargs: dict, message: str) -> None:
-    renderer = clrender.Renderer(clrender.load_dict(SCENE), "raycast")
+    renderer = clrender.make_renderer(clrender.load_dict(SCENE), "raycast")
     with pytest.raises(ClrenderError, match=message):
         renderer.render_progressive(**kwargs)
 
@@ -339,7 +339,7 @@ def test_buffers_beyond_the_device_s_limits_are_refused(device) -> None:
     if need <= dev.global_mem_size:
         pytest.skip("this device holds a 16384^2 film")
     with pytest.raises(clrender.ClrenderError, match=r"the 16384x16384 film needs .* GiB"):
-        clrender.Renderer(big, "raycast", device=device)
+        clrender.make_renderer(big, "raycast", device=device)
 
 
 def test_an_illumination_map_too_large_is_refused_before_allocating(device) -> None:

@@ -11,8 +11,8 @@ import pytest
 
 import clrender
 from clrender.device_scene import upload
+from clrender.methods import make_renderer
 from clrender.methods import path as path_method
-from clrender.render import Renderer
 from clrender.testing import run_kernel
 
 REPO = Path(__file__).resolve().parents[1]
@@ -207,9 +207,9 @@ def test_lanes_image_is_path_image(sampler: str) -> None:
     its pixel's samples, partial work-items included; both kernels give the same bits."""
     scene = sized(REPO / "scenes/cornell.toml", 37, 29)
     scene = dataclasses.replace(scene, settings=dataclasses.replace(scene.settings, sampler=sampler))
-    general = Renderer(scene, "path", variants=False)
-    lanes = Renderer(scene, "path", device_scene=general.dscene)
-    assert general.variant is None and lanes.variant is path_method.LANES
+    general = make_renderer(scene, "path", variants=False)
+    lanes = make_renderer(scene, "path", device_scene=general.dscene)
+    assert general.image_kernel is path_method.GENERAL and lanes.image_kernel is path_method.LANES
     assert (general.stats.kernel, lanes.stats.kernel) == ("render_path", "render_path_lanes")
     for r in (general, lanes):
         r.render(spp=3, seed=11)
@@ -226,9 +226,9 @@ def test_lanes_two_sided_materials() -> None:
     scene = sized(REPO / "scenes/cornell.toml", 24, 24)
     mats = [dataclasses.replace(m, two_sided=True) for m in scene.materials]
     scene = dataclasses.replace(scene, materials=mats)
-    general = Renderer(scene, "path", variants=False)
-    lanes = Renderer(scene, "path", device_scene=general.dscene)
-    assert lanes.variant is path_method.LANES
+    general = make_renderer(scene, "path", variants=False)
+    lanes = make_renderer(scene, "path", device_scene=general.dscene)
+    assert lanes.image_kernel is path_method.LANES
     assert np.array_equal(general.render(spp=8, seed=2), lanes.render(spp=8, seed=2))
 
 
@@ -264,9 +264,9 @@ def test_lanes_with_several_lights() -> None:
         light, positions=light.positions - np.float32([0.0, 0.6, 0.0]), material=len(scene.materials)
     )
     scene = dataclasses.replace(scene, materials=[*scene.materials, second], meshes=[*scene.meshes, lowered])
-    general = Renderer(scene, "path", variants=False)
-    lanes = Renderer(scene, "path", device_scene=general.dscene)
-    assert lanes.variant is path_method.LANES and len(general.dscene.arrays.lights) == 2
+    general = make_renderer(scene, "path", variants=False)
+    lanes = make_renderer(scene, "path", device_scene=general.dscene)
+    assert lanes.image_kernel is path_method.LANES and len(general.dscene.arrays.lights) == 2
     assert np.array_equal(general.render(spp=8, seed=4), lanes.render(spp=8, seed=4))
 
 
@@ -277,9 +277,9 @@ def test_lanes_without_lights() -> None:
     mats = [dataclasses.replace(m, emission=np.zeros(3)) for m in scene.materials]
     settings = dataclasses.replace(scene.settings, background=np.array([0.5, 0.6, 0.7]))
     scene = dataclasses.replace(scene, materials=mats, settings=settings)
-    general = Renderer(scene, "path", variants=False)
-    lanes = Renderer(scene, "path", device_scene=general.dscene)
-    assert lanes.variant is path_method.LANES and not general.dscene.defines.get("HAS_AREA_LIGHTS")
+    general = make_renderer(scene, "path", variants=False)
+    lanes = make_renderer(scene, "path", device_scene=general.dscene)
+    assert lanes.image_kernel is path_method.LANES and not general.dscene.defines.get("HAS_AREA_LIGHTS")
     a, b = general.render(spp=8, seed=6), lanes.render(spp=8, seed=6)
     assert np.array_equal(a, b) and b.mean() > 0.01
 
@@ -308,7 +308,7 @@ def test_lanes_match_path_on_random_variations(trial: int) -> None:
     if trial % 3 == 0:
         cam = dataclasses.replace(cam, end_eye=np.asarray(cam.eye) + np.array([0.05, 0.0, 0.0]))
     scene = dataclasses.replace(scene, materials=mats, settings=settings, camera=cam)
-    general = Renderer(scene, "path", variants=False)
-    lanes = Renderer(scene, "path", device_scene=general.dscene)
-    assert lanes.variant is path_method.LANES
+    general = make_renderer(scene, "path", variants=False)
+    lanes = make_renderer(scene, "path", device_scene=general.dscene)
+    assert lanes.image_kernel is path_method.LANES
     assert np.array_equal(general.render(spp=5, seed=trial), lanes.render(spp=5, seed=trial))

@@ -284,7 +284,7 @@ def assert_matches_reference(scene, stem: Path, device) -> None:
 
     ref = clrender.load_image(stem.with_name(stem.name + ".ref.exr"))
     ref_var = clrender.load_image(stem.with_name(stem.name + ".ref.var.exr"))
-    renderer = clrender.Renderer(scene, "path", device=device)
+    renderer = clrender.make_renderer(scene, "path", device=device)
     stack = np.stack([renderer.render(spp=256, seed=1000 + i).astype(np.float64) for i in range(16)])
     img, img_var = stack.mean(0), metrics.sample_variance(stack) / 16
     ok, fraction, _ = metrics.z_test(img, img_var, ref, ref_var, dof=15)
@@ -299,7 +299,7 @@ def test_every_method_renders_an_imported_scene(device, name):
     """Whitted, scanline and the photon methods read the imported materials too (one of each
     family of readers: raycast, distributed and hybrid shade as Whitted does, the illumination
     map as the photon methods; all nine run in the slow-marked scene)."""
-    from clrender.render import make_renderer
+    from clrender.methods import make_renderer
     from clrender.scene import METHODS
 
     res = "32" if name == "orthographic" else "8"  # its film crops 26x24 out of 32x32 pixels

@@ -30,7 +30,7 @@ def test_render_returns_an_array_that_shows_itself_as_png():
 
 
 def test_snapshots_during_a_progressive_render_converge_to_the_result():
-    renderer = clrender.Renderer(small_scene(), "whitted")
+    renderer = clrender.make_renderer(small_scene(), "whitted")
     shots = []
     final = renderer.render_progressive(
         spp=16, seed=2, callback=lambda p: shots.append((p.spp, renderer.snapshot(p.spp)))

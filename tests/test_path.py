@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import clrender
-from clrender.render import Renderer
+from clrender.methods import make_renderer
 
 
 def inside_sphere_scene(material: dict, lights: list, *, res: int = 16, max_depth: int = 64) -> dict:
@@ -68,7 +68,7 @@ def test_deterministic_and_seed_dependent():
 
 def test_rmse_falls_like_inverse_sqrt_spp():
     scene = small_cornell(24)
-    r = Renderer(scene, "path")
+    r = make_renderer(scene, "path")
     reference = r.render(spp=4096, seed=100)
     errors = {}
     for spp in (16, 256):

@@ -13,7 +13,10 @@ import pytest
 
 import clrender
 from clrender.errors import SceneError
-from clrender.photon import (
+from clrender.methods import make_renderer
+from clrender.methods.photon import PhotonRenderer
+from clrender.methods.sppm import SPPMRenderer
+from clrender.photon_map import (
     MASK_CAUSTIC,
     MASK_DIRECT,
     MASK_INDIRECT,
@@ -21,11 +24,8 @@ from clrender.photon import (
     PHOTON_DIRECT,
     PHOTON_INDIRECT,
     GridBuilder,
-    PhotonRenderer,
-    SPPMRenderer,
     oct_decode,
 )
-from clrender.render import Renderer, make_renderer
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -258,7 +258,7 @@ def _small(path: str, res: int, **render) -> clrender.Scene:
 def cornell_reference():
     """The diffuse Cornell box, 24 x 24, path traced (no truncation bias: max_depth 64)."""
     scene = _small("scenes/cornell.toml", 24)
-    return scene, Renderer(scene, "path").render(spp=8192, seed=99).astype(np.float64)
+    return scene, make_renderer(scene, "path").render(spp=8192, seed=99).astype(np.float64)
 
 
 def _blur_rmse(img, ref, k=4):
@@ -324,11 +324,11 @@ def test_sppm_error_against_the_path_tracer_falls_with_iterations(cornell_refere
     r = SPPMRenderer(s)
     errors = {}
 
-    def note(renderer, elapsed):
-        if renderer.iterations in (4, 16, 64):
-            errors[renderer.iterations] = float(np.sqrt(((renderer.image() - ref) ** 2).mean()))
+    def note(progress):  # after each iteration (SPPM passes are one iteration)
+        if r.iterations in (4, 16, 64):
+            errors[r.iterations] = float(np.sqrt(((r.image() - ref) ** 2).mean()))
 
-    r.render(spp=64, seed=1, callback=note)
+    r.render_progressive(spp=64, seed=1, callback=note)
     assert errors[4] > errors[16] > errors[64], errors
     assert errors[64] < 0.5 * errors[4], errors
     assert r.stats.photons_emitted == 64 * 20_000
@@ -341,7 +341,7 @@ def test_sppm_agrees_with_path_tracing_through_a_mirror():
     glass = scene.spheres[1]
     scene.spheres = [scene.spheres[0]]  # the mirror only (path.cl's shadow rays pass through glass)
     assert scene.materials[glass.material].fresnel
-    ref = Renderer(scene, "path").render(spp=4096, seed=3)
+    ref = make_renderer(scene, "path").render(spp=4096, seed=3)
     img = clrender.render(scene, "sppm", spp=64, seed=3)
     lit = ref.max(axis=2) < 1.0  # not the light's pixels (their edges are noise at 64 samples)
     print(img[lit].mean(), ref[lit].mean(), _blur_rmse(img, ref))
@@ -451,7 +451,7 @@ def test_automatic_radius_follows_where_the_photons_are():
 
 def test_neighbour_radius_of_a_uniform_patch():
     """Photons uniform on a unit square: the radius holding k of them is sqrt(k / (pi n))."""
-    from clrender.photon import neighbour_radius
+    from clrender.photon_map import neighbour_radius
 
     rng = np.random.default_rng(3)
     for n, k in ((50_000, 40), (300_000, 12), (2000, 40)):

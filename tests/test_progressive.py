@@ -17,9 +17,11 @@ import pytest
 import clrender
 from clrender.errors import ClrenderError, KernelBuildError
 from clrender.imageio import load_image
+from clrender.methods import make_renderer as new_renderer
 from clrender.progressive import (
     MIN_NOISE_SPP,
     FilmState,
+    Progress,
     kernel_hash,
     load_checkpoint,
     noise_estimate,
@@ -32,7 +34,9 @@ from clrender.render import PASS_SECONDS, Renderer
 REPO = Path(__file__).resolve().parents[1]
 CORNELL_WHITTED = REPO / "scenes" / "cornell_whitted.toml"
 CORNELL_PATH = REPO / "scenes" / "cornell.toml"
+CORNELL_CAUSTIC = REPO / "scenes" / "cornell_caustic.toml"
 METHODS = [("whitted", CORNELL_WHITTED), ("path", CORNELL_PATH)]
+PHOTON_METHODS = [("photon", CORNELL_CAUSTIC), ("sppm", CORNELL_CAUSTIC), ("illumination-map", CORNELL_CAUSTIC)]
 
 # Diffuse spheres on a plane under a point light: the only noise is the box filter at edges,
 # of bounded contrast, so the two-half estimate itself is steady (the Cornell scene's estimate
@@ -51,21 +55,22 @@ SOFT_SCENE = {
 }
 
 
-def sized(path: Path, size: int) -> clrender.Scene:
+def sized(path: Path, size: int, **settings: object) -> clrender.Scene:
     scene = clrender.load(path)
+    scene = dataclasses.replace(scene, settings=dataclasses.replace(scene.settings, **settings))
     return dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, width=size, height=size))
 
 
 def make_renderer(scene: clrender.Scene, method: str) -> Renderer:
     try:
-        return Renderer(scene, method)
+        return new_renderer(scene, method)
     except KernelBuildError as err:
         pytest.skip(f"the {method} kernels do not build: {str(err).splitlines()[-1]}")
 
 
 @pytest.fixture(scope="module")
 def soft() -> Renderer:
-    return Renderer(clrender.load_dict(SOFT_SCENE))
+    return new_renderer(clrender.load_dict(SOFT_SCENE))
 
 
 def cli(*args: str | Path, cwd: Path, **kw) -> subprocess.Popen[str]:
@@ -176,10 +181,11 @@ def test_checkpoint_round_trip_is_atomic(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(
     ("method", "scene_path", "sampler"),
-    [(m, p, "independent") for m, p in METHODS] + [("whitted", CORNELL_WHITTED, s) for s in ("stratified", "sobol")],
+    [(m, p, "independent") for m, p in METHODS + PHOTON_METHODS]
+    + [("whitted", CORNELL_WHITTED, s) for s in ("stratified", "sobol")],
 )
 def test_split_and_resumed_renders_are_bit_identical(method: str, scene_path: Path, sampler: str) -> None:
-    scene = sized(scene_path, 24)
+    scene = sized(scene_path, 24, photons=4000) if scene_path == CORNELL_CAUSTIC else sized(scene_path, 24)
     if sampler != "independent":
         if not hasattr(scene.settings, "sampler"):
             pytest.skip("no sampler setting yet")
@@ -197,7 +203,7 @@ def test_split_and_resumed_renders_are_bit_identical(method: str, scene_path: Pa
 
 
 def test_progress_callback_and_pass_sizes() -> None:
-    r = Renderer(sized(CORNELL_WHITTED, 64))
+    r = new_renderer(sized(CORNELL_WHITTED, 64))
     reports = []
     stamps = [time.perf_counter()]
 
@@ -219,7 +225,7 @@ def test_progress_callback_and_pass_sizes() -> None:
 
 
 def test_time_limit_stops_near_it() -> None:
-    r = Renderer(sized(CORNELL_WHITTED, 48))
+    r = new_renderer(sized(CORNELL_WHITTED, 48))
     r.render_progressive(time_limit=1.0, seed=1)
     st = r.stats
     assert st.halt == "time" and st.spp > 1
@@ -255,9 +261,14 @@ def test_noise_estimate_falls_like_inverse_sqrt_spp(soft: Renderer) -> None:
 # --------------------------------------------------------------------------- command line
 
 
-@pytest.mark.parametrize(("method", "scene_path"), METHODS)
+@pytest.mark.parametrize(("method", "scene_path"), [*METHODS, ("sppm", CORNELL_CAUSTIC)])
 def test_sigkill_then_resume_is_bit_identical(tmp_path: Path, method: str, scene_path: Path) -> None:
     size, seed = 64, 7
+    if scene_path == CORNELL_CAUSTIC:  # fewer photons an iteration: a quick one
+        text = scene_path.read_text()
+        assert "photons = 200000" in text
+        scene_path = tmp_path / scene_path.name
+        scene_path.write_text(text.replace("photons = 200000", "photons = 5000"))
     r = make_renderer(sized(scene_path, size), method)
     r.render(16, seed)
     spp = max(128, int(4.0 * 16 / r.stats.render_seconds) // 16 * 16)  # about 4 s of sampling
@@ -340,12 +351,34 @@ def test_resume_after_completion_and_mismatches(tmp_path: Path) -> None:
     assert not (tmp_path / "c.exr").exists()
 
 
-@pytest.mark.parametrize("method", ["photon", "sppm", "illumination-map"])
-def test_photon_methods_refuse_checkpoints_in_one_line(tmp_path: Path, method: str) -> None:
+@pytest.mark.parametrize(
+    ("flags", "message"),
+    [
+        (["--noise", "0.01"], "sppm: the noise halt is not supported: the two-half estimate sees only the direct part"),
+        (["--workers", "2"], "sppm: sample ranges are not supported: SPPM iterations refine shared per-pixel radii"),
+    ],
+)
+def test_sppm_refuses_what_cannot_apply_in_one_line(tmp_path: Path, flags: list[str], message: str) -> None:
     done = run(
-        "render", REPO / "scenes/cornell_caustic.toml", "--method", method, "--width", "8", "--height", "8",
-        "--checkpoint", tmp_path / "ck", "-o", tmp_path / "x.png", cwd=tmp_path,
+        "render", REPO / "scenes/cornell_caustic.toml", "--method", "sppm", "--width", "8", "--height", "8",
+        *flags, "-o", tmp_path / "x.png", cwd=tmp_path,
     )  # fmt: skip
     assert done.returncode == 2
-    assert done.stderr.strip() == f"error: --checkpoint: the {method} method does not support checkpoints"
-    assert not (tmp_path / "ck").exists() and not (tmp_path / "x.png").exists()
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"error: {message}"), done.stderr
+    assert not (tmp_path / "x.png").exists()
+
+
+@pytest.mark.parametrize("method", ["photon", "sppm", "illumination-map"])
+def test_photon_methods_take_every_halt(method: str) -> None:
+    scene = sized(CORNELL_CAUSTIC, 16, photons=4000)
+    r = new_renderer(scene, method)
+    reports: list[Progress] = []
+    r.render_progressive(time_limit=0.5, seed=1, callback=reports.append)
+    assert r.stats.halt == "time" and r.stats.spp == reports[-1].spp > 0
+    reports.clear()
+    r.render_progressive(1000, 1, stop=lambda: len(reports) >= 3, callback=reports.append)
+    assert r.stats.halt == "interrupted" and 0 < r.stats.spp < 1000
+    if method != "sppm":
+        img = r.render_progressive(noise=0.5, seed=1)
+        assert r.stats.halt == "noise" and r.stats.noise <= 0.5 and np.isfinite(img).all()

@@ -10,8 +10,8 @@ import pytest
 import clrender
 from clrender.camera import camera_record
 from clrender.errors import KernelBuildError
+from clrender.methods import make_renderer
 from clrender.program import build
-from clrender.render import Renderer
 
 W, H = 48, 36
 
@@ -156,7 +156,7 @@ def test_same_seed_same_image_and_seed_changes_jitter():
 def test_refraction_through_glass_sphere_and_tir_stay_finite():
     scene = clrender.load("scenes/cornell_whitted.toml")
     scene.camera.width, scene.camera.height = 64, 64
-    r = Renderer(scene, "whitted")
+    r = make_renderer(scene, "whitted")
     img = r.render(spp=1)
     assert np.isfinite(img).all() and (img >= 0).all()
     assert r.stats.nonfinite == 0
@@ -170,9 +170,9 @@ def test_stack_overflow_drops_lowest_weight_deterministically(monkeypatch):
     monkeypatch.setattr(whitted, "STACK_SIZE", 1)
     scene = clrender.load("scenes/cornell_whitted.toml")
     scene.camera.width, scene.camera.height = 32, 32
-    r1 = Renderer(scene, "whitted")
+    r1 = make_renderer(scene, "whitted")
     a = r1.render(spp=1)
-    b = Renderer(scene, "whitted").render(spp=1)
+    b = make_renderer(scene, "whitted").render(spp=1)
     assert r1.stats.stack_overflows > 0
     assert np.array_equal(a, b)
     assert np.isfinite(a).all()
@@ -180,15 +180,15 @@ def test_stack_overflow_drops_lowest_weight_deterministically(monkeypatch):
 
 def test_kernel_is_specialised_and_cached():
     base = clrender.load_dict(plane_scene())
-    r1 = Renderer(base, "whitted")
+    r1 = make_renderer(base, "whitted")
     assert "-DHAS_PLANES" in r1.program.options
     assert "-DHAS_SPHERES" not in r1.program.options
     assert "-DHAS_REFRACTION" not in r1.program.options
-    r2 = Renderer(base, "whitted")
+    r2 = make_renderer(base, "whitted")
     assert r2.program is r1.program  # in-process cache: same built program, kernel fetched once
     d = copy.deepcopy(plane_scene())
     d["shapes"].append({"type": "sphere", "center": [0, 1, 0], "radius": 0.2})
-    r3 = Renderer(clrender.load_dict(d), "whitted")
+    r3 = make_renderer(clrender.load_dict(d), "whitted")
     assert "-DHAS_SPHERES" in r3.program.options
 
 

@@ -14,19 +14,10 @@ from PIL import Image
 
 import clrender
 from clrender.camera import camera_record
-from clrender.device_scene import flatten
-from clrender.raster import (
-    PRIM_PLANE,
-    PRIM_SPHERE,
-    PRIM_TRIANGLE,
-    RasterGeometry,
-    ScanlineRenderer,
-    camera_view,
-    cube_face_view,
-    make_renderer,
-    ortho_view,
-    tessellate_sphere,
-)
+from clrender.device_scene import PRIM_PLANE, PRIM_SPHERE, PRIM_TRIANGLE, flatten
+from clrender.methods import make_renderer
+from clrender.methods.scanline import ScanlineRenderer
+from clrender.raster import RasterGeometry, camera_view, cube_face_view, ortho_view, tessellate_sphere
 from clrender.textures import CUBE_FACES, cube_face_directions, latlong_directions, mirror_ball_directions
 
 SCENES = Path(__file__).resolve().parent.parent / "scenes"
@@ -503,12 +494,10 @@ def test_rendered_cube_map_reflects_the_room_like_the_ray_tracer():
     """A cube map rendered from a mirror ball's centre (the ball left out), used as its
     reflection map, shows what the ray-traced mirror sees where the map's assumption holds:
     the surroundings far compared with the ball. The error shrinks with the ball."""
-    from clrender.raster import render_cube_map
-
     room = clrender.load(SCENES / "cornell_whitted.toml")
     room = dataclasses.replace(room, spheres=[], camera=dataclasses.replace(room.camera, width=64, height=64))
     centre = np.array([0.0, -0.2, 0.2])
-    env = render_cube_map(room, centre, 64, method="whitted", max_depth=2)
+    env = clrender.render_cube_map(room, centre, 64, method="whitted", max_depth=2)
     mirror = clrender.scene.Material("mirror", np.zeros(3), np.zeros(3), 1.0, np.ones(3), np.zeros(3), 1.0, np.zeros(3))
     mats = [*room.materials, mirror]
     errors = {}
@@ -547,7 +536,7 @@ def test_hybrid_equals_whitted_on_the_cornell_box():
 def test_hybrid_counts_only_secondary_rays():
     scene = clrender.load(SCENES / "cornell_whitted.toml")
     scene = dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, width=32, height=32))
-    w = clrender.Renderer(scene, "whitted")
+    w = clrender.make_renderer(scene, "whitted")
     w.render(1)
     h = make_renderer(scene, "hybrid")
     h.render(1)

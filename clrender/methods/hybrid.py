@@ -1,24 +1,21 @@
 """Hybrid rendering: rasterised primary visibility (a G-buffer) with Whitted's shadow,
-reflection and refraction rays traced from it. Rendered by clrender.raster.ScanlineRenderer
-(make_renderer below; clrender.render dispatches to it)."""
+reflection and refraction rays traced from it (kernels/hybrid.cl includes whitted.cl)."""
 
 from __future__ import annotations
 
 from ..scene import Settings
-from . import whitted
-from .whitted import STACK_SIZE
-
-ENTRY = "hybrid.cl"
-KERNEL = "render_hybrid"
-EYE_MEDIA_KERNEL = whitted.EYE_MEDIA_KERNEL  # hybrid.cl includes whitted.cl
+from .scanline import RasterRenderer
+from .whitted import STACK_SIZE, WhittedRenderer
 
 
-def defines(settings: Settings) -> dict[str, object]:
-    return {"MAX_DEPTH": settings.max_depth, "WHITTED_STACK": STACK_SIZE}
+class HybridRenderer(RasterRenderer):
+    name = "hybrid"
+    entry = "hybrid.cl"
+    kernel_name = "render_hybrid"
+    eye_media_kernel = WhittedRenderer.eye_media_kernel
+    shadow_maps_used = False
+    exact_spheres = True
 
-
-def make_renderer(scene, method: str | None = None, **kw):
-    """clrender.render and the CLI dispatch here: the raster passes need their own Renderer."""
-    from ..raster import ScanlineRenderer
-
-    return ScanlineRenderer(scene, method or "hybrid", **kw)
+    @classmethod
+    def defines(cls, settings: Settings) -> dict[str, object]:
+        return {"MAX_DEPTH": settings.max_depth, "WHITTED_STACK": STACK_SIZE}

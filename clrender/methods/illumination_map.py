@@ -20,24 +20,12 @@ import time
 import numpy as np
 import pyopencl as cl
 
+from ..device_scene import launch_items
 from ..errors import SceneError
-from ..photon import MASK_CAUSTIC, MASK_INDIRECT, _buf, _launch, _PhotonRendererBase
+from ..photon_map import MASK_CAUSTIC, MASK_INDIRECT, PhotonPassRenderer, photon_buffer
 from ..scene import Settings
 
-ENTRY = "photon_gather.cl"
-KERNEL = "render_illum"
-ALWAYS_JITTER = True
 MAX_TEXELS = 1 << 25  # per side
-
-
-def defines(settings: Settings) -> dict[str, object]:
-    from ..photon import photon_defines
-
-    return {**photon_defines(settings), "ILLUM_MAP": True}
-
-
-def make_renderer(scene, method: str | None = None, **kw):
-    return IlluminationMapRenderer(scene, method or "illumination-map", **kw)
 
 
 def texel_layout(arrays, res: int, source: str = "<scene>"):
@@ -86,14 +74,20 @@ def _largest_area(tri_area: np.ndarray, radii: np.ndarray) -> float:
     return float(max(tri_area.max(initial=0.0), (4 * math.pi * radii**2).max(initial=0.0)))
 
 
-class IlluminationMapRenderer(_PhotonRendererBase):
-    """``method="illumination-map"``: the photon pass fills per-surface texel maps, then
-    camera passes read them."""
+class IlluminationMapRenderer(PhotonPassRenderer):
+    """The photon pass (prepare) fills per-surface texel maps, then camera passes read them."""
 
-    EXTRA_DEFINES = {"ILLUM_MAP": True}
+    name = "illumination-map"
+    entry = "photon_gather.cl"
+    kernel_name = "render_illum"
+    converges_in_one_render = False  # the map is one photon pass's
 
-    def __init__(self, scene, method: str | None = "illumination-map", **kw) -> None:
-        super().__init__(scene, method or "illumination-map", **kw)
+    @classmethod
+    def defines(cls, settings: Settings) -> dict[str, object]:
+        return {**super().defines(settings), "ILLUM_MAP": True}
+
+    def __init__(self, scene, **options) -> None:
+        super().__init__(scene, **options)
         ctx = self.device.context
         tri_first, tri_n, sph_first, sph_res, area = texel_layout(
             self.dscene.arrays, self.settings.illum_res, scene.source
@@ -103,22 +97,21 @@ class IlluminationMapRenderer(_PhotonRendererBase):
 
         def mk(a: np.ndarray) -> cl.Buffer:
             if not a.nbytes:
-                return _buf(ctx, 16)
+                return photon_buffer(ctx, 16)
             flags = cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR
             return cl.Buffer(ctx, flags, hostbuf=np.ascontiguousarray(a))
 
         self.layout = [mk(tri_first), mk(tri_n), mk(sph_first), mk(sph_res)]
         self.tracer.extra_args = self.layout
-        self.texel_flux = _buf(ctx, 2 * self.texels * 16)
-        self.texel_E = _buf(ctx, 2 * self.texels * 16)
-        self.kernel = self.program.kernel("render_illum")
+        self.texel_flux = photon_buffer(ctx, 2 * self.texels * 16)
+        self.texel_E = photon_buffer(ctx, 2 * self.texels * 16)
         self.k_acc = self.program.kernel("illum_accumulate")
 
     def build_map(self, seed: int) -> np.ndarray:
         """Step 1: photons into texels; returns the texel irradiance (2 x texels x 3, W/m^2)."""
         t0 = time.perf_counter()
         q, ctx = self.device.queue, self.device.context
-        recs, st = self._photon_pass(seed, {"map": MASK_CAUSTIC | MASK_INDIRECT})
+        recs, st = self.photon_pass(seed, {"map": MASK_CAUSTIC | MASK_INDIRECT})
         rec = recs["map"]
         n = rec.count
         cl.enqueue_fill_buffer(q, self.texel_flux, np.zeros(1, np.float32), 0, 2 * self.texels * 16)
@@ -128,7 +121,7 @@ class IlluminationMapRenderer(_PhotonRendererBase):
             )
             bits = max(1, math.ceil(math.log2(2 * self.texels)))
             keys, vals = self.grid.sort_pairs(rec.nrm, vals, n, bits)  # rec.nrm holds texel keys
-            _launch(q, self.k_acc, n, keys, vals, np.uint32(n), rec.flux, self.texel_flux)
+            launch_items(q, self.k_acc, n, keys, vals, np.uint32(n), rec.flux, self.texel_flux)
         flux = np.empty((2 * self.texels, 4), np.float32)
         cl.enqueue_copy(q, flux, self.texel_flux)
         q.finish()
@@ -143,16 +136,16 @@ class IlluminationMapRenderer(_PhotonRendererBase):
         self.stats.map_photons = n
         return E[:, :3].reshape(2, self.texels, 3)
 
-    def _launch(self, start: int, count: int, seed: int, spp_total: int) -> None:
-        _launch(
+    def launch(self, start: int, count: int, seed: int, jitter: bool, spp_total: int) -> None:
+        launch_items(
             self.device.queue,
             self.kernel,
             self.n_pixels,
             *self.dscene.args,
-            *self._film_args(start, count, seed, spp_total),
+            *self.film_args(start, count, seed, jitter, spp_total),
             *self.layout,
             self.texel_E,
         )
 
-    def _prepare(self, seed: int) -> None:
+    def prepare(self, seed: int) -> None:
         self.build_map(seed)

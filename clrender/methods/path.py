@@ -1,17 +1,13 @@
 """Monte Carlo path tracing (slides 25-26): next-event estimation and BSDF sampling combined
-by MIS, Russian roulette; Mitsuba 3's `path` semantics (max_depth counts segments)."""
+by MIS, Russian roulette; Mitsuba 3's `path` semantics (max_depth counts segments). On CPU
+devices scenes of Lambertian triangles run the eight-lane kernel (kernels/path_lanes.cl)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
+from ..render import ImageKernel, Renderer
 from ..scene import Settings
-
-ENTRY = "path.cl"
-KERNEL = "render_path"
-ALWAYS_JITTER = True  # a box filter: every sample lands uniformly inside its pixel
 
 # Scene features kernels/path_lanes.cl does not implement.
 _LANES_EXCLUDED = (
@@ -30,23 +26,8 @@ _LANES_EXCLUDED = (
     "HAS_BLEND",
 )
 
-
-def defines(settings: Settings) -> dict[str, object]:
-    return {"MAX_DEPTH": settings.max_depth, "RR_DEPTH": settings.rr_depth, "HIDE_EMITTERS": settings.hide_emitters}
-
-
-@dataclass(frozen=True)
-class Variant:
-    """Another kernel for the same method: its entry file, kernel, extra defines, and how many
-    pixels one work-item renders."""
-
-    entry: str
-    kernel: str
-    defines: dict
-    pixels_per_item: int
-
-
-LANES = Variant("path_lanes.cl", "render_path_lanes", {"PATH_LANES": True, "RAY_PACKET": 8}, 8)
+GENERAL = ImageKernel("path.cl", "render_path")
+LANES = ImageKernel("path_lanes.cl", "render_path_lanes", {"PATH_LANES": True, "RAY_PACKET": 8}, 8)
 
 
 def lanes_supported(dscene, is_cpu: bool) -> bool:
@@ -66,6 +47,24 @@ def lanes_supported(dscene, is_cpu: bool) -> bool:
     return not any(scene.materials[i].fresnel or np.max(scene.materials[i].ks) > 0 for i in used)
 
 
-def variant(device, dscene, settings: Settings) -> Variant | None:
-    """The eight-lane kernel where it applies (CPU devices, see lanes_supported)."""
-    return LANES if lanes_supported(dscene, device.is_cpu) and not settings.hide_emitters else None
+class PathRenderer(Renderer):
+    """``variants=False`` keeps the general kernel where the lanes kernel would apply (for
+    comparisons)."""
+
+    name = "path"
+    entry = GENERAL.entry
+    kernel_name = GENERAL.name
+    always_jitter = True  # a box filter: every sample lands uniformly inside its pixel
+
+    @classmethod
+    def defines(cls, settings: Settings) -> dict[str, object]:
+        return {"MAX_DEPTH": settings.max_depth, "RR_DEPTH": settings.rr_depth, "HIDE_EMITTERS": settings.hide_emitters}
+
+    def __init__(self, scene, *, variants: bool = True, **options) -> None:
+        self.variants = variants
+        super().__init__(scene, **options)
+
+    def choose_kernel(self) -> ImageKernel:
+        """The eight-lane kernel where it applies (CPU devices, see lanes_supported)."""
+        lanes = self.variants and lanes_supported(self.dscene, self.device.is_cpu) and not self.settings.hide_emitters
+        return LANES if lanes else GENERAL

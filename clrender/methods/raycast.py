@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+from ..render import Renderer
 from ..scene import Settings
 
-ENTRY = "raycast.cl"
-KERNEL = "render_raycast"
 
+class RaycastRenderer(Renderer):
+    name = "raycast"
+    entry = "raycast.cl"
+    kernel_name = "render_raycast"
 
-def defines(settings: Settings) -> dict[str, object]:
-    return {"MAX_DEPTH": 0, "HAS_REFLECTION": False, "HAS_REFRACTION": False}
+    @classmethod
+    def defines(cls, settings: Settings) -> dict[str, object]:
+        return {"MAX_DEPTH": 0, "HAS_REFLECTION": False, "HAS_REFRACTION": False}

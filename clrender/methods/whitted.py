@@ -3,13 +3,18 @@ the ray-depth limit, combined by the enhanced illumination equation."""
 
 from __future__ import annotations
 
+from ..render import Renderer
 from ..scene import Settings
 
-ENTRY = "whitted.cl"
-KERNEL = "render_whitted"
-EYE_MEDIA_KERNEL = "whitted_eye_media"  # the media around the camera (kernels/media.cl), once per render
 STACK_SIZE = 16  # pending rays per sample; depth-first order needs at most max_depth + 1
 
 
-def defines(settings: Settings) -> dict[str, object]:
-    return {"MAX_DEPTH": settings.max_depth, "WHITTED_STACK": STACK_SIZE}
+class WhittedRenderer(Renderer):
+    name = "whitted"
+    entry = "whitted.cl"
+    kernel_name = "render_whitted"
+    eye_media_kernel = "whitted_eye_media"  # the media around the camera (kernels/media.cl), once per render
+
+    @classmethod
+    def defines(cls, settings: Settings) -> dict[str, object]:
+        return {"MAX_DEPTH": settings.max_depth, "WHITTED_STACK": STACK_SIZE}

@@ -122,6 +122,14 @@ class Renderer:
     converges_in_one_render: ClassVar[bool] = True
     max_pass_samples: ClassVar[int | None] = None  # at most this many samples a pass (SPPM: 1 iteration)
 
+    def __new__(cls, *args: object, **kwargs: object) -> Renderer:
+        if not cls.name:
+            raise ClrenderError(
+                f"{cls.__name__} is the base of the methods' renderers: make one with "
+                "clrender.make_renderer(scene, method)"
+            )
+        return super().__new__(cls)
+
     @classmethod
     def defines(cls, settings: Settings) -> dict[str, object]:
         """The method's -D defines for the scene's settings."""

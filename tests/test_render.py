@@ -9,7 +9,7 @@ import pytest
 
 import clrender
 from clrender.camera import camera_record
-from clrender.errors import KernelBuildError
+from clrender.errors import ClrenderError, KernelBuildError
 from clrender.methods import make_renderer
 from clrender.program import build
 
@@ -197,3 +197,21 @@ def test_build_error_names_file_and_line():
     with pytest.raises(KernelBuildError) as info:
         build(device, ["intersect.cl"], {}, extra_source="\n\nvoid broken( { }\n")
     assert "<extra>:3" in str(info.value)
+
+
+def test_the_registry_is_the_one_dispatcher():
+    from clrender import methods
+    from clrender.scene import METHODS
+
+    assert methods.names() == METHODS
+    for name in METHODS:
+        cls = methods.get(name)
+        assert cls.name == name and issubclass(cls, clrender.Renderer)
+        assert cls.entry.endswith(".cl") and cls.kernel_name
+    scene = clrender.load_dict(plane_scene())
+    with pytest.raises(ClrenderError, match="unknown method 'phong'"):
+        make_renderer(scene, "phong")
+    with pytest.raises(ClrenderError, match="raycast: the method has no option 'affine'"):
+        make_renderer(scene, "raycast", affine=True)
+    with pytest.raises(ClrenderError, match=r"make one with clrender.make_renderer\(scene, method\)"):
+        clrender.Renderer(scene)

@@ -2,10 +2,11 @@
 built by sorting, the radius rules, and PhotonPassRenderer, the Renderer of the photon methods
 (photon, sppm, illumination-map in clrender/methods/), whose prepare() runs a photon pass.
 
-Device code: ``kernels/photon.cl`` (emission, tracing, Russian roulette), ``kernels/photon_grid.cl``
-(grid build by a stable radix sort of cell keys, lookups), ``kernels/photon_gather.cl`` (radiance
-estimates, final gathering, the ``photon`` method's camera pass), ``kernels/photon_camera.cl`` (the
-camera paths through delta bounces that the photon methods share), ``kernels/sppm.cl``.
+Device code: ``kernels/photon_trace.cl`` (emission, tracing, Russian roulette),
+``kernels/photon_grid.cl`` (grid build by a stable radix sort of cell keys, lookups),
+``kernels/photon_estimate.cl`` (radiance estimates, final gathering, the FG map),
+``kernels/photon_camera.cl`` (the camera paths through delta bounces that the photon methods
+share); each method's camera pass is its own ``kernels/<m>.cl``.
 """
 
 from __future__ import annotations
@@ -270,7 +271,7 @@ class GridBuilder:
 # ---------------------------------------------------------------------------------------------
 # Photon tracing
 
-PCOUNT_SIZE = 8  # kernels/photon.cl PCOUNT_*
+PCOUNT_SIZE = 8  # kernels/photon_trace.cl PCOUNT_*
 PATH_ABSORBED, PATH_ESCAPED, PATH_DEPTH_LIMIT, PATH_LOST = 0, 1, 2, 3
 LIGHT_POINT, LIGHT_DIRECTIONAL = LIGHT_KIND["point"], LIGHT_KIND["directional"]
 

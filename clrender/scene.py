@@ -28,8 +28,8 @@ from .paths import input_roots, resolve_input
 from .validate import MAX_DEPTH_LIMIT, MAX_MAGNITUDE, MAX_SPP_REQUEST, Fields, magnitude_message, show, suggest
 
 METHODS = ("raycast", "whitted", "distributed", "path", "scanline", "hybrid", "photon", "sppm", "illumination-map")
-PHOTON_FILTERS = ("box", "cone", "epanechnikov")  # kernels/photon_gather.cl FILTER_*
-PHOTON_K_MAX = 64  # k-nearest estimates keep at most this many photons (kernels/photon_gather.cl)
+PHOTON_FILTERS = ("box", "cone", "epanechnikov")  # kernels/photon_estimate.cl FILTER_*
+PHOTON_K_MAX = 64  # k-nearest estimates keep at most this many photons (kernels/photon_estimate.cl)
 SAMPLERS = ("independent", "stratified", "sobol")  # kernels/sampling.cl SAMPLER_*
 MAX_IMAGE_SIZE = 16384
 # Smallest sphere radius (world units): r**2 must stay a normal float32 (> ~1.2e-38) on the device.

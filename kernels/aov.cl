@@ -4,7 +4,7 @@
 // escapes), shading normal (world space, facing the camera) and depth (distance along the ray;
 // 0 where it escapes, so no Inf reaches the image). Each is the mean over the pixel's samples,
 // drawn at the same sub-pixel positions as the image's (kernels/film.cl).
-// requires: types.cl sampling.cl camera.cl scene.cl bvh.cl materials.cl film.cl
+// requires: types.cl sampling.cl camera.cl scene.cl bvh.cl optics.cl film.cl
 
 inline float3 aov_albedo(__global const Material* m, const SurfaceHit* sh) {
     float3 kr = material_kr(m, sh), kt = m->kt.xyz;

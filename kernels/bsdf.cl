@@ -14,7 +14,7 @@
 // sh->ns faces wo. Transmitted radiance is scaled by 1/eta^2 (radiance, not importance).
 // Sampling convention every caller relies on: bsdf_sample picks a non-delta lobe exactly when
 // u.x < bsdf_nondelta_probability (the photon methods split delta and non-delta paths on it).
-// requires: types.cl sampling.cl materials.cl
+// requires: types.cl sampling.cl optics.cl
 
 #define BSDF_DIFFUSE 1
 #define BSDF_GLOSSY 2

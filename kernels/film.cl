@@ -56,6 +56,16 @@ inline void film_add(__global float4* sum, __global float4* comp, int pixel, int
     sum[slot] = t;
 }
 
+// The per-pixel sample loop every image kernel shares: the work-item's pixel (work-items past the
+// film return), its samples sample_start .. sample_start + sample_count - 1 in index order, and
+// each sample's radiance into the film (non-finite values counted in `bad` and dropped).
+#define FILM_PIXEL(pixel)         \
+    int pixel = get_global_id(0); \
+    if (pixel >= width * height) return
+#define FOR_EACH_SAMPLE(index) for (uint index = sample_start; index - sample_start < sample_count; ++index)
+#define FILM_ADD(pixel, index, L, bad) \
+    film_add(accum, accum_comp, pixel, width * height, index, guard_radiance(L, bad))
+
 inline void report_counters(__global int* counters, int rays, int nonfinite, int overflow) {
     atomic_add(&counters[COUNTER_RAYS], rays);
     if (nonfinite) atomic_add(&counters[COUNTER_NONFINITE], nonfinite);

@@ -2,7 +2,7 @@
 // lights (emissive triangle sets and spheres). One sampling routine serves every method: Whitted
 // and ray casting take the fixed sample u = 1/2 (a light is one point to them), distributed ray
 // tracing jitters u for soft shadows, the path tracer uses it for next-event estimation.
-// requires: types.cl numerics.cl sampling.cl scene.cl bvh.cl materials.cl
+// requires: types.cl numerics.cl sampling.cl scene.cl bvh.cl optics.cl
 
 typedef struct {
     float3 wi;     // unit direction from the shading point towards the light sample
@@ -178,7 +178,7 @@ float3 direct_light(const Scene* s, const SurfaceHit* sh, float3 wv, bool shadow
     return sum;
 }
 
-// Photon emission (kernels/photon.cl; clrender/photon.py light_powers computes the same powers on
+// Photon emission (kernels/photon_trace.cl; clrender/photon_map.py light_powers computes the same powers on
 // the host for the power-proportional light pick). One photon ray leaves light i: u.xy picks the
 // point on the light, u.zw the direction. *power is the light's whole emitted power in W (rgb):
 // point 4 pi I (a spot: its cone's solid angle times I times the falloff of each photon's direction,

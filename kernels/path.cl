@@ -4,7 +4,7 @@
 // MAX_DEPTH counts path segments including the camera ray (1 = emitters seen directly,
 // 2 = direct light), roulette starts once RR_DEPTH segments were traced, with survival
 // probability min(max(throughput) * eta^2, 0.95).
-// requires: types.cl sampling.cl camera.cl scene.cl bvh.cl materials.cl lights.cl bsdf.cl film.cl
+// requires: types.cl sampling.cl camera.cl scene.cl bvh.cl optics.cl lights.cl bsdf.cl film.cl
 
 #ifndef MAX_DEPTH
 #define MAX_DEPTH 8
@@ -161,17 +161,15 @@ float3 path_radiance(const Scene* s, Ray ray, float3 background, uint pixel, uin
 }
 
 __kernel void render_path(SCENE_PARAMS, FILM_PARAMS) {
-    int pixel = get_global_id(0);
-    if (pixel >= width * height) return;
+    FILM_PIXEL(pixel);
     SCENE_INIT(s);
     Camera cam = *camera;
     int rays = 0, bad = 0;
     PathSampler ps = {max(sampler, 0), spp_total};
-    for (uint k = 0; k < sample_count; ++k) {
-        uint index = sample_start + k;
+    FOR_EACH_SAMPLE(index) {
         Ray r = film_camera_ray(&cam, pixel, width, index, seed, sampler, spp_total);
         float3 L = path_radiance(&s, r, world[0].xyz, (uint)pixel, index, seed, ps, &rays);
-        film_add(accum, accum_comp, pixel, width * height, index, guard_radiance(L, &bad));
+        FILM_ADD(pixel, index, L, &bad);
     }
     report_counters(counters, rays, bad, 0);
 }

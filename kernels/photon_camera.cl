@@ -16,7 +16,7 @@
 // Random dimensions of the vertex at depth d start at PHOTON_DIM_FIRST + d * PHOTON_DIMS_PER_BOUNCE:
 // 0-2 the method's own (the shadow ray's light pick and point), 3 the lobe pick, 4-5 the delta
 // lobe's direction, 6 Russian roulette.
-// requires: types.cl sampling.cl scene.cl bvh.cl materials.cl bsdf.cl photon.cl
+// requires: types.cl sampling.cl scene.cl bvh.cl optics.cl bsdf.cl photon_trace.cl
 
 #ifndef MAX_DEPTH
 #define MAX_DEPTH 8

@@ -1,5 +1,5 @@
-// Radiance estimates from photon maps, final gathering, and the `photon` method's camera pass
-// (slides 30-36).
+// Radiance estimates from photon maps, final gathering and the FG map (slides 30-36): what the
+// camera passes of photon.cl, illumination_map.cl and sppm.cl read the maps with.
 //
 // Photon density estimation: reflected radiance at x towards wo is sum_p f(wo, wi_p) Phi_p W(d_p)
 // over the photons within r, W a 2-D kernel normalised over the disk: box 1/(pi r^2), cone
@@ -10,14 +10,11 @@
 // skipped: those of an adjacent wall at a corner, of the inside of a thin box, of the back of a
 // wall, so light does not leak round edges and corners.
 //
-// The `photon` method: camera rays follow specular (delta) bounces to the first surface with a
-// non-specular lobe; there direct light comes from shadow rays, caustics from the caustic map and
-// the rest of the indirect light from the global map read directly, or (final gathering) from
-// FG rays that read the global map where they land, themselves adding direct light there by a
-// shadow ray (slide 35). Shadow rays are blocked by every surface, glass included: light through
-// glass arrives as caustic photons.
-// The camera paths of these methods and SPPM's are photon_camera.cl's.
-// requires: types.cl sampling.cl camera.cl scene.cl bvh.cl materials.cl lights.cl bsdf.cl film.cl photon_grid.cl photon.cl photon_camera.cl
+// Final gathering (slide 35): FG rays from the non-delta lobes read the global map where they
+// land, themselves adding direct light there by a shadow ray. Shadow rays are blocked by every
+// surface, glass included: light through glass arrives as caustic photons.
+// The camera paths of the photon methods are photon_camera.cl's.
+// requires: types.cl sampling.cl camera.cl scene.cl bvh.cl optics.cl lights.cl bsdf.cl film.cl photon_grid.cl photon_trace.cl photon_camera.cl
 
 #define FILTER_BOX 0
 #define FILTER_CONE 1
@@ -241,56 +238,6 @@ bool fg_map_lookup(const PhotonMap* fm, float3 p, float3 n, float fr, float3* E)
     return true;
 }
 
-// The camera path of the photon method: delta bounces until a surface with a non-specular lobe,
-// where direct + caustic + indirect are estimated (and the path goes on only along delta lobes).
-float3 photon_radiance(const Scene* s, Ray ray, float3 background, const PhotonMap* gmap, const PhotonMap* cmap,
-                       const PhotonMap* fmap, float gr, float cr, float fr, int fg_rays, uint pixel, uint index,
-                       uint seed, int* rays) {
-    CameraPath cp = camera_path_start(ray, pixel, index, seed);
-    Hit h;
-    SurfaceHit sh;
-    while (camera_path_hit(s, &cp, background, rays, &h, &sh)) {
-        __global const Material* m = &s->materials[sh.material];
-        if (has_nondelta_lobe(m, &sh)) {
-            float3 ul = (float3)(camera_path_rand(&cp, 0), camera_path_rand(&cp, 1), camera_path_rand(&cp, 2));
-            float3 e = direct_shadow_ray(s, m, &sh, cp.wo, ul, rays);
-            e += photon_estimate(cmap, m, &sh, cp.wo, cr, 1 << PHOTON_CAUSTIC);
-            if (fg_rays > 0) {
-                float3 E;
-                PhotonBsdf pb = photon_bsdf_prepare(m, &sh);
-                if (fmap->count > 0 && pb.lambert && fg_map_lookup(fmap, sh.p, sh.ns, fr, &E))
-                    e += pb.f * E;
-                else
-                    e += final_gather(s, gmap, gr, m, &sh, cp.wo, fg_rays, pixel, index, seed, rays);
-            } else {
-                e += photon_estimate(gmap, m, &sh, cp.wo, gr, 1 << PHOTON_INDIRECT);
-            }
-            cp.L += cp.beta * e;
-        }
-        if (!camera_path_delta(s, &cp, &sh)) break;  // non-delta lobes were estimated above
-    }
-    return cp.L;
-}
-
-__kernel void render_photon(SCENE_PARAMS, FILM_PARAMS, PHOTON_MAP_PARAMS(gmap), PHOTON_MAP_PARAMS(cmap),
-                            PHOTON_MAP_PARAMS(fmap), float gr, float cr, float fr, int fg_rays) {
-    int pixel = get_global_id(0);
-    if (pixel >= width * height) return;
-    SCENE_INIT(s);
-    PHOTON_MAP_INIT(g, gmap);
-    PHOTON_MAP_INIT(c, cmap);
-    PHOTON_MAP_INIT(f, fmap);
-    Camera cam = *camera;
-    int rays = 0, bad = 0;
-    for (uint k = 0; k < sample_count; ++k) {
-        uint index = sample_start + k;
-        Ray r = film_camera_ray(&cam, pixel, width, index, seed, sampler, spp_total);
-        float3 L = photon_radiance(&s, r, world[0].xyz, &g, &c, &f, gr, cr, fr, fg_rays, (uint)pixel, index, seed, &rays);
-        film_add(accum, accum_comp, pixel, width * height, index, guard_radiance(L, &bad));
-    }
-    report_counters(counters, rays, bad, 0);
-}
-
 // FG-map points: one per `spacing` x `spacing` pixel block, at the first non-specular surface
 // seen through the block's centre (following delta lobes), with the irradiance of n FG rays
 // drawn cosine-distributed about the shading normal. type 0 marks a valid point, 7 none.
@@ -350,38 +297,3 @@ __kernel void fg_map_points(SCENE_PARAMS, __global const Camera* camera, int wid
     }
     atomic_add(&counters[0], rays);
 }
-
-#ifdef ILLUM_MAP
-// The illumination-map method's camera pass (slide 29, step 2): Whitted's structure, shadow rays
-// for direct light and specular (delta) bounces, with the indirect light of the first
-// non-specular surface read from its texel of the illumination map (irradiance texel_E, applied
-// to the diffuse lobe).
-__kernel void render_illum(SCENE_PARAMS, FILM_PARAMS ILLUM_PARAMS, __global const float4* texel_E) {
-    int pixel = get_global_id(0);
-    if (pixel >= width * height) return;
-    SCENE_INIT(s);
-    ILLUM_INIT(layout);
-    Camera cam = *camera;
-    int rays = 0, bad = 0;
-    for (uint k = 0; k < sample_count; ++k) {
-        uint index = sample_start + k;
-        Ray ray = film_camera_ray(&cam, pixel, width, index, seed, sampler, spp_total);
-        CameraPath cp = camera_path_start(ray, pixel, index, seed);
-        Hit h;
-        SurfaceHit sh;
-        while (camera_path_hit(&s, &cp, world[0].xyz, &rays, &h, &sh)) {
-            __global const Material* m = &s.materials[sh.material];
-            if (has_nondelta_lobe(m, &sh)) {
-                float3 ul = (float3)(camera_path_rand(&cp, 0), camera_path_rand(&cp, 1), camera_path_rand(&cp, 2));
-                float3 e = direct_shadow_ray(&s, m, &sh, cp.wo, ul, &rays);
-                uint texel = illum_texel(&s, &layout, &h, &sh);
-                if (texel != ILLUM_NONE) e += photon_bsdf_prepare(m, &sh).f * texel_E[texel].xyz;
-                cp.L += cp.beta * e;
-            }
-            if (!camera_path_delta(&s, &cp, &sh)) break;
-        }
-        film_add(accum, accum_comp, pixel, width * height, index, guard_radiance(cp.L, &bad));
-    }
-    report_counters(counters, rays, bad, 0);
-}
-#endif

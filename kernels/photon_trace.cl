@@ -8,8 +8,8 @@
 //
 // One work-item traces one photon path and writes its records into its own PHOTON_MAX_DEPTH
 // slots, so the order of the records (path, then bounce) does not depend on scheduling;
-// photon_count and photon_compact then pack them by a prefix sum (clrender/photon.py).
-// requires: types.cl sampling.cl scene.cl bvh.cl materials.cl lights.cl bsdf.cl photon_grid.cl
+// photon_count and photon_compact then pack them by a prefix sum (clrender/photon_map.py).
+// requires: types.cl sampling.cl scene.cl bvh.cl optics.cl lights.cl bsdf.cl photon_grid.cl
 
 #ifndef PHOTON_MAX_DEPTH
 #define PHOTON_MAX_DEPTH 8  // surface interactions a path may have (and slots it may fill)
@@ -113,7 +113,7 @@ inline void photon_write(__global float* pos, __global half* flux, __global uint
 }
 
 // The photon pass: paths first_path .. first_path + n_paths - 1. Flux is relative: the light's
-// power over its pick probability times inv_scale (clrender/photon.py: inv_scale is one over
+// power over its pick probability times inv_scale (clrender/photon_map.py: inv_scale is one over
 // the lights' total power), so a photon's flux in W is flux * scale / paths emitted.
 __kernel void trace_photons(SCENE_PARAMS, __global const float* light_cdf_power, float4 bounds, float inv_scale,
                             uint first_path, uint n_paths, uint seed, int store_mask, __global float* slot_pos,
@@ -244,17 +244,3 @@ __kernel void photon_compact(__global const uint* path_info, __global const floa
         ++at;
     }
 }
-
-#ifdef ILLUM_MAP
-// texel_flux[key] += the flux of the records of that texel (keys sorted; the first record of each
-// run of equal keys sums the run, so every texel is written by one work-item, in record order).
-__kernel void illum_accumulate(__global const uint* keys, __global const uint* vals, uint n, __global const half* flux,
-                               __global float4* texel_flux) {
-    uint i = get_global_id(0);
-    if (i >= n || (i > 0 && keys[i - 1] == keys[i])) return;
-    uint key = keys[i];
-    float3 sum = (float3)(0.0f);
-    for (uint j = i; j < n && keys[j] == key; ++j) sum += vload_half4(vals[j], flux).xyz;
-    texel_flux[key] += (float4)(sum, 0.0f);
-}
-#endif

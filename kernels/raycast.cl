@@ -1,6 +1,6 @@
 // Ray casting (Appel 1968): one primary ray per sample, closest hit, local shading with every
 // light assumed visible (no shadow rays).
-// requires: types.cl sampling.cl camera.cl scene.cl bvh.cl materials.cl lights.cl film.cl
+// requires: types.cl sampling.cl camera.cl scene.cl bvh.cl optics.cl lights.cl film.cl
 
 float3 raycast_radiance(const Scene* s, Ray ray, float3 background, float3 ambient, int* rays) {
     Hit h;
@@ -14,16 +14,14 @@ float3 raycast_radiance(const Scene* s, Ray ray, float3 background, float3 ambie
 }
 
 __kernel void render_raycast(SCENE_PARAMS, FILM_PARAMS) {
-    int pixel = get_global_id(0);
-    if (pixel >= width * height) return;
+    FILM_PIXEL(pixel);
     SCENE_INIT(s);
     Camera cam = *camera;
     int rays = 0, bad = 0;
-    for (uint k = 0; k < sample_count; ++k) {
-        uint index = sample_start + k;
+    FOR_EACH_SAMPLE(index) {
         Ray r = film_camera_ray(&cam, pixel, width, index, seed, sampler, spp_total);
         float3 L = raycast_radiance(&s, r, world[0].xyz, world[1].xyz, &rays);
-        film_add(accum, accum_comp, pixel, width * height, index, guard_radiance(L, &bad));
+        FILM_ADD(pixel, index, L, &bad);
     }
     report_counters(counters, rays, bad, 0);
 }

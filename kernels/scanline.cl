@@ -5,7 +5,7 @@
 // a reflection / refraction map (slide 37): the enhanced illumination equation with the map
 // standing in for the traced rays,
 //     I = (1 - kr)(1 - kt) I_local + kr env(reflected) + kt env(refracted).
-// requires: types.cl sampling.cl camera.cl scene.cl bvh.cl materials.cl lights.cl film.cl raster.cl
+// requires: types.cl sampling.cl camera.cl scene.cl bvh.cl optics.cl lights.cl film.cl raster.cl
 
 #ifdef HAS_SHADOW_MAPS
 #define SHADOW_MAP_PARAMS , __global const ShadowMap* shadow_maps, __global const float* shadow_depth, __global const int* light_shadow
@@ -52,19 +52,17 @@ float3 scanline_radiance(const Scene* s, __global const View* view, const Ray* r
 // (the host rasterises once per sample index, then launches this with sample_count = 1).
 __kernel void render_scanline(SCENE_PARAMS, FILM_PARAMS, __global const View* view, __global const int4* gbuf,
                               __global const float* gdepth SHADOW_MAP_PARAMS) {
-    int pixel = get_global_id(0);
-    if (pixel >= width * height) return;
+    FILM_PIXEL(pixel);
     SCENE_INIT(s);
     SHADOW_MAP_INIT(s);
     Camera cam = *camera;
     cam.eye.w = 0.0f;  // a pinhole: the rasteriser projects through the eye point
     int rays = 0, bad = 0;
-    for (uint k = 0; k < sample_count; ++k) {
-        uint index = sample_start + k;
+    FOR_EACH_SAMPLE(index) {
         float2 j = pixel_sample(pixel, index, seed, sampler, spp_total);
         Ray r = camera_ray(&cam, (pixel % width) + j.x, (pixel / width) + j.y, (float2)(0.5f), 0.0f);
         float3 L = scanline_radiance(&s, view, &r, gbuf[pixel], gdepth[pixel], world[0].xyz, world[1].xyz, &rays);
-        film_add(accum, accum_comp, pixel, width * height, index, guard_radiance(L, &bad));
+        FILM_ADD(pixel, index, L, &bad);
     }
     report_counters(counters, rays, bad, 0);
 }

@@ -3,11 +3,11 @@
 //   1. sppm_camera: one camera path per pixel follows delta lobes to a non-specular event, adds
 //      emission on the way and direct light there (shadow ray), and leaves a visible point
 //      (position, normals, wo, material, throughput beta);
-//   2. a photon pass (photon.cl) whose photons after the first bounce go into a photon map;
+//   2. a photon pass (photon_trace.cl) whose photons after the first bounce go into a photon map;
 //   3. sppm_update: every pixel gathers the photons within its radius R (M of them, Phi = sum
 //      of f * flux) and updates (facts.md)
 //          N' = N + alpha M,  R' = R sqrt((N + alpha M) / (N + M)),  tau' = (tau + beta Phi) R'^2 / R^2.
-// The image is Ld / camera samples + tau / (pi R^2 N_emitted) (clrender/photon.py reads it
+// The image is Ld / camera samples + tau / (pi R^2 N_emitted) (clrender/methods/sppm.py reads it
 // back). An iteration may take several camera samples per pixel (sample_count): all of them add
 // to Ld (emission and direct light: antialiasing and soft shadows converge faster), the first
 // one leaves the visible point.
@@ -15,19 +15,17 @@
 // probability p of the non-delta lobes (beta / p) and otherwise follows a delta lobe, so one
 // visible point per pixel and iteration suffices.
 // The camera path (delta bounces to the visible point) is photon_camera.cl's, as for the photon method.
-// requires: photon_gather.cl
+// requires: photon_estimate.cl
 
 __kernel void sppm_camera(SCENE_PARAMS, FILM_PARAMS, __global float4* vp_p, __global float4* vp_ns,
                           __global float4* vp_ng, __global float4* vp_wo, __global float4* vp_beta,
                           __global int* vp_mat, __global float4* vp_tex) {
-    int pixel = get_global_id(0);
-    if (pixel >= width * height) return;
+    FILM_PIXEL(pixel);
     SCENE_INIT(s);
     Camera cam = *camera;
     int rays = 0, bad = 0;
     bool recorded = false;
-    for (uint k = 0; k < sample_count; ++k) {  // the first sample leaves the visible point
-        uint index = sample_start + k;
+    FOR_EACH_SAMPLE(index) {  // the first sample leaves the visible point
         Ray ray = film_camera_ray(&cam, pixel, width, index, seed, sampler, spp_total);
         CameraPath cp = camera_path_start(ray, pixel, index, seed);
         Hit h;
@@ -39,7 +37,7 @@ __kernel void sppm_camera(SCENE_PARAMS, FILM_PARAMS, __global float4* vp_p, __gl
                 float3 b = cp.beta / p_nd;
                 float3 ul = (float3)(camera_path_rand(&cp, 0), camera_path_rand(&cp, 1), camera_path_rand(&cp, 2));
                 cp.L += b * direct_shadow_ray(&s, m, &sh, cp.wo, ul, &rays);
-                if (k > 0) break;
+                if (index > sample_start) break;
                 vp_p[pixel] = (float4)(sh.p, 0.0f);
                 vp_ns[pixel] = (float4)(sh.ns, sh.front ? 1.0f : 0.0f);
                 vp_ng[pixel] = (float4)(sh.ng, 0.0f);
@@ -56,7 +54,7 @@ __kernel void sppm_camera(SCENE_PARAMS, FILM_PARAMS, __global float4* vp_p, __gl
             }
             if (!camera_path_delta(&s, &cp, &sh)) break;  // it picks a delta lobe here (pick >= p_nd)
         }
-        film_add(accum, accum_comp, pixel, width * height, index, guard_radiance(cp.L, &bad));
+        FILM_ADD(pixel, index, cp.L, &bad);
     }
     if (!recorded) vp_beta[pixel] = (float4)(0.0f);
     report_counters(counters, rays, bad, 0);

@@ -8,7 +8,7 @@
 // reflection, blurred refraction); the camera adds lens (depth of field) and time (motion blur).
 // Each entry also carries the media its ray is in (kernels/media.cl), so absolute iors refract by
 // the ratio of the two sides' indices.
-// requires: types.cl sampling.cl camera.cl scene.cl bvh.cl materials.cl lights.cl film.cl media.cl
+// requires: types.cl sampling.cl camera.cl scene.cl bvh.cl optics.cl lights.cl film.cl media.cl
 
 #ifndef MAX_DEPTH
 #define MAX_DEPTH 8
@@ -183,18 +183,16 @@ __kernel void whitted_eye_media(SCENE_PARAMS, __global const Camera* camera, __g
 #endif
 
 __kernel void render_whitted(SCENE_PARAMS, FILM_PARAMS) {
-    int pixel = get_global_id(0);
-    if (pixel >= width * height) return;
+    FILM_PIXEL(pixel);
     SCENE_INIT(s);
     Camera cam = *camera;
     Media eye = media_from_record(as_int4(world[WORLD_EYE_MEDIA]));
     int rays = 0, bad = 0, overflow = 0, media_overflow = 0;
-    for (uint k = 0; k < sample_count; ++k) {
-        uint index = sample_start + k;
+    FOR_EACH_SAMPLE(index) {
         Ray r = film_camera_ray(&cam, pixel, width, index, seed, sampler, spp_total);
         float3 L = whitted_radiance(&s, r, &eye, world[0].xyz, world[1].xyz, (uint)pixel, index, seed, &rays, &overflow,
                                     &media_overflow);
-        film_add(accum, accum_comp, pixel, width * height, index, guard_radiance(L, &bad));
+        FILM_ADD(pixel, index, L, &bad);
     }
     report_counters(counters, rays, bad, overflow);
     report_medium_overflows(counters, media_overflow);

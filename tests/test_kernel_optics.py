@@ -1,4 +1,4 @@
-"""Surface optics (kernels/materials.cl): mirror reflection, Snell refraction with total
+"""Surface optics (kernels/optics.cl): mirror reflection, Snell refraction with total
 internal reflection, the dielectric Fresnel term and the Lambert + normalised Phong local
 model, against float64 numpy.
 
@@ -66,7 +66,7 @@ def dot(a, b):
 
 
 def run(device, kernel, arrays, n):
-    return run_kernel(SRC, ["materials.cl"], kernel, arrays, n, device=device)
+    return run_kernel(SRC, ["optics.cl"], kernel, arrays, n, device=device)
 
 
 def reflect(device, d, n):

@@ -78,7 +78,7 @@ class IlluminationMapRenderer(PhotonPassRenderer):
     """The photon pass (prepare) fills per-surface texel maps, then camera passes read them."""
 
     name = "illumination-map"
-    entry = "photon_gather.cl"
+    entry = "illumination_map.cl"
     kernel_name = "render_illum"
     converges_in_one_render = False  # the map is one photon pass's
 

@@ -30,7 +30,7 @@ class PhotonRenderer(PhotonPassRenderer):
     from the global map or by final gathering (optionally through an FG map)."""
 
     name = "photon"
-    entry = "photon_gather.cl"
+    entry = "photon.cl"
     kernel_name = "render_photon"
     converges_in_one_render = False  # the maps are one photon pass's
 

@@ -36,6 +36,7 @@ CORNELL_WHITTED = REPO / "scenes" / "cornell_whitted.toml"
 CORNELL_PATH = REPO / "scenes" / "cornell.toml"
 CORNELL_CAUSTIC = REPO / "scenes" / "cornell_caustic.toml"
 METHODS = [("whitted", CORNELL_WHITTED), ("path", CORNELL_PATH)]
+RASTER_METHODS = [("scanline", CORNELL_WHITTED), ("hybrid", CORNELL_WHITTED)]
 PHOTON_METHODS = [("photon", CORNELL_CAUSTIC), ("sppm", CORNELL_CAUSTIC), ("illumination-map", CORNELL_CAUSTIC)]
 
 # Diffuse spheres on a plane under a point light: the only noise is the box filter at edges,
@@ -181,7 +182,7 @@ def test_checkpoint_round_trip_is_atomic(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(
     ("method", "scene_path", "sampler"),
-    [(m, p, "independent") for m, p in METHODS + PHOTON_METHODS]
+    [(m, p, "independent") for m, p in METHODS + PHOTON_METHODS + RASTER_METHODS]
     + [("whitted", CORNELL_WHITTED, s) for s in ("stratified", "sobol")],
 )
 def test_split_and_resumed_renders_are_bit_identical(method: str, scene_path: Path, sampler: str) -> None:

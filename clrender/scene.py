@@ -220,7 +220,12 @@ def _camera(f: Fields) -> Camera:
         raise f.error("look_at", f"must differ from eye, both are {look_at.tolist()}")
     if np.linalg.norm(view) <= 1e-9 * max(np.linalg.norm(eye), np.linalg.norm(look_at)):
         raise f.error("look_at", f"is too close to eye {eye.tolist()} to give a direction, got {look_at.tolist()}")
-    v, u = view / np.linalg.norm(view), up / np.linalg.norm(up)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        v, u = view / np.linalg.norm(view), up / np.linalg.norm(up)
+    if not np.isfinite(u).all() or np.linalg.norm(u) < 0.5:  # its norm under- or overflowed
+        raise f.error("up", f"is too small or too large to give a direction, got {up.tolist()}")
+    if not np.isfinite(v).all() or np.linalg.norm(v) < 0.5:
+        raise f.error("look_at", f"is too far from eye {eye.tolist()} to give a direction, got {look_at.tolist()}")
     if np.linalg.norm(np.cross(v, u)) <= 1e-9:
         raise f.error(
             "up",

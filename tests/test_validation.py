@@ -704,3 +704,14 @@ def test_example_scene_loads(path: Path) -> None:
 
 def test_example_scenes_exist() -> None:
     assert len(SCENES) >= 4
+
+
+def test_an_up_vector_too_small_to_normalise_is_one_line():
+    # Hypothesis found it: a subnormal up passes the nonzero check, but its norm underflows to 0.
+    d = {
+        "camera": {"eye": [0, 0, 5], "look_at": [0, 0, 0], "up": [0, 1e-320, 0]},
+        "shapes": [{"type": "sphere", "center": [0, 0, 0], "radius": 1}],
+        "lights": [{"type": "point", "position": [0, 3, 3], "intensity": 5}],
+    }
+    with pytest.raises(SceneError, match=r"camera\.up: is too small or too large to give a direction"):
+        clrender.load_dict(d)

@@ -132,12 +132,7 @@ class SPPMRenderer(PhotonPassRenderer):
     def film_image(self, state: FilmState) -> np.ndarray:
         """The estimate: Ld / camera samples (the film) + tau / (pi R^2 N_emitted) (the device's
         per-pixel state, which the film state was taken with)."""
-        q = self.device.queue
-        tau = np.empty((self.n_pixels, 4), np.float32)
-        rad = np.empty(self.n_pixels, np.float32)
-        cl.enqueue_copy(q, tau, self.tau)
-        cl.enqueue_copy(q, rad, self.rad)
-        q.finish()
+        tau, rad = self._read_pixel_state()
         direct = (state.halves().sum(axis=0) / max(self.iterations * self.camera_samples, 1)).reshape(-1, 3)
         denom = np.pi * rad.astype(np.float64) ** 2 * max(self.emitted, 1)
         indirect = tau[:, :3].astype(np.float64) / denom[:, None]
@@ -147,13 +142,18 @@ class SPPMRenderer(PhotonPassRenderer):
         """The current estimate (after any iteration)."""
         return self.film_image(self.film_state(self.iterations))
 
-    def state_arrays(self) -> dict[str, np.ndarray]:
+    def _read_pixel_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per pixel: (tau rgb, N) and R, from the device."""
         q = self.device.queue
         tau = np.empty((self.n_pixels, 4), np.float32)
         rad = np.empty(self.n_pixels, np.float32)
         cl.enqueue_copy(q, tau, self.tau)
         cl.enqueue_copy(q, rad, self.rad)
         q.finish()
+        return tau, rad
+
+    def state_arrays(self) -> dict[str, np.ndarray]:
+        tau, rad = self._read_pixel_state()
         counts = np.array([self.iterations, self.emitted], np.int64)
         return {"tau": tau, "radius": rad, "counts": counts, "radius0": np.array([self.radius0], np.float64)}
 

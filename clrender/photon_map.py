@@ -355,6 +355,17 @@ class Records:
     nrm: cl.Buffer
     count: int
 
+    @staticmethod
+    def allocate(ctx: cl.Context, count: int) -> Records:
+        """Buffers for ``count`` records: position (3 floats), flux (4 halfs), direction, normal."""
+        return Records(
+            photon_buffer(ctx, 12 * count),
+            photon_buffer(ctx, 8 * count),
+            photon_buffer(ctx, 4 * count),
+            photon_buffer(ctx, 4 * count),
+            count,
+        )
+
 
 class PhotonTracer:
     """Photon passes on one device scene: batches of paths, each path writing its records into
@@ -493,13 +504,7 @@ class PhotonTracer:
                     q, self.k_count, n, self.path_info, self.slot_flux, u(cut), u(n), np.int32(mask), self.counts
                 )
                 total = self.grid.scan(self.counts, n)
-                rec = Records(
-                    photon_buffer(ctx, 12 * total),
-                    photon_buffer(ctx, 8 * total),
-                    photon_buffer(ctx, 4 * total),
-                    photon_buffer(ctx, 4 * total),
-                    total,
-                )
+                rec = Records.allocate(ctx, total)
                 if total:
                     launch_items(
                         q,
@@ -543,13 +548,7 @@ class PhotonTracer:
             return recs[0]
         total = sum(r.count for r in recs)
         ctx, q = self.device.context, self.queue
-        out = Records(
-            photon_buffer(ctx, 12 * total),
-            photon_buffer(ctx, 8 * total),
-            photon_buffer(ctx, 4 * total),
-            photon_buffer(ctx, 4 * total),
-            total,
-        )
+        out = Records.allocate(ctx, total)
         at = 0
         for r in recs:
             for dst, src, size in (

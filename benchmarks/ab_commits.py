@@ -3,6 +3,7 @@
     git worktree add /tmp/old REV
     python benchmarks/ab_commits.py --old /tmp/old [--rounds 3]     # the timing table
     python benchmarks/ab_commits.py --old /tmp/old --images         # every bundled scene x method
+    python benchmarks/ab_commits.py --old /tmp/old --images --methods path
 
 Each render runs in its own process with that checkout's Python code and kernels (its own PoCL
 cache folder), old and new alternating, so a slow moment of the machine hits both. A case's time
@@ -61,6 +62,7 @@ if sys.argv[1] == "time":
     print(statistics.median(times), digest(img))
 else:
     from clrender.scene import METHODS
+    METHODS = sys.argv[2].split(",") if len(sys.argv) > 2 and sys.argv[2] else METHODS
     for path in sorted((root / "scenes").glob("*.toml")) + sorted((root / "scenes" / "hard").glob("*.toml")):
         scene = resized(clrender.load(path), 24)
         for method in METHODS:
@@ -85,9 +87,10 @@ def main() -> None:
     p.add_argument("--old", type=Path, required=True, help="the other checkout (git worktree add ...)")
     p.add_argument("--rounds", type=int, default=3)
     p.add_argument("--images", action="store_true")
+    p.add_argument("--methods", default="", help="--images: only these methods (comma-separated)")
     args = p.parse_args()
     if args.images:
-        old, new = run(args.old, "images").splitlines(), run(NEW, "images").splitlines()
+        old, new = run(args.old, "images", args.methods).splitlines(), run(NEW, "images", args.methods).splitlines()
         differ = [f"{a} -> {b.split()[-1]}" for a, b in zip(old, new, strict=True) if a != b]
         print(f"{len(old) - len(differ)} of {len(old)} images identical")
         print("\n".join(differ))

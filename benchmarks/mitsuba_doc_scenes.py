@@ -69,16 +69,22 @@ def mitsuba_batches(name: str, batches: int, spp: int, variant: str) -> tuple[np
 
     mi.set_variant(variant)
     with tempfile.TemporaryDirectory() as tmp:
-        shutil.copytree(ROOT, Path(tmp) / "d")
-        include = Path(tmp) / "d" / "docs" / "scenes" / "include" / "matpreview.xml"
-        text = include.read_text()
-        for old, new in (('value="960"', f'value="{WIDTH}"'), ('value="720"', f'value="{HEIGHT}"'),
-                         ('<rfilter type="gaussian"/>', '<rfilter type="box"/>')):  # fmt: skip
-            assert old in text, old
-            text = text.replace(old, new)
-        include.write_text(text)
-        scene = mi.load_file(str(Path(tmp) / "d" / "docs" / "scenes" / f"{name}.xml"), spp=str(spp))
+        scene = mi.load_file(str(resized_copy(Path(tmp), WIDTH, HEIGHT) / f"{name}.xml"), spp=str(spp))
         return mitsuba_scene_batches(scene, batches, spp)
+
+
+def resized_copy(folder: Path, width: int, height: int) -> Path:
+    """The documentation scenes copied into folder with their film at width x height and a box
+    filter (as clrender filters); returns the copy's docs/scenes folder."""
+    shutil.copytree(ROOT, folder / "d", dirs_exist_ok=True)
+    include = folder / "d" / "docs" / "scenes" / "include" / "matpreview.xml"
+    text = include.read_text()
+    for old, new in (('value="960"', f'value="{width}"'), ('value="720"', f'value="{height}"'),
+                     ('<rfilter type="gaussian"/>', '<rfilter type="box"/>')):  # fmt: skip
+        assert old in text, old
+        text = text.replace(old, new)
+    include.write_text(text)
+    return folder / "d" / "docs" / "scenes"
 
 
 def clrender_batches(name: str, batches: int, spp: int) -> tuple[np.ndarray, np.ndarray, float]:

@@ -20,7 +20,7 @@ from .textures import MapArrays, pack_maps
 LIGHT_KIND = {"point": 0, "spot": 0, "directional": 1}
 LIGHT_AREA_TRIANGLES, LIGHT_AREA_SPHERE = 2, 3
 MAT_FRESNEL, MAT_TWO_SIDED, MAT_RELATIVE_IOR, MAT_PLASTIC, MAT_NONLINEAR = 1, 2, 4, 8, 16  # kernels/types.cl
-MAT_CONDUCTOR, MAT_BECKMANN, MAT_THIN, MAT_MASK, MAT_BLEND = 32, 64, 128, 256, 512
+MAT_CONDUCTOR, MAT_BECKMANN, MAT_THIN, MAT_MASK, MAT_BLEND, MAT_LAMBERT = 32, 64, 128, 256, 512, 1024
 MATERIAL_ROWS = 8  # float4 rows of a Material
 PLASTIC_TABLE_ROWS = microfacet.TABLE_SIZE // 4 // MATERIAL_ROWS  # a rough plastic's T table, after the materials
 PRIM_TRIANGLE, PRIM_SPHERE, PRIM_PLANE = 1, 2, 3  # kernels/types.cl
@@ -289,7 +289,14 @@ def _material_flags(m: Material) -> int:
     flags |= (MAT_PLASTIC if m.plastic else 0) | (MAT_NONLINEAR if m.nonlinear else 0)
     flags |= (MAT_CONDUCTOR if m.eta is not None else 0) | (MAT_BECKMANN if m.beckmann else 0)
     flags |= (MAT_THIN if m.thin else 0) | (MAT_MASK if m.opacity < 1.0 else 0)
-    return flags
+    return flags | (MAT_LAMBERT if is_lambert(m) else 0)
+
+
+def is_lambert(m: Material) -> bool:
+    """The BSDF is kd / pi and nothing else, with constant kd and emission: what the path
+    tracer's vector vertex (kernels/path.cl lambert_vertices) shades."""
+    plain = not (m.fresnel or m.plastic or m.thin or m.textures or m.blend is not None or m.eta is not None)
+    return plain and m.opacity >= 1.0 and not (np.any(m.kr) or np.any(m.kt) or np.any(m.ks))
 
 
 def _materials(scene: Scene) -> np.ndarray:

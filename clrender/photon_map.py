@@ -681,7 +681,7 @@ class PhotonPassRenderer(Renderer):
         self._empty = self.grid.build(e, e, e, e, 0, 1.0, np.zeros(3, np.float32))
 
     def new_stats(self) -> PhotonRenderStats:
-        return PhotonRenderStats(self.method_name, self.device.describe(), kernel=self.image_kernel.name)
+        return PhotonRenderStats(self.method_name, self.device.describe(), kernel=self.image_kernel.label)
 
     def reset_stats(self) -> None:
         st = self.stats

@@ -85,6 +85,11 @@ class ImageKernel:
     defines: Mapping[str, object] = field(default_factory=dict)
     pixels_per_item: int = 1
 
+    @property
+    def label(self) -> str:
+        """The kernel's name, with its lanes where one work-item renders several pixels."""
+        return self.name if self.pixels_per_item == 1 else f"{self.name}, {self.pixels_per_item} lanes"
+
 
 def film_buffers(ctx: cl.Context, cam, settings) -> tuple[cl.Buffer, ...]:
     """The FILM_PARAMS buffers of kernels/film.cl: camera, world (background, ambient, the media
@@ -183,7 +188,7 @@ class Renderer:
         return ImageKernel(self.entry, self.kernel_name)
 
     def new_stats(self) -> RenderStats:
-        return RenderStats(self.method_name, self.device.describe(), kernel=self.image_kernel.name)
+        return RenderStats(self.method_name, self.device.describe(), kernel=self.image_kernel.label)
 
     def prepare(self, seed: int) -> None:
         """Work each render needs before its first pass (a photon pass, shadow maps)."""

@@ -67,6 +67,8 @@ CLR_OVL float8 clr_sqrt(float8 x) { return __builtin_ia32_sqrtps256(x); }  // vs
 #else
 CLR_OVL float8 clr_sqrt(float8 x) { return clr_lib_sqrt(x); }
 #endif
+// Two halves (no AVX-512 builtin here: this source is compiled unchanged on either ISA).
+CLR_OVL float16 clr_sqrt(float16 x) { return (float16)(clr_sqrt(x.lo), clr_sqrt(x.hi)); }
 
 // isfinite: the exponent is not all ones (the library's is a call).
 CLR_OVL int clr_isfinite(float x) { return (as_uint(x) & 0x7f800000u) != 0x7f800000u; }

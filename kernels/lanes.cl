@@ -1,42 +1,85 @@
-// Eight-lane forms of the shading functions, for kernels that run eight paths per work-item in
-// float8 lanes on CPU devices (kernels/path_lanes.cl). PoCL runs a kernel with loops one
-// work-item at a time as scalar code; written over float8, the same arithmetic fills the
-// vector units. Each function here performs the operations of its scalar namesake in the same
-// order (FP_CONTRACT is off), so every lane gives the scalar function's bits; tests check it.
-// Branches become per-lane selects, so both sides are computed: only cheap, finite-safe ones.
+// Lane-wide forms of the shading functions, for the path tracer's lanes (kernels/path.cl): one
+// work-item runs LANES paths, one per lane of floatL vectors (LANES = 1, 8 or 16; -DLANES).
+// PoCL runs a kernel with loops one work-item at a time as scalar code; written over floatL the
+// same arithmetic fills the vector units (8 lanes on AVX2, 16 on AVX-512), and at LANES = 1 the
+// same source is plain scalar code. Each function performs the operations of its scalar
+// namesake in the same order (FP_CONTRACT is off), so every lane gives the scalar function's
+// bits; tests check it at every width. Branches become per-lane selects, so both sides are
+// computed: only cheap, finite-safe ones. Masks are what comparisons give (-1/0 per lane for
+// vectors, 1/0 for scalars): they are combined with & | ! and selected with ?:, never counted.
 // requires: types.cl numerics.cl sampling.cl intersect.cl
 
-typedef vec3x8 v3;
+#ifndef LANES
+#define LANES 1
+#endif
+#define LCAT_(a, b) a##b
+#define LCAT(a, b) LCAT_(a, b)
+#if LANES == 1
+#define floatL float
+#define intL int
+#define uintL uint
+#define ANY_L(m) ((m) != 0)
+#define MASK_BITS_L(m) ((m) != 0)
+#define TO_FLOATL(x) ((float)(x))
+#define TO_INTL(x) ((int)(x))
+#define as_intL as_int
+#define as_uintL as_uint
+#define as_floatL as_float
+#define LANE_INDICES 0
+typedef vec3x v3;
+#elif LANES == 8 || LANES == 16
+#define floatL LCAT(float, LANES)
+#define intL LCAT(int, LANES)
+#define uintL LCAT(uint, LANES)
+#define ANY_L LCAT(ANY_, LANES)
+#define MASK_BITS_L LCAT(MASK_BITS_, LANES)
+#define TO_FLOATL LCAT(TO_FLOAT, LANES)
+#define TO_INTL LCAT(TO_INT, LANES)
+#define as_intL LCAT(as_int, LANES)
+#define as_uintL LCAT(as_uint, LANES)
+#define as_floatL LCAT(as_float, LANES)
+#if LANES == 16
+#define LANE_INDICES (int16)(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15)
+#else
+#define LANE_INDICES (intL)(0, 1, 2, 3, 4, 5, 6, 7)
+#endif
+typedef LCAT(vec3x, LANES) v3;
+#else
+#error "LANES must be 1, 8 or 16"
+#endif
 
-inline v3 v3_make(float8 x, float8 y, float8 z) {
+// How many lanes of a mask are set.
+inline int lane_count(intL m) { return popcount(MASK_BITS_L(m)); }
+
+inline v3 v3_make(floatL x, floatL y, floatL z) {
     v3 r = {x, y, z};
     return r;
 }
-inline v3 v3_splat(float3 a) { return v3_make((float8)(a.x), (float8)(a.y), (float8)(a.z)); }
+inline v3 v3_splat(float3 a) { return v3_make((floatL)(a.x), (floatL)(a.y), (floatL)(a.z)); }
 inline v3 v3_add(v3 a, v3 b) { return v3_make(a.x + b.x, a.y + b.y, a.z + b.z); }
 inline v3 v3_sub(v3 a, v3 b) { return v3_make(a.x - b.x, a.y - b.y, a.z - b.z); }
 inline v3 v3_mul(v3 a, v3 b) { return v3_make(a.x * b.x, a.y * b.y, a.z * b.z); }
-inline v3 v3_scale(v3 a, float8 s) { return v3_make(a.x * s, a.y * s, a.z * s); }
+inline v3 v3_scale(v3 a, floatL s) { return v3_make(a.x * s, a.y * s, a.z * s); }
 inline v3 v3_neg(v3 a) { return v3_make(-a.x, -a.y, -a.z); }
-inline float8 v3_dot(v3 a, v3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
+inline floatL v3_dot(v3 a, v3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
 inline v3 v3_cross(v3 a, v3 b) {
     return v3_make(a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x);
 }
-inline v3 v3_select(int8 m, v3 yes, v3 no) {
+inline v3 v3_select(intL m, v3 yes, v3 no) {
     return v3_make(m ? yes.x : no.x, m ? yes.y : no.y, m ? yes.z : no.z);
 }
-inline float8 abs8(float8 x) { return as_float8(as_int8(x) & 0x7fffffff); }
+inline floatL abs_l(floatL x) { return as_floatL(as_intL(x) & 0x7fffffff); }
 // fmax / fmin with the specification's NaN rule, as builtins.cl's inline forms.
-inline float8 fmax8(float8 a, float8 b) { return ((a > b) | (b != b)) ? a : b; }
-inline float8 fmin8(float8 a, float8 b) { return ((a < b) | (b != b)) ? a : b; }
-inline float8 max3_8(v3 v) { return fmax8(v.x, fmax8(v.y, v.z)); }
-inline float8 sqrt8(float8 x) { return sqrt(x); }
+inline floatL fmax_l(floatL a, floatL b) { return ((a > b) | (b != b)) ? a : b; }
+inline floatL fmin_l(floatL a, floatL b) { return ((a < b) | (b != b)) ? a : b; }
+inline floatL max3_l(v3 v) { return fmax_l(v.x, fmax_l(v.y, v.z)); }
+inline floatL sqrt_l(floatL x) { return sqrt(x); }
 
 // Lane j of a vector, and the vector with lane j replaced (through memory: j is a run-time index).
-inline float lane_f(float8 v, int j) { return ((float*)&v)[j]; }
-inline int lane_i(int8 v, int j) { return ((int*)&v)[j]; }
+inline float lane_f(floatL v, int j) { return ((float*)&v)[j]; }
+inline int lane_i(intL v, int j) { return ((int*)&v)[j]; }
 inline float3 v3_lane(v3 v, int j) { return (float3)(lane_f(v.x, j), lane_f(v.y, j), lane_f(v.z, j)); }
-inline void set_lane_f(float8* v, int j, float x) { ((float*)v)[j] = x; }
+inline void set_lane_f(floatL* v, int j, float x) { ((float*)v)[j] = x; }
 inline void v3_set_lane(v3* v, int j, float3 a) {
     set_lane_f(&v->x, j, a.x);
     set_lane_f(&v->y, j, a.y);
@@ -45,82 +88,105 @@ inline void v3_set_lane(v3* v, int j, float3 a) {
 
 // Gathers: lane j reads element i[j]. The vectors are built from the loaded values (the
 // compiler emits inserts and shuffles) rather than written lane by lane in memory, which keeps
-// the live vectors in registers (measured: the same speed either way on PoCL).
-inline float8 gather_f(__global const float* a, int8 i) {
+// the live vectors in registers (measured: the same speed either way on PoCL). Sixteen lanes
+// are two gathers of eight.
+#if LANES == 1
+inline float gather_f(__global const float* a, int i) { return a[i]; }
+inline int gather_i(__global const int* a, int i) { return a[i]; }
+inline v3 gather_v3(__global const float4* a, int i) {
+    float4 v = a[i];
+    return v3_make(v.x, v.y, v.z);
+}
+#else
+inline float8 gather_f8(__global const float* a, int8 i) {
     return (float8)(a[i.s0], a[i.s1], a[i.s2], a[i.s3], a[i.s4], a[i.s5], a[i.s6], a[i.s7]);
 }
-inline int8 gather_i(__global const int* a, int8 i) {
+inline int8 gather_i8(__global const int* a, int8 i) {
     return (int8)(a[i.s0], a[i.s1], a[i.s2], a[i.s3], a[i.s4], a[i.s5], a[i.s6], a[i.s7]);
 }
 // xyz of the float4 a[idx[j]] in lane j.
-inline v3 gather_v3(__global const float4* a, int8 i) {
+inline vec3x8 gather_v3_8(__global const float4* a, int8 i) {
     float4 a0 = a[i.s0], a1 = a[i.s1], a2 = a[i.s2], a3 = a[i.s3];
     float4 a4 = a[i.s4], a5 = a[i.s5], a6 = a[i.s6], a7 = a[i.s7];
-    return v3_make((float8)(a0.x, a1.x, a2.x, a3.x, a4.x, a5.x, a6.x, a7.x),
-                   (float8)(a0.y, a1.y, a2.y, a3.y, a4.y, a5.y, a6.y, a7.y),
-                   (float8)(a0.z, a1.z, a2.z, a3.z, a4.z, a5.z, a6.z, a7.z));
+    vec3x8 r = {(float8)(a0.x, a1.x, a2.x, a3.x, a4.x, a5.x, a6.x, a7.x),
+                (float8)(a0.y, a1.y, a2.y, a3.y, a4.y, a5.y, a6.y, a7.y),
+                (float8)(a0.z, a1.z, a2.z, a3.z, a4.z, a5.z, a6.z, a7.z)};
+    return r;
 }
+#if LANES == 8
+inline float8 gather_f(__global const float* a, int8 i) { return gather_f8(a, i); }
+inline int8 gather_i(__global const int* a, int8 i) { return gather_i8(a, i); }
+inline v3 gather_v3(__global const float4* a, int8 i) { return gather_v3_8(a, i); }
+#else
+inline float16 gather_f(__global const float* a, int16 i) { return (float16)(gather_f8(a, i.lo), gather_f8(a, i.hi)); }
+inline int16 gather_i(__global const int* a, int16 i) { return (int16)(gather_i8(a, i.lo), gather_i8(a, i.hi)); }
+inline v3 gather_v3(__global const float4* a, int16 i) {
+    vec3x8 lo = gather_v3_8(a, i.lo), hi = gather_v3_8(a, i.hi);
+    return v3_make((float16)(lo.x, hi.x), (float16)(lo.y, hi.y), (float16)(lo.z, hi.z));
+}
+#endif
+#endif
 
 // normalize as builtins.cl: direct for a normal squared length; lanes outside that range (zero,
 // tiny or huge vectors) take the library's rescaling form one by one.
 inline v3 v3_normalize(v3 v) {
-    float8 l2 = v3_dot(v, v);
-    float8 len = sqrt8(l2);
+    floatL l2 = v3_dot(v, v);
+    floatL len = sqrt_l(l2);
     v3 r = v3_make(v.x / len, v.y / len, v.z / len);
-    int8 odd = !((l2 >= FLT_MIN) & (l2 <= FLT_MAX));
-    if (ANY_8(odd))
-        for (int j = 0; j < 8; ++j)
+    intL odd = !((l2 >= FLT_MIN) & (l2 <= FLT_MAX));
+    if (ANY_L(odd))
+        for (int j = 0; j < LANES; ++j)
             if (lane_i(odd, j)) v3_set_lane(&r, j, normalize(v3_lane(v, j)));
     return r;
 }
 
-// sampling.cl's rand_unit for eight sample indices (and dimensions) of one pixel.
-DEFINE_HASH_U32(hash_u32_x8, uint8)
-inline float8 u32_to_unit_x8(uint8 x) { return TO_FLOAT8(as_int8(x >> 8)) * (1.0f / 16777216.0f); }
-inline float8 rand_unit_x8(uint8 pixel, uint8 sample, uint8 dim, uint seed) {
-    uint8 h = hash_u32_x8(dim ^ (uint8)(hash_u32(seed)));
-    return u32_to_unit_x8(hash_u32_x8(pixel ^ hash_u32_x8(sample ^ h)));
+// sampling.cl's rand_unit per lane (pixel, sample index, dimension).
+DEFINE_HASH_U32(hash_u32_l, uintL)
+inline floatL u32_to_unit_l(uintL x) { return TO_FLOATL(as_intL(x >> 8)) * (1.0f / 16777216.0f); }
+inline floatL rand_unit_l(uintL pixel, uintL sample, uintL dim, uint seed) {
+    uintL h = hash_u32_l(dim ^ (uintL)(hash_u32(seed)));
+    return u32_to_unit_l(hash_u32_l(pixel ^ hash_u32_l(sample ^ h)));
 }
 
-// sampling.cl's sobol_2d for eight (pixel, index, dimension) triples.
-DEFINE_BIT_REVERSE(bit_reverse32_x8, uint8)
-DEFINE_LK_PERMUTE(lk_permute_x8, uint8)
-DEFINE_SOBOL_DIM1_REVERSED(sobol_dim1_reversed_x8, uint8)
-inline uint8 owen_scramble_x8(uint8 x, uint8 seed) { return bit_reverse32_x8(lk_permute_x8(bit_reverse32_x8(x), seed)); }
-inline void sobol_2d_x8(uint8 pixel, uint8 index, uint8 dim, uint seed, float8* u, float8* v) {
+// sampling.cl's sobol_2d per lane (pixel, index, dimension).
+DEFINE_BIT_REVERSE(bit_reverse32_l, uintL)
+DEFINE_LK_PERMUTE(lk_permute_l, uintL)
+DEFINE_SOBOL_DIM1_REVERSED(sobol_dim1_reversed_l, uintL)
+inline uintL owen_scramble_l(uintL x, uintL seed) { return bit_reverse32_l(lk_permute_l(bit_reverse32_l(x), seed)); }
+inline void sobol_2d_l(uintL pixel, uintL index, uintL dim, uint seed, floatL* u, floatL* v) {
     uint inner = hash_u32(seed ^ hash_u32(SALT_SOBOL_2D));  // hash4's lane-independent part
-    uint8 key = hash_u32_x8(pixel ^ hash_u32_x8(dim ^ (uint8)(inner)));
-    uint8 i = owen_scramble_x8(index, hash_u32_x8(key ^ 0x1u));
-    uint8 x = bit_reverse32_x8(lk_permute_x8(i, hash_u32_x8(key ^ 0x2u)));
+    uintL key = hash_u32_l(pixel ^ hash_u32_l(dim ^ (uintL)(inner)));
+    uintL i = owen_scramble_l(index, hash_u32_l(key ^ 0x1u));
+    uintL x = bit_reverse32_l(lk_permute_l(i, hash_u32_l(key ^ 0x2u)));
     // owen_scramble(sobol_dim1(i)): the bit reversals between them cancel.
-    uint8 y = bit_reverse32_x8(lk_permute_x8(sobol_dim1_reversed_x8(i), hash_u32_x8(key ^ 0x3u)));
-    *u = u32_to_unit_x8(x);
-    *v = u32_to_unit_x8(y);
+    uintL y = bit_reverse32_l(lk_permute_l(sobol_dim1_reversed_l(i), hash_u32_l(key ^ 0x3u)));
+    *u = u32_to_unit_l(x);
+    *v = u32_to_unit_l(y);
 }
 
 // clamp_unit2 per coordinate.
-inline float8 clamp_unit_x8(float8 u) { return fmin8(fmax8(u, (float8)(0.0f)), (float8)(SAMPLING_ONE_MINUS_EPS)); }
+inline floatL clamp_unit_l(floatL u) { return fmin_l(fmax_l(u, (floatL)(0.0f)), (floatL)(SAMPLING_ONE_MINUS_EPS)); }
 
 // builtins.cl's sin_cos_small.
-DEFINE_SIN_COS_SMALL(sin_cos_small_x8, float8, int8, TO_INT8, TO_FLOAT8)
+DEFINE_SIN_COS_SMALL(sin_cos_small_l, floatL, intL, TO_INTL, TO_FLOATL)
 
 // sampling.cl's sample_concentric_disk (the lanes' unused branch divides by zero harmlessly).
-inline void sample_concentric_disk_x8(float8 ux, float8 uy, float8* dx, float8* dy) {
-    float8 ox = 2.0f * clamp_unit_x8(ux) - 1.0f, oy = 2.0f * clamp_unit_x8(uy) - 1.0f;
-    int8 wide = abs8(ox) > abs8(oy);
-    float8 r = wide ? ox : oy;
-    float8 theta = wide ? (M_PI_F * 0.25f) * (oy / ox) : M_PI_F * 0.5f - (M_PI_F * 0.25f) * (ox / oy);
-    float8 cos_t, sin_t = sin_cos_small_x8(theta, &cos_t);
-    int8 centre = (ox == 0.0f) & (oy == 0.0f);
-    *dx = centre ? (float8)(0.0f) : r * cos_t;
-    *dy = centre ? (float8)(0.0f) : r * sin_t;
+inline void sample_concentric_disk_l(floatL ux, floatL uy, floatL* dx, floatL* dy) {
+    floatL ox = 2.0f * clamp_unit_l(ux) - 1.0f, oy = 2.0f * clamp_unit_l(uy) - 1.0f;
+    intL wide = abs_l(ox) > abs_l(oy);
+    floatL r = wide ? ox : oy;
+    floatL theta = wide ? (M_PI_F * 0.25f) * (oy / ox) : M_PI_F * 0.5f - (M_PI_F * 0.25f) * (ox / oy);
+    floatL cos_t, sin_t = sin_cos_small_l(theta, &cos_t);
+    intL centre = (ox == 0.0f) & (oy == 0.0f);
+    *dx = centre ? (floatL)(0.0f) : r * cos_t;
+    *dy = centre ? (floatL)(0.0f) : r * sin_t;
 }
 
 // sampling.cl's frame_to_world (make_frame's basis, copysign on the bits).
-inline v3 frame_to_world_x8(v3 n, v3 v) {
-    float8 sign = as_float8((as_int8(n.z) & (int)0x80000000) | as_int8((float8)(1.0f)));
-    float8 a = -1.0f / (sign + n.z);
-    float8 c = n.x * n.y * a;
+inline v3 frame_to_world_l(v3 n, v3 v) {
+    floatL sign = as_floatL((as_intL(n.z) & (int)0x80000000) | as_intL((floatL)(1.0f)));
+    floatL a = -1.0f / (sign + n.z);
+    floatL c = n.x * n.y * a;
     v3 t = v3_make(1.0f + sign * n.x * n.x * a, sign * c, -sign * n.x);
     v3 b = v3_make(c, sign + n.y * n.y * a, -n.y);
     return v3_make(v.x * t.x + v.y * b.x + v.z * n.x, v.x * t.y + v.y * b.y + v.z * n.y,
@@ -128,43 +194,43 @@ inline v3 frame_to_world_x8(v3 n, v3 v) {
 }
 
 // sampling.cl's sample_cosine_hemisphere.
-inline v3 sample_cosine_hemisphere_x8(float8 ux, float8 uy, v3 n, float8* pdf) {
-    float8 dx, dy;
-    sample_concentric_disk_x8(ux, uy, &dx, &dy);
-    float8 z = sqrt8(fmax8((float8)(0.0f), 1.0f - (dx * dx + dy * dy)));
+inline v3 sample_cosine_hemisphere_l(floatL ux, floatL uy, v3 n, floatL* pdf) {
+    floatL dx, dy;
+    sample_concentric_disk_l(ux, uy, &dx, &dy);
+    floatL z = sqrt_l(fmax_l((floatL)(0.0f), 1.0f - (dx * dx + dy * dy)));
     *pdf = z * SAMPLING_INV_PI;
-    return frame_to_world_x8(n, v3_make(dx, dy, z));
+    return frame_to_world_l(n, v3_make(dx, dy, z));
 }
 
 // sampling.cl's sample_triangle (barycentrics only: the caller forms the point).
-inline void sample_triangle_bary_x8(float8 ux, float8 uy, float8* b0, float8* b1, float8* b2) {
-    ux = clamp_unit_x8(ux);
-    uy = clamp_unit_x8(uy);
-    int8 lower = ux < uy;
-    float8 h1 = 0.5f * ux, h2 = 0.5f * uy;
+inline void sample_triangle_bary_l(floatL ux, floatL uy, floatL* b0, floatL* b1, floatL* b2) {
+    ux = clamp_unit_l(ux);
+    uy = clamp_unit_l(uy);
+    intL lower = ux < uy;
+    floatL h1 = 0.5f * ux, h2 = 0.5f * uy;
     *b1 = lower ? h1 : ux - h2;
     *b2 = lower ? uy - h1 : h2;
-    *b0 = fmax8((float8)(0.0f), 1.0f - *b1 - *b2);
+    *b0 = fmax_l((floatL)(0.0f), 1.0f - *b1 - *b2);
 }
 
 // numerics.cl's next_float_up / next_float_down and offset_ray_origin.
-inline float8 next_float_up_x8(float8 v) {
-    uint8 bits = as_uint8(v == 0.0f ? (float8)(0.0f) : v);
-    float8 r = as_float8(v >= 0.0f ? bits + 1u : bits - 1u);
+inline floatL next_float_up_l(floatL v) {
+    uintL bits = as_uintL(v == 0.0f ? (floatL)(0.0f) : v);
+    floatL r = as_floatL(v >= 0.0f ? bits + 1u : bits - 1u);
     return ((v == INFINITY) | (v != v)) ? v : r;
 }
-inline float8 next_float_down_x8(float8 v) {
-    uint8 bits = as_uint8(v == 0.0f ? (float8)(-0.0f) : v);
-    float8 r = as_float8(v > 0.0f ? bits - 1u : bits + 1u);
+inline floatL next_float_down_l(floatL v) {
+    uintL bits = as_uintL(v == 0.0f ? (floatL)(-0.0f) : v);
+    floatL r = as_floatL(v > 0.0f ? bits - 1u : bits + 1u);
     return ((v == -INFINITY) | (v != v)) ? v : r;
 }
-inline float8 nudge_x8(float8 po, float8 offset) {
-    return offset > 0.0f ? next_float_up_x8(po) : (offset < 0.0f ? next_float_down_x8(po) : po);
+inline floatL nudge_l(floatL po, floatL offset) {
+    return offset > 0.0f ? next_float_up_l(po) : (offset < 0.0f ? next_float_down_l(po) : po);
 }
-inline v3 offset_ray_origin_x8(v3 p, v3 perr, v3 ng, v3 w) {
-    float8 dist = abs8(ng.x) * perr.x + abs8(ng.y) * perr.y + abs8(ng.z) * perr.z;
+inline v3 offset_ray_origin_l(v3 p, v3 perr, v3 ng, v3 w) {
+    floatL dist = abs_l(ng.x) * perr.x + abs_l(ng.y) * perr.y + abs_l(ng.z) * perr.z;
     v3 offset = v3_scale(ng, dist);
     offset = v3_select(v3_dot(w, ng) < 0.0f, v3_neg(offset), offset);
     v3 po = v3_add(p, offset);
-    return v3_make(nudge_x8(po.x, offset.x), nudge_x8(po.y, offset.y), nudge_x8(po.z, offset.z));
+    return v3_make(nudge_l(po.x, offset.x), nudge_l(po.y, offset.y), nudge_l(po.z, offset.z));
 }

@@ -10,8 +10,9 @@
 // intersect_triangle_x<W> are the instances of one source), so a packet finds the hits that
 // intersect_scene finds; only which of several primitives at exactly the same distance wins
 // may differ, since the visiting order differs.
-// Scenes with spheres, planes or moving shapes trace each ray of the packet alone (bvh.cl).
-// requires: types.cl numerics.cl intersect.cl scene.cl bvh.cl
+// Spheres in the leaves are tested lane by lane (bvh.cl's scalar test), planes before the
+// tree by lanes_closest; scenes with moving shapes trace each ray alone (bvh.cl).
+// requires: types.cl numerics.cl intersect.cl scene.cl bvh.cl lanes.cl
 
 #ifdef RAY_PACKET
 #if RAY_PACKET != 8 && RAY_PACKET != 16
@@ -89,10 +90,38 @@ typedef struct {
     floatP tmax;   // segments (0, tmax]; closest mode shortens them
 } RayPacket;
 
+#ifdef HAS_SPHERES
+// Sphere i against the rays in the lanes of m, one by one with bvh.cl's test. Closest mode:
+// the sphere replaces a lane's hit by bvh.cl's nearer_hit rule (*prim: >= 0 a triangle, -1
+// nothing yet or a plane, <= -2 the sphere -2 - prim). Visible mode: a hit lane is done.
+inline void packet_sphere(const Scene* s, RayPacket* r, intP m, int i, const int mode, intP* prim, intP* alive) {
+    float4 sp = s->spheres[i];
+    int bits = lane_bits(m);
+    for (int j = 0; j < RAY_PACKET; ++j) {
+        if (!((bits >> j) & 1)) continue;
+        float3 o = (float3)(((float*)&r->o.x)[j], ((float*)&r->o.y)[j], ((float*)&r->o.z)[j]);
+        float3 d = (float3)(((float*)&r->d.x)[j], ((float*)&r->d.y)[j], ((float*)&r->d.z)[j]);
+        float tmax = ((float*)&r->tmax)[j], t;
+        if (!intersect_sphere(o, d, tmax, sp, &t)) continue;
+        int p = ((int*)prim)[j];
+        if (mode == TRACE_VISIBLE) {
+            ((int*)prim)[j] = -2 - i;
+            ((int*)alive)[j] = 0;
+            continue;
+        }
+        Hit best = {tmax, 0.0f, 0.0f, p >= 0 ? PRIM_TRIANGLE : (p <= -2 ? PRIM_SPHERE : PRIM_NONE), p >= 0 ? p : -2 - p};
+        if (!nearer_hit(t, PRIM_SPHERE, i, tmax, &best)) continue;
+        ((float*)&r->tmax)[j] = t;
+        ((int*)prim)[j] = -2 - i;
+    }
+}
+#endif
+
 // Closest hit (mode TRACE_CLOSEST: per lane *b1, *b2 and *prim, the triangle hit or -1, with
 // r->tmax its distance), transmittance (TRACE_TRANSMIT: *tr, zero once blocked) or visibility
 // (TRACE_VISIBLE: *prim a triangle on the segment, -1 if none) of the rays in the lanes of
-// `alive`. Triangles only (the caller falls back to bvh.cl otherwise).
+// `alive`. Triangles and (closest and visible modes) spheres; planes and motion are the
+// caller's (lanes_closest, lanes_visible).
 inline __attribute__((always_inline)) void trace_packet_body(const Scene* s, RayPacket* r, intP alive,
                                                              const int mode, floatP* b1, floatP* b2, intP* prim,
                                                              vec3xP* tr) {
@@ -168,6 +197,15 @@ inline __attribute__((always_inline)) void trace_packet_body(const Scene* s, Ray
             int first = node_ints[rec + 24], count = node_ints[rec + 28];
             for (int k = first; k < first + count; ++k) {
                 int ref = s->prim_refs[k];
+#ifdef HAS_SPHERES
+                if (ref < 0) {
+                    if (mode != TRACE_TRANSMIT) packet_sphere(s, r, m, ~ref, mode, prim, &alive);
+                    if (!ANY_P(alive)) return;
+                    m = m & alive;
+                    continue;
+                }
+#endif
+#ifdef HAS_TRIANGLES
                 __global const float4* v = s->tri_pos + 3 * ref;
                 vec3xP q0 = permute_corner(v[0], kx, ky, kz);
                 vec3xP q1 = permute_corner(v[1], kx, ky, kz);
@@ -199,6 +237,7 @@ inline __attribute__((always_inline)) void trace_packet_body(const Scene* s, Ray
                     *b2 = h ? tb2 : *b2;
                     *prim = h ? (intP)(ref) : *prim;
                 }
+#endif
             }
         }
         for (;;) {
@@ -243,3 +282,127 @@ inline RayPacket load_packet(__global const float4* origins, __global const floa
 }
 
 #endif  // RAY_PACKET
+
+#ifdef LANES
+// Ray queries for the LANES rays of a lane-wide path tracer (kernels/path.cl): the closest hit
+// of each lane's ray, as intersect_scene finds it, and the visibility of each lane's shadow
+// segment, as unoccluded finds it. One lane, or moving shapes: bvh.cl ray by ray; otherwise
+// planes lane by lane, then one packet traversal, then (with glass) bvh.cl's
+// prefer_coincident_opaque for the lanes that hit a transmitting surface.
+#if LANES == 1 || defined(HAS_MOTION)
+#define LANES_BY_RAY
+#elif !defined(RAY_PACKET) || RAY_PACKET != LANES
+#error "LANES > 1 needs -DRAY_PACKET=LANES"
+#endif
+
+// Lane j's ray, of unbounded length.
+inline Ray lane_ray(v3 o, v3 d, floatL time, int j) {
+    Ray r = {v3_lane(o, j), v3_lane(d, j), INFINITY, lane_f(time, j)};
+    return r;
+}
+
+// Closest hits of the rays in the lanes of `alive` (*kind PRIM_NONE on a miss and in other lanes).
+inline void lanes_closest(const Scene* s, v3 o, v3 d, floatL time, intL alive, floatL* t, floatL* b1, floatL* b2,
+                          intL* kind, intL* index) {
+    *t = *b1 = *b2 = (floatL)(0.0f);
+    *kind = (intL)(PRIM_NONE);
+    *index = (intL)(0);
+#ifdef LANES_BY_RAY
+    for (int j = 0; j < LANES; ++j) {
+        if (!lane_i(alive, j)) continue;
+        Ray r = lane_ray(o, d, time, j);
+        Hit h;
+        if (!intersect_scene(s, &r, &h)) continue;
+        set_lane_f(t, j, h.t);
+        set_lane_f(b1, j, h.b1);
+        set_lane_f(b2, j, h.b2);
+        ((int*)kind)[j] = h.kind;
+        ((int*)index)[j] = h.index;
+    }
+#else
+    floatL tmax = (floatL)(INFINITY);
+    intL plane = (intL)(-1);
+#ifdef HAS_PLANES
+    for (int j = 0; j < LANES; ++j) {  // bvh.cl's trace_body: planes first, in index order
+        if (!lane_i(alive, j)) continue;
+        Ray r = lane_ray(o, d, time, j);
+        Hit best;
+        best.kind = PRIM_NONE;
+        for (int i = 0; i < s->num_planes; ++i) {
+            float tp;
+            if (intersect_plane(r.o, r.d, r.tmax, s->planes[i], &tp) && nearer_hit(tp, PRIM_PLANE, i, r.tmax, &best)) {
+                r.tmax = tp;
+                best.kind = PRIM_PLANE;
+                best.index = i;
+            }
+        }
+        set_lane_f(&tmax, j, r.tmax);
+        if (best.kind == PRIM_PLANE) ((int*)&plane)[j] = best.index;
+    }
+#endif
+    RayPacket r = {o, d, tmax};
+    intL prim = (intL)(-1);
+    floatL pb1 = (floatL)(0.0f), pb2 = (floatL)(0.0f);
+#if defined(HAS_TRIANGLES) || defined(HAS_SPHERES)  // else the tree is empty (planes alone, or nothing)
+    vec3xP unused;
+    trace_packet_body(s, &r, alive, TRACE_CLOSEST, &pb1, &pb2, &prim, &unused);
+#endif
+    intL tri = prim >= 0, sphere = prim <= -2, on_plane = !tri & !sphere & (plane >= 0);
+    *kind = alive & tri ? (intL)(PRIM_TRIANGLE)
+                        : (alive & sphere ? (intL)(PRIM_SPHERE) : (alive & on_plane ? (intL)(PRIM_PLANE) : (intL)(PRIM_NONE)));
+    *index = tri ? prim : (sphere ? -2 - prim : (on_plane ? plane : (intL)(0)));
+    *t = r.tmax;
+    *b1 = pb1;
+    *b2 = pb2;
+#ifdef HAS_REFRACTION
+    for (int j = 0; j < LANES; ++j) {
+        Hit h = {lane_f(*t, j), lane_f(*b1, j), lane_f(*b2, j), lane_i(*kind, j), lane_i(*index, j)};
+        if (h.kind == PRIM_NONE || !material_transmits(s, hit_material(s, &h))) continue;
+        Ray rj = lane_ray(o, d, time, j);
+        prefer_coincident_opaque(s, &rj, &h);
+        set_lane_f(t, j, h.t);
+        set_lane_f(b1, j, h.b1);
+        set_lane_f(b2, j, h.b2);
+        ((int*)kind)[j] = h.kind;
+        ((int*)index)[j] = h.index;
+    }
+#endif
+#endif
+}
+
+// The lanes of `alive` whose segment o + t d, t in (0, tmax], meets no surface at all.
+inline intL lanes_visible(const Scene* s, v3 o, v3 d, floatL tmax, floatL time, intL alive) {
+#ifdef LANES_BY_RAY
+    intL seen = alive;
+    for (int j = 0; j < LANES; ++j) {
+        if (!lane_i(alive, j)) continue;
+        Ray r = {v3_lane(o, j), v3_lane(d, j), lane_f(tmax, j), lane_f(time, j)};
+        if (!unoccluded(s, r)) ((int*)&seen)[j] = 0;
+    }
+    return seen;
+#else
+#ifdef HAS_PLANES
+    for (int j = 0; j < LANES; ++j) {
+        if (!lane_i(alive, j)) continue;
+        float3 oj = v3_lane(o, j), dj = v3_lane(d, j);
+        for (int i = 0; i < s->num_planes; ++i) {
+            float tp;
+            if (intersect_plane(oj, dj, lane_f(tmax, j), s->planes[i], &tp)) {
+                ((int*)&alive)[j] = 0;
+                break;
+            }
+        }
+    }
+    if (!ANY_L(alive)) return alive;
+#endif
+    intL blocker = (intL)(-1);
+#if defined(HAS_TRIANGLES) || defined(HAS_SPHERES)
+    RayPacket r = {o, d, tmax};
+    floatL b1, b2;
+    vec3xP unused;
+    trace_packet_body(s, &r, alive, TRACE_VISIBLE, &b1, &b2, &blocker, &unused);
+#endif
+    return alive & (blocker == -1);
+#endif
+}
+#endif  // LANES

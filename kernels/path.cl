@@ -4,7 +4,19 @@
 // MAX_DEPTH counts path segments including the camera ray (1 = emitters seen directly,
 // 2 = direct light), roulette starts once RR_DEPTH segments were traced, with survival
 // probability min(max(throughput) * eta^2, 0.95).
-// requires: types.cl sampling.cl camera.cl scene.cl bvh.cl optics.cl lights.cl bsdf.cl film.cl
+//
+// Written once over a lane width (kernels/lanes.cl): a work-item runs LANES paths, one per lane,
+// lane j on pixel LANES * id + j; every lane walks its pixel's samples in index order, and when
+// a lane's path ends it adds the sample to the film and starts the next one, so the lanes stay
+// busy until the last samples. LANES = 1 on GPUs (one path per work-item); 8 on AVX2 CPUs and
+// 16 on AVX-512 ones (clrender/methods/path.py), where the rays of all lanes go through one
+// packet traversal (kernels/packet.cl) and the vector units do the work. The shading between
+// two traversals is path_vertex, lane by lane: every material, shape, light, texture and
+// camera of the scalar code, and the same operations in the same order at every width, so
+// every width renders the same image (tests compare them). Scenes of Lambertian triangles lit
+// by triangle area lights (LANE_LAMBERT) shade all lanes at once in vector form instead
+// (lambert_vertices, the same operations lane-wise).
+// requires: types.cl sampling.cl camera.cl scene.cl bvh.cl optics.cl lights.cl bsdf.cl film.cl lanes.cl packet.cl
 
 #ifndef MAX_DEPTH
 #define MAX_DEPTH 8
@@ -78,98 +90,619 @@ inline bool hit_is_emitter(const Scene* s, const Hit* h) {
 }
 #endif
 
-float3 path_radiance(const Scene* s, Ray ray, float3 background, uint pixel, uint index, uint seed, PathSampler ps,
-                     int* rays) {
-    float3 L = (float3)(0.0f), beta = (float3)(1.0f);
-    float eta2 = 1.0f;         // product of squared relative indices crossed (for roulette)
-    float prev_pdf = 1.0f;     // solid-angle density of the last BSDF sample
-    bool prev_delta = true;    // camera rays and delta bounces see emitters without MIS
-    float3 prev_p = ray.o;
-    for (int depth = 0; depth < MAX_DEPTH; ++depth) {
-        Hit h;
-        *rays += 1;
-        bool found = intersect_scene(s, &ray, &h);
-#ifdef HIDE_EMITTERS
-        // Mitsuba's hide_emitters: camera rays pass through area emitters and do not see the
-        // background; light still arrives from both by every later bounce.
-        for (int skip = 0; depth == 0 && found && skip < 16 && hit_is_emitter(s, &h); ++skip) {
-            SurfaceHit through = surface_at(s, &ray, &h);
-            ray = spawn_ray(&through, ray.d);
-            *rays += 1;
-            found = intersect_scene(s, &ray, &h);
-        }
-        if (!found && depth == 0) break;
-#endif
-        if (!found) {
-            L += beta * scene_background(s, ray.d, background);
-            break;
-        }
-        SurfaceHit sh = surface_at(s, &ray, &h);
-        __global const Material* m = &s->materials[sh.material];
-        float3 le = emitted(s, &sh);
-        if (max3(le) > 0.0f) {
-            float w = 1.0f;
-#ifdef HAS_AREA_LIGHTS
-            if (!prev_delta) w = power_heuristic(prev_pdf, hit_light_pdf(s, &h, &sh, prev_p));
-#endif
-            L += beta * w * le;
-        }
-        if (depth + 1 >= MAX_DEPTH) break;  // another segment would exceed the depth limit
-        float3 wo = -normalize(ray.d);
 
-        // Next-event estimation: one light, chosen uniformly.
-        if (s->num_lights > 0 && !bsdf_is_delta(m, &sh)) {
-            float pick = path_rand(pixel, index, seed, depth, 0);
-            int i = min((int)(pick * s->num_lights), s->num_lights - 1);
-            float2 ul = path_rand2(pixel, index, seed, depth, 1, ps);
-            LightSample ls = sample_one_light(s, i, sh.p, ul, sh.time);
-            if (ls.pdf > 0.0f && max3(ls.li) > 0.0f) {
-                float pdf_b;
-                float3 f = bsdf_eval(m, &sh, wo, ls.wi, &pdf_b);
-                float cos_i = fabs(dot(sh.ns, ls.wi));
-                if (max3(f) > 0.0f) {
-                    *rays += 1;
-                    // Every surface blocks a path tracer's shadow ray: light through glass arrives
-                    // by BSDF sampling (refraction), and Whitted's kt-tinted shadows would count it twice.
-                    if (unoccluded(s, shadow_ray(&sh, &ls))) {
-                        float pdf_l = ls.pdf / (float)s->num_lights;
-                        float w = ls.delta ? 1.0f : power_heuristic(pdf_l, pdf_b);
-                        L += beta * f * ls.li * (cos_i * w / pdf_l);
-                    }
-                }
+// A path between two vertices: the ray to trace next and what the path carries.
+typedef struct {
+    Ray ray;
+    float3 L, beta;
+    float eta2;       // product of squared relative indices crossed (for roulette)
+    float prev_pdf;   // solid-angle density of the last BSDF sample
+    int prev_delta;   // camera rays and delta bounces see emitters without MIS
+    float3 prev_p;
+    int depth;        // segments traced before this ray
+    int skip;         // hide_emitters: emitters the camera ray passed through
+} PathState;
+
+// A light sample waiting for its shadow ray: the contribution it adds if the segment is clear.
+typedef struct {
+    Ray ray;
+    float3 contribution;
+    int pending;
+} ShadowTest;
+
+// One vertex of the path: the closest-hit query of st->ray found h (found) or nothing. Adds
+// what the vertex emits (MIS-weighted), prepares next-event estimation (*shadow) and samples
+// the BSDF for the next ray. Returns false when the path ends (escaped, absorbed, depth limit,
+// roulette). The operations and random dimensions are those of the one-loop scalar tracer.
+bool path_vertex(const Scene* s, PathState* st, const Hit* h, bool found, float3 background, uint pixel, uint index,
+                 uint seed, PathSampler ps, ShadowTest* shadow) {
+    shadow->pending = 0;
+    int depth = st->depth;
+#ifdef HIDE_EMITTERS
+    // Mitsuba's hide_emitters: camera rays pass through area emitters and do not see the
+    // background; light still arrives from both by every later bounce.
+    if (depth == 0 && found && st->skip < 16 && hit_is_emitter(s, h)) {
+        SurfaceHit through = surface_at(s, &st->ray, h);
+        st->ray = spawn_ray(&through, st->ray.d);
+        st->skip += 1;
+        return true;
+    }
+    if (!found && depth == 0) return false;
+#endif
+    if (!found) {
+        st->L += st->beta * scene_background(s, st->ray.d, background);
+        return false;
+    }
+    SurfaceHit sh = surface_at(s, &st->ray, h);
+    __global const Material* m = &s->materials[sh.material];
+    float3 le = emitted(s, &sh);
+    if (max3(le) > 0.0f) {
+        float w = 1.0f;
+#ifdef HAS_AREA_LIGHTS
+        if (!st->prev_delta) w = power_heuristic(st->prev_pdf, hit_light_pdf(s, h, &sh, st->prev_p));
+#endif
+        st->L += st->beta * w * le;
+    }
+    if (depth + 1 >= MAX_DEPTH) return false;  // another segment would exceed the depth limit
+    float3 wo = -normalize(st->ray.d);
+
+    // Next-event estimation: one light, chosen uniformly.
+    if (s->num_lights > 0 && !bsdf_is_delta(m, &sh)) {
+        float pick = path_rand(pixel, index, seed, depth, 0);
+        int i = min((int)(pick * s->num_lights), s->num_lights - 1);
+        float2 ul = path_rand2(pixel, index, seed, depth, 1, ps);
+        LightSample ls = sample_one_light(s, i, sh.p, ul, sh.time);
+        if (ls.pdf > 0.0f && max3(ls.li) > 0.0f) {
+            float pdf_b;
+            float3 f = bsdf_eval(m, &sh, wo, ls.wi, &pdf_b);
+            float cos_i = fabs(dot(sh.ns, ls.wi));
+            if (max3(f) > 0.0f) {
+                // Every surface blocks a path tracer's shadow ray: light through glass arrives
+                // by BSDF sampling (refraction), and Whitted's kt-tinted shadows would count it twice.
+                float pdf_l = ls.pdf / (float)s->num_lights;
+                float w = ls.delta ? 1.0f : power_heuristic(pdf_l, pdf_b);
+                shadow->ray = shadow_ray(&sh, &ls);
+                shadow->contribution = st->beta * f * ls.li * (cos_i * w / pdf_l);
+                shadow->pending = 1;
             }
         }
+    }
 
-        // Continue the path by sampling the BSDF.
-        float3 u = (float3)(path_rand(pixel, index, seed, depth, 3), path_rand2(pixel, index, seed, depth, 4, ps));
-        BsdfSample bs = bsdf_sample(m, &sh, wo, u);
-        if (!(max3(bs.weight) > 0.0f)) break;
-        beta *= bs.weight;
-        eta2 *= bs.eta2;
-        prev_pdf = bs.pdf;
-        prev_delta = bs.delta;
-        prev_p = sh.p;
-        ray = spawn_ray(&sh, bs.wi);
+    // Continue the path by sampling the BSDF.
+    float3 u = (float3)(path_rand(pixel, index, seed, depth, 3), path_rand2(pixel, index, seed, depth, 4, ps));
+    BsdfSample bs = bsdf_sample(m, &sh, wo, u);
+    if (!(max3(bs.weight) > 0.0f)) return false;
+    st->beta *= bs.weight;
+    st->eta2 *= bs.eta2;
+    st->prev_pdf = bs.pdf;
+    st->prev_delta = bs.delta;
+    st->prev_p = sh.p;
+    st->ray = spawn_ray(&sh, bs.wi);
+    st->depth = depth + 1;
 
-        if (depth + 1 >= RR_DEPTH) {
-            float q = fmin(max3(beta) * eta2, 0.95f);
-            if (path_rand(pixel, index, seed, depth, 6) >= q) break;
-            beta /= q;
+    if (depth + 1 >= RR_DEPTH) {
+        float q = fmin(max3(st->beta) * st->eta2, 0.95f);
+        if (path_rand(pixel, index, seed, depth, 6) >= q) return false;
+        st->beta /= q;
+    }
+    return true;
+}
+
+// The shadow segments of the lanes, and what each adds to L when clear.
+typedef struct {
+    v3 o, d, contribution;
+    floatL tmax;
+    intL pending;
+} ShadowLanes;
+
+#ifdef LANE_LAMBERT
+// The paths of a work-item's lanes as vectors, one lane per path: the vector vertex
+// (lambert_vertices) works on them in place, path_vertex on a lane's copy.
+typedef struct {
+    v3 o, d, L, beta, prev_p;
+    floatL time, eta2, prev_pdf;
+    intL depth, prev_delta, skip;
+    uintL index;  // the sample each lane is on
+} PathLanes;
+
+inline uint lane_sample(const PathLanes* P, int j) { return (uint)lane_i(as_intL(P->index), j); }
+inline float3 lane_radiance(const PathLanes* P, int j) { return v3_lane(P->L, j); }
+
+inline void lanes_rays(const PathLanes* P, v3* o, v3* d, floatL* time) {
+    *o = P->o;
+    *d = P->d;
+    *time = P->time;
+}
+
+inline void add_light(PathLanes* P, intL seen, const ShadowLanes* sl) {
+    P->L = v3_select(seen, v3_add(P->L, sl->contribution), P->L);
+}
+
+inline PathState lane_state(const PathLanes* P, int j) {
+    PathState st;
+    st.ray.o = v3_lane(P->o, j);
+    st.ray.d = v3_lane(P->d, j);
+    st.ray.tmax = INFINITY;
+    st.ray.time = lane_f(P->time, j);
+    st.L = v3_lane(P->L, j);
+    st.beta = v3_lane(P->beta, j);
+    st.eta2 = lane_f(P->eta2, j);
+    st.prev_pdf = lane_f(P->prev_pdf, j);
+    st.prev_delta = lane_i(P->prev_delta, j);
+    st.prev_p = v3_lane(P->prev_p, j);
+    st.depth = lane_i(P->depth, j);
+    st.skip = lane_i(P->skip, j);
+    return st;
+}
+
+inline void set_lane_state(PathLanes* P, int j, const PathState* st) {
+    v3_set_lane(&P->o, j, st->ray.o);
+    v3_set_lane(&P->d, j, st->ray.d);
+    set_lane_f(&P->time, j, st->ray.time);
+    v3_set_lane(&P->L, j, st->L);
+    v3_set_lane(&P->beta, j, st->beta);
+    set_lane_f(&P->eta2, j, st->eta2);
+    set_lane_f(&P->prev_pdf, j, st->prev_pdf);
+    ((int*)&P->prev_delta)[j] = st->prev_delta ? -1 : 0;
+    v3_set_lane(&P->prev_p, j, st->prev_p);
+    ((int*)&P->depth)[j] = st->depth;
+    ((int*)&P->skip)[j] = st->skip;
+}
+#else
+// The paths of a work-item's lanes, one PathState per lane, which path_vertex reads and writes in
+// place (measured on materials.xml: 1.2x over vector fields read and written lane by lane).
+typedef struct {
+    PathState st[LANES];
+    uint index[LANES];  // the sample each lane is on
+} PathLanes;
+
+inline uint lane_sample(const PathLanes* P, int j) { return P->index[j]; }
+inline float3 lane_radiance(const PathLanes* P, int j) { return P->st[j].L; }
+
+// The rays the lanes trace next.
+inline void lanes_rays(const PathLanes* P, v3* o, v3* d, floatL* time) {
+    for (int j = 0; j < LANES; ++j) {
+        v3_set_lane(o, j, P->st[j].ray.o);
+        v3_set_lane(d, j, P->st[j].ray.d);
+        set_lane_f(time, j, P->st[j].ray.time);
+    }
+}
+
+// Lane j starts sample `index` with the camera ray r.
+inline void start_lane(PathLanes* P, int j, uint index, Ray r) {
+    PathState* st = &P->st[j];
+    P->index[j] = index;
+    st->ray = r;
+    st->L = (float3)(0.0f);
+    st->beta = (float3)(1.0f);
+    st->eta2 = 1.0f;
+    st->prev_pdf = 1.0f;
+    st->prev_delta = 1;
+    st->prev_p = r.o;
+    st->depth = 0;
+    st->skip = 0;
+}
+
+// Clear shadow segments add their contributions.
+inline void add_light(PathLanes* P, intL seen, const ShadowLanes* sl) {
+    for (int j = 0; j < LANES; ++j)
+        if (lane_i(seen, j)) P->st[j].L += v3_lane(sl->contribution, j);
+}
+#endif
+
+// path_vertex for every lane of `lanes`, one after the other; returns those whose path ended.
+// Their shadow segments go to sl (pending), other lanes' entries are left as they are.
+inline intL general_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL lanes, floatL t, floatL b1,
+                             floatL b2, intL kind, intL index, float3 background, intL pixel, uint seed,
+                             PathSampler ps) {
+    intL ending = (intL)(0);
+    for (int j = 0; j < LANES; ++j) {
+        if (!lane_i(lanes, j)) continue;
+        Hit h = {lane_f(t, j), lane_f(b1, j), lane_f(b2, j), lane_i(kind, j), lane_i(index, j)};
+        ShadowTest sh;
+#ifdef LANE_LAMBERT
+        PathState st = lane_state(P, j);
+        PathState* state = &st;
+#else
+        PathState* state = &P->st[j];
+#endif
+        bool goes_on = path_vertex(s, state, &h, h.kind != PRIM_NONE, background, (uint)lane_i(pixel, j),
+                                   lane_sample(P, j), seed, ps, &sh);
+#ifdef LANE_LAMBERT
+        set_lane_state(P, j, &st);
+#endif
+        if (!goes_on) ((int*)&ending)[j] = -1;
+        if (sh.pending) {
+            v3_set_lane(&sl->o, j, sh.ray.o);
+            v3_set_lane(&sl->d, j, sh.ray.d);
+            set_lane_f(&sl->tmax, j, sh.ray.tmax);
+            v3_set_lane(&sl->contribution, j, sh.contribution);
+            ((int*)&sl->pending)[j] = -1;
         }
     }
-    return L;
+    return ending;
+}
+
+// path_rand for every lane, each at its own depth.
+inline floatL path_rand_l(uintL pixel, uintL index, uint seed, intL depth, int k) {
+    return rand_unit_l(pixel, index, as_uintL(DIM_FIRST_BOUNCE + depth * DIMS_PER_BOUNCE + k), seed);
+}
+
+// sampling.cl's sample_2d in lanes (each lane at its own dimension): the independent and Sobol
+// samplers as vectors, the stratified one lane by lane.
+inline void sample_2d_l(uintL pixel, uintL index, uintL dim, uint seed, PathSampler ps, floatL* x, floatL* y) {
+    if (ps.sampler == SAMPLER_INDEPENDENT) {
+        *x = rand_unit_l(pixel, index, dim, seed);
+        *y = rand_unit_l(pixel, index, dim + 1u, seed);
+        return;
+    }
+    if (ps.sampler == SAMPLER_SOBOL) {
+        sobol_2d_l(pixel, index, dim, seed, x, y);
+        return;
+    }
+    for (int j = 0; j < LANES; ++j) {
+        float2 u = sample_2d(((uint*)&pixel)[j], ((uint*)&index)[j], ((uint*)&dim)[j], seed, ps.sampler, ps.spp_total);
+        set_lane_f(x, j, u.x);
+        set_lane_f(y, j, u.y);
+    }
+}
+
+// path_rand2 for every lane, each at its own depth.
+inline void path_rand2_l(uintL pixel, uintL index, uint seed, intL depth, int k, PathSampler ps, floatL* x,
+                          floatL* y) {
+    sample_2d_l(pixel, index, as_uintL(DIM_FIRST_BOUNCE + depth * DIMS_PER_BOUNCE + k), seed, ps, x, y);
+}
+
+// film_camera_ray for a pinhole that does not move (PINHOLE_CAMERA, STATIC_CAMERA: the camera
+// ray is the pixel sample's direction), in lanes: camera_ray's operations in its order.
+inline void pinhole_rays_l(const Camera* cam, intL pixel, int width, uintL index, uint seed, int sampler,
+                            uint spp_total, v3* o, v3* d) {
+    floatL jx = (floatL)(0.5f), jy = (floatL)(0.5f);
+    PathSampler ps = {sampler, spp_total};
+    if (sampler >= 0) sample_2d_l(as_uintL(pixel), index, (uintL)(DIM_PIXEL), seed, ps, &jx, &jy);
+    floatL px = TO_FLOATL(pixel % width) + jx, py = TO_FLOATL(pixel / width) + jy;
+    v3 du = v3_splat(cam->du.xyz), dv = v3_splat(cam->dv.xyz);
+    v3 dir = v3_add(v3_add(v3_splat(cam->corner.xyz), v3_scale(du, px)), v3_scale(dv, py));
+    *o = v3_splat(cam->eye.xyz);
+    *d = v3_normalize(dir);
+}
+
+
+#ifdef LANE_LAMBERT
+inline floatL power_heuristic_l(floatL a, floatL b) {
+    floatL a2 = a * a;
+    return a2 > 0.0f ? a2 / (a2 + b * b) : (floatL)(0.0f);
+}
+
+// lights.cl's cdf_search in every lane, each in its light's cdf cdf[first .. first + count).
+inline intL cdf_search_l(__global const float* cdf, intL first, intL count, floatL u) {
+    intL lo = (intL)(0), hi = count - 1;
+    for (intL open = lo < hi; ANY_L(open); open = lo < hi) {
+        intL mid = (lo + hi) >> 1;
+        intL below = gather_f(cdf, first + mid) < u;
+        lo = (open & below) ? mid + 1 : lo;
+        hi = (open & !below) ? mid : hi;
+    }
+    return lo;
+}
+
+// Per-lane gathers from the scene (lanes of dead paths read triangle 0).
+typedef struct {
+    v3 p0, p1, p2;
+} Corners;
+
+inline Corners gather_corners(const Scene* s, intL tri) {
+    Corners c = {gather_v3(s->tri_pos, 3 * tri), gather_v3(s->tri_pos + 1, 3 * tri), gather_v3(s->tri_pos + 2, 3 * tri)};
+    return c;
+}
+
+// What the lanes need of a Lambertian material: kd, emission, and whether it is two-sided.
+typedef struct {
+    v3 kd, emission;
+    intL two_sided;
+} LambertLanes;
+
+#define MATERIAL_ROWS 8  // float4 rows of a Material (kernels/types.cl)
+#define LIGHT_ROWS 3     // float4 rows of a Light
+
+inline intL two_sided_l(const Scene* s, intL mat) {
+    // params.y (row 5, lane 1) holds the MAT_* flags as int bits.
+    intL flags = gather_i((__global const int*)s->materials, 4 * MATERIAL_ROWS * mat + 4 * 5 + 1);
+    return (flags & MAT_TWO_SIDED) != 0;
+}
+
+inline LambertLanes gather_materials(const Scene* s, intL mat) {
+    __global const float4* rows = (__global const float4*)s->materials;
+    LambertLanes m = {gather_v3(rows + 0, MATERIAL_ROWS * mat), gather_v3(rows + 4, MATERIAL_ROWS * mat),
+                  two_sided_l(s, mat)};
+    return m;
+}
+
+// surface_point + orient_normals for triangle hits: point, error bound, normal facing the ray.
+inline void lanes_surface(Corners c, floatL b1, floatL b2, v3 d, v3* p, v3* perr, v3* ng, intL* front) {
+    floatL b0 = 1.0f - b1 - b2;
+    v3 w0 = v3_scale(c.p0, b0), w1 = v3_scale(c.p1, b1), w2 = v3_scale(c.p2, b2);
+    *p = v3_add(v3_add(w0, w1), w2);
+    v3 a = v3_make(abs_l(w0.x) + abs_l(w1.x) + abs_l(w2.x), abs_l(w0.y) + abs_l(w1.y) + abs_l(w2.y),
+                   abs_l(w0.z) + abs_l(w1.z) + abs_l(w2.z));
+    floatL e = gamma_n(7) * max3_l(a);
+    *perr = v3_make(e, e, e);
+    *ng = v3_normalize(v3_cross(v3_sub(c.p1, c.p0), v3_sub(c.p2, c.p0)));
+    *front = v3_dot(d, *ng) < 0.0f;
+    *ng = v3_select(*front, *ng, v3_neg(*ng));
+}
+
+// area_light_pdf for triangle lights of total area `area`.
+inline floatL area_light_pdf_l(v3 p, v3 x, v3 nl, floatL area) {
+    v3 to = v3_sub(x, p);
+    floatL d2 = v3_dot(to, to);
+    floatL cos_l = abs_l(v3_dot(nl, to)) / sqrt_l(d2);
+    return cos_l > 0.0f ? d2 / (cos_l * area) : (floatL)(0.0f);
+}
+
+// The Lambertian bsdf_eval: f = kd / pi on the front of the shading point, density cos / pi.
+inline v3 lambert_eval_l(LambertLanes m, intL active, v3 n, v3 wo, v3 wi, floatL* pdf) {
+    floatL co = v3_dot(n, wo), ci = v3_dot(n, wi);
+    intL on = active & (co > 0.0f) & (max3_l(m.kd) > 0.0f) & (ci > 0.0f);
+    // ng == ns for flat triangles, so bsdf_eval's dot(ng, wi) > 0 is ci > 0.
+    *pdf = on ? fmax_l(ci, (floatL)(0.0f)) * SAMPLING_INV_PI : (floatL)(0.0f);
+    v3 f = v3_scale(m.kd, (floatL)(1.0f / M_PI_F));
+    return v3_select(on, f, v3_splat((float3)(0.0f)));
+}
+
+// path_vertex, in vector form, for the lanes of `vec`: each hit a triangle whose material is
+// MAT_LAMBERT, in a LANE_LAMBERT scene (clrender/methods/path.py lambert_lanes: no vertex
+// normals, motion or environment map, triangle area lights only). Each lane performs
+// path_vertex's operations in its order, so the image is the one path_vertex renders; tests
+// compare them. Runs before general_vertices: writes sl for every lane, pending for its own.
+// Returns the lanes of vec whose path ended.
+inline intL lambert_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL vec, floatL b1, floatL b2,
+                             intL index, intL pixel, uint seed, PathSampler ps) {
+    v3 o = P->o, d = P->d, L = P->L, beta = P->beta, prev_p = P->prev_p;
+    floatL prev_pdf = P->prev_pdf, eta2 = P->eta2;
+    intL depth = P->depth, prev_delta = P->prev_delta;
+    uintL sample = P->index, upix = as_uintL(pixel);
+    intL hit = vec, ending = (intL)(0);
+    intL tri = hit ? index : (intL)(0);
+    Corners c = gather_corners(s, tri);
+    LambertLanes m = gather_materials(s, gather_i(s->tri_mat, tri));
+    v3 p, perr, ng;
+    intL front;
+    lanes_surface(c, b1, b2, d, &p, &perr, &ng, &front);
+    intL active = front | m.two_sided;
+
+    // Emission, MIS-weighted against light sampling for BSDF-sampled hits.
+    v3 le = v3_select(active, m.emission, v3_splat((float3)(0.0f)));
+    intL emits = hit & (max3_l(le) > 0.0f);
+    if (ANY_L(emits)) {
+        floatL w = (floatL)(1.0f);
+        intL mis = emits & !prev_delta;
+#ifdef HAS_AREA_LIGHTS  // (without area lights nothing emits: the scene has only the background)
+        if (ANY_L(mis)) {
+            intL light = gather_i(s->tri_light, tri);
+            __global const float* light_f = (__global const float*)s->lights;
+            // shape.z (row 2, lane 2): the light's total area.
+            intL row = 4 * LIGHT_ROWS * (light > 0 ? light : (intL)(0)) + 10;
+            floatL area = light >= 0 ? gather_f(light_f, row) : (floatL)(1.0f);
+            floatL pdf_l = area_light_pdf_l(prev_p, p, ng, area) / (float)s->num_lights;
+            pdf_l = light >= 0 ? pdf_l : (floatL)(0.0f);
+            w = mis ? power_heuristic_l(prev_pdf, pdf_l) : w;
+        }
+#endif
+        L = v3_select(emits, v3_add(L, v3_mul(v3_scale(beta, w), le)), L);
+    }
+    // Another segment would exceed the depth limit.
+    ending = ending | (hit & (depth + 1 >= MAX_DEPTH));
+    intL go = hit & !ending;
+    v3 wo = v3_neg(v3_normalize(d));
+    v3 n = ng;  // flat triangles: the shading normal is the geometric one
+
+    // Next-event estimation: one light, chosen uniformly, sampled on one of its triangles.
+    intL nee = go & (max3_l(m.kd) > 0.0f);  // a black Lambertian is a delta BSDF to path.cl
+#ifdef HAS_AREA_LIGHTS  // lanes_supported admits area lights only
+    if (s->num_lights > 0 && ANY_L(nee)) {
+        floatL pick = path_rand_l(upix, sample, seed, depth, 0);
+        floatL ux, uy;
+        path_rand2_l(upix, sample, seed, depth, 1, ps, &ux, &uy);
+        // The light of each lane, and its shape record: first, count (int bits), area, material.
+        intL light = TO_INTL(pick * (float)s->num_lights);
+        light = light < s->num_lights - 1 ? light : (intL)(s->num_lights - 1);  // min as builtins.cl
+        intL shape = 4 * LIGHT_ROWS * light + 8;
+        __global const int* light_i = (__global const int*)s->lights;
+        intL first = gather_i(light_i, shape), count = gather_i(light_i, shape + 1);
+        floatL area = gather_f((__global const float*)s->lights, shape + 2);
+        intL lmat = gather_i(light_i, shape + 3);
+        intL k = cdf_search_l(s->light_cdf, first, count, ux);
+        floatL c0 = k > 0 ? gather_f(s->light_cdf, first + (k > 0 ? k - 1 : (intL)(0))) : (floatL)(0.0f);
+        floatL c1 = gather_f(s->light_cdf, first + k);
+        floatL t = (ux - c0) / fmax_l(c1 - c0, (floatL)(FLT_MIN));
+        t = t < 0.0f ? (floatL)(0.0f) : t;  // clamp as builtins.cl: min(max(t, 0), hi)
+        ux = 0x1.fffffep-1f < t ? (floatL)(0x1.fffffep-1f) : t;
+        intL ltri = gather_i(s->light_tris, first + k);
+        LambertLanes lm = {v3_splat((float3)(0.0f)), gather_v3((__global const float4*)s->materials + 4, MATERIAL_ROWS * lmat),
+                       two_sided_l(s, lmat)};
+        Corners lc = gather_corners(s, ltri);
+        floatL lb0, lb1, lb2;
+        sample_triangle_bary_l(ux, uy, &lb0, &lb1, &lb2);
+        v3 x = v3_add(v3_add(v3_scale(lc.p0, lb0), v3_scale(lc.p1, lb1)), v3_scale(lc.p2, lb2));
+        v3 nl = v3_normalize(v3_cross(v3_sub(lc.p1, lc.p0), v3_sub(lc.p2, lc.p0)));
+        v3 to = v3_sub(x, p);
+        floatL d2 = v3_dot(to, to);
+        floatL dist = sqrt_l(d2);
+        v3 wi = v3_make(to.x / dist, to.y / dist, to.z / dist);
+        intL lit = nee & (d2 > 0.0f) & ((v3_dot(nl, wi) < 0.0f) | lm.two_sided);
+        floatL pdf = area_light_pdf_l(p, x, nl, area);
+        lit = lit & (pdf > 0.0f) & (max3_l(lm.emission) > 0.0f);
+        floatL pdf_b;
+        v3 f = lambert_eval_l(m, active, n, wo, wi, &pdf_b);
+        floatL cos_i = abs_l(v3_dot(n, wi));
+        lit = lit & (max3_l(f) > 0.0f);
+        // spawn_ray_to: every surface blocks a path tracer's shadow ray.
+        floatL pdf_l = pdf / (float)s->num_lights;
+        floatL w = power_heuristic_l(pdf_l, pdf_b);
+        v3 so = offset_ray_origin_l(p, perr, ng, v3_sub(x, p));
+        sl->o = so;
+        sl->d = v3_sub(x, so);
+        sl->tmax = (floatL)(1.0f - 1e-4f);
+        sl->contribution = v3_scale(v3_mul(v3_mul(beta, f), lm.emission), cos_i * w / pdf_l);
+        sl->pending = lit;
+    }
+#endif
+
+    // Continue by sampling the Lambertian lobe (u.x would pick the lobe: there is one).
+    floatL ux, uy;
+    path_rand2_l(upix, sample, seed, depth, 4, ps, &ux, &uy);
+    floatL spdf;
+    v3 wi = sample_cosine_hemisphere_l(ux, uy, n, &spdf);
+    floatL pdf_b;
+    v3 f = lambert_eval_l(m, active, n, wo, wi, &pdf_b);
+    floatL ci = abs_l(v3_dot(n, wi));
+    v3 weight = v3_make(f.x * ci / pdf_b, f.y * ci / pdf_b, f.z * ci / pdf_b);
+    intL scattered = go & (pdf_b > 0.0f) & (max3_l(weight) > 0.0f);
+    ending = ending | (go & !scattered);
+    beta = v3_select(scattered, v3_mul(beta, weight), beta);
+    prev_pdf = scattered ? pdf_b : prev_pdf;
+    prev_delta = scattered ? (intL)(0) : prev_delta;
+    prev_p = v3_select(scattered, p, prev_p);
+    o = v3_select(scattered, offset_ray_origin_l(p, perr, ng, wi), o);
+    d = v3_select(scattered, wi, d);
+
+    // Russian roulette once RR_DEPTH segments were traced.
+    intL rr = scattered & (depth + 1 >= RR_DEPTH);
+    if (ANY_L(rr)) {
+        floatL q = fmin_l(max3_l(beta) * eta2, (floatL)(0.95f));
+        intL killed = rr & (path_rand_l(upix, sample, seed, depth, 6) >= q);
+        ending = ending | killed;
+        intL survived = rr & !killed;
+        beta = v3_select(survived, v3_make(beta.x / q, beta.y / q, beta.z / q), beta);
+    }
+    depth = vec ? depth + 1 : depth;
+
+    P->o = o;
+    P->d = d;
+    P->L = L;
+    P->beta = beta;
+    P->prev_p = prev_p;
+    P->prev_pdf = prev_pdf;
+    P->depth = depth;
+    P->prev_delta = prev_delta;
+    return ending;
+}
+#endif  // LANE_LAMBERT
+
+// The lanes of `start` begin their next samples (index done + sample_start) with camera rays.
+inline void start_lanes(PathLanes* P, intL start, intL done, const Camera* cam, intL pixel, int width, uint seed,
+                        int sampler, uint spp_total, uint sample_start) {
+#ifdef LANE_LAMBERT
+    P->index = start ? as_uintL(done) + sample_start : P->index;
+#if defined(PINHOLE_CAMERA) && defined(STATIC_CAMERA)
+    v3 co, cd;
+    pinhole_rays_l(cam, pixel, width, P->index, seed, sampler, spp_total, &co, &cd);
+    P->o = v3_select(start, co, P->o);
+    P->d = v3_select(start, cd, P->d);
+    P->time = start ? (floatL)(0.0f) : P->time;
+#else
+    for (int j = 0; j < LANES; ++j) {
+        if (!lane_i(start, j)) continue;
+        Ray r = film_camera_ray(cam, lane_i(pixel, j), width, lane_sample(P, j), seed, sampler, spp_total);
+        v3_set_lane(&P->o, j, r.o);
+        v3_set_lane(&P->d, j, r.d);
+        set_lane_f(&P->time, j, r.time);
+    }
+#endif
+    P->L = v3_select(start, v3_splat((float3)(0.0f)), P->L);
+    P->beta = v3_select(start, v3_splat((float3)(1.0f)), P->beta);
+    P->prev_p = v3_select(start, P->o, P->prev_p);
+    P->prev_pdf = start ? (floatL)(1.0f) : P->prev_pdf;
+    P->eta2 = start ? (floatL)(1.0f) : P->eta2;
+    P->prev_delta = start ? (intL)(-1) : P->prev_delta;
+    P->depth = start ? (intL)(0) : P->depth;
+    P->skip = start ? (intL)(0) : P->skip;
+#else
+    for (int j = 0; j < LANES; ++j) {
+        if (!lane_i(start, j)) continue;
+        uint index = (uint)lane_i(done, j) + sample_start;
+        start_lane(P, j, index, film_camera_ray(cam, lane_i(pixel, j), width, index, seed, sampler, spp_total));
+    }
+#endif
 }
 
 __kernel void render_path(SCENE_PARAMS, FILM_PARAMS) {
-    FILM_PIXEL(pixel);
+    const int n_pixels = width * height;
+    const int first_pixel = LANES * (int)get_global_id(0);
+    if (first_pixel >= n_pixels) return;
+    intL pixel = first_pixel + LANE_INDICES;
     SCENE_INIT(s);
     Camera cam = *camera;
-    int rays = 0, bad = 0;
     PathSampler ps = {max(sampler, 0), spp_total};
-    FOR_EACH_SAMPLE(index) {
-        Ray r = film_camera_ray(&cam, pixel, width, index, seed, sampler, spp_total);
-        float3 L = path_radiance(&s, r, world[0].xyz, (uint)pixel, index, seed, ps, &rays);
-        FILM_ADD(pixel, index, L, &bad);
+    float3 background = world[0].xyz;
+    int rays = 0, bad = 0;
+
+    // Per lane: samples done, and the path in flight.
+    intL done = pixel < n_pixels ? (intL)(0) : (intL)(sample_count);
+    intL busy = (intL)(0);
+    PathLanes P;
+#ifdef LANE_LAMBERT
+    P.o = P.d = P.L = P.beta = P.prev_p = v3_splat((float3)(0.0f));
+    P.time = P.eta2 = P.prev_pdf = (floatL)(0.0f);
+    P.depth = P.prev_delta = P.skip = (intL)(0);
+    P.index = (uintL)(0);
+#else
+    Ray none = {(float3)(0.0f), (float3)(0.0f, 0.0f, 1.0f), INFINITY, 0.0f};
+    for (int j = 0; j < LANES; ++j) start_lane(&P, j, 0u, none);  // lanes that never start stay defined
+#endif
+    ShadowLanes sl;
+    sl.o = sl.d = sl.contribution = v3_splat((float3)(0.0f));
+    sl.tmax = (floatL)(0.0f);
+    sl.pending = (intL)(0);
+    for (;;) {
+        intL start = !busy & (done < (int)sample_count);
+        if (ANY_L(start)) {
+            start_lanes(&P, start, done, &cam, pixel, width, seed, sampler, spp_total, sample_start);
+            busy = busy | start;
+        }
+        if (!ANY_L(busy)) break;
+
+        // Closest hit of every path in flight, then its vertex.
+        v3 o, d;
+        floatL time, t, b1, b2;
+        intL kind, index;
+        lanes_rays(&P, &o, &d, &time);
+        lanes_closest(&s, o, d, time, busy, &t, &b1, &b2, &kind, &index);
+        rays += lane_count(busy);
+        sl.pending = (intL)(0);
+        intL rest = busy, ending = (intL)(0);
+#ifdef LANE_LAMBERT
+        // Lanes on a Lambertian triangle shade together in vector form, the others one by one.
+        intL vec = busy & (kind == PRIM_TRIANGLE);
+        vec = vec & ((gather_i((__global const int*)s.materials,
+                               4 * MATERIAL_ROWS * gather_i(s.tri_mat, vec ? index : (intL)(0)) + 4 * 5 + 1) &
+                      MAT_LAMBERT) != 0);
+#ifdef HIDE_EMITTERS
+        vec = vec & (P.depth > 0);  // camera rays pass through emitters: path_vertex's business
+#endif
+        if (ANY_L(vec)) ending = lambert_vertices(&s, &P, &sl, vec, b1, b2, index, pixel, seed, ps);
+        rest = busy & !vec;
+#endif
+        if (ANY_L(rest))
+            ending = ending | general_vertices(&s, &P, &sl, rest, t, b1, b2, kind, index, background, pixel, seed, ps);
+        // Next-event estimation's shadow rays, all lanes at once (a shadow ray keeps its
+        // vertex's time, which the next ray shares).
+        if (ANY_L(sl.pending)) {
+            lanes_rays(&P, &o, &d, &time);
+            add_light(&P, lanes_visible(&s, sl.o, sl.d, sl.tmax, time, sl.pending), &sl);
+            rays += lane_count(sl.pending);
+        }
+
+        // Completed samples go to the film in each pixel's index order.
+        if (ANY_L(ending)) {
+            for (int j = 0; j < LANES; ++j)
+                if (lane_i(ending, j))
+                    film_add(accum, accum_comp, lane_i(pixel, j), n_pixels, lane_sample(&P, j),
+                             guard_radiance(lane_radiance(&P, j), &bad));
+            done = ending ? done + 1 : done;
+            busy = busy & !ending;
+        }
     }
     report_counters(counters, rays, bad, 0);
 }

@@ -1,5 +1,6 @@
-"""The eight-lane path tracer (kernels/lanes.cl, kernels/path_lanes.cl): every lane function
-gives its scalar namesake's bits, and the lanes kernel renders path.cl's image bit for bit."""
+"""The path tracer over a lane width (kernels/lanes.cl, kernels/path.cl): every lane function
+gives its scalar namesake's bits at 8 and 16 lanes, and every width (1, 8, 16; vector or
+lane-by-lane vertices) renders the same image bit for bit."""
 
 from __future__ import annotations
 
@@ -10,7 +11,8 @@ import numpy as np
 import pytest
 
 import clrender
-from clrender.device_scene import upload
+from clrender.device import get_device
+from clrender.device_scene import is_lambert, upload
 from clrender.methods import make_renderer
 from clrender.methods import path as path_method
 from clrender.testing import run_kernel
@@ -18,19 +20,20 @@ from clrender.testing import run_kernel
 REPO = Path(__file__).resolve().parents[1]
 REQUIRES = ["lanes.cl"]
 
-# Each work-item i takes elements 8 i .. 8 i + 7: lane j of the x8 form and the scalar form of
-# element 8 i + j write K floats each, to `lanes` and `scalar`.
+# Each work-item i takes elements L i .. L i + L - 1 (L = LANES): lane j of the lane form and the
+# scalar form of element L i + j write K floats each, to `lanes` and `scalar`.
 SRC = r"""
 #define OUT(buf, K, e, c) buf[(e) * (K) + (c)]
+#define LOADL(i, p) LCAT(vload, LANES)(i, p)
 
 __kernel void rand_k(__global const uint* pixel, __global const uint* sample, __global const uint* dim,
                      __global const uint* seeds, __global float* lanes, __global float* scalar) {
     int i = get_global_id(0);
     uint seed = seeds[0];
-    float8 r = rand_unit_x8(vload8(i, pixel), vload8(i, sample), vload8(i, dim), seed), su, sv;
-    sobol_2d_x8(vload8(i, pixel), vload8(i, sample), vload8(i, dim), seed, &su, &sv);
-    for (int j = 0; j < 8; ++j) {
-        int e = 8 * i + j;
+    floatL r = rand_unit_l(LOADL(i, pixel), LOADL(i, sample), LOADL(i, dim), seed), su, sv;
+    sobol_2d_l(LOADL(i, pixel), LOADL(i, sample), LOADL(i, dim), seed, &su, &sv);
+    for (int j = 0; j < LANES; ++j) {
+        int e = LANES * i + j;
         float2 sob = sobol_2d(pixel[e], sample[e], dim[e], seed);
         OUT(lanes, 3, e, 0) = lane_f(r, j);
         OUT(lanes, 3, e, 1) = lane_f(su, j);
@@ -43,9 +46,9 @@ __kernel void rand_k(__global const uint* pixel, __global const uint* sample, __
 
 __kernel void sincos_k(__global const float* x, __global float* lanes, __global float* scalar) {
     int i = get_global_id(0);
-    float8 c, s = sin_cos_small_x8(vload8(i, x), &c);
-    for (int j = 0; j < 8; ++j) {
-        int e = 8 * i + j;
+    floatL c, s = sin_cos_small_l(LOADL(i, x), &c);
+    for (int j = 0; j < LANES; ++j) {
+        int e = LANES * i + j;
         float cj, sj = sin_cos_small(x[e], &cj);
         OUT(lanes, 2, e, 0) = lane_f(s, j);
         OUT(lanes, 2, e, 1) = lane_f(c, j);
@@ -57,16 +60,16 @@ __kernel void sincos_k(__global const float* x, __global float* lanes, __global 
 __kernel void warps_k(__global const float* ux, __global const float* uy, __global const float* n,
                       __global float* lanes, __global float* scalar) {
     int i = get_global_id(0);
-    float8 x = vload8(i, ux), y = vload8(i, uy);
+    floatL x = LOADL(i, ux), y = LOADL(i, uy);
     v3 nv;
-    for (int j = 0; j < 8; ++j) v3_set_lane(&nv, j, vload3(8 * i + j, n));
-    float8 dx, dy, pdf, b0, b1, b2;
-    sample_concentric_disk_x8(x, y, &dx, &dy);
-    v3 f = frame_to_world_x8(nv, v3_make(x, y, dx));
-    v3 w = sample_cosine_hemisphere_x8(x, y, nv, &pdf);
-    sample_triangle_bary_x8(x, y, &b0, &b1, &b2);
-    for (int j = 0; j < 8; ++j) {
-        int e = 8 * i + j;
+    for (int j = 0; j < LANES; ++j) v3_set_lane(&nv, j, vload3(LANES * i + j, n));
+    floatL dx, dy, pdf, b0, b1, b2;
+    sample_concentric_disk_l(x, y, &dx, &dy);
+    v3 f = frame_to_world_l(nv, v3_make(x, y, dx));
+    v3 w = sample_cosine_hemisphere_l(x, y, nv, &pdf);
+    sample_triangle_bary_l(x, y, &b0, &b1, &b2);
+    for (int j = 0; j < LANES; ++j) {
+        int e = LANES * i + j;
         float3 nj = vload3(e, n);
         float2 u = (float2)(ux[e], uy[e]);
         float2 d = sample_concentric_disk(u);
@@ -91,19 +94,19 @@ __kernel void numerics_k(__global const float* v, __global const float* p, __glo
                          __global const float* ng, __global const float* w, __global float* lanes,
                          __global float* scalar) {
     int i = get_global_id(0);
-    float8 x = vload8(i, v);
-    float8 up = next_float_up_x8(x), down = next_float_down_x8(x);
+    floatL x = LOADL(i, v);
+    floatL up = next_float_up_l(x), down = next_float_down_l(x);
     v3 pv, ev, nv, wv;
-    for (int j = 0; j < 8; ++j) {
-        v3_set_lane(&pv, j, vload3(8 * i + j, p));
-        v3_set_lane(&ev, j, vload3(8 * i + j, perr));
-        v3_set_lane(&nv, j, vload3(8 * i + j, ng));
-        v3_set_lane(&wv, j, vload3(8 * i + j, w));
+    for (int j = 0; j < LANES; ++j) {
+        v3_set_lane(&pv, j, vload3(LANES * i + j, p));
+        v3_set_lane(&ev, j, vload3(LANES * i + j, perr));
+        v3_set_lane(&nv, j, vload3(LANES * i + j, ng));
+        v3_set_lane(&wv, j, vload3(LANES * i + j, w));
     }
-    v3 o = offset_ray_origin_x8(pv, ev, nv, wv);
+    v3 o = offset_ray_origin_l(pv, ev, nv, wv);
     v3 nn = v3_normalize(pv);
-    for (int j = 0; j < 8; ++j) {
-        int e = 8 * i + j;
+    for (int j = 0; j < LANES; ++j) {
+        int e = LANES * i + j;
         float3 oj = offset_ray_origin(vload3(e, p), vload3(e, perr), vload3(e, ng), vload3(e, w));
         float3 nj = normalize(vload3(e, p));
         float l[8] = {lane_f(up, j), lane_f(down, j), lane_f(o.x, j), lane_f(o.y, j), lane_f(o.z, j),
@@ -118,6 +121,9 @@ __kernel void numerics_k(__global const float* v, __global const float* p, __glo
 """
 
 
+WIDTHS = [8, 16]
+
+
 def same_bits(a: np.ndarray, b: np.ndarray) -> None:
     """Equal bit patterns (NaNs of any payload count as equal)."""
     both_nan = np.isnan(a) & np.isnan(b)
@@ -125,10 +131,10 @@ def same_bits(a: np.ndarray, b: np.ndarray) -> None:
     assert not differ.any(), f"{differ.sum()} values differ, first at {np.argwhere(differ)[0]}"
 
 
-def run(kernel: str, inputs: list[np.ndarray], n: int, k: int):
-    lanes = np.zeros(n * k, np.float32)
+def run(kernel: str, inputs: list[np.ndarray], n: int, k: int, lanes: int):
+    out_lanes = np.zeros(n * k, np.float32)
     scalar = np.zeros(n * k, np.float32)
-    out = run_kernel(SRC, REQUIRES, kernel, [*inputs, lanes, scalar], n // 8)
+    out = run_kernel(SRC, REQUIRES, kernel, [*inputs, out_lanes, scalar], n // lanes, defines={"LANES": lanes})
     return out[-2].reshape(n, k), out[-1].reshape(n, k)
 
 
@@ -138,29 +144,31 @@ def unit_vectors(rng: np.random.Generator, n: int) -> np.ndarray:
     return v.astype(np.float32)
 
 
-def test_rand_unit_and_sobol_lanes_match_scalar() -> None:
+@pytest.mark.parametrize("lanes", WIDTHS)
+def test_rand_unit_and_sobol_lanes_match_scalar(lanes: int) -> None:
     rng = np.random.default_rng(1)
     n = 4096
     pixel, sample, dim = (rng.integers(0, 2**32, n, dtype=np.uint64).astype(np.uint32) for _ in range(3))
     pixel[:8] = 0
     sample[:8] = np.uint32(0xFFFFFFFF)
     sample[8:1032] = np.arange(1024)  # the first indices of a progressive Sobol render
-    lanes, scalar = np.zeros(3 * n, np.float32), np.zeros(3 * n, np.float32)
     seed = np.array([12345], np.uint32)
-    out = run_kernel(SRC, REQUIRES, "rand_k", [pixel, sample, dim, seed, lanes, scalar], n // 8)
-    same_bits(out[-2], out[-1])
-    assert (out[-2] >= 0).all() and (out[-2] < 1).all()
+    out_lanes, scalar = run("rand_k", [pixel, sample, dim, seed], n, 3, lanes)
+    same_bits(out_lanes, scalar)
+    assert (out_lanes >= 0).all() and (out_lanes < 1).all()
 
 
-def test_sin_cos_lanes_match_scalar() -> None:
+@pytest.mark.parametrize("lanes", WIDTHS)
+def test_sin_cos_lanes_match_scalar(lanes: int) -> None:
     rng = np.random.default_rng(2)
     x = rng.uniform(-4 * np.pi, 4 * np.pi, 4096).astype(np.float32)
     edges = np.float32([0.0, -0.0, np.pi / 4, -np.pi / 4, np.pi / 2, np.pi, 2 * np.pi, 4 * np.pi, -4 * np.pi, 1e-30])
     x[: len(edges)] = edges
-    same_bits(*run("sincos_k", [x], len(x), 2))
+    same_bits(*run("sincos_k", [x], len(x), 2, lanes))
 
 
-def test_warps_lanes_match_scalar() -> None:
+@pytest.mark.parametrize("lanes", WIDTHS)
+def test_warps_lanes_match_scalar(lanes: int) -> None:
     """Concentric disk, frame, cosine hemisphere and triangle warps, with the edge inputs:
     the disk centre, u = 0 and u = 1 (clamped), NaN (clamped to 0), the poles of make_frame."""
     rng = np.random.default_rng(3)
@@ -172,13 +180,14 @@ def test_warps_lanes_match_scalar() -> None:
         ux[i], uy[i] = a, b
     poles = [(0, 0, 1), (0, 0, -1), (0, 0, -0.0), (1, 0, 0), (0, -1, 0), (0, 1e-8, -1), (1e-20, 0, 1), (0.6, 0.8, 0)]
     normals[8:16] = np.float32(poles)
-    lanes, scalar = run("warps_k", [ux, uy, normals], n, 12)
-    same_bits(lanes, scalar)
-    warps = np.delete(lanes, [2, 3, 4], axis=1)  # columns 2-4 frame the raw u, NaN included
+    out_lanes, scalar = run("warps_k", [ux, uy, normals], n, 12, lanes)
+    same_bits(out_lanes, scalar)
+    warps = np.delete(out_lanes, [2, 3, 4], axis=1)  # columns 2-4 frame the raw u, NaN included
     assert np.isfinite(warps).all()
 
 
-def test_numerics_lanes_match_scalar() -> None:
+@pytest.mark.parametrize("lanes", WIDTHS)
+def test_numerics_lanes_match_scalar(lanes: int) -> None:
     """next_float_up/down on the special values, offset_ray_origin on both sides of the surface
     at tiny and huge scales, normalize of zero, subnormal, tiny and huge vectors."""
     rng = np.random.default_rng(4)
@@ -192,8 +201,8 @@ def test_numerics_lanes_match_scalar() -> None:
     perr = (np.abs(p) * 2**-20).astype(np.float32)
     ng = unit_vectors(rng, n)
     w = unit_vectors(rng, n)
-    lanes, scalar = run("numerics_k", [v, p, perr, ng, w], n, 8)
-    same_bits(lanes, scalar)
+    out_lanes, scalar = run("numerics_k", [v, p, perr, ng, w], n, 8, lanes)
+    same_bits(out_lanes, scalar)
 
 
 def sized(path: Path, width: int, height: int) -> clrender.Scene:
@@ -201,58 +210,127 @@ def sized(path: Path, width: int, height: int) -> clrender.Scene:
     return dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, width=width, height=height))
 
 
+def renderers(scene: clrender.Scene, *, widths=(1, 8, 16)) -> list:
+    """The path tracer at each width, all on one device scene (the first renders in scalar form)."""
+    first = make_renderer(scene, "path", lanes=widths[0])
+    return [first, *(make_renderer(scene, "path", lanes=w, device_scene=first.dscene) for w in widths[1:])]
+
+
+def same_images(scene: clrender.Scene, spp: int, seed: int, *, widths=(1, 8, 16)) -> np.ndarray:
+    """Renders at every width, asserts the images and ray counts equal, returns the image."""
+    rs = renderers(scene, widths=widths)
+    images = [r.render(spp=spp, seed=seed) for r in rs]
+    for r, img in zip(rs[1:], images[1:], strict=True):
+        assert np.array_equal(images[0], img), f"lanes={r.image_kernel.pixels_per_item} differs from lanes=1"
+        assert r.stats.rays == rs[0].stats.rays
+    assert np.isfinite(images[0]).all()
+    return images[0]
+
+
 @pytest.mark.parametrize("sampler", ["independent", "stratified", "sobol"])
-def test_lanes_image_is_path_image(sampler: str) -> None:
-    """37 x 29 pixels (not a multiple of 8) and 3 + 5 samples in two passes: every lane walks
-    its pixel's samples, partial work-items included; both kernels give the same bits."""
+def test_widths_give_the_same_image(sampler: str) -> None:
+    """37 x 29 pixels (not a multiple of 8 or 16) and 3 + 5 samples in two passes: every lane
+    walks its pixel's samples, partial work-items included; every width gives the same bits."""
     scene = sized(REPO / "scenes/cornell.toml", 37, 29)
     scene = dataclasses.replace(scene, settings=dataclasses.replace(scene.settings, sampler=sampler))
-    general = make_renderer(scene, "path", variants=False)
-    lanes = make_renderer(scene, "path", device_scene=general.dscene)
-    assert general.image_kernel is path_method.GENERAL and lanes.image_kernel is path_method.LANES
-    assert (general.stats.kernel, lanes.stats.kernel) == ("render_path", "render_path_lanes")
-    for r in (general, lanes):
+    rs = renderers(scene)
+    assert [r.image_kernel.defines.get("LANE_LAMBERT", False) for r in rs] == [False, True, True]
+    assert [r.stats.kernel for r in rs] == ["render_path", "render_path, 8 lanes", "render_path, 16 lanes"]
+    for r in rs:
         r.render(spp=3, seed=11)
-    a, b = general.render(spp=8, seed=5), lanes.render(spp=8, seed=5)
-    assert np.array_equal(a, b)
-    assert general.stats.rays == lanes.stats.rays
-    assert np.isfinite(b).all() and b.mean() > 0.05
+    images = [r.render(spp=8, seed=5) for r in rs]
+    assert all(np.array_equal(images[0], img) for img in images[1:])
+    assert len({r.stats.rays for r in rs}) == 1
+    assert np.isfinite(images[0]).all() and images[0].mean() > 0.05
     # One sample per pixel: camera rays through the pixel centres (film.cl's sampler -1).
-    assert np.array_equal(general.render(spp=1, seed=4), lanes.render(spp=1, seed=4))
+    ones = [r.render(spp=1, seed=4) for r in rs]
+    assert all(np.array_equal(ones[0], img) for img in ones[1:])
 
 
-def test_lanes_two_sided_materials() -> None:
-    """Two-sided walls and a two-sided light (both sides active) go the same way in both kernels."""
+def test_two_sided_materials() -> None:
+    """Two-sided walls and a two-sided light (both sides active) go the same way at every width."""
     scene = sized(REPO / "scenes/cornell.toml", 24, 24)
     mats = [dataclasses.replace(m, two_sided=True) for m in scene.materials]
-    scene = dataclasses.replace(scene, materials=mats)
-    general = make_renderer(scene, "path", variants=False)
-    lanes = make_renderer(scene, "path", device_scene=general.dscene)
-    assert lanes.image_kernel is path_method.LANES
-    assert np.array_equal(general.render(spp=8, seed=2), lanes.render(spp=8, seed=2))
+    same_images(dataclasses.replace(scene, materials=mats), 8, 2)
+
+
+# Every feature of the scalar tracer on the lane kernel: spheres (glass, mirror), planes,
+# textures, point and directional lights, environment maps, motion blur, thin lenses, glossy
+# and Phong lobes, sphere lights, media-free Whitted scenes, the hard numerical cases.
+FEATURE_SCENES = [
+    "cornell_caustic.toml",
+    "cornell_whitted.toml",
+    "textured_box.toml",
+    "spheres.toml",
+    "env_sphere.toml",
+    "distributed.toml",
+    "checker_floor.toml",
+    "two_mirrors.toml",
+    "transparent_grids.toml",
+    "shadow_map.toml",
+    "hard/smallpt_walls.toml",
+    "hard/glass_box_on_wall.toml",
+    "hard/sliver_fan_grazing.toml",
+]
+
+
+@pytest.mark.parametrize("name", FEATURE_SCENES)
+def test_every_scene_renders_the_same_at_every_width(name: str) -> None:
+    scene = sized(REPO / "scenes" / name, 21, 19)
+    img = same_images(scene, 3, 7)
+    assert img.max() > 0
 
 
 @pytest.mark.parametrize(
-    "name", ["cornell_caustic.toml", "cornell_whitted.toml", "textured_box.toml", "spheres.toml", "env_sphere.toml"]
+    "shapes",
+    [[], [{"type": "plane", "point": [0, -1, 0], "normal": [0, 1, 0], "material": "grey"}]],
+    ids=["nothing", "plane alone"],
 )
-def test_lanes_only_for_scenes_they_cover(device, name: str) -> None:
-    """Glass, mirrors, spheres, textures, point lights, environment maps: the general kernel."""
-    scene = clrender.load(REPO / "scenes" / name)
-    assert not path_method.lanes_supported(upload(device, scene), True)
+def test_scenes_without_a_tree(shapes: list) -> None:
+    """No triangle or sphere (an empty BVH): the packets skip the tree at every width."""
+    d = {
+        "camera": {"eye": [0, 0, 3], "look_at": [0, -0.5, 0], "up": [0, 1, 0], "fov": 60, "width": 19, "height": 13},
+        "render": {"method": "path", "background": [0.4, 0.5, 0.6]},
+        "materials": {"grey": {"kd": [0.5, 0.5, 0.5]}},
+        "shapes": shapes,
+        "lights": [{"type": "point", "position": [0, 2, 0], "intensity": [5, 5, 5]}],
+    }
+    img = same_images(clrender.load_dict(d), 4, 1)
+    assert img.min() > 0
 
 
-def test_lanes_only_on_cpu_devices(device) -> None:
-    dscene = upload(device, clrender.load(REPO / "scenes/cornell.toml"))
-    assert path_method.lanes_supported(dscene, True)
-    assert not path_method.lanes_supported(dscene, False)
+@pytest.mark.parametrize("name", ["cornell_whitted.toml", "textured_box.toml", "spheres.toml", "env_sphere.toml"])
+def test_vector_vertices_only_where_they_apply(device, name: str) -> None:
+    """Point lights, environment maps, sphere lights or no Lambertian triangle: lane by lane."""
+    assert not path_method.lambert_lanes(upload(device, clrender.load(REPO / "scenes" / name)))
+
+
+def test_vector_vertices_mix_with_lane_by_lane_ones(device) -> None:
+    """The caustic box: walls (Lambertian triangles) in vector form, the glass and mirror spheres
+    lane by lane, in one work-item; the image is the scalar one."""
+    scene = sized(REPO / "scenes/cornell_caustic.toml", 24, 24)
+    assert path_method.lambert_lanes(upload(device, scene))
+    for depth in (3, 8, 64):
+        same_images(dataclasses.replace(scene, settings=dataclasses.replace(scene.settings, max_depth=depth)), 4, depth)
+
+
+def test_lane_width_by_device(device) -> None:
+    """GPUs one path per work-item; CPU devices the CPU's width (16 with AVX-512, else 8)."""
+    r = make_renderer(sized(REPO / "scenes/cornell.toml", 8, 8), "path")
+    expected = path_method.cpu_lanes() if r.device.is_cpu else 1
+    assert r.image_kernel.pixels_per_item == expected
+    assert make_renderer(r.scene, "path", variants=False, device_scene=r.dscene).image_kernel.pixels_per_item == 1
+    with pytest.raises(ValueError, match="lanes must be one of 1, 8, 16"):
+        make_renderer(r.scene, "path", lanes=4)
 
 
 def test_lanes_kernel_builds_with_the_library_builtins(device) -> None:
     """Another CPU OpenCL implementation may get the kernel without kernels/builtins.cl's forms."""
     from clrender.program import build
 
-    defines = {"HAS_TRIANGLES": True, "HAS_AREA_LIGHTS": True, "INLINE_BUILTINS": False, **path_method.LANES.defines}
-    assert build(device, [path_method.LANES.entry], defines).program is not None
+    kernel = path_method.path_kernel(8, True)
+    defines = {"HAS_TRIANGLES": True, "HAS_AREA_LIGHTS": True, "INLINE_BUILTINS": False, **kernel.defines}
+    assert build(device, [kernel.entry], defines).program is not None
 
 
 def test_lanes_with_several_lights() -> None:
@@ -264,36 +342,42 @@ def test_lanes_with_several_lights() -> None:
         light, positions=light.positions - np.float32([0.0, 0.6, 0.0]), material=len(scene.materials)
     )
     scene = dataclasses.replace(scene, materials=[*scene.materials, second], meshes=[*scene.meshes, lowered])
-    general = make_renderer(scene, "path", variants=False)
-    lanes = make_renderer(scene, "path", device_scene=general.dscene)
-    assert lanes.image_kernel is path_method.LANES and len(general.dscene.arrays.lights) == 2
-    assert np.array_equal(general.render(spp=8, seed=4), lanes.render(spp=8, seed=4))
+    assert len(upload(get_device(), scene).arrays.lights) == 2
+    same_images(scene, 8, 4)
 
 
 def test_lanes_without_lights() -> None:
     """No emitter: only the background, through the box's open front, lights the walls. The
-    kernel builds without the area-light buffers and still matches path.cl."""
+    kernel builds without the area-light buffers and still matches the scalar form."""
     scene = sized(REPO / "scenes/cornell.toml", 24, 24)
     mats = [dataclasses.replace(m, emission=np.zeros(3)) for m in scene.materials]
     settings = dataclasses.replace(scene.settings, background=np.array([0.5, 0.6, 0.7]))
     scene = dataclasses.replace(scene, materials=mats, settings=settings)
-    general = make_renderer(scene, "path", variants=False)
-    lanes = make_renderer(scene, "path", device_scene=general.dscene)
-    assert lanes.image_kernel is path_method.LANES and not general.dscene.defines.get("HAS_AREA_LIGHTS")
-    a, b = general.render(spp=8, seed=6), lanes.render(spp=8, seed=6)
-    assert np.array_equal(a, b) and b.mean() > 0.01
+    assert not upload(get_device(), scene).defines.get("HAS_AREA_LIGHTS")
+    assert same_images(scene, 8, 6).mean() > 0.01
+
+
+def test_hide_emitters_at_every_width() -> None:
+    """Camera rays pass through the light (lane by lane at depth 0), later bounces see it."""
+    scene = sized(REPO / "scenes/cornell.toml", 24, 24)
+    scene = dataclasses.replace(scene, settings=dataclasses.replace(scene.settings, hide_emitters=True))
+    same_images(scene, 4, 3)
 
 
 @pytest.mark.parametrize("trial", range(6))
 def test_lanes_match_path_on_random_variations(trial: int) -> None:
     """Random albedos (black ones included), sides, depths, roulette starts, samplers, a thin
-    lens and a moving camera: the two kernels stay equal bit for bit."""
+    lens and a moving camera, and (odd trials) a glass sphere among the walls: every width
+    stays equal bit for bit."""
     rng = np.random.default_rng(300 + trial)
-    scene = sized(REPO / "scenes/cornell.toml", 20, 17)
+    name = "cornell_caustic.toml" if trial % 2 else "cornell.toml"
+    scene = sized(REPO / "scenes" / name, 20, 17)
     mats = [
         dataclasses.replace(
             m, kd=rng.uniform(0, 1, 3) if rng.random() > 0.2 else np.zeros(3), two_sided=bool(rng.random() > 0.5)
         )
+        if is_lambert(m)
+        else m
         for m in scene.materials
     ]
     settings = dataclasses.replace(
@@ -308,7 +392,4 @@ def test_lanes_match_path_on_random_variations(trial: int) -> None:
     if trial % 3 == 0:
         cam = dataclasses.replace(cam, end_eye=np.asarray(cam.eye) + np.array([0.05, 0.0, 0.0]))
     scene = dataclasses.replace(scene, materials=mats, settings=settings, camera=cam)
-    general = make_renderer(scene, "path", variants=False)
-    lanes = make_renderer(scene, "path", device_scene=general.dscene)
-    assert lanes.image_kernel is path_method.LANES
-    assert np.array_equal(general.render(spp=5, seed=trial), lanes.render(spp=5, seed=trial))
+    same_images(scene, 5, trial)

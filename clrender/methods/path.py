@@ -1,70 +1,87 @@
 """Monte Carlo path tracing (slides 25-26): next-event estimation and BSDF sampling combined
-by MIS, Russian roulette; Mitsuba 3's `path` semantics (max_depth counts segments). On CPU
-devices scenes of Lambertian triangles run the eight-lane kernel (kernels/path_lanes.cl)."""
+by MIS, Russian roulette; Mitsuba 3's `path` semantics (max_depth counts segments). One kernel,
+kernels/path.cl, written over a lane width: one path per work-item on GPUs, 8 or 16 paths per
+work-item (vector lanes, packet traversal) on CPU devices."""
 
 from __future__ import annotations
 
+from functools import cache
+from pathlib import Path
+
 import numpy as np
 
+from ..device_scene import LIGHT_AREA_TRIANGLES, is_lambert
 from ..render import ImageKernel, Renderer
 from ..scene import Settings
 
-# Scene features kernels/path_lanes.cl does not implement.
-_LANES_EXCLUDED = (
-    "HAS_SPHERES",
-    "HAS_PLANES",
-    "HAS_VERTEX_NORMALS",
-    "HAS_REFLECTION",
-    "HAS_REFRACTION",
-    "HAS_MOTION",
-    "HAS_TEXTURES",
-    "HAS_ENVMAP",
-    "HAS_PLASTIC",
-    "HAS_CONDUCTORS",
-    "HAS_THIN",
-    "HAS_MASK",
-    "HAS_BLEND",
-)
+# Scene features the vector form of a Lambertian vertex (kernels/path.cl lambert_vertices)
+# does not implement; in such scenes every lane shades alone (general_vertices).
+_LAMBERT_EXCLUDED = ("HAS_VERTEX_NORMALS", "HAS_MOTION", "HAS_ENVMAP")
 
-GENERAL = ImageKernel("path.cl", "render_path")
-LANES = ImageKernel("path_lanes.cl", "render_path_lanes", {"PATH_LANES": True, "RAY_PACKET": 8}, 8)
+WIDTHS = (1, 8, 16)
 
 
-def lanes_supported(dscene, is_cpu: bool) -> bool:
-    """kernels/path_lanes.cl renders the scene exactly as path.cl: a CPU device, triangles
-    only, Lambertian materials (kd and emission), area lights only, none of the excluded
-    features."""
-    if not is_cpu or not dscene.defines.get("HAS_TRIANGLES"):
+@cache
+def cpu_lanes() -> int:
+    """Lanes per work-item on this machine's CPU: 16 with AVX-512 (PoCL then compiles float16 to
+    one zmm register), else 8 (a ymm register on AVX2; float16 there splits in two and PoCL warns
+    about the 16-wide vector ABI at every first launch)."""
+    try:
+        flags = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return 8
+    return 16 if " avx512f" in flags else 8
+
+
+def lambert_lanes(dscene) -> bool:
+    """kernels/path.cl's vector Lambertian vertex applies: some triangle is MAT_LAMBERT
+    (device_scene.is_lambert), every light is a triangle area light (the vector light sampling),
+    and none of the excluded features is on. Lanes that hit anything else shade alone."""
+    if not dscene.defines.get("HAS_TRIANGLES") or any(dscene.defines.get(name) for name in _LAMBERT_EXCLUDED):
         return False
-    if any(dscene.defines.get(name) for name in _LANES_EXCLUDED):
+    arrays = dscene.arrays
+    kinds = arrays.lights[: arrays.num_lights, 0, 3]
+    if np.any(kinds != LIGHT_AREA_TRIANGLES):  # point, spot, directional and sphere lights
         return False
-    scene = dscene.scene
-    if scene.lights:  # point and directional lights
-        return False
-    # kr, kt and textures are excluded scene-wide (HAS_REFLECTION, HAS_TEXTURES); glossy lobes and
-    # Fresnel per material.
-    used = np.unique(dscene.arrays.tri_mat)
-    return not any(scene.materials[i].fresnel or np.max(scene.materials[i].ks) > 0 for i in used)
+    used = np.unique(arrays.tri_mat)
+    return any(is_lambert(dscene.scene.materials[i]) for i in used)
+
+
+def path_kernel(lanes: int, lambert: bool) -> ImageKernel:
+    """kernels/path.cl at `lanes` paths per work-item, shading in vector form where `lambert`."""
+    defines: dict[str, object] = {"LANES": lanes}
+    if lanes > 1:
+        defines["RAY_PACKET"] = lanes
+    if lambert and lanes > 1:
+        defines["LANE_LAMBERT"] = True
+    return ImageKernel("path.cl", "render_path", defines, lanes)
 
 
 class PathRenderer(Renderer):
-    """``variants=False`` keeps the general kernel where the lanes kernel would apply (for
+    """``lanes`` picks the paths per work-item (1, 8 or 16; default: 1 on GPUs, the CPU's
+    vector width on CPU devices); ``variants=False`` is ``lanes=1`` (the scalar form, for
     comparisons)."""
 
     name = "path"
-    entry = GENERAL.entry
-    kernel_name = GENERAL.name
+    entry = "path.cl"
+    kernel_name = "render_path"
     always_jitter = True  # a box filter: every sample lands uniformly inside its pixel
 
     @classmethod
     def defines(cls, settings: Settings) -> dict[str, object]:
         return {"MAX_DEPTH": settings.max_depth, "RR_DEPTH": settings.rr_depth, "HIDE_EMITTERS": settings.hide_emitters}
 
-    def __init__(self, scene, *, variants: bool = True, **options) -> None:
+    def __init__(self, scene, *, variants: bool = True, lanes: int | None = None, **options) -> None:
+        if lanes is not None and lanes not in WIDTHS:
+            raise ValueError(f"path: lanes must be one of {', '.join(map(str, WIDTHS))}, not {lanes}")
         self.variants = variants
+        self.requested_lanes = lanes
         super().__init__(scene, **options)
 
     def choose_kernel(self) -> ImageKernel:
-        """The eight-lane kernel where it applies (CPU devices, see lanes_supported)."""
-        lanes = self.variants and lanes_supported(self.dscene, self.device.is_cpu) and not self.settings.hide_emitters
-        return LANES if lanes else GENERAL
+        """Lanes as asked, else 1 on GPUs and the CPU's width on CPU devices; the vector
+        Lambertian vertex where it covers the scene."""
+        lanes = self.requested_lanes
+        if lanes is None:
+            lanes = cpu_lanes() if self.variants and self.device.is_cpu else 1
+        return path_kernel(lanes, lambert_lanes(self.dscene))

@@ -128,7 +128,7 @@ def main() -> None:
         for name in args.scenes.split(","):
             path = scene_file(name, Path(tmp), args.res)
             defines = {"res": str(args.res), "spp": str(args.spp)}
-            allow = [DOCS / "common", path.parent]
+            allow = [Path(tmp) / "d" / "common", DOCS / "common", path.parent]
             ours = clrender.make_renderer(clrender.load(path, defines=defines, allow_paths=allow), "path")
             theirs = mi.load_file(str(path), **({} if name == "matpreview" else defines))
             n_pixels = ours.width * ours.height

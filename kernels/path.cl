@@ -110,6 +110,28 @@ typedef struct {
     int pending;
 } ShadowTest;
 
+// Next-event estimation at vertex sh of a path carrying beta: one light, chosen uniformly, and
+// sampled; *shadow gets the segment to test and what it adds to L when clear (pending).
+void next_event(const Scene* s, __global const Material* m, const SurfaceHit* sh, float3 wo, float3 beta, uint pixel,
+                uint index, uint seed, int depth, PathSampler ps, ShadowTest* shadow) {
+    float pick = path_rand(pixel, index, seed, depth, 0);
+    int i = min((int)(pick * s->num_lights), s->num_lights - 1);
+    float2 ul = path_rand2(pixel, index, seed, depth, 1, ps);
+    LightSample ls = sample_one_light(s, i, sh->p, ul, sh->time);
+    if (!(ls.pdf > 0.0f && max3(ls.li) > 0.0f)) return;
+    float pdf_b;
+    float3 f = bsdf_eval(m, sh, wo, ls.wi, &pdf_b);
+    float cos_i = fabs(dot(sh->ns, ls.wi));
+    if (!(max3(f) > 0.0f)) return;
+    // Every surface blocks a path tracer's shadow ray: light through glass arrives by BSDF
+    // sampling (refraction), and Whitted's kt-tinted shadows would count it twice.
+    float pdf_l = ls.pdf / (float)s->num_lights;
+    float w = ls.delta ? 1.0f : power_heuristic(pdf_l, pdf_b);
+    shadow->ray = shadow_ray(sh, &ls);
+    shadow->contribution = beta * f * ls.li * (cos_i * w / pdf_l);
+    shadow->pending = 1;
+}
+
 // One vertex of the path: the closest-hit query of st->ray found h (found) or nothing. Adds
 // what the vertex emits (MIS-weighted), prepares next-event estimation (*shadow) and samples
 // the BSDF for the next ray. Returns false when the path ends (escaped, absorbed, depth limit,
@@ -147,26 +169,7 @@ bool path_vertex(const Scene* s, PathState* st, const Hit* h, bool found, float3
     float3 wo = -normalize(st->ray.d);
 
     // Next-event estimation: one light, chosen uniformly.
-    if (s->num_lights > 0 && !bsdf_is_delta(m, &sh)) {
-        float pick = path_rand(pixel, index, seed, depth, 0);
-        int i = min((int)(pick * s->num_lights), s->num_lights - 1);
-        float2 ul = path_rand2(pixel, index, seed, depth, 1, ps);
-        LightSample ls = sample_one_light(s, i, sh.p, ul, sh.time);
-        if (ls.pdf > 0.0f && max3(ls.li) > 0.0f) {
-            float pdf_b;
-            float3 f = bsdf_eval(m, &sh, wo, ls.wi, &pdf_b);
-            float cos_i = fabs(dot(sh.ns, ls.wi));
-            if (max3(f) > 0.0f) {
-                // Every surface blocks a path tracer's shadow ray: light through glass arrives
-                // by BSDF sampling (refraction), and Whitted's kt-tinted shadows would count it twice.
-                float pdf_l = ls.pdf / (float)s->num_lights;
-                float w = ls.delta ? 1.0f : power_heuristic(pdf_l, pdf_b);
-                shadow->ray = shadow_ray(&sh, &ls);
-                shadow->contribution = st->beta * f * ls.li * (cos_i * w / pdf_l);
-                shadow->pending = 1;
-            }
-        }
-    }
+    if (s->num_lights > 0 && !bsdf_is_delta(m, &sh)) next_event(s, m, &sh, wo, st->beta, pixel, index, seed, depth, ps, shadow);
 
     // Continue the path by sampling the BSDF.
     float3 u = (float3)(path_rand(pixel, index, seed, depth, 3), path_rand2(pixel, index, seed, depth, 4, ps));
@@ -353,8 +356,9 @@ inline void path_rand2_l(uintL pixel, uintL index, uint seed, intL depth, int k,
     sample_2d_l(pixel, index, as_uintL(DIM_FIRST_BOUNCE + depth * DIMS_PER_BOUNCE + k), seed, ps, x, y);
 }
 
-// film_camera_ray for a pinhole that does not move (PINHOLE_CAMERA, STATIC_CAMERA: the camera
-// ray is the pixel sample's direction), in lanes: camera_ray's operations in its order.
+// film_camera_ray for a perspective pinhole that does not move (PINHOLE_CAMERA, STATIC_CAMERA,
+// no ORTHOGRAPHIC_CAMERA: the camera ray is the pixel sample's direction), in lanes:
+// camera_ray's operations in its order.
 inline void pinhole_rays_l(const Camera* cam, intL pixel, int width, uintL index, uint seed, int sampler,
                             uint spp_total, v3* o, v3* d) {
     floatL jx = (floatL)(0.5f), jy = (floatL)(0.5f);
@@ -414,7 +418,13 @@ inline intL two_sided_l(const Scene* s, intL mat) {
 inline LambertLanes gather_materials(const Scene* s, intL mat) {
     __global const float4* rows = (__global const float4*)s->materials;
     LambertLanes m = {gather_v3(rows + 0, MATERIAL_ROWS * mat), gather_v3(rows + 4, MATERIAL_ROWS * mat),
-                  two_sided_l(s, mat)};
+                      two_sided_l(s, mat)};
+#ifdef HAS_TEXTURES
+    // texture_surface's bounds on an untextured material's kd and emission.
+    floatL zero = (floatL)(0.0f), one = (floatL)(1.0f);
+    m.kd = v3_make(fmin_l(fmax_l(m.kd.x, zero), one), fmin_l(fmax_l(m.kd.y, zero), one), fmin_l(fmax_l(m.kd.z, zero), one));
+    m.emission = v3_make(fmax_l(m.emission.x, zero), fmax_l(m.emission.y, zero), fmax_l(m.emission.z, zero));
+#endif
     return m;
 }
 
@@ -432,6 +442,33 @@ inline void lanes_surface(Corners c, floatL b1, floatL b2, v3 d, v3* p, v3* perr
     *ng = v3_select(*front, *ng, v3_neg(*ng));
 }
 
+#ifdef HAS_VERTEX_NORMALS
+// surface_at's interpolated shading normal (normalised, on the wound side of the triangle;
+// the geometric normal where it vanishes), then orient_normals' turn towards the ray: ng is
+// the normal lanes_surface turned, front its side.
+inline v3 lanes_shading_normal(const Scene* s, intL tri, floatL b1, floatL b2, v3 ng, intL front) {
+    floatL b0 = 1.0f - b1 - b2;
+    intL k = 9 * tri;
+    v3 n0 = v3_make(gather_f(s->tri_nrm, k), gather_f(s->tri_nrm, k + 1), gather_f(s->tri_nrm, k + 2));
+    v3 n1 = v3_make(gather_f(s->tri_nrm, k + 3), gather_f(s->tri_nrm, k + 4), gather_f(s->tri_nrm, k + 5));
+    v3 n2 = v3_make(gather_f(s->tri_nrm, k + 6), gather_f(s->tri_nrm, k + 7), gather_f(s->tri_nrm, k + 8));
+    v3 n = v3_add(v3_add(v3_scale(n0, b0), v3_scale(n1, b1)), v3_scale(n2, b2));
+    // length as builtins.cl: direct for a normal squared length, else the library's, lane by lane.
+    floatL l2 = v3_dot(n, n);
+    floatL len = sqrt_l(l2);
+    intL odd = !((l2 >= FLT_MIN) & (l2 <= FLT_MAX));
+    if (ANY_L(odd))
+        for (int j = 0; j < LANES; ++j)
+            if (lane_i(odd, j)) set_lane_f(&len, j, length(v3_lane(n, j)));
+    v3 wound = v3_select(front, ng, v3_neg(ng));
+    n = v3_make(n.x / len, n.y / len, n.z / len);
+    n = v3_select(v3_dot(n, wound) < 0.0f, v3_neg(n), n);
+    v3 ns = v3_select(len > 0.0f, n, wound);
+    ns = v3_select(front, ns, v3_neg(ns));
+    return v3_select(v3_dot(ns, ng) < 0.0f, ng, ns);  // an interpolated normal facing away
+}
+#endif
+
 // area_light_pdf for triangle lights of total area `area`.
 inline floatL area_light_pdf_l(v3 p, v3 x, v3 nl, floatL area) {
     v3 to = v3_sub(x, p);
@@ -440,19 +477,46 @@ inline floatL area_light_pdf_l(v3 p, v3 x, v3 nl, floatL area) {
     return cos_l > 0.0f ? d2 / (cos_l * area) : (floatL)(0.0f);
 }
 
-// The Lambertian bsdf_eval: f = kd / pi on the front of the shading point, density cos / pi.
-inline v3 lambert_eval_l(LambertLanes m, intL active, v3 n, v3 wo, v3 wi, floatL* pdf) {
+// The Lambertian bsdf_eval: f = kd / pi above both the shading normal n and the geometric one
+// ng, on an active side, density cos / pi (surface_eval's diffuse lobe, chosen with probability 1).
+inline v3 lambert_eval_l(LambertLanes m, intL active, v3 n, v3 ng, v3 wo, v3 wi, floatL* pdf) {
     floatL co = v3_dot(n, wo), ci = v3_dot(n, wi);
-    intL on = active & (co > 0.0f) & (max3_l(m.kd) > 0.0f) & (ci > 0.0f);
-    // ng == ns for flat triangles, so bsdf_eval's dot(ng, wi) > 0 is ci > 0.
+    intL on = active & (co > 0.0f) & (max3_l(m.kd) > 0.0f) & (ci > 0.0f) & (v3_dot(ng, wi) > 0.0f);
     *pdf = on ? fmax_l(ci, (floatL)(0.0f)) * SAMPLING_INV_PI : (floatL)(0.0f);
     v3 f = v3_scale(m.kd, (floatL)(1.0f / M_PI_F));
     return v3_select(on, f, v3_splat((float3)(0.0f)));
 }
 
+#ifndef LANE_TRI_LIGHTS
+// The SurfaceHit surface_at builds for lane j of a Lambertian triangle hit (for next_event).
+inline SurfaceHit lane_surface_hit(const Scene* s, int j, v3 p, v3 perr, v3 ng, v3 ns, intL front, LambertLanes m,
+                                   int tri, float b1, float b2) {
+    SurfaceHit sh;
+    sh.p = v3_lane(p, j);
+    sh.perr = v3_lane(perr, j);
+    sh.ng = v3_lane(ng, j);
+    sh.ns = v3_lane(ns, j);
+    sh.uv = (float2)(b1, b2);  // a MAT_LAMBERT material reads no texture
+    sh.front = lane_i(front, j) != 0;
+    sh.material = s->tri_mat[tri];
+#ifdef HAS_TEXTURES
+    __global const Material* mat = &s->materials[sh.material];
+    sh.kd = v3_lane(m.kd, j);
+    sh.ks = clamp(mat->ks_ior.xyz, 0.0f, 1.0f);
+    sh.kr = clamp(mat->kr.xyz, 0.0f, 1.0f);
+    sh.emission = v3_lane(m.emission, j);
+#endif
+#ifdef HAS_ANISOTROPIC
+    sh.dpdu = s->tri_tangent[tri].xyz;
+#endif
+    return sh;
+}
+#endif
+
 // path_vertex, in vector form, for the lanes of `vec`: each hit a triangle whose material is
-// MAT_LAMBERT, in a LANE_LAMBERT scene (clrender/methods/path.py lambert_lanes: no vertex
-// normals, motion or environment map, triangle area lights only). Each lane performs
+// MAT_LAMBERT, in a LANE_LAMBERT scene (clrender/methods/path.py lambert_lanes: nothing
+// moves). Light sampling is vector code where every light is a triangle area light
+// (LANE_TRI_LIGHTS), else next_event lane by lane. Each lane performs
 // path_vertex's operations in its order, so the image is the one path_vertex renders; tests
 // compare them. Runs before general_vertices: writes sl for every lane, pending for its own.
 // Returns the lanes of vec whose path ended.
@@ -495,11 +559,34 @@ inline intL lambert_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL
     ending = ending | (hit & (depth + 1 >= MAX_DEPTH));
     intL go = hit & !ending;
     v3 wo = v3_neg(v3_normalize(d));
+#ifdef HAS_VERTEX_NORMALS
+    v3 n = lanes_shading_normal(s, tri, b1, b2, ng, front);
+#else
     v3 n = ng;  // flat triangles: the shading normal is the geometric one
+#endif
 
-    // Next-event estimation: one light, chosen uniformly, sampled on one of its triangles.
-    intL nee = go & (max3_l(m.kd) > 0.0f);  // a black Lambertian is a delta BSDF to path.cl
-#ifdef HAS_AREA_LIGHTS  // lanes_supported admits area lights only
+    // Next-event estimation: one light, chosen uniformly.
+    intL nee = go & (max3_l(m.kd) > 0.0f);  // a black Lambertian is a delta BSDF to path_vertex
+#ifndef LANE_TRI_LIGHTS
+    // Some light is not a triangle area light: next_event lane by lane on the lane's SurfaceHit.
+    if (s->num_lights > 0 && ANY_L(nee))
+        for (int j = 0; j < LANES; ++j) {
+            if (!lane_i(nee, j)) continue;
+            SurfaceHit sh = lane_surface_hit(s, j, p, perr, ng, n, front, m, lane_i(tri, j), lane_f(b1, j), lane_f(b2, j));
+            sh.time = lane_f(P->time, j);
+            ShadowTest st;
+            st.pending = 0;
+            next_event(s, &s->materials[sh.material], &sh, v3_lane(wo, j), v3_lane(beta, j), (uint)lane_i(pixel, j),
+                       (uint)lane_i(as_intL(sample), j), seed, lane_i(depth, j), ps, &st);
+            if (!st.pending) continue;
+            v3_set_lane(&sl->o, j, st.ray.o);
+            v3_set_lane(&sl->d, j, st.ray.d);
+            set_lane_f(&sl->tmax, j, st.ray.tmax);
+            v3_set_lane(&sl->contribution, j, st.contribution);
+            ((int*)&sl->pending)[j] = -1;
+        }
+#elif defined(HAS_AREA_LIGHTS)
+    // Every light is a triangle area light: all lanes at once, each on one of its triangles.
     if (s->num_lights > 0 && ANY_L(nee)) {
         floatL pick = path_rand_l(upix, sample, seed, depth, 0);
         floatL ux, uy;
@@ -534,7 +621,7 @@ inline intL lambert_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL
         floatL pdf = area_light_pdf_l(p, x, nl, area);
         lit = lit & (pdf > 0.0f) & (max3_l(lm.emission) > 0.0f);
         floatL pdf_b;
-        v3 f = lambert_eval_l(m, active, n, wo, wi, &pdf_b);
+        v3 f = lambert_eval_l(m, active, n, ng, wo, wi, &pdf_b);
         floatL cos_i = abs_l(v3_dot(n, wi));
         lit = lit & (max3_l(f) > 0.0f);
         // spawn_ray_to: every surface blocks a path tracer's shadow ray.
@@ -555,7 +642,7 @@ inline intL lambert_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL
     floatL spdf;
     v3 wi = sample_cosine_hemisphere_l(ux, uy, n, &spdf);
     floatL pdf_b;
-    v3 f = lambert_eval_l(m, active, n, wo, wi, &pdf_b);
+    v3 f = lambert_eval_l(m, active, n, ng, wo, wi, &pdf_b);
     floatL ci = abs_l(v3_dot(n, wi));
     v3 weight = v3_make(f.x * ci / pdf_b, f.y * ci / pdf_b, f.z * ci / pdf_b);
     intL scattered = go & (pdf_b > 0.0f) & (max3_l(weight) > 0.0f);
@@ -595,7 +682,7 @@ inline void start_lanes(PathLanes* P, intL start, intL done, const Camera* cam, 
                         int sampler, uint spp_total, uint sample_start) {
 #ifdef LANE_LAMBERT
     P->index = start ? as_uintL(done) + sample_start : P->index;
-#if defined(PINHOLE_CAMERA) && defined(STATIC_CAMERA)
+#if defined(PINHOLE_CAMERA) && defined(STATIC_CAMERA) && !defined(ORTHOGRAPHIC_CAMERA)
     v3 co, cd;
     pinhole_rays_l(cam, pixel, width, P->index, seed, sampler, spp_total, &co, &cd);
     P->o = v3_select(start, co, P->o);

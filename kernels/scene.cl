@@ -240,10 +240,8 @@ SurfaceHit surface_at(const Scene* s, const Ray* r, const Hit* h) {
         sh.uv = (float2)(h->b1, h->b2);
     }
 #endif
-#ifdef HAS_SPHERES
-    if (h->kind == PRIM_SPHERE)
-        sh.uv = (float2)(0.5f + atan2pi(sh.ng.z, sh.ng.x) * 0.5f, acospi(clamp(sh.ng.y, -1.0f, 1.0f)));
-#endif
+    // A sphere's (and a plane's) uv is texture_surface's to compute, where a texture reads it: its
+    // atan2pi and acospi cost 2 % of a path tracer's time on a scene of spheres.
 #ifdef HAS_ANISOTROPIC
     // Mitsuba's tangents: a triangle's dp/du; a sphere's along its azimuth about z, (-y, x, 0)
     sh.dpdu = (float3)(-sh.ng.y, sh.ng.x, 0.0f);

@@ -877,11 +877,7 @@ def test_surface_at(device, icosphere):
     np.testing.assert_allclose(np.abs((f64(ng[sph, :3]) * outward).sum(1)), 1, atol=1e-5)
     np.testing.assert_array_equal(front[sph], (d64[sph] * outward).sum(1) < 0)
     np.testing.assert_array_equal(front[sph], np.linalg.norm(f64(o4[sph, :3]) - c, axis=1) > r)
-    u_ref = 0.5 + np.arctan2(outward[:, 2], outward[:, 0]) / (2 * np.pi)
-    v_ref = np.arccos(np.clip(outward[:, 1], -1, 1)) / np.pi
-    seam = np.abs(np.abs(u_ref - 0.5) - 0.5) < 1e-4
-    np.testing.assert_allclose(misc[sph, 0][~seam], u_ref[~seam], atol=1e-5)
-    np.testing.assert_allclose(misc[sph, 1], v_ref, atol=1e-4)
+    # (a sphere's uv is texture_surface's, tests/test_texture.py)
     assert (mat[sph] == 1).all()
     # plane
     pln = hit & (kind == 3)

@@ -299,10 +299,23 @@ def test_scenes_without_a_tree(shapes: list) -> None:
     assert img.min() > 0
 
 
-@pytest.mark.parametrize("name", ["cornell_whitted.toml", "textured_box.toml", "spheres.toml", "env_sphere.toml"])
-def test_vector_vertices_only_where_they_apply(device, name: str) -> None:
-    """Point lights, environment maps, sphere lights or no Lambertian triangle: lane by lane."""
-    assert not path_method.lambert_lanes(upload(device, clrender.load(REPO / "scenes" / name)))
+@pytest.mark.parametrize(
+    "name, lambert, tri_lights",
+    [
+        ("cornell.toml", True, True),  # Lambertian walls, a triangle light
+        ("cornell_whitted.toml", True, False),  # Lambertian walls among Whitted materials, a point light
+        ("spheres.toml", True, False),  # Lambertian tiles, point and directional lights
+        ("textured_box.toml", False, False),  # textured materials read textures: lane by lane
+        ("env_sphere.toml", False, False),  # no triangle
+        ("distributed.toml", False, True),  # moving spheres: every lane alone
+    ],
+)
+def test_vector_vertices_where_they_apply(device, name: str, lambert: bool, tri_lights: bool) -> None:
+    """Vector Lambertian vertices wherever a MAT_LAMBERT triangle is and nothing moves; their
+    light samples in vector form where every light is a triangle area light."""
+    dscene = upload(device, clrender.load(REPO / "scenes" / name))
+    assert path_method.lambert_lanes(dscene) == lambert
+    assert path_method.triangle_lights_only(dscene) == tri_lights
 
 
 def test_vector_vertices_mix_with_lane_by_lane_ones(device) -> None:
@@ -393,3 +406,40 @@ def test_lanes_match_path_on_random_variations(trial: int) -> None:
         cam = dataclasses.replace(cam, end_eye=np.asarray(cam.eye) + np.array([0.05, 0.0, 0.0]))
     scene = dataclasses.replace(scene, materials=mats, settings=settings, camera=cam)
     same_images(scene, 5, trial)
+
+
+@pytest.mark.parametrize("lights", ["area", "area and point"])
+def test_smooth_mesh_with_textures_elsewhere(icosphere, lights: str) -> None:
+    """Vertex normals (a smooth ball, its normals jittered so they differ from the faces'; one
+    corner's normal zero) on a Lambertian mesh, a textured wall next to it (HAS_TEXTURES: the
+    vector vertex bounds kd as texture_surface does) and, in one case, a point light (light
+    samples lane by lane): every width still renders the same image."""
+    rng = np.random.default_rng(7)
+    scene = sized(REPO / "scenes/cornell.toml", 23, 21)
+    verts, faces = icosphere(2)
+    positions = (0.35 * verts[faces] + np.array([0.2, -0.55, 0.1])).astype(np.float64)
+    normals = verts[faces] + 0.2 * rng.normal(size=(len(faces), 3, 3))
+    normals[0, 0] = 0.0
+    ball = clrender.scene.Mesh(positions, normals, None, 0, "ball")
+    textured = clrender.load(REPO / "scenes/textured_box.toml")
+    wall = next(i for i, m in enumerate(textured.materials) if m.textures)
+    mats = [*scene.materials, textured.materials[wall]]
+    back = dataclasses.replace(scene.meshes[2], material=len(mats) - 1, uvs=np.zeros((2, 3, 2)))
+    meshes = [*scene.meshes[:2], back, *scene.meshes[3:], ball]
+    extra = []
+    if lights != "area":
+        extra = [clrender.scene.Light("point", np.array([0.3, 0.5, 0.4]), np.array([0.4, 0.3, 0.2]))]
+    scene = dataclasses.replace(scene, materials=mats, meshes=meshes, lights=extra)
+    dscene = upload(get_device(), scene)
+    assert dscene.defines.get("HAS_VERTEX_NORMALS") and dscene.defines.get("HAS_TEXTURES")
+    assert path_method.lambert_lanes(dscene) and path_method.triangle_lights_only(dscene) == (lights == "area")
+    same_images(scene, 4, 5)
+
+
+@pytest.mark.parametrize("name", ["orthographic", "shapes", "sheets", "anisotropic", "conductors"])
+def test_imported_scenes_render_the_same_at_every_width(name: str) -> None:
+    """Mitsuba's plugins through the lanes: an orthographic sensor with a cropped film and
+    hide_emitters, disks, cylinders, spot lights, thin sheets, masks, rough glass, anisotropic
+    metals, blends."""
+    scene = clrender.load(REPO / "tests" / "data" / "mitsuba" / f"{name}.xml", defines={"res": "32"})
+    assert same_images(scene, 3, 2).max() > 0

@@ -14,10 +14,6 @@ from ..device_scene import LIGHT_AREA_TRIANGLES, is_lambert
 from ..render import ImageKernel, Renderer
 from ..scene import Settings
 
-# Scene features the vector form of a Lambertian vertex (kernels/path.cl lambert_vertices)
-# does not implement; in such scenes every lane shades alone (general_vertices).
-_LAMBERT_EXCLUDED = ("HAS_VERTEX_NORMALS", "HAS_MOTION", "HAS_ENVMAP")
-
 WIDTHS = (1, 8, 16)
 
 
@@ -34,26 +30,30 @@ def cpu_lanes() -> int:
 
 
 def lambert_lanes(dscene) -> bool:
-    """kernels/path.cl's vector Lambertian vertex applies: some triangle is MAT_LAMBERT
-    (device_scene.is_lambert), every light is a triangle area light (the vector light sampling),
-    and none of the excluded features is on. Lanes that hit anything else shade alone."""
-    if not dscene.defines.get("HAS_TRIANGLES") or any(dscene.defines.get(name) for name in _LAMBERT_EXCLUDED):
+    """kernels/path.cl's vector Lambertian vertex applies: some triangle's material is
+    MAT_LAMBERT (device_scene.is_lambert) and nothing moves. Lanes that hit anything else
+    shade alone."""
+    if not dscene.defines.get("HAS_TRIANGLES") or dscene.defines.get("HAS_MOTION"):
         return False
-    arrays = dscene.arrays
-    kinds = arrays.lights[: arrays.num_lights, 0, 3]
-    if np.any(kinds != LIGHT_AREA_TRIANGLES):  # point, spot, directional and sphere lights
-        return False
-    used = np.unique(arrays.tri_mat)
+    used = np.unique(dscene.arrays.tri_mat)
     return any(is_lambert(dscene.scene.materials[i]) for i in used)
 
 
-def path_kernel(lanes: int, lambert: bool) -> ImageKernel:
-    """kernels/path.cl at `lanes` paths per work-item, shading in vector form where `lambert`."""
+def triangle_lights_only(dscene) -> bool:
+    """Every light is a triangle area light: the vector vertex samples them in vector form."""
+    arrays = dscene.arrays
+    return bool(np.all(arrays.lights[: arrays.num_lights, 0, 3] == LIGHT_AREA_TRIANGLES))
+
+
+def path_kernel(lanes: int, lambert: bool, tri_lights: bool = False) -> ImageKernel:
+    """kernels/path.cl at `lanes` paths per work-item, Lambertian vertices in vector form where
+    `lambert`, their light samples too where `tri_lights`."""
     defines: dict[str, object] = {"LANES": lanes}
     if lanes > 1:
         defines["RAY_PACKET"] = lanes
-    if lambert and lanes > 1:
-        defines["LANE_LAMBERT"] = True
+        if lambert:
+            defines["LANE_LAMBERT"] = True
+            defines["LANE_TRI_LIGHTS"] = tri_lights
     return ImageKernel("path.cl", "render_path", defines, lanes)
 
 
@@ -84,4 +84,4 @@ class PathRenderer(Renderer):
         lanes = self.requested_lanes
         if lanes is None:
             lanes = cpu_lanes() if self.variants and self.device.is_cpu else 1
-        return path_kernel(lanes, lambert_lanes(self.dscene))
+        return path_kernel(lanes, lambert_lanes(self.dscene), triangle_lights_only(self.dscene))

@@ -125,6 +125,12 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--exposure", type=float, default=0.0, help="PNG exposure in stops")
     r.add_argument("--affine", action="store_true", help="scanline, hybrid: no perspective-correct interpolation")
     r.add_argument(
+        "--lanes",
+        type=int,
+        choices=(1, 8, 16),
+        help="path: paths per work-item (default 1 on GPUs, else the CPU's width)",
+    )
+    r.add_argument(
         "--allow-path",
         action="append",
         default=[],
@@ -206,9 +212,13 @@ def _render(args: argparse.Namespace) -> int:
         method = method or meta["method"]
         max_depth = meta["max_depth"] if max_depth is None else max_depth
         seed = meta["seed"] if seed is None else seed
-    extra = {"affine": True} if args.affine else {}
+    extra: dict[str, object] = {"affine": True} if args.affine else {}
     if extra and (method or scene.settings.method) not in ("scanline", "hybrid"):
         raise ClrenderError("--affine applies to the scanline and hybrid methods only")
+    if args.lanes is not None:
+        if (method or scene.settings.method) != "path":
+            raise ClrenderError("--lanes applies to the path method only")
+        extra["lanes"] = args.lanes
     halts = progressive.halts_from(args, meta)
     method_class = methods.get(method or scene.settings.method)
     if halts.noise is not None:  # refused before anything compiles

@@ -79,6 +79,16 @@ def test_tiny_render(tmp_path: Path) -> None:
         assert im.getextrema() != ((0, 0), (0, 0), (0, 0))  # the room is lit
 
 
+def test_lanes_flag(tmp_path: Path) -> None:
+    """--lanes picks the path tracer's width (printed with the kernel); other methods refuse it."""
+    proc = clrender("render", CORNELL, *TINY, "--method", "path", "--lanes", "16", "-o", "out.png", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "method: path (render_path, 16 lanes)" in proc.stdout
+    line = one_error_line(clrender("render", CORNELL, *TINY, "--lanes", "8", "-o", "w.png", cwd=tmp_path))
+    assert line == "error: --lanes applies to the path method only"
+    assert not (tmp_path / "w.png").exists()
+
+
 def test_unknown_method_is_an_argparse_error(tmp_path: Path) -> None:
     proc = clrender("render", CORNELL, "--method", "bogus", cwd=tmp_path)
     assert proc.returncode == 2

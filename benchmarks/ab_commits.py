@@ -26,6 +26,9 @@ CASES = [  # scene (relative to a checkout), method, spp, size
     ("scenes/cornell_caustic.toml", "path", 128, 128),
     ("scenes/cornell.toml", "path", 128, 128),
     ("tests/data/mitsuba/materials.xml", "path", 1024, 64),
+    ("tests/data/mitsuba/shapes.xml", "path", 256, 64),
+    ("scenes/spheres.toml", "path", 64, 128),
+    ("scenes/textured_box.toml", "path", 64, 128),
     ("scenes/cornell_whitted.toml", "whitted", 32, 128),
     ("scenes/cornell_caustic.toml", "photon", 8, 64),
     ("scenes/cornell_caustic.toml", "sppm", 8, 64),
@@ -88,6 +91,7 @@ def main() -> None:
     p.add_argument("--rounds", type=int, default=3)
     p.add_argument("--images", action="store_true")
     p.add_argument("--methods", default="", help="--images: only these methods (comma-separated)")
+    p.add_argument("--only", default="", help="timing: only the cases whose scene or method contains this")
     args = p.parse_args()
     if args.images:
         old, new = run(args.old, "images", args.methods).splitlines(), run(NEW, "images", args.methods).splitlines()
@@ -97,6 +101,8 @@ def main() -> None:
         return
     print(f"{'case':58s} {'old s':>8s} {'new s':>8s} {'new/old':>8s} image")
     for name, method, spp, size in CASES:
+        if args.only not in f"{name} {method}":
+            continue
         times: dict[str, list[float]] = {"old": [], "new": []}
         digests: dict[str, str] = {}
         for _ in range(args.rounds):

@@ -569,7 +569,8 @@ inline intL lambert_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL
     intL nee = go & (max3_l(m.kd) > 0.0f);  // a black Lambertian is a delta BSDF to path_vertex
 #ifndef LANE_TRI_LIGHTS
     // Some light is not a triangle area light: next_event lane by lane on the lane's SurfaceHit.
-    if (s->num_lights > 0 && ANY_L(nee))
+    if (s->num_lights > 0 && ANY_L(nee)) {
+        ShadowLanes shadows = *sl;  // addressed by lane: a copy, so the caller's stays in registers
         for (int j = 0; j < LANES; ++j) {
             if (!lane_i(nee, j)) continue;
             SurfaceHit sh = lane_surface_hit(s, j, p, perr, ng, n, front, m, lane_i(tri, j), lane_f(b1, j), lane_f(b2, j));
@@ -579,12 +580,14 @@ inline intL lambert_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL
             next_event(s, &s->materials[sh.material], &sh, v3_lane(wo, j), v3_lane(beta, j), (uint)lane_i(pixel, j),
                        (uint)lane_i(as_intL(sample), j), seed, lane_i(depth, j), ps, &st);
             if (!st.pending) continue;
-            v3_set_lane(&sl->o, j, st.ray.o);
-            v3_set_lane(&sl->d, j, st.ray.d);
-            set_lane_f(&sl->tmax, j, st.ray.tmax);
-            v3_set_lane(&sl->contribution, j, st.contribution);
-            ((int*)&sl->pending)[j] = -1;
+            v3_set_lane(&shadows.o, j, st.ray.o);
+            v3_set_lane(&shadows.d, j, st.ray.d);
+            set_lane_f(&shadows.tmax, j, st.ray.tmax);
+            v3_set_lane(&shadows.contribution, j, st.contribution);
+            ((int*)&shadows.pending)[j] = -1;
         }
+        *sl = shadows;
+    }
 #elif defined(HAS_AREA_LIGHTS)
     // Every light is a triangle area light: all lanes at once, each on one of its triangles.
     if (s->num_lights > 0 && ANY_L(nee)) {
@@ -689,13 +692,19 @@ inline void start_lanes(PathLanes* P, intL start, intL done, const Camera* cam, 
     P->d = v3_select(start, cd, P->d);
     P->time = start ? (floatL)(0.0f) : P->time;
 #else
+    // Lane by lane into local vectors, so that P is never addressed by lane (see the kernel).
+    v3 co = P->o, cd = P->d;
+    floatL ct = P->time;
     for (int j = 0; j < LANES; ++j) {
         if (!lane_i(start, j)) continue;
         Ray r = film_camera_ray(cam, lane_i(pixel, j), width, lane_sample(P, j), seed, sampler, spp_total);
-        v3_set_lane(&P->o, j, r.o);
-        v3_set_lane(&P->d, j, r.d);
-        set_lane_f(&P->time, j, r.time);
+        v3_set_lane(&co, j, r.o);
+        v3_set_lane(&cd, j, r.d);
+        set_lane_f(&ct, j, r.time);
     }
+    P->o = co;
+    P->d = cd;
+    P->time = ct;
 #endif
     P->L = v3_select(start, v3_splat((float3)(0.0f)), P->L);
     P->beta = v3_select(start, v3_splat((float3)(1.0f)), P->beta);
@@ -770,9 +779,33 @@ __kernel void render_path(SCENE_PARAMS, FILM_PARAMS) {
 #endif
         if (ANY_L(vec)) ending = lambert_vertices(&s, &P, &sl, vec, b1, b2, index, pixel, seed, ps);
         rest = busy & !vec;
+#ifndef HAS_ENVMAP
+        // Escaped paths see the constant background (path_vertex's first case, in vector form).
+        intL escaped = rest & (kind == PRIM_NONE);
+#ifdef HIDE_EMITTERS
+        intL seen = escaped & (P.depth > 0);  // camera rays do not see the background
+#else
+        intL seen = escaped;
 #endif
+        P.L = v3_select(seen, v3_add(P.L, v3_mul(P.beta, v3_splat(background))), P.L);
+        ending = ending | escaped;
+        rest = rest & !escaped;
+#endif
+        if (ANY_L(rest)) {
+            // Lane by lane on a copy: P itself is never addressed by lane, so its vectors stay in
+            // registers (addressed by lane, all of them lived in memory: the Cornell box ran 1.12x
+            // slower than with the vector vertex alone, benchmarks/ab_commits.py).
+            PathLanes lanes = P;
+            ShadowLanes shadows = sl;
+            ending = ending | general_vertices(&s, &lanes, &shadows, rest, t, b1, b2, kind, index, background, pixel,
+                                               seed, ps);
+            P = lanes;
+            sl = shadows;
+        }
+#else
         if (ANY_L(rest))
             ending = ending | general_vertices(&s, &P, &sl, rest, t, b1, b2, kind, index, background, pixel, seed, ps);
+#endif
         // Next-event estimation's shadow rays, all lanes at once (a shadow ray keeps its
         // vertex's time, which the next ray shares).
         if (ANY_L(sl.pending)) {

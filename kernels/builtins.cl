@@ -170,7 +170,7 @@ CLR_FOR_VECTOR_WIDTHS(CLR_DEF_MIX_S)
 // [-pi/4, pi/4] (Cephes' sinf/cosf coefficients), within 2 ulp of the true values there and
 // the same bits on every device. PoCL's sin/cos spend most of their time in a general
 // argument reduction these angles never need.
-// One source for the scalar form and kernels/lanes.cl's eight-lane one: F/I the float and int
+// One source for the scalar form and kernels/lanes.cl's lane-wide one: F/I the float and int
 // types, TO_I/TO_F their conversions (truncating, as a C cast).
 #define DEFINE_SIN_COS_SMALL(NAME, F, I, TO_I, TO_F)                                              \
     inline F NAME(F x, F* cos_out) {                                                               \

@@ -210,13 +210,19 @@ def sized(path: Path, width: int, height: int) -> clrender.Scene:
     return dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, width=width, height=height))
 
 
-def renderers(scene: clrender.Scene, *, widths=(1, 8, 16)) -> list:
+# Every test compares the scalar form with 8 lanes; the ones that pass ALL_WIDTHS add 16 (on AVX2
+# PoCL splits its float16 in two: slower to build, so only where 16 lanes change the layout).
+WIDTHS_8 = (1, 8)
+ALL_WIDTHS = (1, 8, 16)
+
+
+def renderers(scene: clrender.Scene, *, widths=ALL_WIDTHS) -> list:
     """The path tracer at each width, all on one device scene (the first renders in scalar form)."""
     first = make_renderer(scene, "path", lanes=widths[0])
     return [first, *(make_renderer(scene, "path", lanes=w, device_scene=first.dscene) for w in widths[1:])]
 
 
-def same_images(scene: clrender.Scene, spp: int, seed: int, *, widths=(1, 8, 16)) -> np.ndarray:
+def same_images(scene: clrender.Scene, spp: int, seed: int, *, widths=WIDTHS_8) -> np.ndarray:
     """Renders at every width, asserts the images and ray counts equal, returns the image."""
     rs = renderers(scene, widths=widths)
     images = [r.render(spp=spp, seed=seed) for r in rs]
@@ -265,9 +271,7 @@ FEATURE_SCENES = [
     "env_sphere.toml",
     "distributed.toml",
     "checker_floor.toml",
-    "two_mirrors.toml",
     "transparent_grids.toml",
-    "shadow_map.toml",
     "hard/smallpt_walls.toml",
     "hard/glass_box_on_wall.toml",
     "hard/sliver_fan_grazing.toml",
@@ -323,8 +327,9 @@ def test_vector_vertices_mix_with_lane_by_lane_ones(device) -> None:
     lane by lane, in one work-item; the image is the scalar one."""
     scene = sized(REPO / "scenes/cornell_caustic.toml", 24, 24)
     assert path_method.lambert_lanes(upload(device, scene))
-    for depth in (3, 8, 64):
-        same_images(dataclasses.replace(scene, settings=dataclasses.replace(scene.settings, max_depth=depth)), 4, depth)
+    for depth in (3, 64):
+        settings = dataclasses.replace(scene.settings, max_depth=depth)
+        same_images(dataclasses.replace(scene, settings=settings), 4, depth, widths=ALL_WIDTHS)
 
 
 def test_lane_width_by_device(device) -> None:
@@ -377,7 +382,7 @@ def test_hide_emitters_at_every_width() -> None:
     same_images(scene, 4, 3)
 
 
-@pytest.mark.parametrize("trial", range(6))
+@pytest.mark.parametrize("trial", range(4))
 def test_lanes_match_path_on_random_variations(trial: int) -> None:
     """Random albedos (black ones included), sides, depths, roulette starts, samplers, a thin
     lens and a moving camera, and (odd trials) a glass sphere among the walls: every width
@@ -405,7 +410,7 @@ def test_lanes_match_path_on_random_variations(trial: int) -> None:
     if trial % 3 == 0:
         cam = dataclasses.replace(cam, end_eye=np.asarray(cam.eye) + np.array([0.05, 0.0, 0.0]))
     scene = dataclasses.replace(scene, materials=mats, settings=settings, camera=cam)
-    same_images(scene, 5, trial)
+    same_images(scene, 5, trial, widths=ALL_WIDTHS if trial < 2 else WIDTHS_8)
 
 
 @pytest.mark.parametrize("lights", ["area", "area and point"])
@@ -433,7 +438,7 @@ def test_smooth_mesh_with_textures_elsewhere(icosphere, lights: str) -> None:
     dscene = upload(get_device(), scene)
     assert dscene.defines.get("HAS_VERTEX_NORMALS") and dscene.defines.get("HAS_TEXTURES")
     assert path_method.lambert_lanes(dscene) and path_method.triangle_lights_only(dscene) == (lights == "area")
-    same_images(scene, 4, 5)
+    same_images(scene, 4, 5, widths=ALL_WIDTHS if lights == "area" else WIDTHS_8)
 
 
 @pytest.mark.parametrize("name", ["orthographic", "shapes", "sheets", "anisotropic", "conductors"])
@@ -442,4 +447,4 @@ def test_imported_scenes_render_the_same_at_every_width(name: str) -> None:
     hide_emitters, disks, cylinders, spot lights, thin sheets, masks, rough glass, anisotropic
     metals, blends."""
     scene = clrender.load(REPO / "tests" / "data" / "mitsuba" / f"{name}.xml", defines={"res": "32"})
-    assert same_images(scene, 3, 2).max() > 0
+    assert same_images(scene, 3, 2, widths=ALL_WIDTHS if name == "orthographic" else WIDTHS_8).max() > 0

@@ -301,6 +301,15 @@ inline Ray lane_ray(v3 o, v3 d, floatL time, int j) {
     return r;
 }
 
+// Writes hit h into lane j of lanes_closest's outputs.
+inline void set_lane_hit(floatL* t, floatL* b1, floatL* b2, intL* kind, intL* index, int j, const Hit* h) {
+    set_lane_f(t, j, h->t);
+    set_lane_f(b1, j, h->b1);
+    set_lane_f(b2, j, h->b2);
+    ((int*)kind)[j] = h->kind;
+    ((int*)index)[j] = h->index;
+}
+
 // Closest hits of the rays in the lanes of `alive` (*kind PRIM_NONE on a miss and in other lanes).
 inline void lanes_closest(const Scene* s, v3 o, v3 d, floatL time, intL alive, floatL* t, floatL* b1, floatL* b2,
                           intL* kind, intL* index) {
@@ -313,11 +322,7 @@ inline void lanes_closest(const Scene* s, v3 o, v3 d, floatL time, intL alive, f
         Ray r = lane_ray(o, d, time, j);
         Hit h;
         if (!intersect_scene(s, &r, &h)) continue;
-        set_lane_f(t, j, h.t);
-        set_lane_f(b1, j, h.b1);
-        set_lane_f(b2, j, h.b2);
-        ((int*)kind)[j] = h.kind;
-        ((int*)index)[j] = h.index;
+        set_lane_hit(t, b1, b2, kind, index, j, &h);
     }
 #else
     floatL tmax = (floatL)(INFINITY);
@@ -360,11 +365,7 @@ inline void lanes_closest(const Scene* s, v3 o, v3 d, floatL time, intL alive, f
         if (h.kind == PRIM_NONE || !material_transmits(s, hit_material(s, &h))) continue;
         Ray rj = lane_ray(o, d, time, j);
         prefer_coincident_opaque(s, &rj, &h);
-        set_lane_f(t, j, h.t);
-        set_lane_f(b1, j, h.b1);
-        set_lane_f(b2, j, h.b2);
-        ((int*)kind)[j] = h.kind;
-        ((int*)index)[j] = h.index;
+        set_lane_hit(t, b1, b2, kind, index, j, &h);
     }
 #endif
 #endif

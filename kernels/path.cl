@@ -293,6 +293,15 @@ inline void add_light(PathLanes* P, intL seen, const ShadowLanes* sl) {
 }
 #endif
 
+// Lane j's shadow segment is st's (pending).
+inline void set_shadow_lane(ShadowLanes* sl, int j, const ShadowTest* st) {
+    v3_set_lane(&sl->o, j, st->ray.o);
+    v3_set_lane(&sl->d, j, st->ray.d);
+    set_lane_f(&sl->tmax, j, st->ray.tmax);
+    v3_set_lane(&sl->contribution, j, st->contribution);
+    ((int*)&sl->pending)[j] = -1;
+}
+
 // path_vertex for every lane of `lanes`, one after the other; returns those whose path ended.
 // Their shadow segments go to sl (pending), other lanes' entries are left as they are.
 inline intL general_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL lanes, floatL t, floatL b1,
@@ -315,13 +324,7 @@ inline intL general_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL
         set_lane_state(P, j, &st);
 #endif
         if (!goes_on) ((int*)&ending)[j] = -1;
-        if (sh.pending) {
-            v3_set_lane(&sl->o, j, sh.ray.o);
-            v3_set_lane(&sl->d, j, sh.ray.d);
-            set_lane_f(&sl->tmax, j, sh.ray.tmax);
-            v3_set_lane(&sl->contribution, j, sh.contribution);
-            ((int*)&sl->pending)[j] = -1;
-        }
+        if (sh.pending) set_shadow_lane(sl, j, &sh);
     }
     return ending;
 }
@@ -579,12 +582,7 @@ inline intL lambert_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL
             st.pending = 0;
             next_event(s, &s->materials[sh.material], &sh, v3_lane(wo, j), v3_lane(beta, j), (uint)lane_i(pixel, j),
                        (uint)lane_i(as_intL(sample), j), seed, lane_i(depth, j), ps, &st);
-            if (!st.pending) continue;
-            v3_set_lane(&shadows.o, j, st.ray.o);
-            v3_set_lane(&shadows.d, j, st.ray.d);
-            set_lane_f(&shadows.tmax, j, st.ray.tmax);
-            v3_set_lane(&shadows.contribution, j, st.contribution);
-            ((int*)&shadows.pending)[j] = -1;
+            if (st.pending) set_shadow_lane(&shadows, j, &st);
         }
         *sl = shadows;
     }

@@ -13,9 +13,10 @@
 // packet traversal (kernels/packet.cl) and the vector units do the work. The shading between
 // two traversals is path_vertex, lane by lane: every material, shape, light, texture and
 // camera of the scalar code, and the same operations in the same order at every width, so
-// every width renders the same image (tests compare them). Scenes of Lambertian triangles lit
-// by triangle area lights (LANE_LAMBERT) shade all lanes at once in vector form instead
-// (lambert_vertices, the same operations lane-wise).
+// every width renders the same image (tests compare them). Lanes that hit a Lambertian
+// triangle (LANE_LAMBERT) shade together in vector form instead (lambert_vertices, the same
+// operations lane-wise), and sample point, directional and triangle lights in vector form
+// too (LANE_LIGHTS, lambert_next_event).
 // requires: types.cl sampling.cl camera.cl scene.cl bvh.cl optics.cl lights.cl bsdf.cl film.cl lanes.cl packet.cl
 
 #ifndef MAX_DEPTH
@@ -490,7 +491,7 @@ inline v3 lambert_eval_l(LambertLanes m, intL active, v3 n, v3 ng, v3 wo, v3 wi,
     return v3_select(on, f, v3_splat((float3)(0.0f)));
 }
 
-#ifndef LANE_TRI_LIGHTS
+#ifndef LANE_LIGHTS
 // The SurfaceHit surface_at builds for lane j of a Lambertian triangle hit (for next_event).
 inline SurfaceHit lane_surface_hit(const Scene* s, int j, v3 p, v3 perr, v3 ng, v3 ns, intL front, LambertLanes m,
                                    int tri, float b1, float b2) {
@@ -516,10 +517,105 @@ inline SurfaceHit lane_surface_hit(const Scene* s, int j, v3 p, v3 perr, v3 ng, 
 }
 #endif
 
+#ifdef LANE_LIGHTS
+// next_event, in vector form, for the lanes of `nee`: Lambertian vertices at p (error bound
+// perr, geometric normal ng and shading normal n facing the ray) of paths carrying beta. Every
+// light is a point light without a cone, a directional light or a triangle area light of
+// untextured emission (LANE_LIGHTS: clrender/methods/path.py vector_lights), each lane
+// performing sample_one_light's and next_event's operations in their order. Writes sl for
+// every lane, pending for the lanes whose sample adds light when its segment is clear.
+inline void lambert_next_event(const Scene* s, v3 p, v3 perr, v3 ng, v3 n, v3 wo, v3 beta, LambertLanes m,
+                               intL active, intL nee, uintL upix, uintL sample, uint seed, intL depth,
+                               PathSampler ps, ShadowLanes* sl) {
+    floatL pick = path_rand_l(upix, sample, seed, depth, 0);
+    floatL ux, uy;
+    path_rand2_l(upix, sample, seed, depth, 1, ps, &ux, &uy);
+    intL light = TO_INTL(pick * (float)s->num_lights);
+    light = light < s->num_lights - 1 ? light : (intL)(s->num_lights - 1);  // min as builtins.cl
+    __global const float4* rows = (__global const float4*)s->lights;
+    // pos_type (row 0): position or direction, and the kind; power (row 1).
+    floatL kind = gather_f((__global const float*)s->lights, 4 * LIGHT_ROWS * light + 3);
+    intL directional = kind == (float)LIGHT_DIRECTIONAL, point = kind == (float)LIGHT_POINT;
+    v3 at = gather_v3(rows, LIGHT_ROWS * light), power = gather_v3(rows + 1, LIGHT_ROWS * light);
+
+    // Point lights: towards the position, intensity / d^2 (pdf 1); directional lights: against
+    // their direction, their irradiance, along wi without end. (Each only where a lane has one:
+    // other lanes would take v3_normalize's slow path on an area light's zero row.)
+    v3 wi = v3_splat((float3)(0.0f)), li = wi;
+    if (ANY_L(nee & point)) {
+        v3 to = v3_sub(at, p);
+        floatL d2 = v3_dot(to, to);
+        floatL dist = sqrt_l(d2);
+        wi = v3_select(point, v3_make(to.x / dist, to.y / dist, to.z / dist), wi);
+        li = v3_select(point, v3_make(power.x / d2, power.y / d2, power.z / d2), li);
+    }
+    if (ANY_L(nee & directional)) {
+        wi = v3_select(directional, v3_neg(v3_normalize(v3_select(directional, at, v3_splat((float3)(1.0f))))), wi);
+        li = v3_select(directional, power, li);
+    }
+    v3 target = at;
+    floatL pdf = (floatL)(1.0f);
+    intL lit = nee;
+#ifdef HAS_AREA_LIGHTS
+    // Triangle area lights: one of the light's triangles by area (the cdf), a point on it.
+    intL area = nee & !directional & !point;
+    if (ANY_L(area)) {
+        // The shape record (row 2): first, count (int bits), area, material; other lanes read
+        // light 0's cdf entry and material 0, unused.
+        intL shape = 4 * LIGHT_ROWS * light + 8;
+        __global const int* light_i = (__global const int*)s->lights;
+        intL first = area ? gather_i(light_i, shape) : (intL)(0), count = area ? gather_i(light_i, shape + 1) : (intL)(1);
+        floatL total = gather_f((__global const float*)s->lights, shape + 2);
+        intL lmat = area ? gather_i(light_i, shape + 3) : (intL)(0);
+        intL k = cdf_search_l(s->light_cdf, first, count, ux);
+        floatL c0 = k > 0 ? gather_f(s->light_cdf, first + (k > 0 ? k - 1 : (intL)(0))) : (floatL)(0.0f);
+        floatL c1 = gather_f(s->light_cdf, first + k);
+        floatL t = (ux - c0) / fmax_l(c1 - c0, (floatL)(FLT_MIN));
+        t = t < 0.0f ? (floatL)(0.0f) : t;  // clamp as builtins.cl: min(max(t, 0), hi)
+        floatL uxt = 0x1.fffffep-1f < t ? (floatL)(0x1.fffffep-1f) : t;
+        LambertLanes lm = gather_materials(s, lmat);
+        Corners lc = gather_corners(s, gather_i(s->light_tris, first + k));
+        floatL lb0, lb1, lb2;
+        sample_triangle_bary_l(uxt, uy, &lb0, &lb1, &lb2);
+        v3 x = v3_add(v3_add(v3_scale(lc.p0, lb0), v3_scale(lc.p1, lb1)), v3_scale(lc.p2, lb2));
+        v3 nl = v3_normalize(v3_cross(v3_sub(lc.p1, lc.p0), v3_sub(lc.p2, lc.p0)));
+        v3 tx = v3_sub(x, p);
+        floatL dx2 = v3_dot(tx, tx);
+        floatL dx = sqrt_l(dx2);
+        v3 wx = v3_make(tx.x / dx, tx.y / dx, tx.z / dx);
+        intL faces = (dx2 > 0.0f) & ((v3_dot(nl, wx) < 0.0f) | lm.two_sided);
+        floatL pdf_x = area_light_pdf_l(p, x, nl, total);
+        wi = v3_select(area, wx, wi);
+        li = v3_select(area, lm.emission, li);
+        target = v3_select(area, x, target);
+        pdf = area ? pdf_x : pdf;
+        lit = lit & (!area | faces);
+    }
+#endif
+    // next_event: a sample that carries light, where the BSDF is not zero, MIS-weighted
+    // against BSDF sampling unless the light is a delta one.
+    lit = lit & (pdf > 0.0f) & (max3_l(li) > 0.0f);
+    floatL pdf_b;
+    v3 f = lambert_eval_l(m, active, n, ng, wo, wi, &pdf_b);
+    floatL cos_i = abs_l(v3_dot(n, wi));
+    lit = lit & (max3_l(f) > 0.0f);
+    floatL pdf_l = pdf / (float)s->num_lights;
+    floatL w = (directional | point) ? (floatL)(1.0f) : power_heuristic_l(pdf_l, pdf_b);
+    // shadow_ray: spawn_ray along wi for directional lights, spawn_ray_to the sample otherwise
+    // (every surface blocks a path tracer's shadow ray).
+    v3 so = offset_ray_origin_l(p, perr, ng, v3_select(directional, wi, v3_sub(target, p)));
+    sl->o = so;
+    sl->d = v3_select(directional, wi, v3_sub(target, so));
+    sl->tmax = directional ? (floatL)(INFINITY) : (floatL)(1.0f - 1e-4f);
+    sl->contribution = v3_scale(v3_mul(v3_mul(beta, f), li), cos_i * w / pdf_l);
+    sl->pending = lit;
+}
+#endif
+
 // path_vertex, in vector form, for the lanes of `vec`: each hit a triangle whose material is
 // MAT_LAMBERT, in a LANE_LAMBERT scene (clrender/methods/path.py lambert_lanes: nothing
-// moves). Light sampling is vector code where every light is a triangle area light
-// (LANE_TRI_LIGHTS), else next_event lane by lane. Each lane performs
+// moves). Light sampling is vector code where every light is a point, directional or triangle
+// area light (LANE_LIGHTS: lambert_next_event), else next_event lane by lane. Each lane performs
 // path_vertex's operations in its order, so the image is the one path_vertex renders; tests
 // compare them. Runs before general_vertices: writes sl for every lane, pending for its own.
 // Returns the lanes of vec whose path ended.
@@ -570,8 +666,12 @@ inline intL lambert_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL
 
     // Next-event estimation: one light, chosen uniformly.
     intL nee = go & (max3_l(m.kd) > 0.0f);  // a black Lambertian is a delta BSDF to path_vertex
-#ifndef LANE_TRI_LIGHTS
-    // Some light is not a triangle area light: next_event lane by lane on the lane's SurfaceHit.
+#ifdef LANE_LIGHTS
+    if (s->num_lights > 0 && ANY_L(nee))
+        lambert_next_event(s, p, perr, ng, n, wo, beta, m, active, nee, upix, sample, seed, depth, ps, sl);
+#else
+    // Some light is another kind (a spot, a sphere, textured emission): next_event lane by lane
+    // on the lane's SurfaceHit.
     if (s->num_lights > 0 && ANY_L(nee)) {
         ShadowLanes shadows = *sl;  // addressed by lane: a copy, so the caller's stays in registers
         for (int j = 0; j < LANES; ++j) {
@@ -585,55 +685,6 @@ inline intL lambert_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL
             if (st.pending) set_shadow_lane(&shadows, j, &st);
         }
         *sl = shadows;
-    }
-#elif defined(HAS_AREA_LIGHTS)
-    // Every light is a triangle area light: all lanes at once, each on one of its triangles.
-    if (s->num_lights > 0 && ANY_L(nee)) {
-        floatL pick = path_rand_l(upix, sample, seed, depth, 0);
-        floatL ux, uy;
-        path_rand2_l(upix, sample, seed, depth, 1, ps, &ux, &uy);
-        // The light of each lane, and its shape record: first, count (int bits), area, material.
-        intL light = TO_INTL(pick * (float)s->num_lights);
-        light = light < s->num_lights - 1 ? light : (intL)(s->num_lights - 1);  // min as builtins.cl
-        intL shape = 4 * LIGHT_ROWS * light + 8;
-        __global const int* light_i = (__global const int*)s->lights;
-        intL first = gather_i(light_i, shape), count = gather_i(light_i, shape + 1);
-        floatL area = gather_f((__global const float*)s->lights, shape + 2);
-        intL lmat = gather_i(light_i, shape + 3);
-        intL k = cdf_search_l(s->light_cdf, first, count, ux);
-        floatL c0 = k > 0 ? gather_f(s->light_cdf, first + (k > 0 ? k - 1 : (intL)(0))) : (floatL)(0.0f);
-        floatL c1 = gather_f(s->light_cdf, first + k);
-        floatL t = (ux - c0) / fmax_l(c1 - c0, (floatL)(FLT_MIN));
-        t = t < 0.0f ? (floatL)(0.0f) : t;  // clamp as builtins.cl: min(max(t, 0), hi)
-        ux = 0x1.fffffep-1f < t ? (floatL)(0x1.fffffep-1f) : t;
-        intL ltri = gather_i(s->light_tris, first + k);
-        LambertLanes lm = {v3_splat((float3)(0.0f)), gather_v3((__global const float4*)s->materials + 4, MATERIAL_ROWS * lmat),
-                       two_sided_l(s, lmat)};
-        Corners lc = gather_corners(s, ltri);
-        floatL lb0, lb1, lb2;
-        sample_triangle_bary_l(ux, uy, &lb0, &lb1, &lb2);
-        v3 x = v3_add(v3_add(v3_scale(lc.p0, lb0), v3_scale(lc.p1, lb1)), v3_scale(lc.p2, lb2));
-        v3 nl = v3_normalize(v3_cross(v3_sub(lc.p1, lc.p0), v3_sub(lc.p2, lc.p0)));
-        v3 to = v3_sub(x, p);
-        floatL d2 = v3_dot(to, to);
-        floatL dist = sqrt_l(d2);
-        v3 wi = v3_make(to.x / dist, to.y / dist, to.z / dist);
-        intL lit = nee & (d2 > 0.0f) & ((v3_dot(nl, wi) < 0.0f) | lm.two_sided);
-        floatL pdf = area_light_pdf_l(p, x, nl, area);
-        lit = lit & (pdf > 0.0f) & (max3_l(lm.emission) > 0.0f);
-        floatL pdf_b;
-        v3 f = lambert_eval_l(m, active, n, ng, wo, wi, &pdf_b);
-        floatL cos_i = abs_l(v3_dot(n, wi));
-        lit = lit & (max3_l(f) > 0.0f);
-        // spawn_ray_to: every surface blocks a path tracer's shadow ray.
-        floatL pdf_l = pdf / (float)s->num_lights;
-        floatL w = power_heuristic_l(pdf_l, pdf_b);
-        v3 so = offset_ray_origin_l(p, perr, ng, v3_sub(x, p));
-        sl->o = so;
-        sl->d = v3_sub(x, so);
-        sl->tmax = (floatL)(1.0f - 1e-4f);
-        sl->contribution = v3_scale(v3_mul(v3_mul(beta, f), lm.emission), cos_i * w / pdf_l);
-        sl->pending = lit;
     }
 #endif
 

@@ -304,22 +304,25 @@ def test_scenes_without_a_tree(shapes: list) -> None:
 
 
 @pytest.mark.parametrize(
-    "name, lambert, tri_lights",
+    "name, lambert, lane_lights",
     [
-        ("cornell.toml", True, True),  # Lambertian walls, a triangle light
-        ("cornell_whitted.toml", True, False),  # Lambertian walls among Whitted materials, a point light
-        ("spheres.toml", True, False),  # Lambertian tiles, point and directional lights
-        ("textured_box.toml", False, False),  # textured materials read textures: lane by lane
-        ("env_sphere.toml", False, False),  # no triangle
-        ("distributed.toml", False, True),  # moving spheres: every lane alone
+        ("scenes/cornell.toml", True, True),  # Lambertian walls, a triangle light
+        ("scenes/cornell_whitted.toml", True, True),  # Lambertian walls among Whitted materials, a point light
+        ("scenes/spheres.toml", True, True),  # Lambertian tiles, point and directional lights
+        ("tests/data/mitsuba/sheets.xml", True, False),  # spot lights: light samples lane by lane
+        ("scenes/textured_box.toml", False, True),  # textured materials read textures: lane by lane
+        ("scenes/env_sphere.toml", False, True),  # no triangle
+        ("scenes/distributed.toml", False, True),  # moving spheres: every lane alone
     ],
 )
-def test_vector_vertices_where_they_apply(device, name: str, lambert: bool, tri_lights: bool) -> None:
+def test_vector_vertices_where_they_apply(device, name: str, lambert: bool, lane_lights: bool) -> None:
     """Vector Lambertian vertices wherever a MAT_LAMBERT triangle is and nothing moves; their
-    light samples in vector form where every light is a triangle area light."""
-    dscene = upload(device, clrender.load(REPO / "scenes" / name))
+    light samples in vector form where every light is a point, directional or (untextured)
+    triangle area light."""
+    path = REPO / name
+    dscene = upload(device, clrender.load(path, defines={"res": "8"}) if path.suffix == ".xml" else clrender.load(path))
     assert path_method.lambert_lanes(dscene) == lambert
-    assert path_method.triangle_lights_only(dscene) == tri_lights
+    assert path_method.vector_lights(dscene) == lane_lights
 
 
 def test_vector_vertices_mix_with_lane_by_lane_ones(device) -> None:
@@ -413,12 +416,13 @@ def test_lanes_match_path_on_random_variations(trial: int) -> None:
     same_images(scene, 5, trial, widths=ALL_WIDTHS if trial < 2 else WIDTHS_8)
 
 
-@pytest.mark.parametrize("lights", ["area", "area and point"])
+@pytest.mark.parametrize("lights", ["area", "area and point", "textured area and point"])
 def test_smooth_mesh_with_textures_elsewhere(icosphere, lights: str) -> None:
     """Vertex normals (a smooth ball, its normals jittered so they differ from the faces'; one
     corner's normal zero) on a Lambertian mesh, a textured wall next to it (HAS_TEXTURES: the
-    vector vertex bounds kd as texture_surface does) and, in one case, a point light (light
-    samples lane by lane): every width still renders the same image."""
+    vector vertex bounds kd and emission as texture_surface does), with a point light beside
+    the area light (light samples of both kinds in vector form) and an area light of textured
+    emission (light samples lane by lane): every width still renders the same image."""
     rng = np.random.default_rng(7)
     scene = sized(REPO / "scenes/cornell.toml", 23, 21)
     verts, faces = icosphere(2)
@@ -429,6 +433,9 @@ def test_smooth_mesh_with_textures_elsewhere(icosphere, lights: str) -> None:
     textured = clrender.load(REPO / "scenes/textured_box.toml")
     wall = next(i for i, m in enumerate(textured.materials) if m.textures)
     mats = [*scene.materials, textured.materials[wall]]
+    if lights.startswith("textured"):
+        light = next(i for i, m in enumerate(mats) if m.emission.max() > 0)
+        mats[light] = dataclasses.replace(mats[light], textures={"emission": textured.materials[wall].textures["kd"]})
     back = dataclasses.replace(scene.meshes[2], material=len(mats) - 1, uvs=np.zeros((2, 3, 2)))
     meshes = [*scene.meshes[:2], back, *scene.meshes[3:], ball]
     extra = []
@@ -437,7 +444,9 @@ def test_smooth_mesh_with_textures_elsewhere(icosphere, lights: str) -> None:
     scene = dataclasses.replace(scene, materials=mats, meshes=meshes, lights=extra)
     dscene = upload(get_device(), scene)
     assert dscene.defines.get("HAS_VERTEX_NORMALS") and dscene.defines.get("HAS_TEXTURES")
-    assert path_method.lambert_lanes(dscene) and path_method.triangle_lights_only(dscene) == (lights == "area")
+    assert path_method.lambert_lanes(dscene) and path_method.vector_lights(dscene) == (
+        lights != "textured area and point"
+    )
     same_images(scene, 4, 5, widths=ALL_WIDTHS if lights == "area" else WIDTHS_8)
 
 

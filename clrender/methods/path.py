@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..device_scene import LIGHT_AREA_TRIANGLES, is_lambert
+from ..device_scene import LIGHT_AREA_TRIANGLES, LIGHT_KIND, is_lambert
 from ..render import ImageKernel, Renderer
 from ..scene import Settings
 
@@ -39,21 +39,29 @@ def lambert_lanes(dscene) -> bool:
     return any(is_lambert(dscene.scene.materials[i]) for i in used)
 
 
-def triangle_lights_only(dscene) -> bool:
-    """Every light is a triangle area light: the vector vertex samples them in vector form."""
-    arrays = dscene.arrays
-    return bool(np.all(arrays.lights[: arrays.num_lights, 0, 3] == LIGHT_AREA_TRIANGLES))
+def vector_lights(dscene) -> bool:
+    """Every light is a point light without a cone, a directional light or a triangle area
+    light whose emission is untextured: the vector vertex samples them in vector form
+    (kernels/path.cl lambert_next_event)."""
+    if dscene.defines.get("HAS_SPOT_LIGHTS"):
+        return False
+    lights = dscene.arrays.lights[: dscene.arrays.num_lights]
+    kinds = lights[:, 0, 3]
+    if not np.all(np.isin(kinds, (LIGHT_KIND["point"], LIGHT_KIND["directional"], LIGHT_AREA_TRIANGLES))):
+        return False
+    materials = lights[kinds == LIGHT_AREA_TRIANGLES, 2, 3].view(np.int32)
+    return not any("emission" in dscene.scene.materials[i].textures for i in materials)
 
 
-def path_kernel(lanes: int, lambert: bool, tri_lights: bool = False) -> ImageKernel:
+def path_kernel(lanes: int, lambert: bool, lane_lights: bool = False) -> ImageKernel:
     """kernels/path.cl at `lanes` paths per work-item, Lambertian vertices in vector form where
-    `lambert`, their light samples too where `tri_lights`."""
+    `lambert`, their light samples too where `lane_lights`."""
     defines: dict[str, object] = {"LANES": lanes}
     if lanes > 1:
         defines["RAY_PACKET"] = lanes
         if lambert:
             defines["LANE_LAMBERT"] = True
-            defines["LANE_TRI_LIGHTS"] = tri_lights
+            defines["LANE_LIGHTS"] = lane_lights
     return ImageKernel("path.cl", "render_path", defines, lanes)
 
 
@@ -84,4 +92,4 @@ class PathRenderer(Renderer):
         lanes = self.requested_lanes
         if lanes is None:
             lanes = cpu_lanes() if self.variants and self.device.is_cpu else 1
-        return path_kernel(lanes, lambert_lanes(self.dscene), triangle_lights_only(self.dscene))
+        return path_kernel(lanes, lambert_lanes(self.dscene), vector_lights(self.dscene))

@@ -2,12 +2,15 @@
 
     git worktree add /tmp/old REV
     python benchmarks/ab_commits.py --old /tmp/old [--rounds 3]     # the timing table
+    python benchmarks/ab_commits.py --old /tmp/old --pairs 15       # renders alternating, warm
     python benchmarks/ab_commits.py --old /tmp/old --images         # every bundled scene x method
     python benchmarks/ab_commits.py --old /tmp/old --images --methods path
 
 Each render runs in its own process with that checkout's Python code and kernels (its own PoCL
 cache folder), old and new alternating, so a slow moment of the machine hits both. A case's time
-is the median over rounds of the median of 5 renders after a warm-up. Images are compared by a
+is the median over rounds of the median of 5 renders after a warm-up; with --pairs, both sides
+stay warm in their processes and render in turn, and new/old is the median of the pairs'
+ratios (the steadier figure when the machine's speed drifts). Images are compared by a
 hash of their float32 bytes (``--images``: 24x24, 2 spp, seed 3).
 """
 
@@ -63,6 +66,15 @@ if sys.argv[1] == "time":
     for i in range(5):
         t = time.perf_counter(); img = r.render(spp=spp, seed=i); times.append(time.perf_counter() - t)
     print(statistics.median(times), digest(img))
+elif sys.argv[1] == "serve":  # one render per line read, its seconds and digest printed
+    name, method, spp, size = sys.argv[2], sys.argv[3], int(sys.argv[4]), int(sys.argv[5])
+    path = root / name
+    scene = clrender.load(path, defines={"res": str(size)}) if path.suffix == ".xml" else resized(clrender.load(path), size)
+    r = make_renderer(scene, method)
+    r.render(spp=2)
+    print("ready", flush=True)
+    for line in sys.stdin:
+        t = time.perf_counter(); img = r.render(spp=spp, seed=0); print(time.perf_counter() - t, digest(img), flush=True)
 else:
     from clrender.scene import METHODS
     METHODS = sys.argv[2].split(",") if len(sys.argv) > 2 and sys.argv[2] else METHODS
@@ -85,6 +97,37 @@ def run(root: Path, *args: str) -> str:
     return out.stdout
 
 
+def paired(old_root: Path, name: str, method: str, spp: int, size: int, pairs: int) -> tuple[float, float, float, bool]:
+    """Both checkouts' renderers warm in their own processes, one render each in turn: the
+    median seconds of each side, the median of the pairs' new/old ratios, and whether the images
+    agree. Adjacent renders share the machine's moment, so drift cancels in the ratios."""
+    procs = {}
+    for side, root in (("old", old_root), ("new", NEW)):
+        env = {**os.environ, "AB_ROOT": str(root), "PYTHONPATH": str(root),
+               "POCL_CACHE_DIR": f"/tmp/ab_commits_pocl_{hashlib.sha1(str(root).encode()).hexdigest()[:8]}"}  # fmt: skip
+        args = [sys.executable, "-c", CHILD, "serve", name, method, str(spp), str(size)]
+        procs[side] = subprocess.Popen(
+            args, cwd=root, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
+        )
+    for proc in procs.values():
+        if proc.stdout.readline().strip() != "ready":
+            raise SystemExit(f"{name} {method}: a renderer did not start")
+    times: dict[str, list[float]] = {"old": [], "new": []}
+    digests: dict[str, str] = {}
+    for i in range(pairs):
+        for side in ("old", "new") if i % 2 == 0 else ("new", "old"):
+            procs[side].stdin.write("render\n")
+            procs[side].stdin.flush()
+            seconds, digests[side] = procs[side].stdout.readline().split()
+            times[side].append(float(seconds))
+    for proc in procs.values():
+        proc.stdin.close()
+        proc.wait()
+    ratio = statistics.median(b / a for a, b in zip(times["old"], times["new"], strict=True))
+    same = digests["old"] == digests["new"]
+    return statistics.median(times["old"]), statistics.median(times["new"]), ratio, same
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--old", type=Path, required=True, help="the other checkout (git worktree add ...)")
@@ -92,6 +135,7 @@ def main() -> None:
     p.add_argument("--images", action="store_true")
     p.add_argument("--methods", default="", help="--images: only these methods (comma-separated)")
     p.add_argument("--only", default="", help="timing: only the cases whose scene or method contains this")
+    p.add_argument("--pairs", type=int, default=0, help="timing: N renders per side, alternating in warm processes")
     args = p.parse_args()
     if args.images:
         old, new = run(args.old, "images", args.methods).splitlines(), run(NEW, "images", args.methods).splitlines()
@@ -102,6 +146,11 @@ def main() -> None:
     print(f"{'case':58s} {'old s':>8s} {'new s':>8s} {'new/old':>8s} image")
     for name, method, spp, size in CASES:
         if args.only not in f"{name} {method}":
+            continue
+        if args.pairs:
+            a, b, ratio, same = paired(args.old, name, method, spp, size, args.pairs)
+            label = "identical" if same else "differs"
+            print(f"{f'{name} {method} {size}x{size} {spp} spp':58s} {a:8.4f} {b:8.4f} {ratio:8.2f} {label}")
             continue
         times: dict[str, list[float]] = {"old": [], "new": []}
         digests: dict[str, str] = {}

@@ -21,6 +21,7 @@ LIGHT_KIND = {"point": 0, "spot": 0, "directional": 1}
 LIGHT_AREA_TRIANGLES, LIGHT_AREA_SPHERE = 2, 3
 MAT_FRESNEL, MAT_TWO_SIDED, MAT_RELATIVE_IOR, MAT_PLASTIC, MAT_NONLINEAR = 1, 2, 4, 8, 16  # kernels/types.cl
 MAT_CONDUCTOR, MAT_BECKMANN, MAT_THIN, MAT_MASK, MAT_BLEND, MAT_LAMBERT = 32, 64, 128, 256, 512, 1024
+MAT_SPECULAR = 2048
 MATERIAL_ROWS = 8  # float4 rows of a Material
 PLASTIC_TABLE_ROWS = microfacet.TABLE_SIZE // 4 // MATERIAL_ROWS  # a rough plastic's T table, after the materials
 PRIM_TRIANGLE, PRIM_SPHERE, PRIM_PLANE = 1, 2, 3  # kernels/types.cl
@@ -289,7 +290,7 @@ def _material_flags(m: Material) -> int:
     flags |= (MAT_PLASTIC if m.plastic else 0) | (MAT_NONLINEAR if m.nonlinear else 0)
     flags |= (MAT_CONDUCTOR if m.eta is not None else 0) | (MAT_BECKMANN if m.beckmann else 0)
     flags |= (MAT_THIN if m.thin else 0) | (MAT_MASK if m.opacity < 1.0 else 0)
-    return flags | (MAT_LAMBERT if is_lambert(m) else 0)
+    return flags | (MAT_LAMBERT if is_lambert(m) else 0) | (MAT_SPECULAR if is_specular(m) else 0)
 
 
 def is_lambert(m: Material) -> bool:
@@ -297,6 +298,17 @@ def is_lambert(m: Material) -> bool:
     tracer's vector vertex (kernels/path.cl lambert_vertices) shades."""
     plain = not (m.fresnel or m.plastic or m.thin or m.textures or m.blend is not None or m.eta is not None)
     return plain and m.opacity >= 1.0 and not (np.any(m.kr) or np.any(m.kt) or np.any(m.ks))
+
+
+def is_specular(m: Material) -> bool:
+    """Delta lobes only, untextured and not emitting: a smooth dielectric (kr and kt split by
+    the Fresnel term) or a mirror of constant kr (no conductor Fresnel term, nothing else):
+    what the path tracer's vector vertex (kernels/path.cl specular_vertices) shades."""
+    plain = not (m.plastic or m.thin or m.textures or m.blend is not None or m.eta is not None)
+    plain = plain and m.opacity >= 1.0 and m.roughness == 0.0 and m.alpha_v is None and not np.any(m.emission)
+    if not plain:
+        return False
+    return m.fresnel or (np.any(m.kr) and not (np.any(m.kd) or np.any(m.ks) or np.any(m.kt)))
 
 
 def _materials(scene: Scene) -> np.ndarray:

@@ -7,7 +7,7 @@
 // bits; tests check it at every width. Branches become per-lane selects, so both sides are
 // computed: only cheap, finite-safe ones. Masks are what comparisons give (-1/0 per lane for
 // vectors, 1/0 for scalars): they are combined with & | ! and selected with ?:, never counted.
-// requires: types.cl numerics.cl sampling.cl intersect.cl
+// requires: types.cl numerics.cl sampling.cl intersect.cl optics.cl
 
 #ifndef LANES
 #define LANES 1
@@ -140,6 +140,24 @@ inline v3 v3_normalize(v3 v) {
     return r;
 }
 
+// length as builtins.cl: direct for a normal squared length, else the library's, lane by lane.
+inline floatL v3_length(v3 v) {
+    floatL l2 = v3_dot(v, v);
+    floatL len = sqrt_l(l2);
+    intL odd = !((l2 >= FLT_MIN) & (l2 <= FLT_MAX));
+    if (ANY_L(odd))
+        for (int j = 0; j < LANES; ++j)
+            if (lane_i(odd, j)) set_lane_f(&len, j, length(v3_lane(v, j)));
+    return len;
+}
+
+// builtins.cl's clamp(x, 0, 1) (min(max(x, 0), 1) as it orders them) per coordinate.
+inline v3 v3_clamp_unit(v3 v) {
+    floatL zero = (floatL)(0.0f), one = (floatL)(1.0f);
+    v3 m = v3_make(v.x < zero ? zero : v.x, v.y < zero ? zero : v.y, v.z < zero ? zero : v.z);
+    return v3_make(one < m.x ? one : m.x, one < m.y ? one : m.y, one < m.z ? one : m.z);
+}
+
 // sampling.cl's rand_unit per lane (pixel, sample index, dimension).
 DEFINE_HASH_U32(hash_u32_l, uintL)
 inline floatL u32_to_unit_l(uintL x) { return TO_FLOATL(as_intL(x >> 8)) * (1.0f / 16777216.0f); }
@@ -211,6 +229,33 @@ inline void sample_triangle_bary_l(floatL ux, floatL uy, floatL* b0, floatL* b1,
     *b1 = lower ? h1 : ux - h2;
     *b2 = lower ? uy - h1 : h2;
     *b0 = fmax_l((floatL)(0.0f), 1.0f - *b1 - *b2);
+}
+
+// optics.cl's reflect_dir, refract_dir (*ok: no total internal reflection) and
+// fresnel_dielectric in lanes.
+inline v3 reflect_dir_l(v3 d, v3 n) {
+    floatL k = 2.0f * v3_dot(d, n);
+    return v3_make(d.x - k * n.x, d.y - k * n.y, d.z - k * n.z);
+}
+
+inline v3 refract_dir_l(v3 d, v3 n, floatL eta, intL* ok) {
+    floatL cos_i = -v3_dot(d, n);
+    floatL sin2_t = eta * eta * fmax_l((floatL)(0.0f), 1.0f - cos_i * cos_i);
+    *ok = !(sin2_t >= 1.0f);
+    floatL cos_t = sqrt_l(1.0f - sin2_t);  // NaN where *ok is not set: unused there
+    floatL k = eta * cos_i - cos_t;
+    return v3_make(eta * d.x + k * n.x, eta * d.y + k * n.y, eta * d.z + k * n.z);
+}
+
+inline floatL fresnel_dielectric_l(floatL cos_i, floatL eta) {
+    cos_i = cos_i < 0.0f ? (floatL)(0.0f) : cos_i;  // clamp as builtins.cl
+    cos_i = 1.0f < cos_i ? (floatL)(1.0f) : cos_i;
+    floatL sin2_t = (1.0f - cos_i * cos_i) / (eta * eta);
+    floatL cos_t = sqrt_l(1.0f - sin2_t);
+    floatL r_par = (eta * cos_i - cos_t) / (eta * cos_i + cos_t);
+    floatL r_perp = (cos_i - eta * cos_t) / (cos_i + eta * cos_t);
+    floatL f = 0.5f * (r_par * r_par + r_perp * r_perp);
+    return sin2_t >= 1.0f ? (floatL)(1.0f) : f;
 }
 
 // numerics.cl's next_float_up / next_float_down and offset_ray_origin.

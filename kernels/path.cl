@@ -425,8 +425,8 @@ inline LambertLanes gather_materials(const Scene* s, intL mat) {
                       two_sided_l(s, mat)};
 #ifdef HAS_TEXTURES
     // texture_surface's bounds on an untextured material's kd and emission.
-    floatL zero = (floatL)(0.0f), one = (floatL)(1.0f);
-    m.kd = v3_make(fmin_l(fmax_l(m.kd.x, zero), one), fmin_l(fmax_l(m.kd.y, zero), one), fmin_l(fmax_l(m.kd.z, zero), one));
+    floatL zero = (floatL)(0.0f);
+    m.kd = v3_clamp_unit(m.kd);
     m.emission = v3_make(fmax_l(m.emission.x, zero), fmax_l(m.emission.y, zero), fmax_l(m.emission.z, zero));
 #endif
     return m;
@@ -457,13 +457,7 @@ inline v3 lanes_shading_normal(const Scene* s, intL tri, floatL b1, floatL b2, v
     v3 n1 = v3_make(gather_f(s->tri_nrm, k + 3), gather_f(s->tri_nrm, k + 4), gather_f(s->tri_nrm, k + 5));
     v3 n2 = v3_make(gather_f(s->tri_nrm, k + 6), gather_f(s->tri_nrm, k + 7), gather_f(s->tri_nrm, k + 8));
     v3 n = v3_add(v3_add(v3_scale(n0, b0), v3_scale(n1, b1)), v3_scale(n2, b2));
-    // length as builtins.cl: direct for a normal squared length, else the library's, lane by lane.
-    floatL l2 = v3_dot(n, n);
-    floatL len = sqrt_l(l2);
-    intL odd = !((l2 >= FLT_MIN) & (l2 <= FLT_MAX));
-    if (ANY_L(odd))
-        for (int j = 0; j < LANES; ++j)
-            if (lane_i(odd, j)) set_lane_f(&len, j, length(v3_lane(n, j)));
+    floatL len = v3_length(n);
     v3 wound = v3_select(front, ng, v3_neg(ng));
     n = v3_make(n.x / len, n.y / len, n.z / len);
     n = v3_select(v3_dot(n, wound) < 0.0f, v3_neg(n), n);
@@ -524,36 +518,44 @@ inline SurfaceHit lane_surface_hit(const Scene* s, int j, v3 p, v3 perr, v3 ng, 
 // untextured emission (LANE_LIGHTS: clrender/methods/path.py vector_lights), each lane
 // performing sample_one_light's and next_event's operations in their order. Writes sl for
 // every lane, pending for the lanes whose sample adds light when its segment is clear.
-inline void lambert_next_event(const Scene* s, v3 p, v3 perr, v3 ng, v3 n, v3 wo, v3 beta, LambertLanes m,
-                               intL active, intL nee, uintL upix, uintL sample, uint seed, intL depth,
-                               PathSampler ps, ShadowLanes* sl) {
+// (Inlined: as a call, with its vectors passed through memory, the Cornell box ran 1.05x slower.)
+inline __attribute__((always_inline)) void lambert_next_event(const Scene* s, v3 p, v3 perr, v3 ng, v3 n, v3 wo,
+                                                              v3 beta, LambertLanes m, intL active, intL nee,
+                                                              uintL upix, uintL sample, uint seed, intL depth,
+                                                              PathSampler ps, ShadowLanes* sl) {
     floatL pick = path_rand_l(upix, sample, seed, depth, 0);
     floatL ux, uy;
     path_rand2_l(upix, sample, seed, depth, 1, ps, &ux, &uy);
     intL light = TO_INTL(pick * (float)s->num_lights);
     light = light < s->num_lights - 1 ? light : (intL)(s->num_lights - 1);  // min as builtins.cl
     __global const float4* rows = (__global const float4*)s->lights;
+#ifdef LANE_DELTA_LIGHTS
     // pos_type (row 0): position or direction, and the kind; power (row 1).
     floatL kind = gather_f((__global const float*)s->lights, 4 * LIGHT_ROWS * light + 3);
     intL directional = kind == (float)LIGHT_DIRECTIONAL, point = kind == (float)LIGHT_POINT;
-    v3 at = gather_v3(rows, LIGHT_ROWS * light), power = gather_v3(rows + 1, LIGHT_ROWS * light);
+#else
+    intL directional = (intL)(0), point = (intL)(0);  // triangle area lights only
+#endif
 
     // Point lights: towards the position, intensity / d^2 (pdf 1); directional lights: against
     // their direction, their irradiance, along wi without end. (Each only where a lane has one:
     // other lanes would take v3_normalize's slow path on an area light's zero row.)
-    v3 wi = v3_splat((float3)(0.0f)), li = wi;
-    if (ANY_L(nee & point)) {
-        v3 to = v3_sub(at, p);
-        floatL d2 = v3_dot(to, to);
-        floatL dist = sqrt_l(d2);
-        wi = v3_select(point, v3_make(to.x / dist, to.y / dist, to.z / dist), wi);
-        li = v3_select(point, v3_make(power.x / d2, power.y / d2, power.z / d2), li);
+    v3 wi = v3_splat((float3)(0.0f)), li = wi, target = wi;
+    if (ANY_L(nee & (point | directional))) {
+        v3 at = gather_v3(rows, LIGHT_ROWS * light), power = gather_v3(rows + 1, LIGHT_ROWS * light);
+        target = at;
+        if (ANY_L(nee & point)) {
+            v3 to = v3_sub(at, p);
+            floatL d2 = v3_dot(to, to);
+            floatL dist = sqrt_l(d2);
+            wi = v3_select(point, v3_make(to.x / dist, to.y / dist, to.z / dist), wi);
+            li = v3_select(point, v3_make(power.x / d2, power.y / d2, power.z / d2), li);
+        }
+        if (ANY_L(nee & directional)) {
+            wi = v3_select(directional, v3_neg(v3_normalize(v3_select(directional, at, v3_splat((float3)(1.0f))))), wi);
+            li = v3_select(directional, power, li);
+        }
     }
-    if (ANY_L(nee & directional)) {
-        wi = v3_select(directional, v3_neg(v3_normalize(v3_select(directional, at, v3_splat((float3)(1.0f))))), wi);
-        li = v3_select(directional, power, li);
-    }
-    v3 target = at;
     floatL pdf = (floatL)(1.0f);
     intL lit = nee;
 #ifdef HAS_AREA_LIGHTS
@@ -567,13 +569,18 @@ inline void lambert_next_event(const Scene* s, v3 p, v3 perr, v3 ng, v3 n, v3 wo
         intL first = area ? gather_i(light_i, shape) : (intL)(0), count = area ? gather_i(light_i, shape + 1) : (intL)(1);
         floatL total = gather_f((__global const float*)s->lights, shape + 2);
         intL lmat = area ? gather_i(light_i, shape + 3) : (intL)(0);
+        __global const float4* rows_m = (__global const float4*)s->materials;
         intL k = cdf_search_l(s->light_cdf, first, count, ux);
         floatL c0 = k > 0 ? gather_f(s->light_cdf, first + (k > 0 ? k - 1 : (intL)(0))) : (floatL)(0.0f);
         floatL c1 = gather_f(s->light_cdf, first + k);
         floatL t = (ux - c0) / fmax_l(c1 - c0, (floatL)(FLT_MIN));
         t = t < 0.0f ? (floatL)(0.0f) : t;  // clamp as builtins.cl: min(max(t, 0), hi)
         floatL uxt = 0x1.fffffep-1f < t ? (floatL)(0x1.fffffep-1f) : t;
-        LambertLanes lm = gather_materials(s, lmat);
+        LambertLanes lm = {v3_splat((float3)(0.0f)), gather_v3(rows_m + 4, MATERIAL_ROWS * lmat), two_sided_l(s, lmat)};
+#ifdef HAS_TEXTURES
+        floatL zero = (floatL)(0.0f);  // texture_surface's bound on an untextured emission
+        lm.emission = v3_make(fmax_l(lm.emission.x, zero), fmax_l(lm.emission.y, zero), fmax_l(lm.emission.z, zero));
+#endif
         Corners lc = gather_corners(s, gather_i(s->light_tris, first + k));
         floatL lb0, lb1, lb2;
         sample_triangle_bary_l(uxt, uy, &lb0, &lb1, &lb2);
@@ -727,6 +734,151 @@ inline intL lambert_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL
     P->prev_delta = prev_delta;
     return ending;
 }
+#ifdef LANE_SPECULAR
+#ifdef HAS_SPHERES
+// surface_point for the lanes' sphere hits (sphere `sphere` at distance t along o + t d), then
+// orient_normals: point, error bound and normal facing the ray, on the side `front`. Lanes
+// outside `hit` get a point on sphere 0, unused.
+inline void lanes_sphere_surface(const Scene* s, intL hit, intL sphere, v3 o, v3 d, floatL t, v3* p, v3* perr,
+                                 v3* ng, intL* front) {
+    __global const float4* rows = s->spheres;
+    v3 c = gather_v3(rows, sphere);
+    floatL radius = gather_f((__global const float*)rows, 4 * sphere + 3);
+    v3 td = v3_scale(d, t);
+    // (Other lanes measure a unit vector: their t may be infinite, and v3_length would take its
+    // slow path there.)
+    v3 v = v3_select(hit, v3_sub(v3_add(o, td), c), v3_make((floatL)(1.0f), (floatL)(0.0f), (floatL)(0.0f)));
+    v3 q = v3_add(c, v3_scale(v, radius / v3_length(v)));
+    v3 e = v3_sub(q, c);
+    e = v3_make(abs_l(c.x) + abs_l(e.x), abs_l(c.y) + abs_l(e.y), abs_l(c.z) + abs_l(e.z));
+    e = v3_scale(e, (floatL)(gamma_n(6)));
+#ifdef cl_khr_fp64
+    // surface_point's second way to the point, o + t d, where its bound is tighter.
+    v3 er = v3_make(abs_l(o.x) + abs_l(td.x), abs_l(o.y) + abs_l(td.y), abs_l(o.z) + abs_l(td.z));
+    er = v3_scale(er, (floatL)(gamma_n(10)));
+    intL by_ray = er.x + er.y + er.z < e.x + e.y + e.z;
+    q = v3_select(by_ray, v3_add(o, td), q);
+    e = v3_select(by_ray, er, e);
+#endif
+    v3 n = v3_sub(q, c);
+    n = v3_normalize(v3_make(n.x / radius, n.y / radius, n.z / radius));
+    *front = v3_dot(d, n) < 0.0f;
+    *ng = v3_select(*front, n, v3_neg(n));
+    *p = q;
+    *perr = e;
+}
+#endif
+
+// path_vertex, in vector form, for the lanes of `spec`: each hit a triangle or a sphere whose
+// material is MAT_SPECULAR (clrender/device_scene.py is_specular: a smooth dielectric or a
+// mirror of kr alone; untextured, not emitting), in a LANE_LAMBERT scene. A delta BSDF takes no
+// light sample: the vertex samples the BSDF (surface_sample's smooth dielectric and mirror
+// cases, as bsdf_sample reaches them) and plays Russian roulette, each lane performing
+// path_vertex's operations in its order. Returns the lanes of spec whose path ended.
+inline intL specular_vertices(const Scene* s, PathLanes* P, intL spec, floatL t, floatL b1, floatL b2, intL kind,
+                              intL index, intL pixel, uint seed) {
+    v3 o = P->o, d = P->d, beta = P->beta, prev_p = P->prev_p;
+    floatL prev_pdf = P->prev_pdf, eta2 = P->eta2;
+    intL depth = P->depth, prev_delta = P->prev_delta;
+    uintL sample = P->index, upix = as_uintL(pixel);
+
+    // surface_at: point, error bound, normals facing the ray (shading = geometric on spheres).
+    v3 p = v3_splat((float3)(0.0f)), perr = p, ng = p, n = p;
+    intL front = (intL)(0), mat = (intL)(0);
+    intL on_tri = spec & (kind == PRIM_TRIANGLE);
+    if (ANY_L(on_tri)) {
+        intL tri = on_tri ? index : (intL)(0);
+        v3 tp, te, tn;
+        intL tf;
+        lanes_surface(gather_corners(s, tri), b1, b2, d, &tp, &te, &tn, &tf);
+#ifdef HAS_VERTEX_NORMALS
+        v3 ts = lanes_shading_normal(s, tri, b1, b2, tn, tf);
+#else
+        v3 ts = tn;
+#endif
+        p = v3_select(on_tri, tp, p);
+        perr = v3_select(on_tri, te, perr);
+        ng = v3_select(on_tri, tn, ng);
+        n = v3_select(on_tri, ts, n);
+        front = on_tri ? tf : front;
+        mat = on_tri ? gather_i(s->tri_mat, tri) : mat;
+    }
+#ifdef HAS_SPHERES
+    intL on_sphere = spec & (kind == PRIM_SPHERE);
+    if (ANY_L(on_sphere)) {
+        intL sphere = on_sphere ? index : (intL)(0);
+        v3 sp, se, sn;
+        intL sf;
+        lanes_sphere_surface(s, on_sphere, sphere, o, d, t, &sp, &se, &sn, &sf);
+        p = v3_select(on_sphere, sp, p);
+        perr = v3_select(on_sphere, se, perr);
+        ng = v3_select(on_sphere, sn, ng);
+        n = v3_select(on_sphere, sn, n);
+        front = on_sphere ? sf : front;
+        mat = on_sphere ? gather_i(s->sphere_mat, sphere) : mat;
+    }
+#endif
+    __global const float4* rows = (__global const float4*)s->materials;
+    intL row = MATERIAL_ROWS * mat;
+    // params.y (row 5, lane 1): the MAT_* flags; ks_ior.w (row 1, lane 3): the relative index.
+    intL flags = gather_i((__global const int*)s->materials, 4 * row + 4 * 5 + 1);
+    floatL ior = gather_f((__global const float*)s->materials, 4 * row + 4 + 3);
+    v3 kr = gather_v3(rows + 2, row), kt = gather_v3(rows + 3, row);
+#ifdef HAS_TEXTURES
+    kr = v3_clamp_unit(kr);  // texture_surface's bounds on an untextured kr
+#endif
+    intL active = front | ((flags & MAT_TWO_SIDED) != 0);
+    intL fresnel = (flags & MAT_FRESNEL) != 0;
+
+    // Nothing is emitted; another segment would exceed the depth limit; no light sample.
+    intL ending = spec & (depth + 1 >= MAX_DEPTH);
+    intL go = spec & !ending;
+    v3 wo = v3_neg(v3_normalize(d));
+    floatL co = v3_dot(n, wo);
+    // A smooth dielectric reflects with probability F, else refracts (with fr < 1 refract_dir
+    // cannot fail; where rounding says otherwise wi stays no_sample's n). A mirror reflects.
+    floatL ux = path_rand_l(upix, sample, seed, depth, 3);
+    floatL eta = front ? ior : 1.0f / ior;
+    floatL fr = fresnel_dielectric_l(co, eta);
+    intL reflects = !fresnel | (ux < fr);
+    intL refracted;
+    v3 wt = refract_dir_l(v3_neg(wo), n, 1.0f / eta, &refracted);
+    v3 wi = v3_select(reflects, reflect_dir_l(v3_neg(wo), n), v3_select(refracted, wt, n));
+    floatL e2 = eta * eta;
+    v3 weight = v3_select(reflects, kr, v3_make(kt.x / e2, kt.y / e2, kt.z / e2));
+    floatL pdf = reflects ? (fresnel ? fr : (floatL)(1.0f)) : 1.0f - fr;
+    intL scattered = go & active & (co > 0.0f) & (max3_l(weight) > 0.0f);
+    ending = ending | (go & !scattered);
+    beta = v3_select(scattered, v3_mul(beta, weight), beta);
+    eta2 = scattered ? eta2 * (reflects ? (floatL)(1.0f) : e2) : eta2;
+    prev_pdf = scattered ? pdf : prev_pdf;
+    prev_delta = scattered ? (intL)(-1) : prev_delta;
+    prev_p = v3_select(scattered, p, prev_p);
+    o = v3_select(scattered, offset_ray_origin_l(p, perr, ng, wi), o);
+    d = v3_select(scattered, wi, d);
+
+    // Russian roulette once RR_DEPTH segments were traced.
+    intL rr = scattered & (depth + 1 >= RR_DEPTH);
+    if (ANY_L(rr)) {
+        floatL q = fmin_l(max3_l(beta) * eta2, (floatL)(0.95f));
+        intL killed = rr & (path_rand_l(upix, sample, seed, depth, 6) >= q);
+        ending = ending | killed;
+        intL survived = rr & !killed;
+        beta = v3_select(survived, v3_make(beta.x / q, beta.y / q, beta.z / q), beta);
+    }
+    depth = spec ? depth + 1 : depth;
+
+    P->o = o;
+    P->d = d;
+    P->beta = beta;
+    P->prev_p = prev_p;
+    P->prev_pdf = prev_pdf;
+    P->eta2 = eta2;
+    P->depth = depth;
+    P->prev_delta = prev_delta;
+    return ending;
+}
+#endif  // LANE_SPECULAR
 #endif  // LANE_LAMBERT
 
 // The lanes of `start` begin their next samples (index done + sample_start) with camera rays.
@@ -828,6 +980,21 @@ __kernel void render_path(SCENE_PARAMS, FILM_PARAMS) {
 #endif
         if (ANY_L(vec)) ending = lambert_vertices(&s, &P, &sl, vec, b1, b2, index, pixel, seed, ps);
         rest = busy & !vec;
+#ifdef LANE_SPECULAR
+        // Lanes on a smooth dielectric or a mirror (triangle or sphere) too.
+        intL spec = rest & (kind != PRIM_NONE);
+        intL spec_mat = kind == PRIM_TRIANGLE ? gather_i(s.tri_mat, (spec & (kind == PRIM_TRIANGLE)) ? index : (intL)(0))
+                                               : (intL)(0);
+#ifdef HAS_SPHERES
+        spec_mat = kind == PRIM_SPHERE ? gather_i(s.sphere_mat, (spec & (kind == PRIM_SPHERE)) ? index : (intL)(0))
+                                       : spec_mat;
+#endif
+        spec = spec & ((gather_i((__global const int*)s.materials, 4 * MATERIAL_ROWS * spec_mat + 4 * 5 + 1) &
+                        MAT_SPECULAR) != 0);
+        spec = spec & ((kind == PRIM_TRIANGLE) | (kind == PRIM_SPHERE));
+        if (ANY_L(spec)) ending = ending | specular_vertices(&s, &P, spec, t, b1, b2, kind, index, pixel, seed);
+        rest = rest & !spec;
+#endif
 #ifndef HAS_ENVMAP
         // Escaped paths see the constant background (path_vertex's first case, in vector form).
         intL escaped = rest & (kind == PRIM_NONE);

@@ -70,6 +70,8 @@ typedef struct {
                           // eta.w, the other's offset from this record in k.w (int bits)
 #define MAT_LAMBERT 1024  // the BSDF is kd / pi alone, kd and emission untextured (the path tracer's
                           // vector vertex, kernels/path.cl lambert_vertices)
+#define MAT_SPECULAR 2048  // delta lobes only (a smooth dielectric, or a mirror of kr alone), untextured,
+                           // not emitting (kernels/path.cl specular_vertices)
 
 typedef struct {
     float4 kd_exponent;  // diffuse reflectance rgb, Phong exponent

@@ -12,7 +12,7 @@ import pytest
 
 import clrender
 from clrender.device import get_device
-from clrender.device_scene import is_lambert, upload
+from clrender.device_scene import is_lambert, is_specular, upload
 from clrender.methods import make_renderer
 from clrender.methods import path as path_method
 from clrender.testing import run_kernel
@@ -118,6 +118,35 @@ __kernel void numerics_k(__global const float* v, __global const float* p, __glo
         }
     }
 }
+__kernel void optics_k(__global const float* d, __global const float* n, __global const float* eta,
+                       __global float* lanes, __global float* scalar) {
+    int i = get_global_id(0);
+    v3 dv, nv;
+    for (int j = 0; j < LANES; ++j) {
+        v3_set_lane(&dv, j, vload3(LANES * i + j, d));
+        v3_set_lane(&nv, j, vload3(LANES * i + j, n));
+    }
+    floatL ev = LOADL(i, eta);
+    intL ok;
+    v3 r = reflect_dir_l(dv, nv), t = refract_dir_l(dv, nv, ev, &ok);
+    floatL f = fresnel_dielectric_l(-v3_dot(dv, nv), ev);
+    for (int j = 0; j < LANES; ++j) {
+        int e = LANES * i + j;
+        float3 dj = vload3(e, d), nj = vload3(e, n);
+        float3 rj = reflect_dir(dj, nj), tj = (float3)(0.0f);
+        bool okj = refract_dir(dj, nj, eta[e], &tj);
+        bool okl = lane_i(ok, j) != 0;
+        float l[9] = {lane_f(r.x, j), lane_f(r.y, j), lane_f(r.z, j), okl ? lane_f(t.x, j) : 0.0f,
+                      okl ? lane_f(t.y, j) : 0.0f, okl ? lane_f(t.z, j) : 0.0f, okl ? 1.0f : 0.0f,
+                      lane_f(f, j), 0.0f};
+        float sc[9] = {rj.x, rj.y, rj.z, tj.x, tj.y, tj.z, okj ? 1.0f : 0.0f,
+                       fresnel_dielectric(-dot(dj, nj), eta[e]), 0.0f};
+        for (int c = 0; c < 8; ++c) {
+            OUT(lanes, 8, e, c) = l[c];
+            OUT(scalar, 8, e, c) = sc[c];
+        }
+    }
+}
 """
 
 
@@ -203,6 +232,23 @@ def test_numerics_lanes_match_scalar(lanes: int) -> None:
     w = unit_vectors(rng, n)
     out_lanes, scalar = run("numerics_k", [v, p, perr, ng, w], n, 8, lanes)
     same_bits(out_lanes, scalar)
+
+
+@pytest.mark.parametrize("lanes", WIDTHS)
+def test_optics_lanes_match_scalar(lanes: int) -> None:
+    """reflect_dir, refract_dir (total internal reflection included) and fresnel_dielectric on
+    random directions and indices, from both sides, at normal and grazing incidence."""
+    rng = np.random.default_rng(6)
+    n = 4096
+    normal = unit_vectors(rng, n)
+    d = unit_vectors(rng, n)
+    d[:4] = -normal[:4]  # normal incidence
+    d[4:8] = np.cross(normal[4:8], unit_vectors(rng, 4))  # grazing (perpendicular to n)
+    d[4:8] /= np.linalg.norm(d[4:8], axis=1, keepdims=True)
+    eta = rng.choice([1.0 / 1.5, 1.5, 1.0, 1.0 / 2.4, 1.33], n).astype(np.float32)
+    out_lanes, scalar = run("optics_k", [d.astype(np.float32), normal.astype(np.float32), eta], n, 8, lanes)
+    same_bits(out_lanes, scalar)
+    assert 0 < scalar[:, 6].mean() < 1  # some rays refract, some are totally reflected
 
 
 def sized(path: Path, width: int, height: int) -> clrender.Scene:
@@ -304,25 +350,48 @@ def test_scenes_without_a_tree(shapes: list) -> None:
 
 
 @pytest.mark.parametrize(
-    "name, lambert, lane_lights",
+    "name, lambert, lane_lights, specular",
     [
-        ("scenes/cornell.toml", True, True),  # Lambertian walls, a triangle light
-        ("scenes/cornell_whitted.toml", True, True),  # Lambertian walls among Whitted materials, a point light
-        ("scenes/spheres.toml", True, True),  # Lambertian tiles, point and directional lights
-        ("tests/data/mitsuba/sheets.xml", True, False),  # spot lights: light samples lane by lane
-        ("scenes/textured_box.toml", False, True),  # textured materials read textures: lane by lane
-        ("scenes/env_sphere.toml", False, True),  # no triangle
-        ("scenes/distributed.toml", False, True),  # moving spheres: every lane alone
+        ("scenes/cornell.toml", True, True, False),  # Lambertian walls, a triangle light
+        ("scenes/cornell_caustic.toml", True, True, True),  # and a glass and a mirror sphere
+        ("scenes/cornell_whitted.toml", True, True, False),  # Whitted materials, a point light
+        ("scenes/spheres.toml", True, True, False),  # Lambertian tiles, point and directional lights
+        ("tests/data/mitsuba/materials.xml", True, True, True),  # glass, a mirror, a rough metal
+        ("tests/data/mitsuba/conductors.xml", True, True, False),  # conductors' Fresnel terms: lane by lane
+        ("tests/data/mitsuba/sheets.xml", True, False, False),  # spot lights: light samples lane by lane
+        ("scenes/textured_box.toml", False, True, False),  # textured materials read textures: lane by lane
+        ("scenes/env_sphere.toml", False, True, False),  # no triangle
+        ("scenes/distributed.toml", False, True, False),  # moving spheres: every lane alone
     ],
 )
-def test_vector_vertices_where_they_apply(device, name: str, lambert: bool, lane_lights: bool) -> None:
+def test_vector_vertices_where_they_apply(device, name: str, lambert: bool, lane_lights: bool, specular: bool) -> None:
     """Vector Lambertian vertices wherever a MAT_LAMBERT triangle is and nothing moves; their
     light samples in vector form where every light is a point, directional or (untextured)
-    triangle area light."""
+    triangle area light; vector specular vertices where a smooth dielectric or a plain mirror
+    is hit as well."""
     path = REPO / name
     dscene = upload(device, clrender.load(path, defines={"res": "8"}) if path.suffix == ".xml" else clrender.load(path))
     assert path_method.lambert_lanes(dscene) == lambert
     assert path_method.vector_lights(dscene) == lane_lights
+    assert path_method.specular_lanes(dscene) == specular
+
+
+def test_specular_materials() -> None:
+    """MAT_SPECULAR: delta lobes only, untextured, not emitting."""
+    base = clrender.scene.Material("m", np.zeros(3), np.zeros(3), 1.0, np.full(3, 0.9), np.zeros(3), 1.5, np.zeros(3))
+    glass = dataclasses.replace(base, fresnel=True, kt=np.ones(3))
+    assert is_specular(base) and is_specular(glass)
+    for other in [
+        dataclasses.replace(glass, roughness=0.1),  # rough glass
+        dataclasses.replace(base, kd=np.full(3, 0.1)),  # a mirror over a diffuse lobe
+        dataclasses.replace(base, kt=np.full(3, 0.5)),  # Whitted's kr + kt without Fresnel
+        dataclasses.replace(base, eta=np.ones(3), k=np.ones(3)),  # a conductor's Fresnel term
+        dataclasses.replace(glass, emission=np.ones(3)),
+        dataclasses.replace(glass, thin=True),
+        dataclasses.replace(glass, opacity=0.5),
+        dataclasses.replace(base, kr=np.zeros(3)),  # black: nothing to reflect
+    ]:
+        assert not is_specular(other)
 
 
 def test_vector_vertices_mix_with_lane_by_lane_ones(device) -> None:

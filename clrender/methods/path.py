@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..device_scene import LIGHT_AREA_TRIANGLES, LIGHT_KIND, is_lambert
+from ..device_scene import LIGHT_AREA_TRIANGLES, LIGHT_KIND, is_lambert, is_specular
 from ..render import ImageKernel, Renderer
 from ..scene import Settings
 
@@ -39,6 +39,15 @@ def lambert_lanes(dscene) -> bool:
     return any(is_lambert(dscene.scene.materials[i]) for i in used)
 
 
+def specular_lanes(dscene) -> bool:
+    """kernels/path.cl's vector specular vertex applies (with the Lambertian one's layout:
+    lambert_lanes): some triangle's or sphere's material is MAT_SPECULAR
+    (device_scene.is_specular)."""
+    arrays = dscene.arrays
+    used = np.unique(np.concatenate([arrays.tri_mat, arrays.sphere_mat]))
+    return lambert_lanes(dscene) and any(is_specular(dscene.scene.materials[i]) for i in used)
+
+
 def vector_lights(dscene) -> bool:
     """Every light is a point light without a cone, a directional light or a triangle area
     light whose emission is untextured: the vector vertex samples them in vector form
@@ -53,15 +62,21 @@ def vector_lights(dscene) -> bool:
     return not any("emission" in dscene.scene.materials[i].textures for i in materials)
 
 
-def path_kernel(lanes: int, lambert: bool, lane_lights: bool = False) -> ImageKernel:
+def path_kernel(
+    lanes: int, lambert: bool, lane_lights: bool = False, specular: bool = False, delta_lights: bool = True
+) -> ImageKernel:
     """kernels/path.cl at `lanes` paths per work-item, Lambertian vertices in vector form where
-    `lambert`, their light samples too where `lane_lights`."""
+    `lambert`, their light samples too where `lane_lights` (point and directional lights among
+    them where `delta_lights`: without, the light kind is not read), and specular vertices where
+    `specular` (which needs `lambert`)."""
     defines: dict[str, object] = {"LANES": lanes}
     if lanes > 1:
         defines["RAY_PACKET"] = lanes
         if lambert:
             defines["LANE_LAMBERT"] = True
             defines["LANE_LIGHTS"] = lane_lights
+            defines["LANE_DELTA_LIGHTS"] = lane_lights and delta_lights
+            defines["LANE_SPECULAR"] = specular
     return ImageKernel("path.cl", "render_path", defines, lanes)
 
 
@@ -92,4 +107,6 @@ class PathRenderer(Renderer):
         lanes = self.requested_lanes
         if lanes is None:
             lanes = cpu_lanes() if self.variants and self.device.is_cpu else 1
-        return path_kernel(lanes, lambert_lanes(self.dscene), vector_lights(self.dscene))
+        d = self.dscene
+        delta = bool(np.any(d.arrays.lights[: d.arrays.num_lights, 0, 3] != LIGHT_AREA_TRIANGLES))
+        return path_kernel(lanes, lambert_lanes(d), vector_lights(d), specular_lanes(d), delta)

@@ -22,6 +22,12 @@ LIGHT_AREA_TRIANGLES, LIGHT_AREA_SPHERE = 2, 3
 MAT_FRESNEL, MAT_TWO_SIDED, MAT_RELATIVE_IOR, MAT_PLASTIC, MAT_NONLINEAR = 1, 2, 4, 8, 16  # kernels/types.cl
 MAT_CONDUCTOR, MAT_BECKMANN, MAT_THIN, MAT_MASK, MAT_BLEND, MAT_LAMBERT = 32, 64, 128, 256, 512, 1024
 MAT_SPECULAR = 2048
+# From this many triangles and spheres on, packets hand subtrees that one ray alone enters to
+# bvh.cl's single-ray walk (kernels/packet.cl). Measured, path tracer at 8 lanes, AMD EPYC AVX2
+# (interleaved, same images): 100k-triangle mesh 1.12x and 62k (Mitsuba's matpreview) 1.05x
+# faster; 400 triangles even; the 36-triangle Cornell box 1.24x slower (each walk's set-up
+# outweighs the few nodes it visits).
+SINGLE_RAY_PRIMITIVES = 4096
 MATERIAL_ROWS = 8  # float4 rows of a Material
 PLASTIC_TABLE_ROWS = microfacet.TABLE_SIZE // 4 // MATERIAL_ROWS  # a rough plastic's T table, after the materials
 PRIM_TRIANGLE, PRIM_SPHERE, PRIM_PLANE = 1, 2, 3  # kernels/types.cl
@@ -482,6 +488,8 @@ def feature_defines(arrays: SceneArrays, scene: Scene) -> dict[str, object]:
         "HAS_BLEND": any(m.blend is not None for m in scene.materials),
         "HAS_ANISOTROPIC": arrays.tri_tangent is not None,  # microfacets with alpha_u != alpha_v
         "HAS_SPOT_LIGHTS": any(light.cone is not None for light in scene.lights),
+        # kernels/packet.cl: a subtree only one ray of a packet enters is walked ray by ray
+        "PACKET_SINGLE_RAY": len(arrays.tri_pos) + len(arrays.spheres) >= SINGLE_RAY_PRIMITIVES,
         **scene_maps(arrays, scene).defines,  # HAS_TEXTURES, HAS_UVS, HAS_UV_MAPPINGS, HAS_ENVMAP
     }
 

@@ -263,34 +263,12 @@ inline bool trace_result(const int mode, const Hit* hit, const float3* transmit)
     return mode == TRACE_VISIBLE || hit->kind != PRIM_NONE;
 }
 
-// Walks planes and the BVH. Closest mode: returns whether anything was hit (hit filled, ray->tmax
-// shortened); opaque mode the same for opaque primitives alone. Transmit mode: returns whether
-// any light gets through (*transmit holds how much).
-// Visible mode: returns whether nothing lies on the segment. Inlined into one function per mode
-// (trace_closest_hit, trace_transmit, trace_visible, trace_closest_opaque), so the mode tests
-// fold away.
-inline __attribute__((always_inline)) bool trace_body(const Scene* s, Ray* ray, const int mode, Hit* hit,
-                                                      float3* transmit) {
-    hit->kind = PRIM_NONE;
-#ifdef HAS_PLANES
-    for (int i = 0; i < s->num_planes; ++i) {
-        float t;
-        if (intersect_plane(ray->o, ray->d, ray->tmax, s->planes[i], &t)) {
-            if (mode == TRACE_TRANSMIT) {
-                if (!attenuate(s, s->plane_mat[i], 1, transmit)) return false;
-            } else if (mode == TRACE_VISIBLE) {
-                return false;
-            } else if ((mode == TRACE_CLOSEST || !material_transmits(s, s->plane_mat[i])) &&
-                       nearer_hit(t, PRIM_PLANE, i, ray->tmax, hit)) {
-                ray->tmax = t;
-                hit->t = t;
-                hit->kind = PRIM_PLANE;
-                hit->index = i;
-            }
-        }
-    }
-#endif
 #if defined(HAS_TRIANGLES) || defined(HAS_SPHERES)
+// trace_body's walk of the BVH from the record `code` (0: the root; ~(4 node + lane): the leaf in
+// that slot), for a ray whose hit so far is *hit: the whole tree for trace_body, a subtree for
+// a packet that only one ray still follows (kernels/packet.cl).
+inline __attribute__((always_inline)) bool walk_tree(const Scene* s, Ray* ray, const int mode, Hit* hit,
+                                                     float3* transmit, int code) {
     RayShear shear = ray_shear(ray->d);
     float3 op = permute3(ray->o, &shear);
     float3 inv_d = 1.0f / ray->d;
@@ -306,7 +284,6 @@ inline __attribute__((always_inline)) bool trace_body(const Scene* s, Ray* ray, 
     int stack_code[BVH_STACK];
     float stack_t[BVH_STACK];
     int top = 0;
-    int code = 0;  // the root record
     for (;;) {
         if (code >= 0) {
             __global const float4* n = s->bvh_nodes + BVH_NODE_SIZE * code;
@@ -356,6 +333,38 @@ inline __attribute__((always_inline)) bool trace_body(const Scene* s, Ray* ray, 
         }
         code = stack_code[top];
     }
+}
+#endif
+
+// Walks planes and the BVH. Closest mode: returns whether anything was hit (hit filled, ray->tmax
+// shortened); opaque mode the same for opaque primitives alone. Transmit mode: returns whether
+// any light gets through (*transmit holds how much).
+// Visible mode: returns whether nothing lies on the segment. Inlined into one function per mode
+// (trace_closest_hit, trace_transmit, trace_visible, trace_closest_opaque), so the mode tests
+// fold away.
+inline __attribute__((always_inline)) bool trace_body(const Scene* s, Ray* ray, const int mode, Hit* hit,
+                                                      float3* transmit) {
+    hit->kind = PRIM_NONE;
+#ifdef HAS_PLANES
+    for (int i = 0; i < s->num_planes; ++i) {
+        float t;
+        if (intersect_plane(ray->o, ray->d, ray->tmax, s->planes[i], &t)) {
+            if (mode == TRACE_TRANSMIT) {
+                if (!attenuate(s, s->plane_mat[i], 1, transmit)) return false;
+            } else if (mode == TRACE_VISIBLE) {
+                return false;
+            } else if ((mode == TRACE_CLOSEST || !material_transmits(s, s->plane_mat[i])) &&
+                       nearer_hit(t, PRIM_PLANE, i, ray->tmax, hit)) {
+                ray->tmax = t;
+                hit->t = t;
+                hit->kind = PRIM_PLANE;
+                hit->index = i;
+            }
+        }
+    }
+#endif
+#if defined(HAS_TRIANGLES) || defined(HAS_SPHERES)
+    return walk_tree(s, ray, mode, hit, transmit, 0);
 #endif
     return trace_result(mode, hit, transmit);
 }

@@ -152,6 +152,32 @@ inline __attribute__((always_inline)) void trace_packet_body(const Scene* s, Ray
     int code = 0, bits = lane_bits(alive);
     for (;;) {
         intP m = lane_mask(bits) & alive;
+#ifdef PACKET_SINGLE_RAY
+        if (mode == TRACE_CLOSEST && bits != 0 && (bits & (bits - 1)) == 0) {
+            // One ray left in this subtree (a big scene, PACKET_SINGLE_RAY: device_scene.py):
+            // bvh.cl's walk, whose node and leaf tests take four children or triangles at once
+            // where the packet would take them one by one for a single lane. Its hits obey the
+            // same rule (nearer_hit), so they are the packet's.
+            int j = 0;
+            while (!((bits >> j) & 1)) ++j;
+            Ray ray = {(float3)(((float*)&r->o.x)[j], ((float*)&r->o.y)[j], ((float*)&r->o.z)[j]),
+                       (float3)(((float*)&r->d.x)[j], ((float*)&r->d.y)[j], ((float*)&r->d.z)[j]),
+                       ((float*)&r->tmax)[j], 0.0f};
+            int p = ((int*)prim)[j];
+            Hit best = {ray.tmax, ((float*)b1)[j], ((float*)b2)[j],
+                        p >= 0 ? PRIM_TRIANGLE : (p <= -2 ? PRIM_SPHERE : PRIM_NONE), p >= 0 ? p : -2 - p};
+            float3 unused = (float3)(1.0f);
+            walk_tree(s, &ray, TRACE_CLOSEST, &best, &unused, code);
+            if (ray.tmax != ((float*)&r->tmax)[j] || best.kind != (p >= 0 ? PRIM_TRIANGLE : (p <= -2 ? PRIM_SPHERE : PRIM_NONE)) ||
+                best.index != (p >= 0 ? p : -2 - p)) {
+                ((float*)&r->tmax)[j] = ray.tmax;
+                ((float*)b1)[j] = best.b1;
+                ((float*)b2)[j] = best.b2;
+                ((int*)prim)[j] = best.kind == PRIM_TRIANGLE ? best.index : -2 - best.index;
+            }
+            goto pop;
+        }
+#endif
         if (code >= 0) {
             __global const float* nf = (__global const float*)(s->bvh_nodes + BVH_NODE_SIZE * code);
             int keys[4], child_bits[4];
@@ -240,6 +266,9 @@ inline __attribute__((always_inline)) void trace_packet_body(const Scene* s, Ray
 #endif
             }
         }
+#ifdef PACKET_SINGLE_RAY
+    pop:
+#endif
         for (;;) {
             if (top == 0) return;
             --top;

@@ -519,6 +519,24 @@ def test_smooth_mesh_with_textures_elsewhere(icosphere, lights: str) -> None:
     same_images(scene, 4, 5, widths=ALL_WIDTHS if lights == "area" else WIDTHS_8)
 
 
+def test_big_mesh_walks_single_rays_in_packets(icosphere) -> None:
+    """A mesh of 5120 triangles (PACKET_SINGLE_RAY: subtrees that one ray of a packet enters are
+    walked by bvh.cl alone), diffuse and as glass: every width renders the same image."""
+    from clrender.device_scene import SINGLE_RAY_PRIMITIVES
+
+    scene = sized(REPO / "scenes/cornell_caustic.toml", 20, 18)
+    verts, faces = icosphere(4)
+    assert len(faces) >= SINGLE_RAY_PRIMITIVES
+    glass = next(m.material for m in scene.spheres if scene.materials[m.material].fresnel)
+    white = next(i for i, m in enumerate(scene.materials) if is_lambert(m) and not m.is_emitter)
+    for material in (white, glass):
+        ball = clrender.scene.Mesh((0.3 * verts[faces] + np.array([0.3, -0.6, 0.2])).astype(np.float64), None, None,
+                                   material, "ball")  # fmt: skip
+        ball_scene = dataclasses.replace(scene, meshes=[*scene.meshes, ball])
+        assert upload(get_device(), ball_scene).defines["PACKET_SINGLE_RAY"]
+        same_images(ball_scene, 3, material)
+
+
 @pytest.mark.parametrize("name", ["orthographic", "shapes", "sheets", "anisotropic", "conductors"])
 def test_imported_scenes_render_the_same_at_every_width(name: str) -> None:
     """Mitsuba's plugins through the lanes: an orthographic sensor with a cropped film and

@@ -157,24 +157,21 @@ inline __attribute__((always_inline)) void trace_packet_body(const Scene* s, Ray
             // One ray left in this subtree (a big scene, PACKET_SINGLE_RAY: device_scene.py):
             // bvh.cl's walk, whose node and leaf tests take four children or triangles at once
             // where the packet would take them one by one for a single lane. Its hits obey the
-            // same rule (nearer_hit), so they are the packet's.
-            int j = 0;
-            while (!((bits >> j) & 1)) ++j;
+            // same rule (nearer_hit), so they are the packet's. (Walking two or three rays so,
+            // one after the other, was 4 % slower on a 100k-triangle mesh.)
+            int j = 31 - clz(bits);
             Ray ray = {(float3)(((float*)&r->o.x)[j], ((float*)&r->o.y)[j], ((float*)&r->o.z)[j]),
                        (float3)(((float*)&r->d.x)[j], ((float*)&r->d.y)[j], ((float*)&r->d.z)[j]),
                        ((float*)&r->tmax)[j], 0.0f};
-            int p = ((int*)prim)[j];
+            int p = ((int*)prim)[j];  // -1: nothing yet or a plane, which a triangle or sphere beats on a tie
             Hit best = {ray.tmax, ((float*)b1)[j], ((float*)b2)[j],
                         p >= 0 ? PRIM_TRIANGLE : (p <= -2 ? PRIM_SPHERE : PRIM_NONE), p >= 0 ? p : -2 - p};
             float3 unused = (float3)(1.0f);
             walk_tree(s, &ray, TRACE_CLOSEST, &best, &unused, code);
-            if (ray.tmax != ((float*)&r->tmax)[j] || best.kind != (p >= 0 ? PRIM_TRIANGLE : (p <= -2 ? PRIM_SPHERE : PRIM_NONE)) ||
-                best.index != (p >= 0 ? p : -2 - p)) {
-                ((float*)&r->tmax)[j] = ray.tmax;
-                ((float*)b1)[j] = best.b1;
-                ((float*)b2)[j] = best.b2;
-                ((int*)prim)[j] = best.kind == PRIM_TRIANGLE ? best.index : -2 - best.index;
-            }
+            ((float*)&r->tmax)[j] = ray.tmax;
+            ((float*)b1)[j] = best.b1;
+            ((float*)b2)[j] = best.b2;
+            ((int*)prim)[j] = best.kind == PRIM_TRIANGLE ? best.index : -2 - best.index;  // p again if no hit
             goto pop;
         }
 #endif

@@ -619,6 +619,34 @@ inline __attribute__((always_inline)) void lambert_next_event(const Scene* s, v3
 }
 #endif
 
+// path_vertex's last steps for the lanes of `scattered`, whose BSDF sample (direction wi,
+// weight, pdf, delta or not, factor of eta^2) continues the path from p (error bound perr,
+// geometric normal ng facing the ray): the path takes it, then Russian roulette once RR_DEPTH
+// segments were traced. Returns the lanes roulette ended; the caller counts the segment.
+// (Inlined: as a call, the Cornell box ran 1.09x slower.)
+inline __attribute__((always_inline)) intL continue_paths(PathLanes* P, intL scattered, v3 p, v3 perr, v3 ng, v3 wi,
+                                                          v3 weight, floatL pdf, intL delta, floatL eta2_factor,
+                                                          uintL upix, uint seed) {
+    v3 beta = v3_select(scattered, v3_mul(P->beta, weight), P->beta);
+    floatL eta2 = scattered ? P->eta2 * eta2_factor : P->eta2;
+    P->prev_pdf = scattered ? pdf : P->prev_pdf;
+    P->prev_delta = scattered ? delta : P->prev_delta;
+    P->prev_p = v3_select(scattered, p, P->prev_p);
+    P->o = v3_select(scattered, offset_ray_origin_l(p, perr, ng, wi), P->o);
+    P->d = v3_select(scattered, wi, P->d);
+    intL killed = (intL)(0);
+    intL rr = scattered & (P->depth + 1 >= RR_DEPTH);
+    if (ANY_L(rr)) {
+        floatL q = fmin_l(max3_l(beta) * eta2, (floatL)(0.95f));
+        killed = rr & (path_rand_l(upix, P->index, seed, P->depth, 6) >= q);
+        intL survived = rr & !killed;
+        beta = v3_select(survived, v3_make(beta.x / q, beta.y / q, beta.z / q), beta);
+    }
+    P->beta = beta;
+    P->eta2 = eta2;
+    return killed;
+}
+
 // path_vertex, in vector form, for the lanes of `vec`: each hit a triangle whose material is
 // MAT_LAMBERT, in a LANE_LAMBERT scene (clrender/methods/path.py lambert_lanes: nothing
 // moves). Light sampling is vector code where every light is a point, directional or triangle
@@ -628,8 +656,8 @@ inline __attribute__((always_inline)) void lambert_next_event(const Scene* s, v3
 // Returns the lanes of vec whose path ended.
 inline intL lambert_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL vec, floatL b1, floatL b2,
                              intL index, intL pixel, uint seed, PathSampler ps) {
-    v3 o = P->o, d = P->d, L = P->L, beta = P->beta, prev_p = P->prev_p;
-    floatL prev_pdf = P->prev_pdf, eta2 = P->eta2;
+    v3 d = P->d, L = P->L, beta = P->beta, prev_p = P->prev_p;
+    floatL prev_pdf = P->prev_pdf;
     intL depth = P->depth, prev_delta = P->prev_delta;
     uintL sample = P->index, upix = as_uintL(pixel);
     intL hit = vec, ending = (intL)(0);
@@ -706,32 +734,9 @@ inline intL lambert_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL
     v3 weight = v3_make(f.x * ci / pdf_b, f.y * ci / pdf_b, f.z * ci / pdf_b);
     intL scattered = go & (pdf_b > 0.0f) & (max3_l(weight) > 0.0f);
     ending = ending | (go & !scattered);
-    beta = v3_select(scattered, v3_mul(beta, weight), beta);
-    prev_pdf = scattered ? pdf_b : prev_pdf;
-    prev_delta = scattered ? (intL)(0) : prev_delta;
-    prev_p = v3_select(scattered, p, prev_p);
-    o = v3_select(scattered, offset_ray_origin_l(p, perr, ng, wi), o);
-    d = v3_select(scattered, wi, d);
-
-    // Russian roulette once RR_DEPTH segments were traced.
-    intL rr = scattered & (depth + 1 >= RR_DEPTH);
-    if (ANY_L(rr)) {
-        floatL q = fmin_l(max3_l(beta) * eta2, (floatL)(0.95f));
-        intL killed = rr & (path_rand_l(upix, sample, seed, depth, 6) >= q);
-        ending = ending | killed;
-        intL survived = rr & !killed;
-        beta = v3_select(survived, v3_make(beta.x / q, beta.y / q, beta.z / q), beta);
-    }
-    depth = vec ? depth + 1 : depth;
-
-    P->o = o;
-    P->d = d;
     P->L = L;
-    P->beta = beta;
-    P->prev_p = prev_p;
-    P->prev_pdf = prev_pdf;
-    P->depth = depth;
-    P->prev_delta = prev_delta;
+    ending = ending | continue_paths(P, scattered, p, perr, ng, wi, weight, pdf_b, (intL)(0), (floatL)(1.0f), upix, seed);
+    P->depth = vec ? depth + 1 : depth;
     return ending;
 }
 #ifdef LANE_SPECULAR
@@ -777,9 +782,8 @@ inline void lanes_sphere_surface(const Scene* s, intL hit, intL sphere, v3 o, v3
 // path_vertex's operations in its order. Returns the lanes of spec whose path ended.
 inline intL specular_vertices(const Scene* s, PathLanes* P, intL spec, floatL t, floatL b1, floatL b2, intL kind,
                               intL index, intL pixel, uint seed) {
-    v3 o = P->o, d = P->d, beta = P->beta, prev_p = P->prev_p;
-    floatL prev_pdf = P->prev_pdf, eta2 = P->eta2;
-    intL depth = P->depth, prev_delta = P->prev_delta;
+    v3 o = P->o, d = P->d;
+    intL depth = P->depth;
     uintL sample = P->index, upix = as_uintL(pixel);
 
     // surface_at: point, error bound, normals facing the ray (shading = geometric on spheres).
@@ -849,33 +853,9 @@ inline intL specular_vertices(const Scene* s, PathLanes* P, intL spec, floatL t,
     floatL pdf = reflects ? (fresnel ? fr : (floatL)(1.0f)) : 1.0f - fr;
     intL scattered = go & active & (co > 0.0f) & (max3_l(weight) > 0.0f);
     ending = ending | (go & !scattered);
-    beta = v3_select(scattered, v3_mul(beta, weight), beta);
-    eta2 = scattered ? eta2 * (reflects ? (floatL)(1.0f) : e2) : eta2;
-    prev_pdf = scattered ? pdf : prev_pdf;
-    prev_delta = scattered ? (intL)(-1) : prev_delta;
-    prev_p = v3_select(scattered, p, prev_p);
-    o = v3_select(scattered, offset_ray_origin_l(p, perr, ng, wi), o);
-    d = v3_select(scattered, wi, d);
-
-    // Russian roulette once RR_DEPTH segments were traced.
-    intL rr = scattered & (depth + 1 >= RR_DEPTH);
-    if (ANY_L(rr)) {
-        floatL q = fmin_l(max3_l(beta) * eta2, (floatL)(0.95f));
-        intL killed = rr & (path_rand_l(upix, sample, seed, depth, 6) >= q);
-        ending = ending | killed;
-        intL survived = rr & !killed;
-        beta = v3_select(survived, v3_make(beta.x / q, beta.y / q, beta.z / q), beta);
-    }
-    depth = spec ? depth + 1 : depth;
-
-    P->o = o;
-    P->d = d;
-    P->beta = beta;
-    P->prev_p = prev_p;
-    P->prev_pdf = prev_pdf;
-    P->eta2 = eta2;
-    P->depth = depth;
-    P->prev_delta = prev_delta;
+    floatL eta2_factor = reflects ? (floatL)(1.0f) : e2;
+    ending = ending | continue_paths(P, scattered, p, perr, ng, wi, weight, pdf, (intL)(-1), eta2_factor, upix, seed);
+    P->depth = spec ? depth + 1 : depth;
     return ending;
 }
 #endif  // LANE_SPECULAR

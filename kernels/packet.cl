@@ -95,6 +95,7 @@ typedef struct {
 // the sphere replaces a lane's hit by bvh.cl's nearer_hit rule (*prim: >= 0 a triangle, -1
 // nothing yet or a plane, <= -2 the sphere -2 - prim). Visible mode: a hit lane is done.
 inline void packet_sphere(const Scene* s, RayPacket* r, intP m, int i, const int mode, intP* prim, intP* alive) {
+    if (mode == TRACE_OPAQUE && material_transmits(s, s->sphere_mat[i])) return;
     float4 sp = s->spheres[i];
     int bits = lane_bits(m);
     for (int j = 0; j < RAY_PACKET; ++j) {
@@ -117,8 +118,8 @@ inline void packet_sphere(const Scene* s, RayPacket* r, intP m, int i, const int
 }
 #endif
 
-// Closest hit (mode TRACE_CLOSEST: per lane *b1, *b2 and *prim, the triangle hit or -1, with
-// r->tmax its distance), transmittance (TRACE_TRANSMIT: *tr, zero once blocked) or visibility
+// Closest hit (mode TRACE_CLOSEST, or TRACE_OPAQUE among opaque primitives alone: per lane *b1,
+// *b2 and *prim, the triangle hit or -1, with r->tmax its distance), transmittance (TRACE_TRANSMIT: *tr, zero once blocked) or visibility
 // (TRACE_VISIBLE: *prim a triangle on the segment, -1 if none) of the rays in the lanes of
 // `alive`. Triangles and (closest and visible modes) spheres; planes and motion are the
 // caller's (lanes_closest, lanes_visible).
@@ -153,7 +154,7 @@ inline __attribute__((always_inline)) void trace_packet_body(const Scene* s, Ray
     for (;;) {
         intP m = lane_mask(bits) & alive;
 #ifdef PACKET_SINGLE_RAY
-        if (mode == TRACE_CLOSEST && bits != 0 && (bits & (bits - 1)) == 0) {
+        if (TRACE_KEEPS_NEAREST(mode) && bits != 0 && (bits & (bits - 1)) == 0) {
             // One ray left in this subtree (a big scene, PACKET_SINGLE_RAY: device_scene.py):
             // bvh.cl's walk, whose node and leaf tests take four children or triangles at once
             // where the packet would take them one by one for a single lane. Its hits obey the
@@ -167,7 +168,7 @@ inline __attribute__((always_inline)) void trace_packet_body(const Scene* s, Ray
             Hit best = {ray.tmax, ((float*)b1)[j], ((float*)b2)[j],
                         p >= 0 ? PRIM_TRIANGLE : (p <= -2 ? PRIM_SPHERE : PRIM_NONE), p >= 0 ? p : -2 - p};
             float3 unused = (float3)(1.0f);
-            walk_tree(s, &ray, TRACE_CLOSEST, &best, &unused, code);
+            walk_tree(s, &ray, mode, &best, &unused, code);
             ((float*)&r->tmax)[j] = ray.tmax;
             ((float*)b1)[j] = best.b1;
             ((float*)b2)[j] = best.b2;
@@ -229,14 +230,15 @@ inline __attribute__((always_inline)) void trace_packet_body(const Scene* s, Ray
                 }
 #endif
 #ifdef HAS_TRIANGLES
+                if (mode == TRACE_OPAQUE && material_transmits(s, s->tri_mat[ref])) continue;
                 __global const float4* v = s->tri_pos + 3 * ref;
                 vec3xP q0 = permute_corner(v[0], kx, ky, kz);
                 vec3xP q1 = permute_corner(v[1], kx, ky, kz);
                 vec3xP q2 = permute_corner(v[2], kx, ky, kz);
                 floatP t, tb1, tb2;
-                floatP reach = mode == TRACE_CLOSEST ? r->tmax * TIE_SLACK : r->tmax;  // ties: bvh.cl
+                floatP reach = TRACE_KEEPS_NEAREST(mode) ? r->tmax * TIE_SLACK : r->tmax;  // ties: bvh.cl
                 intP h = intersect_triangle_xP(op, shear, reach, q0, q1, q2, m, &t, &tb1, &tb2);
-                if (mode != TRACE_CLOSEST && !ANY_P(h)) continue;  // closest: the selects below cost less than the branch
+                if (!TRACE_KEEPS_NEAREST(mode) && !ANY_P(h)) continue;  // closest: the selects below cost less than the branch
                 if (mode == TRACE_TRANSMIT) {
                     float3 kt = s->materials[s->tri_mat[ref]].kt.xyz;
                     tr->x = h ? tr->x * kt.x : tr->x;
@@ -271,7 +273,7 @@ inline __attribute__((always_inline)) void trace_packet_body(const Scene* s, Ray
             --top;
             bits = stack_bits[top] & lane_bits(alive);
             if (!bits) continue;
-            if (mode != TRACE_CLOSEST) break;
+            if (!TRACE_KEEPS_NEAREST(mode)) break;
             // Skip a box that every ray which entered it has passed: the nearest entry beyond
             // the farthest of their hits (with the rounding slack of bvh.cl).
             float reach = hmax_p(lane_mask(bits) ? r->tmax : (floatP)(-INFINITY));
@@ -386,12 +388,52 @@ inline void lanes_closest(const Scene* s, v3 o, v3 d, floatL time, intL alive, f
     *b1 = pb1;
     *b2 = pb2;
 #ifdef HAS_REFRACTION
+    // bvh.cl's prefer_coincident_opaque for the lanes that hit a transmitting surface, their
+    // jumped segments traced as one packet (planes first, lane by lane, as trace_body does).
+    v3 jo = o, jd = d;
+    floatL jmax = (floatL)(1.0f);
+    intL glass = (intL)(0), jplane = (intL)(-1);
     for (int j = 0; j < LANES; ++j) {
         Hit h = {lane_f(*t, j), lane_f(*b1, j), lane_f(*b2, j), lane_i(*kind, j), lane_i(*index, j)};
         if (h.kind == PRIM_NONE || !material_transmits(s, hit_material(s, &h))) continue;
         Ray rj = lane_ray(o, d, time, j);
-        prefer_coincident_opaque(s, &rj, &h);
-        set_lane_hit(t, b1, b2, kind, index, j, &h);
+        SurfaceHit sh;
+        surface_point(s, &rj, &h, &sh);
+        Ray across = jumped_segment(&sh);
+#ifdef HAS_PLANES
+        Hit best;
+        best.kind = PRIM_NONE;
+        for (int i = 0; i < s->num_planes; ++i) {
+            float tp;
+            if (intersect_plane(across.o, across.d, across.tmax, s->planes[i], &tp) &&
+                !material_transmits(s, s->plane_mat[i]) && nearer_hit(tp, PRIM_PLANE, i, across.tmax, &best)) {
+                across.tmax = tp;
+                best.kind = PRIM_PLANE;
+                best.index = i;
+            }
+        }
+        if (best.kind == PRIM_PLANE) ((int*)&jplane)[j] = best.index;
+#endif
+        v3_set_lane(&jo, j, across.o);
+        v3_set_lane(&jd, j, across.d);
+        set_lane_f(&jmax, j, across.tmax);
+        ((int*)&glass)[j] = -1;
+    }
+    if (ANY_L(glass)) {
+        RayPacket q = {jo, jd, jmax};
+        intL oprim = (intL)(-1);
+        floatL ob1 = (floatL)(0.0f), ob2 = (floatL)(0.0f);
+        vec3xP unused_tr;
+        trace_packet_body(s, &q, glass, TRACE_OPAQUE, &ob1, &ob2, &oprim, &unused_tr);
+        for (int j = 0; j < LANES; ++j) {
+            int p = lane_i(oprim, j), pl = lane_i(jplane, j);
+            if (!lane_i(glass, j) || (p == -1 && pl < 0)) continue;
+            Hit opaque = {lane_f(q.tmax, j), lane_f(ob1, j), lane_f(ob2, j),
+                          p >= 0 ? PRIM_TRIANGLE : (p <= -2 ? PRIM_SPHERE : PRIM_PLANE), p >= 0 ? p : (p <= -2 ? -2 - p : pl)};
+            Ray rj = lane_ray(o, d, time, j);
+            opaque.t = coincident_t(s, &rj, &opaque, lane_f(*t, j));
+            set_lane_hit(t, b1, b2, kind, index, j, &opaque);
+        }
     }
 #endif
 #endif

@@ -375,47 +375,50 @@ def test_illumination_map_agrees_with_the_path_tracer(cornell_reference):
 # Robustness
 
 
-def test_no_nan_with_empty_cells_no_lights_and_lights_inside_geometry():
-    base = {
-        "camera": {"eye": [0, 0, 4], "look_at": [0, 0, 0], "fov": 40, "width": 12, "height": 12},
-        "materials": {"w": {"kd": 0.7}, "glass": {"type": "dielectric"}},
-        "render": {"photons": 2000, "max_depth": 16, "radius": 0.05},
-    }
-    floor = {"type": "quad", "material": "w", "corner": [-3, -1, 3], "edge_u": [6, 0, 0], "edge_v": [0, 0, -6]}
-    box = {"type": "box", "material": "w", "min": [-0.5, -0.5, -0.5], "max": [0.5, 0.5, 0.5]}
-    cases = {
-        # a point light shut inside an opaque box: every photon stays in it
-        "light in a box": {"shapes": [floor, box], "lights": [{"type": "point", "position": [0, 0.2, 0]}]},
-        # an area light inside a glass sphere, photons few enough to leave most cells empty
-        "emitter in glass": {
-            "shapes": [
-                floor,
-                {"type": "sphere", "center": [0, 0.5, 0], "radius": 0.5, "material": "glass"},
-                {"type": "sphere", "center": [0, 0.5, 0], "radius": 0.1, "material": {"kd": 0.5, "emission": 5}},
-            ]
-        },
-        "no lights": {"shapes": [floor, box]},
-        "directional": {"shapes": [floor, box], "lights": [{"type": "directional", "direction": [0.3, -1, 0.2]}]},
-    }
-    for name, extra in cases.items():
-        scene = clrender.load_dict({**base, **extra})
-        for method, settings in (
-            ("photon", {}),
-            ("photon", {"photon_k": 8}),
-            ("photon", {"final_gather": 2}),
-            ("photon", {"final_gather": 2, "fg_spacing": 2}),
-            ("sppm", {}),
-            ("illumination-map", {}),
-        ):
-            s = dataclasses.replace(scene, settings=dataclasses.replace(scene.settings, **settings))
-            img = clrender.render(s, method, spp=3, seed=1)
-            assert np.isfinite(img).all() and (img >= 0).all(), (name, method, settings)
-        if name == "light in a box":
-            r = PhotonRenderer(scene)
-            img = r.render(spp=2, seed=0)
-            assert r.stats.photons_escaped == 0 and np.all(img == 0), "light leaked out of the box"
-        if name == "no lights":
-            assert np.all(clrender.render(scene, "sppm", spp=2) == 0)
+_NAN_BASE = {
+    "camera": {"eye": [0, 0, 4], "look_at": [0, 0, 0], "fov": 40, "width": 12, "height": 12},
+    "materials": {"w": {"kd": 0.7}, "glass": {"type": "dielectric"}},
+    "render": {"photons": 2000, "max_depth": 16, "radius": 0.05},
+}
+_FLOOR = {"type": "quad", "material": "w", "corner": [-3, -1, 3], "edge_u": [6, 0, 0], "edge_v": [0, 0, -6]}
+_BOX = {"type": "box", "material": "w", "min": [-0.5, -0.5, -0.5], "max": [0.5, 0.5, 0.5]}
+_NAN_CASES = {
+    # a point light shut inside an opaque box: every photon stays in it
+    "light in a box": {"shapes": [_FLOOR, _BOX], "lights": [{"type": "point", "position": [0, 0.2, 0]}]},
+    # an area light inside a glass sphere, photons few enough to leave most cells empty
+    "emitter in glass": {
+        "shapes": [
+            _FLOOR,
+            {"type": "sphere", "center": [0, 0.5, 0], "radius": 0.5, "material": "glass"},
+            {"type": "sphere", "center": [0, 0.5, 0], "radius": 0.1, "material": {"kd": 0.5, "emission": 5}},
+        ]
+    },
+    "no lights": {"shapes": [_FLOOR, _BOX]},
+    "directional": {"shapes": [_FLOOR, _BOX], "lights": [{"type": "directional", "direction": [0.3, -1, 0.2]}]},
+}
+
+
+# One case per test, so the two workers split the four cases' kernel builds (it ran 37-50 s as one test).
+@pytest.mark.parametrize("name", list(_NAN_CASES))
+def test_no_nan_with_empty_cells_no_lights_and_lights_inside_geometry(name: str):
+    scene = clrender.load_dict({**_NAN_BASE, **_NAN_CASES[name]})
+    for method, settings in (
+        ("photon", {}),
+        ("photon", {"photon_k": 8}),
+        ("photon", {"final_gather": 2}),
+        ("photon", {"final_gather": 2, "fg_spacing": 2}),
+        ("sppm", {}),
+        ("illumination-map", {}),
+    ):
+        s = dataclasses.replace(scene, settings=dataclasses.replace(scene.settings, **settings))
+        img = clrender.render(s, method, spp=3, seed=1)
+        assert np.isfinite(img).all() and (img >= 0).all(), (name, method, settings)
+    if name == "light in a box":
+        r = PhotonRenderer(scene)
+        img = r.render(spp=2, seed=0)
+        assert r.stats.photons_escaped == 0 and np.all(img == 0), "light leaked out of the box"
+    if name == "no lights":
+        assert np.all(clrender.render(scene, "sppm", spp=2) == 0)
 
 
 def test_photon_settings_are_validated():

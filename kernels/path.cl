@@ -413,11 +413,12 @@ typedef struct {
 #define MATERIAL_ROWS 8  // float4 rows of a Material (kernels/types.cl)
 #define LIGHT_ROWS 3     // float4 rows of a Light
 
-inline intL two_sided_l(const Scene* s, intL mat) {
-    // params.y (row 5, lane 1) holds the MAT_* flags as int bits.
-    intL flags = gather_i((__global const int*)s->materials, 4 * MATERIAL_ROWS * mat + 4 * 5 + 1);
-    return (flags & MAT_TWO_SIDED) != 0;
+// The MAT_* flags of each lane's material: params.y (row 5, lane 1), int bits.
+inline intL material_flags_l(const Scene* s, intL mat) {
+    return gather_i((__global const int*)s->materials, 4 * MATERIAL_ROWS * mat + 4 * 5 + 1);
 }
+
+inline intL two_sided_l(const Scene* s, intL mat) { return (material_flags_l(s, mat) & MAT_TWO_SIDED) != 0; }
 
 inline LambertLanes gather_materials(const Scene* s, intL mat) {
     __global const float4* rows = (__global const float4*)s->materials;
@@ -775,20 +776,20 @@ inline void lanes_sphere_surface(const Scene* s, intL hit, intL sphere, v3 o, v3
 #endif
 
 // path_vertex, in vector form, for the lanes of `spec`: each hit a triangle or a sphere whose
-// material is MAT_SPECULAR (clrender/device_scene.py is_specular: a smooth dielectric or a
-// mirror of kr alone; untextured, not emitting), in a LANE_LAMBERT scene. A delta BSDF takes no
+// material (mat) is MAT_SPECULAR (clrender/device_scene.py is_specular: a smooth dielectric or
+// a mirror of kr alone; untextured, not emitting), in a LANE_LAMBERT scene. A delta BSDF takes no
 // light sample: the vertex samples the BSDF (surface_sample's smooth dielectric and mirror
 // cases, as bsdf_sample reaches them) and plays Russian roulette, each lane performing
 // path_vertex's operations in its order. Returns the lanes of spec whose path ended.
-inline intL specular_vertices(const Scene* s, PathLanes* P, intL spec, floatL t, floatL b1, floatL b2, intL kind,
-                              intL index, intL pixel, uint seed) {
+inline intL specular_vertices(const Scene* s, PathLanes* P, intL spec, intL mat, floatL t, floatL b1, floatL b2,
+                              intL kind, intL index, intL pixel, uint seed) {
     v3 o = P->o, d = P->d;
     intL depth = P->depth;
     uintL sample = P->index, upix = as_uintL(pixel);
 
     // surface_at: point, error bound, normals facing the ray (shading = geometric on spheres).
     v3 p = v3_splat((float3)(0.0f)), perr = p, ng = p, n = p;
-    intL front = (intL)(0), mat = (intL)(0);
+    intL front = (intL)(0);
     intL on_tri = spec & (kind == PRIM_TRIANGLE);
     if (ANY_L(on_tri)) {
         intL tri = on_tri ? index : (intL)(0);
@@ -805,7 +806,6 @@ inline intL specular_vertices(const Scene* s, PathLanes* P, intL spec, floatL t,
         ng = v3_select(on_tri, tn, ng);
         n = v3_select(on_tri, ts, n);
         front = on_tri ? tf : front;
-        mat = on_tri ? gather_i(s->tri_mat, tri) : mat;
     }
 #ifdef HAS_SPHERES
     intL on_sphere = spec & (kind == PRIM_SPHERE);
@@ -819,13 +819,12 @@ inline intL specular_vertices(const Scene* s, PathLanes* P, intL spec, floatL t,
         ng = v3_select(on_sphere, sn, ng);
         n = v3_select(on_sphere, sn, n);
         front = on_sphere ? sf : front;
-        mat = on_sphere ? gather_i(s->sphere_mat, sphere) : mat;
     }
 #endif
     __global const float4* rows = (__global const float4*)s->materials;
     intL row = MATERIAL_ROWS * mat;
-    // params.y (row 5, lane 1): the MAT_* flags; ks_ior.w (row 1, lane 3): the relative index.
-    intL flags = gather_i((__global const int*)s->materials, 4 * row + 4 * 5 + 1);
+    // ks_ior.w (row 1, lane 3): the relative index.
+    intL flags = material_flags_l(s, mat);
     floatL ior = gather_f((__global const float*)s->materials, 4 * row + 4 + 3);
     v3 kr = gather_v3(rows + 2, row), kt = gather_v3(rows + 3, row);
 #ifdef HAS_TEXTURES
@@ -952,9 +951,7 @@ __kernel void render_path(SCENE_PARAMS, FILM_PARAMS) {
 #ifdef LANE_LAMBERT
         // Lanes on a Lambertian triangle shade together in vector form, the others one by one.
         intL vec = busy & (kind == PRIM_TRIANGLE);
-        vec = vec & ((gather_i((__global const int*)s.materials,
-                               4 * MATERIAL_ROWS * gather_i(s.tri_mat, vec ? index : (intL)(0)) + 4 * 5 + 1) &
-                      MAT_LAMBERT) != 0);
+        vec = vec & ((material_flags_l(&s, gather_i(s.tri_mat, vec ? index : (intL)(0))) & MAT_LAMBERT) != 0);
 #ifdef HIDE_EMITTERS
         vec = vec & (P.depth > 0);  // camera rays pass through emitters: path_vertex's business
 #endif
@@ -969,10 +966,9 @@ __kernel void render_path(SCENE_PARAMS, FILM_PARAMS) {
         spec_mat = kind == PRIM_SPHERE ? gather_i(s.sphere_mat, (spec & (kind == PRIM_SPHERE)) ? index : (intL)(0))
                                        : spec_mat;
 #endif
-        spec = spec & ((gather_i((__global const int*)s.materials, 4 * MATERIAL_ROWS * spec_mat + 4 * 5 + 1) &
-                        MAT_SPECULAR) != 0);
+        spec = spec & ((material_flags_l(&s, spec_mat) & MAT_SPECULAR) != 0);
         spec = spec & ((kind == PRIM_TRIANGLE) | (kind == PRIM_SPHERE));
-        if (ANY_L(spec)) ending = ending | specular_vertices(&s, &P, spec, t, b1, b2, kind, index, pixel, seed);
+        if (ANY_L(spec)) ending = ending | specular_vertices(&s, &P, spec, spec_mat, t, b1, b2, kind, index, pixel, seed);
         rest = rest & !spec;
 #endif
 #ifndef HAS_ENVMAP

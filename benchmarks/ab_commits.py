@@ -5,6 +5,7 @@
     python benchmarks/ab_commits.py --old /tmp/old --pairs 15       # renders alternating, warm
     python benchmarks/ab_commits.py --old /tmp/old --images         # every bundled scene x method
     python benchmarks/ab_commits.py --old /tmp/old --images --methods path
+    python benchmarks/ab_commits.py --old /tmp/old --pairs 9 --case /tmp/mesh_glass.xml,path,16,128
 
 Each render runs in its own process with that checkout's Python code and kernels (its own PoCL
 cache folder), old and new alternating, so a slow moment of the machine hits both. A case's time
@@ -136,6 +137,9 @@ def main() -> None:
     p.add_argument("--methods", default="", help="--images: only these methods (comma-separated)")
     p.add_argument("--only", default="", help="timing: only the cases whose scene or method contains this")
     p.add_argument("--pairs", type=int, default=0, help="timing: N renders per side, alternating in warm processes")
+    p.add_argument(
+        "--case", help="timing: this case instead of the list, SCENE,METHOD,SPP,SIZE (a path: any scene file)"
+    )
     args = p.parse_args()
     if args.images:
         old, new = run(args.old, "images", args.methods).splitlines(), run(NEW, "images", args.methods).splitlines()
@@ -144,7 +148,11 @@ def main() -> None:
         print("\n".join(differ))
         return
     print(f"{'case':58s} {'old s':>8s} {'new s':>8s} {'new/old':>8s} image")
-    for name, method, spp, size in CASES:
+    cases = CASES
+    if args.case:
+        name, method, spp, size = args.case.split(",")
+        cases = [(name, method, int(spp), int(size))]
+    for name, method, spp, size in cases:
         if args.only not in f"{name} {method}":
             continue
         if args.pairs:

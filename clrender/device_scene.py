@@ -12,7 +12,7 @@ import numpy as np
 import pyopencl as cl
 
 from . import microfacet
-from .bvh import BVH, build_bvh
+from .bvh import BVH, any_overlap, build_bvh
 from .device import Device, checked_buffer
 from .scene import Light, Material, Scene
 from .textures import MapArrays, pack_maps
@@ -163,6 +163,10 @@ class SceneArrays:
     # (T,4) float32 dp/du of each triangle (Mitsuba's: from its uvs, else its first edge), for
     # anisotropic microfacets; None when no material is anisotropic
     tri_tangent: np.ndarray | None = None
+    # (T,) and (S,) uint8: 1 where a transmitting triangle or sphere may lie on an opaque surface
+    # (coincident_candidates), so a hit on it asks prefer_coincident_opaque (kernels/bvh.cl)
+    tri_coincident: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint8))
+    sphere_coincident: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint8))
 
     @property
     def has_motion(self) -> bool:
@@ -409,7 +413,7 @@ def flatten(scene: Scene) -> SceneArrays:
     prim_refs = np.empty(len(order), np.int32)
     prim_refs[is_tri] = in_bvh[order[is_tri]]
     prim_refs[~is_tri] = ~(order[~is_tri] - n_tri)
-    return SceneArrays(
+    arrays = SceneArrays(
         tri_pos,
         tri_mat,
         tri_nrm,
@@ -432,6 +436,53 @@ def flatten(scene: Scene) -> SceneArrays:
         sphere_motion,
         tri_tangent=_triangle_tangents(scene) if any(m.alpha_v is not None for m in _parts(scene)) else None,
     )
+    arrays.tri_coincident, arrays.sphere_coincident = coincident_candidates(arrays)
+    return arrays
+
+
+# Margin of coincident_candidates' boxes, relative to the largest coordinate magnitude of each
+# primitive: the points, error bounds and offsets of kernels/scene.cl surface_point and
+# numerics.cl offset_ray_origin stay within about 6 gamma_n(7) ~ 3e-6 of it (two offsets of
+# an L1 error bound of 3 gamma_n(7), and the nudges), and the intersection tests' rounding on
+# the opaque side within as little; 2^-12 ~ 2.4e-4 leaves a factor of about 80.
+COINCIDENT_MARGIN = 2.0**-12
+
+
+def _margined(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Boxes grown by COINCIDENT_MARGIN times their largest coordinate magnitude."""
+    m = COINCIDENT_MARGIN * np.maximum(np.abs(lo), np.abs(hi)).max(axis=1, keepdims=True)
+    return lo - m, hi + m
+
+
+def coincident_candidates(arrays: SceneArrays) -> tuple[np.ndarray, np.ndarray]:
+    """Which transmitting triangles and spheres may lie on an opaque surface, (T,) and (S,)
+    uint8: prefer_coincident_opaque (kernels/bvh.cl) traces the segment a ray spawned at a hit
+    jumps over, and finds an opaque surface on it only if the surface comes within rounding of
+    the hit's primitive. Conservative: a transmitting primitive whose margined box
+    (COINCIDENT_MARGIN) meets no opaque primitive's margined box, and no opaque plane, can skip
+    the query; moving scenes keep it everywhere. (A 100k-triangle glass mesh in the Cornell box
+    traced 1.18x faster without the query, AMD EPYC AVX2.)"""
+    transmits = arrays.materials[:, 3, :3].max(axis=1) > 0
+    glass_tri = transmits[arrays.tri_mat] if len(arrays.tri_mat) else np.zeros(0, bool)
+    glass_sph = transmits[arrays.sphere_mat] if len(arrays.sphere_mat) else np.zeros(0, bool)
+    if arrays.has_motion or not (glass_tri.any() or glass_sph.any()):
+        return glass_tri.astype(np.uint8), glass_sph.astype(np.uint8)
+    tri = arrays.tri_pos.astype(np.float64)
+    c, r = arrays.spheres[:, :3].astype(np.float64), arrays.spheres[:, 3:].astype(np.float64)
+    lo, hi = _margined(np.concatenate([tri.min(axis=1), c - r]), np.concatenate([tri.max(axis=1), c + r]))
+    glass = np.concatenate([glass_tri, glass_sph])
+    opaque = np.flatnonzero(~glass)
+    near = np.zeros(len(glass), bool)
+    if len(opaque):
+        near[glass] = any_overlap(build_bvh(lo[opaque], hi[opaque]), lo[opaque], hi[opaque], lo[glass], hi[glass])
+    planes = arrays.planes[~transmits[arrays.plane_mat]].astype(np.float64) if len(arrays.planes) else arrays.planes
+    for n, w in zip(planes[:, :3], planes[:, 3], strict=True):
+        # The margined box's distance range to the plane n.x = w, with the plane's own margin.
+        centre, half = (lo + hi) / 2, (hi - lo) / 2
+        reach = half @ np.abs(n) + COINCIDENT_MARGIN * (abs(w) + np.abs(centre).max(axis=1))
+        near |= glass & (np.abs(centre @ n - w) <= reach)
+    n_tri = len(glass_tri)
+    return near[:n_tri].astype(np.uint8), near[n_tri:].astype(np.uint8)
 
 
 def _triangle_tangents(scene: Scene) -> np.ndarray:
@@ -478,6 +529,7 @@ def feature_defines(arrays: SceneArrays, scene: Scene) -> dict[str, object]:
         "HAS_VERTEX_NORMALS": arrays.tri_nrm is not None,
         "HAS_REFLECTION": kr or kt,  # total internal reflection needs the mirror path too
         "HAS_REFRACTION": kt,
+        "HAS_COINCIDENT_FLAGS": kt,  # coincident_candidates' buffers (methods may drop HAS_REFRACTION)
         "HAS_AREA_LIGHTS": arrays.has_area_lights,
         "HAS_MOTION": arrays.has_motion,
         "HAS_PLASTIC": any(m.plastic for m in parts),  # kernels/bsdf.cl's coated lobe
@@ -556,5 +608,7 @@ def upload(device: Device, scene: Scene, arrays: SceneArrays | None = None) -> D
         ]
     if defines["HAS_MOTION"]:
         args += [_buffer(ctx, arrays.motions), _buffer(ctx, arrays.tri_motion), _buffer(ctx, arrays.sphere_motion)]
+    if defines["HAS_COINCIDENT_FLAGS"]:
+        args += [_buffer(ctx, arrays.tri_coincident), _buffer(ctx, arrays.sphere_coincident)]
     args += [_buffer(ctx, a) for a in scene_maps(arrays, scene).buffers()]  # MAPS_PARAMS, last
     return DeviceScene(scene, arrays, defines, args, time.perf_counter() - start)

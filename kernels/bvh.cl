@@ -448,11 +448,29 @@ void prefer_coincident_opaque(const Scene* s, const Ray* ray, Hit* hit) {
 }
 #endif
 
+#ifdef HAS_REFRACTION
+// Whether the hit is on a transmitting surface that an opaque one may lie on: glass planes, and
+// the triangles and spheres that device_scene.py's coincident_candidates found near an opaque
+// primitive (the others cannot have one on their jumped segments).
+inline bool may_coincide(const Scene* s, const Hit* h) {
+    if (!material_transmits(s, hit_material(s, h))) return false;
+#ifdef HAS_COINCIDENT_FLAGS
+#ifdef HAS_TRIANGLES
+    if (h->kind == PRIM_TRIANGLE) return s->tri_coincident[h->index] != 0;
+#endif
+#ifdef HAS_SPHERES
+    if (h->kind == PRIM_SPHERE) return s->sphere_coincident[h->index] != 0;
+#endif
+#endif
+    return true;
+}
+#endif
+
 // Closest hit along the ray (with an opaque surface preferred over glass lying on it).
 inline bool intersect_scene(const Scene* s, Ray* ray, Hit* hit) {
     if (!trace_closest_hit(s, ray, hit)) return false;
 #ifdef HAS_REFRACTION
-    if (material_transmits(s, hit_material(s, hit))) prefer_coincident_opaque(s, ray, hit);
+    if (may_coincide(s, hit)) prefer_coincident_opaque(s, ray, hit);
 #endif
     return true;
 }

@@ -395,7 +395,7 @@ inline void lanes_closest(const Scene* s, v3 o, v3 d, floatL time, intL alive, f
     intL glass = (intL)(0), jplane = (intL)(-1);
     for (int j = 0; j < LANES; ++j) {
         Hit h = {lane_f(*t, j), lane_f(*b1, j), lane_f(*b2, j), lane_i(*kind, j), lane_i(*index, j)};
-        if (h.kind == PRIM_NONE || !material_transmits(s, hit_material(s, &h))) continue;
+        if (h.kind == PRIM_NONE || !may_coincide(s, &h)) continue;
         Ray rj = lane_ray(o, d, time, j);
         SurfaceHit sh;
         surface_point(s, &rj, &h, &sh);

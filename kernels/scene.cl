@@ -57,18 +57,28 @@
 #define MOTION_INIT
 #endif
 
+// With transmitting materials (whatever a method's HAS_REFRACTION says, so that the buffers
+// depend on the scene alone):
+#ifdef HAS_COINCIDENT_FLAGS
+#define GLASS_PARAMS , __global const uchar* tri_coincident, __global const uchar* sphere_coincident
+#define GLASS_INIT s.tri_coincident = tri_coincident; s.sphere_coincident = sphere_coincident;
+#else
+#define GLASS_PARAMS
+#define GLASS_INIT
+#endif
+
 #define SCENE_PARAMS                                                                       \
     __global const float4* bvh_nodes, __global const int* prim_refs,                      \
     __global const Material* materials, __global const Light* lights,                     \
     int num_lights, int num_planes                                                         \
-    TRI_PARAMS NRM_PARAMS TAN_PARAMS SPH_PARAMS PLN_PARAMS AREA_PARAMS MOTION_PARAMS MAPS_PARAMS
+    TRI_PARAMS NRM_PARAMS TAN_PARAMS SPH_PARAMS PLN_PARAMS AREA_PARAMS MOTION_PARAMS GLASS_PARAMS MAPS_PARAMS
 
 #define SCENE_INIT(s)                                                                      \
     Scene s;                                                                               \
     s.bvh_nodes = bvh_nodes; s.prim_refs = prim_refs;                                      \
     s.materials = materials; s.lights = lights;                                            \
     s.num_lights = num_lights; s.num_planes = num_planes;                                  \
-    TRI_INIT NRM_INIT TAN_INIT SPH_INIT PLN_INIT AREA_INIT MOTION_INIT MAPS_INIT(s)
+    TRI_INIT NRM_INIT TAN_INIT SPH_INIT PLN_INIT AREA_INIT MOTION_INIT GLASS_INIT MAPS_INIT(s)
 
 typedef struct {
     __global const float4* bvh_nodes;  // 4-wide records, see pack_bvh() in clrender/device_scene.py
@@ -105,6 +115,10 @@ typedef struct {
     __global const float4* motions;   // 3 per motion: (pivot, angle), (axis, 0), (translate, 0)
     __global const int* tri_motion;   // motion of each triangle or -1
     __global const int* sphere_motion;
+#endif
+#ifdef HAS_COINCIDENT_FLAGS
+    __global const uchar* tri_coincident;     // 1: a transmitting triangle that may lie on an opaque
+    __global const uchar* sphere_coincident;  // surface (device_scene.py coincident_candidates)
 #endif
 #ifdef HAS_MAPS
     SceneMaps maps;  // textures, environment and shadow maps (kernels/maps.cl)

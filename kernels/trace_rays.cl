@@ -86,7 +86,7 @@ __kernel void trace_closest_packet(SCENE_PARAMS, __global const float4* origins,
         Hit h = {t[j], u[j], v[j], PRIM_TRIANGLE, p[j]};
 #ifdef HAS_REFRACTION
         // What intersect_scene adds to the closest hit: glass lying on an opaque surface gives way.
-        if (p[j] >= 0 && material_transmits(&s, s.tri_mat[p[j]])) {
+        if (p[j] >= 0 && may_coincide(&s, &h)) {
             Ray rj;
             rj.o = origins[first + j].xyz;
             rj.d = dirs[first + j].xyz;

@@ -19,7 +19,7 @@ import numpy as np
 import pyopencl as cl
 import pytest
 
-from clrender.device_scene import upload
+from clrender.device_scene import flatten, upload
 from clrender.program import assemble, build, define_options
 from clrender.scene import load_dict
 from clrender.testing import float4, launch
@@ -261,6 +261,28 @@ __kernel void coincident_k(SCENE_PARAMS, __global const float4* o, __global cons
         final[i] = (float4)(-1.0f);
     }
 }
+
+// Per ray: its closest hit's (kind, index, whether it transmits, may_coincide) and whether the
+// segment a ray spawned there jumps over (jumped_segment) meets an opaque primitive: the query
+// prefer_coincident_opaque makes, asked at every glass hit whatever may_coincide says.
+__kernel void jumped_k(SCENE_PARAMS, __global const float4* o, __global const float4* d, __global int4* out,
+                       __global int* found) {
+    int i = get_global_id(0);
+    SCENE_INIT(s);
+    Ray r = {o[i].xyz, d[i].xyz, INFINITY, 0.0f};
+    Hit h;
+    out[i] = (int4)(0);
+    found[i] = 0;
+    if (!trace_closest_hit(&s, &r, &h)) return;
+    bool glass = material_transmits(&s, hit_material(&s, &h));
+    out[i] = (int4)(h.kind, h.index, glass, may_coincide(&s, &h));
+    if (!glass) return;
+    SurfaceHit sh;
+    surface_point(&s, &r, &h, &sh);
+    Ray across = jumped_segment(&sh);
+    Hit opaque;
+    found[i] = trace_closest_opaque(&s, &across, &opaque);
+}
 #endif
 """
 
@@ -291,7 +313,7 @@ __kernel void direct_k(SCENE_PARAMS, __global const float4* o, __global const fl
 CAMERA = {"eye": [0, 0, 10], "look_at": [0, 0, 0]}
 SHADING_DEFINES = ("HAS_REFLECTION", "HAS_REFRACTION")  # only used by the integrators
 # ... and HAS_REFRACTION by intersect_scene (glass lying on opaque surfaces) and these kernels:
-OPAQUE_KERNELS = ("closest_opaque_k", "coincident_k")
+OPAQUE_KERNELS = ("closest_opaque_k", "coincident_k", "jumped_k")
 
 
 _NOFP64: dict = {}
@@ -627,6 +649,80 @@ def test_glass_near_an_opaque_surface(device, gap, first):
     assert set(names) == {first}
     if gap >= 4e-6 or gap < 0:
         np.testing.assert_array_equal(final, raw)  # nothing replaced
+
+
+def test_glass_skips_the_coincidence_query_only_where_nothing_opaque_is_near(device, fp64):
+    """device_scene.coincident_candidates lets a hit on glass skip prefer_coincident_opaque's
+    query (may_coincide false) only where that query finds nothing: glass quads, boxes and
+    spheres at gaps from 0 to 1e-2 in front of an opaque wall, on an opaque floor plane and
+    touching an opaque sphere, hit at random points. Every hit whose jumped segment meets an
+    opaque surface is flagged; the glass farthest from everything is not (the saving)."""
+    rng = np.random.default_rng(614)
+    shapes = [
+        {"type": "quad", "corner": [-4, -4, -0.5], "edge_u": [8, 0, 0], "edge_v": [0, 8, 0], "material": "wall"},
+        {"type": "plane", "point": [0, -3, 0], "normal": [0, 1, 0], "material": "wall"},
+        {"type": "sphere", "center": [3, 2, 1], "radius": 0.5, "material": "wall"},
+        {"type": "sphere", "center": [3, 2, 2], "radius": 0.5, "material": "glass"},  # touches it
+        {"type": "sphere", "center": [-3, 2, 2], "radius": 0.5, "material": "glass"},  # alone
+        {"type": "box", "min": [-1, -3, 1], "max": [0, -2, 2], "material": "glass"},  # on the floor
+    ]
+    gaps = [0.0, 1e-7, 3e-7, 5e-7, 1e-6, 1e-5, 1e-4, 1e-3, 1e-2]  # the error bound here: about 5e-7
+    for k, gap in enumerate(gaps):
+        x = -3.8 + 0.85 * k
+        z = -0.5 + gap * rng.choice([-1, 1])
+        shapes.append(
+            {"type": "quad", "corner": [x, -1, z], "edge_u": [0.8, 0, 0], "edge_v": [0.1, 1.5, 0], "material": "glass"}
+        )
+    d = {"camera": CAMERA, "materials": GLASS_ON_WALL["materials"], "shapes": shapes}
+    ds = upload(device, load_dict(d))
+    n = 24000
+    targets = np.concatenate(
+        [
+            np.c_[rng.uniform(-3.9, 3.9, (n // 2, 1)), rng.uniform(-1, 0.5, n // 2), np.full(n // 2, -0.5)],
+            np.c_[rng.uniform(-1.2, 0.2, n // 4), np.full(n // 4, -3), rng.uniform(0.8, 2.2, n // 4)],
+            [3, 2, 1.5] + [[0.3, 0.3, 0.5]] * unit(rng.normal(size=(n // 8, 3))),
+            [-3, 2, 2] + 0.5 * unit(rng.normal(size=(n // 8, 3))),
+        ]
+    )
+    o = targets + unit(rng.normal(size=(n, 3)) + [0, 0, 1.5]) * rng.uniform(0.5, 3, (n, 1))
+    out = np.zeros((n, 4), np.int32)
+    found = np.zeros(n, np.int32)
+    out, found = run_scene(device, ds, "jumped_k", [float4(o), float4(targets - o), out, found], n, fp64=fp64)[2:]
+    kind, index, glass, flagged = out.T
+    assert glass.sum() > n // 3 and found.sum() > 200, (int(glass.sum()), int(found.sum()))
+    assert not (found & (flagged == 0)).any(), (
+        f"{int((found & (flagged == 0)).sum())} unflagged glass hits meet an opaque surface"
+    )
+    a = ds.arrays
+    tri, ball = (glass == 1) & (kind == 1), (glass == 1) & (kind == 2)
+    np.testing.assert_array_equal(flagged[tri], a.tri_coincident[index[tri]])
+    np.testing.assert_array_equal(flagged[ball], a.sphere_coincident[index[ball]])
+    assert flagged[(glass == 1) & (kind == 1)].min() == 0  # some glass hits skip the query
+    assert a.sphere_coincident.tolist() == [0, 1, 0]  # the opaque sphere, the touching glass, the lone glass
+    quads = a.tri_coincident[-2 * len(gaps) :].reshape(-1, 2).max(axis=1)
+    assert quads[:7].all() and not quads[-1]  # within the margin (gap <= 1e-4), then 1e-2 away
+    wall = [m.name for m in ds.scene.materials].index("wall")
+    assert a.tri_coincident[a.tri_mat == wall].sum() == 0  # opaque triangles are never flagged
+
+
+def test_coincident_candidates_on_the_host():
+    """Which glass primitives keep the query: none without opaque surfaces, those near an opaque
+    plane, and every glass primitive once anything moves (swept boxes are not tracked)."""
+    glass_ball = {"type": "sphere", "center": [0, 0, 0], "radius": 1, "material": "glass"}
+    glass_quad = {"type": "quad", "corner": [3, -1, 0], "edge_u": [1, 0, 0], "edge_v": [0, 1, 0], "material": "glass"}
+    base = {"camera": CAMERA, "materials": GLASS_ON_WALL["materials"]}
+    alone = flatten(load_dict({**base, "shapes": [glass_ball, glass_quad]}))
+    assert alone.sphere_coincident.tolist() == [0] and alone.tri_coincident.tolist() == [0, 0]
+    floor = {"type": "plane", "point": [0, -1, 0], "normal": [0, 1, 0], "material": "wall"}
+    on_plane = flatten(load_dict({**base, "shapes": [glass_ball, glass_quad, floor]}))
+    assert on_plane.sphere_coincident.tolist() == [1] and on_plane.tri_coincident.tolist() == [1, 1]
+    high = {**floor, "point": [0, -1.01, 0]}
+    above = flatten(load_dict({**base, "shapes": [glass_ball, {**glass_quad, "corner": [3, 0, 0]}, high]}))
+    assert above.sphere_coincident.tolist() == [0] and above.tri_coincident.tolist() == [0, 0]
+    wall = {"type": "quad", "corner": [-5, -5, -9], "edge_u": [10, 0, 0], "edge_v": [0, 10, 0], "material": "wall"}
+    moving = {**glass_ball, "motion": {"translate": [0.1, 0, 0]}}
+    swept = flatten(load_dict({**base, "shapes": [moving, glass_quad, wall]}))
+    assert swept.sphere_coincident.tolist() == [1] and swept.tri_coincident.tolist() == [1, 1, 0, 0]
 
 
 # ------------------------------------------------------------------------------------------

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["BVH", "MAX_DEPTH", "any_overlap", "build_bvh", "pack_nodes", "refit", "sah_cost", "tree_depth"]
+__all__ = ["BVH", "MAX_DEPTH", "overlap_pairs", "build_bvh", "pack_nodes", "refit", "sah_cost", "tree_depth"]
 
 # Device traversal keeps a 64-entry stack; a few slots of headroom cost nothing.
 MAX_DEPTH = 60
@@ -968,32 +968,34 @@ def refit(bvh: BVH, lo: np.ndarray, hi: np.ndarray) -> None:
         bvh.node_hi[inner] = np.maximum(bvh.node_hi[f], bvh.node_hi[f + 1])
 
 
-def any_overlap(
+def overlap_pairs(
     bvh: BVH, prim_lo: np.ndarray, prim_hi: np.ndarray, query_lo: np.ndarray, query_hi: np.ndarray
-) -> np.ndarray:
-    """(Q,) bool: whether query box q overlaps (or touches) the box of some primitive of the
-    tree built over prim_lo / prim_hi. Descends the tree for all queries at once, one level per
-    step, as (query, node) pairs; a query leaves once it has found a primitive."""
-    found = np.zeros(len(query_lo), bool)
+) -> tuple[np.ndarray, np.ndarray]:
+    """Every (query, primitive) pair whose boxes overlap or touch, primitives being those of the
+    tree built over prim_lo / prim_hi: two int64 arrays. Descends the tree for all queries at
+    once, one level per step, as (query, node) pairs."""
+    empty = np.zeros(0, np.int64)
     if bvh.num_nodes == 0 or len(query_lo) == 0 or len(bvh.prim_order) == 0:
-        return found
+        return empty, empty
     order = bvh.prim_order.astype(np.int64)
     q = np.arange(len(query_lo), dtype=np.int64)
     node = np.zeros(len(q), np.int64)
+    found_q, found_p = [], []
     while len(q):
         keep = np.all((query_lo[q] <= bvh.node_hi[node]) & (query_hi[q] >= bvh.node_lo[node]), axis=1)
-        q, node = q[keep & ~found[q]], node[keep & ~found[q]]
+        q, node = q[keep], node[keep]
         count = bvh.node_count[node].astype(np.int64)
         leaf = count > 0
         # Leaf pairs: each of the leaf's primitives against the query.
-        lq, first, n = q[leaf], bvh.node_first[node[leaf]].astype(np.int64), count[leaf]
+        first, n = bvh.node_first[node[leaf]].astype(np.int64), count[leaf]
         slot = np.repeat(first - np.cumsum(n) + n, n) + np.arange(int(n.sum()))
-        pq, prim = np.repeat(lq, n), order[slot]
+        pq, prim = np.repeat(q[leaf], n), order[slot]
         hit = np.all((query_lo[pq] <= prim_hi[prim]) & (query_hi[pq] >= prim_lo[prim]), axis=1)
-        found[pq[hit]] = True
+        found_q.append(pq[hit])
+        found_p.append(prim[hit])
         inner_q, inner = q[~leaf], bvh.node_first[node[~leaf]].astype(np.int64)
         q, node = np.concatenate([inner_q, inner_q]), np.concatenate([inner, inner + 1])
-    return found
+    return np.concatenate(found_q), np.concatenate(found_p)
 
 
 def pack_nodes(bvh: BVH) -> np.ndarray:

@@ -12,7 +12,7 @@ import numpy as np
 import pyopencl as cl
 
 from . import microfacet
-from .bvh import BVH, any_overlap, build_bvh
+from .bvh import BVH, build_bvh, overlap_pairs
 from .device import Device, checked_buffer
 from .scene import Light, Material, Scene
 from .textures import MapArrays, pack_maps
@@ -163,10 +163,11 @@ class SceneArrays:
     # (T,4) float32 dp/du of each triangle (Mitsuba's: from its uvs, else its first edge), for
     # anisotropic microfacets; None when no material is anisotropic
     tri_tangent: np.ndarray | None = None
-    # (T,) and (S,) uint8: 1 where a transmitting triangle or sphere may lie on an opaque surface
-    # (coincident_candidates), so a hit on it asks prefer_coincident_opaque (kernels/bvh.cl)
-    tri_coincident: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint8))
-    sphere_coincident: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint8))
+    # where a hit on glass asks prefer_coincident_opaque (kernels/bvh.cl), coincident_candidates:
+    # (T,) int32 1 for a transmitting triangle near an opaque surface; (S,2,4) float32 the box
+    # a sphere's hit must lie in
+    tri_coincident: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
+    sphere_contact: np.ndarray = field(default_factory=lambda: np.zeros((0, 2, 4), np.float32))
 
     @property
     def has_motion(self) -> bool:
@@ -436,7 +437,7 @@ def flatten(scene: Scene) -> SceneArrays:
         sphere_motion,
         tri_tangent=_triangle_tangents(scene) if any(m.alpha_v is not None for m in _parts(scene)) else None,
     )
-    arrays.tri_coincident, arrays.sphere_coincident = coincident_candidates(arrays)
+    arrays.tri_coincident, arrays.sphere_contact = coincident_candidates(arrays)
     return arrays
 
 
@@ -455,34 +456,61 @@ def _margined(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def coincident_candidates(arrays: SceneArrays) -> tuple[np.ndarray, np.ndarray]:
-    """Which transmitting triangles and spheres may lie on an opaque surface, (T,) and (S,)
-    uint8: prefer_coincident_opaque (kernels/bvh.cl) traces the segment a ray spawned at a hit
-    jumps over, and finds an opaque surface on it only if the surface comes within rounding of
-    the hit's primitive. Conservative: a transmitting primitive whose margined box
-    (COINCIDENT_MARGIN) meets no opaque primitive's margined box, and no opaque plane, can skip
-    the query; moving scenes keep it everywhere. (A 100k-triangle glass mesh in the Cornell box
-    traced 1.18x faster without the query, AMD EPYC AVX2.)"""
+    """Where a hit on glass may have an opaque surface on it: prefer_coincident_opaque
+    (kernels/bvh.cl) traces the segment a ray spawned at the hit jumps over, and finds an opaque
+    surface there only if one comes within rounding of the hit. Conservative, with boxes grown by
+    COINCIDENT_MARGIN (_margined):
+    - (T,) int32, 1 for a transmitting triangle whose box meets an opaque primitive's or an
+      opaque plane;
+    - (S, 2, 4) float32, a box per sphere: the union of its box's overlaps with those of opaque
+      primitives and planes, grown by its margin once more; a hit on the sphere outside it skips
+      the query. Opaque spheres and lone glass ones get an empty box (lo > hi).
+    Moving scenes keep the query everywhere. (A 100k-triangle glass mesh in the Cornell box traced
+    1.16x faster, AMD EPYC AVX2.)"""
     transmits = arrays.materials[:, 3, :3].max(axis=1) > 0
-    glass_tri = transmits[arrays.tri_mat] if len(arrays.tri_mat) else np.zeros(0, bool)
-    glass_sph = transmits[arrays.sphere_mat] if len(arrays.sphere_mat) else np.zeros(0, bool)
-    if arrays.has_motion or not (glass_tri.any() or glass_sph.any()):
-        return glass_tri.astype(np.uint8), glass_sph.astype(np.uint8)
+    n_tri, n_sph = len(arrays.tri_mat), len(arrays.sphere_mat)
+    glass = (
+        np.concatenate([transmits[arrays.tri_mat], transmits[arrays.sphere_mat]])
+        if n_tri + n_sph
+        else np.zeros(0, bool)
+    )
     tri = arrays.tri_pos.astype(np.float64)
     c, r = arrays.spheres[:, :3].astype(np.float64), arrays.spheres[:, 3:].astype(np.float64)
     lo, hi = _margined(np.concatenate([tri.min(axis=1), c - r]), np.concatenate([tri.max(axis=1), c + r]))
-    glass = np.concatenate([glass_tri, glass_sph])
-    opaque = np.flatnonzero(~glass)
-    near = np.zeros(len(glass), bool)
-    if len(opaque):
-        near[glass] = any_overlap(build_bvh(lo[opaque], hi[opaque]), lo[opaque], hi[opaque], lo[glass], hi[glass])
+    if arrays.has_motion:  # everywhere: an unbounded box for every sphere
+        contact_lo, contact_hi = np.full((n_sph, 3), -np.inf), np.full((n_sph, 3), np.inf)
+        return glass[:n_tri].astype(np.int32), _contact_rows(glass[n_tri:], contact_lo, contact_hi)
+    # The overlaps of glass boxes with opaque ones, then with opaque planes' slabs.
+    contact_lo, contact_hi = np.full((len(glass), 3), np.inf), np.full((len(glass), 3), -np.inf)
+    opaque, glassy = np.flatnonzero(~glass), np.flatnonzero(glass)
+    if len(opaque) and len(glassy):
+        q, k = overlap_pairs(build_bvh(lo[opaque], hi[opaque]), lo[opaque], hi[opaque], lo[glassy], hi[glassy])
+        q, k = glassy[q], opaque[k]
+        for axis in range(3):
+            np.minimum.at(contact_lo[:, axis], q, np.maximum(lo[q, axis], lo[k, axis]))
+            np.maximum.at(contact_hi[:, axis], q, np.minimum(hi[q, axis], hi[k, axis]))
     planes = arrays.planes[~transmits[arrays.plane_mat]].astype(np.float64) if len(arrays.planes) else arrays.planes
     for n, w in zip(planes[:, :3], planes[:, 3], strict=True):
-        # The margined box's distance range to the plane n.x = w, with the plane's own margin.
+        # The margined box's distance range to the plane n.x = w, with the plane's own margin:
+        # where it reaches the plane the whole box counts (no tighter box is kept for planes).
         centre, half = (lo + hi) / 2, (hi - lo) / 2
         reach = half @ np.abs(n) + COINCIDENT_MARGIN * (abs(w) + np.abs(centre).max(axis=1))
-        near |= glass & (np.abs(centre @ n - w) <= reach)
-    n_tri = len(glass_tri)
-    return near[:n_tri].astype(np.uint8), near[n_tri:].astype(np.uint8)
+        touch = glass & (np.abs(centre @ n - w) <= reach)
+        contact_lo[touch], contact_hi[touch] = lo[touch], hi[touch]
+    near = np.all(contact_lo <= contact_hi, axis=1)
+    # Spheres: the contact box grown by the sphere's margin (the jumped segment's reach).
+    grow = COINCIDENT_MARGIN * (np.abs(c).max(axis=1, keepdims=True) + r)
+    sph_lo, sph_hi = contact_lo[n_tri:] - grow, contact_hi[n_tri:] + grow
+    return near[:n_tri].astype(np.int32), _contact_rows(near[n_tri:], sph_lo, sph_hi)
+
+
+def _contact_rows(near: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """(S, 2, 4) float32 boxes, rounded outward; empty (+inf, -inf) where not near."""
+    lo32, hi32 = _outward(lo, hi)
+    out = np.zeros((len(near), 2, 4), np.float32)
+    out[:, 0, :3] = np.where(near[:, None], lo32, np.inf)
+    out[:, 1, :3] = np.where(near[:, None], hi32, -np.inf)
+    return out
 
 
 def _triangle_tangents(scene: Scene) -> np.ndarray:
@@ -609,6 +637,6 @@ def upload(device: Device, scene: Scene, arrays: SceneArrays | None = None) -> D
     if defines["HAS_MOTION"]:
         args += [_buffer(ctx, arrays.motions), _buffer(ctx, arrays.tri_motion), _buffer(ctx, arrays.sphere_motion)]
     if defines["HAS_COINCIDENT_FLAGS"]:
-        args += [_buffer(ctx, arrays.tri_coincident), _buffer(ctx, arrays.sphere_coincident)]
+        args += [_buffer(ctx, arrays.tri_coincident), _buffer(ctx, arrays.sphere_contact)]
     args += [_buffer(ctx, a) for a in scene_maps(arrays, scene).buffers()]  # MAPS_PARAMS, last
     return DeviceScene(scene, arrays, defines, args, time.perf_counter() - start)

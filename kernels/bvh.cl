@@ -430,6 +430,34 @@ inline float coincident_t(const Scene* s, const Ray* ray, const Hit* opaque, flo
     return t_glass;
 }
 
+// Whether the hit is on a transmitting surface that an opaque one may lie on: glass planes, the
+// triangles that device_scene.py's coincident_candidates found near an opaque primitive, and
+// the spheres it gave a contact box (the others cannot have one on their jumped segments).
+inline bool may_coincide(const Scene* s, const Hit* h) {
+    if (!material_transmits(s, hit_material(s, h))) return false;
+#ifdef HAS_COINCIDENT_FLAGS
+#ifdef HAS_TRIANGLES
+    if (h->kind == PRIM_TRIANGLE) return s->tri_coincident[h->index] != 0;
+#endif
+#ifdef HAS_SPHERES
+    if (h->kind == PRIM_SPHERE) return s->sphere_contact[2 * h->index].x <= s->sphere_contact[2 * h->index + 1].x;
+#endif
+#endif
+    return true;
+}
+
+// Whether the point p of a hit that may_coincide lets through lies where an opaque surface may
+// be: a sphere's contact box (where it rests on the floor, say), anywhere for other shapes.
+inline bool near_contact(const Scene* s, const Hit* h, float3 p) {
+#if defined(HAS_COINCIDENT_FLAGS) && defined(HAS_SPHERES)
+    if (h->kind == PRIM_SPHERE) {
+        float3 lo = s->sphere_contact[2 * h->index].xyz, hi = s->sphere_contact[2 * h->index + 1].xyz;
+        return all(p >= lo) && all(p <= hi);
+    }
+#endif
+    return true;
+}
+
 // A transmitting surface can coincide with an opaque one (a glass face lying on a wall). Their
 // distances along the ray then differ by rounding only, so either may come out first, and where
 // the glass does, the ray it transmits starts past the wall (spawned beyond the hit's error
@@ -440,29 +468,12 @@ inline float coincident_t(const Scene* s, const Ray* ray, const Hit* opaque, flo
 void prefer_coincident_opaque(const Scene* s, const Ray* ray, Hit* hit) {
     SurfaceHit sh;
     surface_point(s, ray, hit, &sh);
+    if (!near_contact(s, hit, sh.p)) return;
     Ray across = jumped_segment(&sh);
     Hit opaque;
     if (!trace_closest_opaque(s, &across, &opaque)) return;
     opaque.t = coincident_t(s, ray, &opaque, hit->t);
     *hit = opaque;
-}
-#endif
-
-#ifdef HAS_REFRACTION
-// Whether the hit is on a transmitting surface that an opaque one may lie on: glass planes, and
-// the triangles and spheres that device_scene.py's coincident_candidates found near an opaque
-// primitive (the others cannot have one on their jumped segments).
-inline bool may_coincide(const Scene* s, const Hit* h) {
-    if (!material_transmits(s, hit_material(s, h))) return false;
-#ifdef HAS_COINCIDENT_FLAGS
-#ifdef HAS_TRIANGLES
-    if (h->kind == PRIM_TRIANGLE) return s->tri_coincident[h->index] != 0;
-#endif
-#ifdef HAS_SPHERES
-    if (h->kind == PRIM_SPHERE) return s->sphere_coincident[h->index] != 0;
-#endif
-#endif
-    return true;
 }
 #endif
 

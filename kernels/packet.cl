@@ -338,6 +338,40 @@ inline void set_lane_hit(floatL* t, floatL* b1, floatL* b2, intL* kind, intL* in
     ((int*)index)[j] = h->index;
 }
 
+#if defined(HAS_SPHERES) && !defined(LANES_BY_RAY)
+// surface_point for the lanes' sphere hits (sphere `sphere` at distance t along o + t d), then
+// orient_normals: point, error bound and normal facing the ray, on the side `front`. Lanes
+// outside `hit` get a point on sphere 0, unused.
+inline void lanes_sphere_surface(const Scene* s, intL hit, intL sphere, v3 o, v3 d, floatL t, v3* p, v3* perr,
+                                 v3* ng, intL* front) {
+    __global const float4* rows = s->spheres;
+    v3 c = gather_v3(rows, sphere);
+    floatL radius = gather_f((__global const float*)rows, 4 * sphere + 3);
+    v3 td = v3_scale(d, t);
+    // (Other lanes measure a unit vector: their t may be infinite, and v3_length would take its
+    // slow path there.)
+    v3 v = v3_select(hit, v3_sub(v3_add(o, td), c), v3_make((floatL)(1.0f), (floatL)(0.0f), (floatL)(0.0f)));
+    v3 q = v3_add(c, v3_scale(v, radius / v3_length(v)));
+    v3 e = v3_sub(q, c);
+    e = v3_make(abs_l(c.x) + abs_l(e.x), abs_l(c.y) + abs_l(e.y), abs_l(c.z) + abs_l(e.z));
+    e = v3_scale(e, (floatL)(gamma_n(6)));
+#ifdef cl_khr_fp64
+    // surface_point's second way to the point, o + t d, where its bound is tighter.
+    v3 er = v3_make(abs_l(o.x) + abs_l(td.x), abs_l(o.y) + abs_l(td.y), abs_l(o.z) + abs_l(td.z));
+    er = v3_scale(er, (floatL)(gamma_n(10)));
+    intL by_ray = er.x + er.y + er.z < e.x + e.y + e.z;
+    q = v3_select(by_ray, v3_add(o, td), q);
+    e = v3_select(by_ray, er, e);
+#endif
+    v3 n = v3_sub(q, c);
+    n = v3_normalize(v3_make(n.x / radius, n.y / radius, n.z / radius));
+    *front = v3_dot(d, n) < 0.0f;
+    *ng = v3_select(*front, n, v3_neg(n));
+    *p = q;
+    *perr = e;
+}
+#endif
+
 // Closest hits of the rays in the lanes of `alive` (*kind PRIM_NONE on a miss and in other lanes).
 inline void lanes_closest(const Scene* s, v3 o, v3 d, floatL time, intL alive, floatL* t, floatL* b1, floatL* b2,
                           intL* kind, intL* index) {
@@ -390,15 +424,47 @@ inline void lanes_closest(const Scene* s, v3 o, v3 d, floatL time, intL alive, f
 #ifdef HAS_REFRACTION
     // bvh.cl's prefer_coincident_opaque for the lanes that hit a transmitting surface, their
     // jumped segments traced as one packet (planes first, lane by lane, as trace_body does).
+    // First in vector form, which lanes ask (bvh.cl's may_coincide and near_contact): triangles
+    // by their flag, spheres by their contact box and surface_point's point (lanes_sphere_surface,
+    // the same operations), planes lane by lane below. (On cornell_caustic, whose glass sphere
+    // rests on the floor, the lane-by-lane test alone cost 1.1x.)
+#ifdef HAS_COINCIDENT_FLAGS
+    intL asks = (intL)(0);
+#ifdef HAS_TRIANGLES
+    intL on_tri = *kind == PRIM_TRIANGLE;
+    asks = on_tri & (gather_i(s->tri_coincident, on_tri ? *index : (intL)(0)) != 0);
+#endif
+#ifdef HAS_SPHERES
+    intL on_sphere = *kind == PRIM_SPHERE;
+    intL ball = on_sphere ? *index : (intL)(0);
+    __global const float* contact = (__global const float*)s->sphere_contact;  // lo, hi: 8 floats a sphere
+    on_sphere = on_sphere & (gather_f(contact, 8 * ball) <= gather_f(contact, 8 * ball + 4));
+    if (ANY_L(on_sphere)) {
+        v3 p, perr, ng;
+        intL front;
+        lanes_sphere_surface(s, on_sphere, ball, o, d, *t, &p, &perr, &ng, &front);
+        v3 lo = gather_v3(s->sphere_contact, 2 * ball), hi = gather_v3(s->sphere_contact, 2 * ball + 1);
+        asks = asks | (on_sphere & (p.x >= lo.x) & (p.y >= lo.y) & (p.z >= lo.z) & (p.x <= hi.x) & (p.y <= hi.y) &
+                       (p.z <= hi.z));
+    }
+#endif
+#ifdef HAS_PLANES
+    asks = asks | (*kind == PRIM_PLANE);
+#endif
+#else
+    intL asks = *kind != PRIM_NONE;
+#endif
     v3 jo = o, jd = d;
     floatL jmax = (floatL)(1.0f);
     intL glass = (intL)(0), jplane = (intL)(-1);
-    for (int j = 0; j < LANES; ++j) {
+    for (int j = 0; ANY_L(asks) && j < LANES; ++j) {
+        if (!lane_i(asks, j)) continue;
         Hit h = {lane_f(*t, j), lane_f(*b1, j), lane_f(*b2, j), lane_i(*kind, j), lane_i(*index, j)};
-        if (h.kind == PRIM_NONE || !may_coincide(s, &h)) continue;
+        if (!may_coincide(s, &h)) continue;
         Ray rj = lane_ray(o, d, time, j);
         SurfaceHit sh;
         surface_point(s, &rj, &h, &sh);
+        if (!near_contact(s, &h, sh.p)) continue;
         Ray across = jumped_segment(&sh);
 #ifdef HAS_PLANES
         Hit best;

@@ -741,40 +741,6 @@ inline intL lambert_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL
     return ending;
 }
 #ifdef LANE_SPECULAR
-#ifdef HAS_SPHERES
-// surface_point for the lanes' sphere hits (sphere `sphere` at distance t along o + t d), then
-// orient_normals: point, error bound and normal facing the ray, on the side `front`. Lanes
-// outside `hit` get a point on sphere 0, unused.
-inline void lanes_sphere_surface(const Scene* s, intL hit, intL sphere, v3 o, v3 d, floatL t, v3* p, v3* perr,
-                                 v3* ng, intL* front) {
-    __global const float4* rows = s->spheres;
-    v3 c = gather_v3(rows, sphere);
-    floatL radius = gather_f((__global const float*)rows, 4 * sphere + 3);
-    v3 td = v3_scale(d, t);
-    // (Other lanes measure a unit vector: their t may be infinite, and v3_length would take its
-    // slow path there.)
-    v3 v = v3_select(hit, v3_sub(v3_add(o, td), c), v3_make((floatL)(1.0f), (floatL)(0.0f), (floatL)(0.0f)));
-    v3 q = v3_add(c, v3_scale(v, radius / v3_length(v)));
-    v3 e = v3_sub(q, c);
-    e = v3_make(abs_l(c.x) + abs_l(e.x), abs_l(c.y) + abs_l(e.y), abs_l(c.z) + abs_l(e.z));
-    e = v3_scale(e, (floatL)(gamma_n(6)));
-#ifdef cl_khr_fp64
-    // surface_point's second way to the point, o + t d, where its bound is tighter.
-    v3 er = v3_make(abs_l(o.x) + abs_l(td.x), abs_l(o.y) + abs_l(td.y), abs_l(o.z) + abs_l(td.z));
-    er = v3_scale(er, (floatL)(gamma_n(10)));
-    intL by_ray = er.x + er.y + er.z < e.x + e.y + e.z;
-    q = v3_select(by_ray, v3_add(o, td), q);
-    e = v3_select(by_ray, er, e);
-#endif
-    v3 n = v3_sub(q, c);
-    n = v3_normalize(v3_make(n.x / radius, n.y / radius, n.z / radius));
-    *front = v3_dot(d, n) < 0.0f;
-    *ng = v3_select(*front, n, v3_neg(n));
-    *p = q;
-    *perr = e;
-}
-#endif
-
 // path_vertex, in vector form, for the lanes of `spec`: each hit a triangle or a sphere whose
 // material (mat) is MAT_SPECULAR (clrender/device_scene.py is_specular: a smooth dielectric or
 // a mirror of kr alone; untextured, not emitting), in a LANE_LAMBERT scene. A delta BSDF takes no

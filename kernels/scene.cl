@@ -60,8 +60,8 @@
 // With transmitting materials (whatever a method's HAS_REFRACTION says, so that the buffers
 // depend on the scene alone):
 #ifdef HAS_COINCIDENT_FLAGS
-#define GLASS_PARAMS , __global const uchar* tri_coincident, __global const uchar* sphere_coincident
-#define GLASS_INIT s.tri_coincident = tri_coincident; s.sphere_coincident = sphere_coincident;
+#define GLASS_PARAMS , __global const int* tri_coincident, __global const float4* sphere_contact
+#define GLASS_INIT s.tri_coincident = tri_coincident; s.sphere_contact = sphere_contact;
 #else
 #define GLASS_PARAMS
 #define GLASS_INIT
@@ -117,8 +117,9 @@ typedef struct {
     __global const int* sphere_motion;
 #endif
 #ifdef HAS_COINCIDENT_FLAGS
-    __global const uchar* tri_coincident;     // 1: a transmitting triangle that may lie on an opaque
-    __global const uchar* sphere_coincident;  // surface (device_scene.py coincident_candidates)
+    __global const int* tri_coincident;    // 1: a transmitting triangle near an opaque surface
+    __global const float4* sphere_contact;  // lo, hi: where a sphere's hit may meet an opaque one
+                                            // (both: device_scene.py coincident_candidates)
 #endif
 #ifdef HAS_MAPS
     SceneMaps maps;  // textures, environment and shadow maps (kernels/maps.cl)

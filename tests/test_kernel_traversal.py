@@ -262,9 +262,9 @@ __kernel void coincident_k(SCENE_PARAMS, __global const float4* o, __global cons
     }
 }
 
-// Per ray: its closest hit's (kind, index, whether it transmits, may_coincide) and whether the
-// segment a ray spawned there jumps over (jumped_segment) meets an opaque primitive: the query
-// prefer_coincident_opaque makes, asked at every glass hit whatever may_coincide says.
+// Per ray: its closest hit's (kind, index, whether it transmits, whether prefer_coincident_opaque
+// asks: may_coincide and near_contact) and whether the segment a ray spawned there jumps over
+// (jumped_segment) meets an opaque primitive: the query it makes, here at every glass hit.
 __kernel void jumped_k(SCENE_PARAMS, __global const float4* o, __global const float4* d, __global int4* out,
                        __global int* found) {
     int i = get_global_id(0);
@@ -275,10 +275,10 @@ __kernel void jumped_k(SCENE_PARAMS, __global const float4* o, __global const fl
     found[i] = 0;
     if (!trace_closest_hit(&s, &r, &h)) return;
     bool glass = material_transmits(&s, hit_material(&s, &h));
-    out[i] = (int4)(h.kind, h.index, glass, may_coincide(&s, &h));
-    if (!glass) return;
     SurfaceHit sh;
     surface_point(&s, &r, &h, &sh);
+    out[i] = (int4)(h.kind, h.index, glass, may_coincide(&s, &h) && near_contact(&s, &h, sh.p));
+    if (!glass) return;
     Ray across = jumped_segment(&sh);
     Hit opaque;
     found[i] = trace_closest_opaque(&s, &across, &opaque);
@@ -653,10 +653,11 @@ def test_glass_near_an_opaque_surface(device, gap, first):
 
 def test_glass_skips_the_coincidence_query_only_where_nothing_opaque_is_near(device, fp64):
     """device_scene.coincident_candidates lets a hit on glass skip prefer_coincident_opaque's
-    query (may_coincide false) only where that query finds nothing: glass quads, boxes and
-    spheres at gaps from 0 to 1e-2 in front of an opaque wall, on an opaque floor plane and
-    touching an opaque sphere, hit at random points. Every hit whose jumped segment meets an
-    opaque surface is flagged; the glass farthest from everything is not (the saving)."""
+    query (may_coincide or near_contact false) only where that query finds nothing: glass
+    quads, boxes and spheres at gaps from 0 to 1e-2 in front of an opaque wall, on an opaque
+    floor plane and touching an opaque sphere, hit at random points. Every hit whose jumped
+    segment meets an opaque surface asks; the glass farthest from everything does not, nor the
+    touching sphere away from its contact point (the saving)."""
     rng = np.random.default_rng(614)
     shapes = [
         {"type": "quad", "corner": [-4, -4, -0.5], "edge_u": [8, 0, 0], "edge_v": [0, 8, 0], "material": "wall"},
@@ -685,20 +686,28 @@ def test_glass_skips_the_coincidence_query_only_where_nothing_opaque_is_near(dev
         ]
     )
     o = targets + unit(rng.normal(size=(n, 3)) + [0, 0, 1.5]) * rng.uniform(0.5, 3, (n, 1))
+    # and rays in planes z = 1.5 + dz by the spheres' contact point (within its error bound)
+    k = n // 16
+    angle = rng.uniform(0, 2 * np.pi, k)
+    o[-k:] = np.c_[3 + 2 * np.cos(angle), 2 + 2 * np.sin(angle), np.full(k, 1.5)]
+    targets[-k:] = [3, 2, 1.5] + np.c_[np.zeros((k, 2)), rng.uniform(-1e-6, 3e-6, k)]
     out = np.zeros((n, 4), np.int32)
     found = np.zeros(n, np.int32)
     out, found = run_scene(device, ds, "jumped_k", [float4(o), float4(targets - o), out, found], n, fp64=fp64)[2:]
-    kind, index, glass, flagged = out.T
+    kind, index, glass, asks = out.T
     assert glass.sum() > n // 3 and found.sum() > 200, (int(glass.sum()), int(found.sum()))
-    assert not (found & (flagged == 0)).any(), (
-        f"{int((found & (flagged == 0)).sum())} unflagged glass hits meet an opaque surface"
-    )
+    skipped = found & (asks == 0)
+    assert not skipped.any(), f"{int(skipped.sum())} glass hits skip a query that finds an opaque surface"
     a = ds.arrays
     tri, ball = (glass == 1) & (kind == 1), (glass == 1) & (kind == 2)
-    np.testing.assert_array_equal(flagged[tri], a.tri_coincident[index[tri]])
-    np.testing.assert_array_equal(flagged[ball], a.sphere_coincident[index[ball]])
-    assert flagged[(glass == 1) & (kind == 1)].min() == 0  # some glass hits skip the query
-    assert a.sphere_coincident.tolist() == [0, 1, 0]  # the opaque sphere, the touching glass, the lone glass
+    np.testing.assert_array_equal(asks[tri], a.tri_coincident[index[tri]])
+    assert asks[tri].min() == 0  # some glass triangles skip the query
+    contact = a.sphere_contact[:, 0, 0] <= a.sphere_contact[:, 1, 0]
+    assert contact.tolist() == [False, True, False]  # the opaque sphere, the touching glass, the lone glass
+    touching = ball & (index == 1)
+    assert 0 < asks[touching].sum() < 0.5 * touching.sum()  # only near the contact point [3, 2, 1.5]
+    assert (found & touching).any()
+    assert not asks[ball & (index == 2)].any()
     quads = a.tri_coincident[-2 * len(gaps) :].reshape(-1, 2).max(axis=1)
     assert quads[:7].all() and not quads[-1]  # within the margin (gap <= 1e-4), then 1e-2 away
     wall = [m.name for m in ds.scene.materials].index("wall")
@@ -708,21 +717,26 @@ def test_glass_skips_the_coincidence_query_only_where_nothing_opaque_is_near(dev
 def test_coincident_candidates_on_the_host():
     """Which glass primitives keep the query: none without opaque surfaces, those near an opaque
     plane, and every glass primitive once anything moves (swept boxes are not tracked)."""
+
+    def contact(arrays):
+        return arrays.sphere_contact[:, 0, 0] <= arrays.sphere_contact[:, 1, 0]
+
     glass_ball = {"type": "sphere", "center": [0, 0, 0], "radius": 1, "material": "glass"}
     glass_quad = {"type": "quad", "corner": [3, -1, 0], "edge_u": [1, 0, 0], "edge_v": [0, 1, 0], "material": "glass"}
     base = {"camera": CAMERA, "materials": GLASS_ON_WALL["materials"]}
     alone = flatten(load_dict({**base, "shapes": [glass_ball, glass_quad]}))
-    assert alone.sphere_coincident.tolist() == [0] and alone.tri_coincident.tolist() == [0, 0]
+    assert not contact(alone).any() and alone.tri_coincident.tolist() == [0, 0]
     floor = {"type": "plane", "point": [0, -1, 0], "normal": [0, 1, 0], "material": "wall"}
     on_plane = flatten(load_dict({**base, "shapes": [glass_ball, glass_quad, floor]}))
-    assert on_plane.sphere_coincident.tolist() == [1] and on_plane.tri_coincident.tolist() == [1, 1]
+    assert contact(on_plane).all() and on_plane.tri_coincident.tolist() == [1, 1]
     high = {**floor, "point": [0, -1.01, 0]}
     above = flatten(load_dict({**base, "shapes": [glass_ball, {**glass_quad, "corner": [3, 0, 0]}, high]}))
-    assert above.sphere_coincident.tolist() == [0] and above.tri_coincident.tolist() == [0, 0]
+    assert not contact(above).any() and above.tri_coincident.tolist() == [0, 0]
     wall = {"type": "quad", "corner": [-5, -5, -9], "edge_u": [10, 0, 0], "edge_v": [0, 10, 0], "material": "wall"}
     moving = {**glass_ball, "motion": {"translate": [0.1, 0, 0]}}
     swept = flatten(load_dict({**base, "shapes": [moving, glass_quad, wall]}))
-    assert swept.sphere_coincident.tolist() == [1] and swept.tri_coincident.tolist() == [1, 1, 0, 0]
+    assert contact(swept).all() and swept.tri_coincident.tolist() == [1, 1, 0, 0]
+    np.testing.assert_array_equal(swept.sphere_contact[0, :, :3], [[-np.inf] * 3, [np.inf] * 3])
 
 
 # ------------------------------------------------------------------------------------------

@@ -391,7 +391,49 @@ BSDFS = ("diffuse", "conductor", "roughconductor", "dielectric", "roughdielectri
 EMITTERS = ("area", "point", "spot", "directional", "constant", "envmap", "projector", "sunsky", "directionalarea")
 SENSORS = ("perspective", "thinlens", "orthographic", "radiancemeter", "irradiancemeter", "batch")
 INTEGRATORS = ("path", "direct", "moment", "volpath", "volpathmis", "aov", "depth", "stokes", "prb", "ptracer")
-DISK_SEGMENTS = 128  # disks and cylinders become triangle fans and strips: area within 0.04 %
+DISK_SEGMENTS = 128  # disks and cylinders become 128-gons and strips: area within 0.04 %
+# A disk's 128-gon is cut into this many concentric rings of triangles about as wide as long,
+# not a fan: a fan's slivers all meet at the centre, where every one of their boxes overlaps,
+# so a ray there tests most of them. The floor disk of tests/data/mitsuba/shapes.xml, path
+# tracer, 8 lanes, AMD EPYC AVX2, time against the fan (ab_commits --pairs 9, runs of 5 %
+# noise): 2 rings 1.02, 3 0.93, 4 0.91 and 0.98, 8 0.95, 16 1.00.
+DISK_RINGS = 4
+
+
+def disk_rings(segments: int, rings: int) -> dict:
+    """The unit disk's regular `segments`-gon (at z = 0, normal +z) triangulated in `rings`
+    concentric rings: ring k (radius 1 - k / rings) has about segments * radius vertices, and
+    each annulus between two rings is zipped by angle; the centre closes the last one. The
+    outline, so the surface, is the fan's."""
+    radii = 1.0 - np.arange(rings) / rings
+    counts = [segments] + [max(6, round(segments * r)) for r in radii[1:]]
+    verts, starts, angles = [], [], []
+    for r, m in zip(radii, counts, strict=True):
+        a = 2 * np.pi * np.arange(m) / m
+        starts.append(len(verts))
+        angles.append(a)
+        verts.extend(np.c_[r * np.cos(a), r * np.sin(a), np.zeros(m)].tolist())
+    centre = len(verts)
+    verts.append([0.0, 0.0, 0.0])
+    tris = []
+    for k in range(rings - 1):
+        # Walk the outer ring (o) and the inner one (i) together, always advancing the one
+        # whose next vertex comes first by angle (a full turn each), counter-clockwise from +z.
+        (so, ao), (si, ai) = (starts[k], angles[k]), (starts[k + 1], angles[k + 1])
+        mo, mi = len(ao), len(ai)
+        io = ii = 0
+        while io < mo or ii < mi:
+            next_o = ao[io + 1] if io + 1 < mo else 2 * np.pi
+            next_i = ai[ii + 1] if ii + 1 < mi else 2 * np.pi
+            if ii >= mi or (io < mo and next_o <= next_i):
+                tris.append([so + io, so + (io + 1) % mo, si + ii % mi])
+                io += 1
+            else:
+                tris.append([so + io % mo, si + (ii + 1) % mi, si + ii])
+                ii += 1
+    last, m = starts[-1], counts[-1]
+    tris.extend([centre, last + j, last + (j + 1) % m] for j in range(m))
+    return {"vertices": verts, "triangles": tris}
 
 
 def _has_key(table: dict, key: str) -> bool:
@@ -729,12 +771,10 @@ class _Converter:
 
     def tessellate(self, obj: dict, t: str) -> dict:
         n = DISK_SEGMENTS
-        a = 2 * np.pi * np.arange(n) / n
-        ring = np.c_[np.cos(a), np.sin(a), np.zeros(n)]
         if t == "disk":
-            verts = np.vstack([[0.0, 0.0, 0.0], ring])
-            tris = [[0, 1 + i, 1 + (i + 1) % n] for i in range(n)]
+            return disk_rings(n, DISK_RINGS)
         else:
+            a = 2 * np.pi * np.arange(n) / n
             r = self.number(obj, "radius", 1.0)
             p0, p1 = np.array(obj.get("p0", [0, 0, 0]), float), np.array(obj.get("p1", [0, 0, 1]), float)
             axis = p1 - p0

@@ -375,3 +375,29 @@ def test_mitsuba_documentation_scenes_match_mitsuba(device, name):
     ]
     scene = dataclasses.replace(scene, camera=scene.camera.resized(40, 30))
     assert_matches_reference(scene, root / "refs" / name, device)
+
+
+@pytest.mark.parametrize(("segments", "rings"), [(128, 4), (128, 1), (12, 3), (7, 5)])
+def test_disk_rings_triangulate_the_polygon(segments, rings):
+    """mitsuba.disk_rings: counter-clockwise triangles (normal +z) that cover the regular
+    segments-gon once (their areas sum to its area, every inner edge is shared by exactly two of
+    them) with its outline as the boundary, and no sliver of the fan's kind."""
+    from collections import Counter
+
+    from clrender.mitsuba import disk_rings
+
+    d = disk_rings(segments, rings)
+    v, t = np.array(d["vertices"]), np.array(d["triangles"])
+    p = v[t]
+    cross = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    assert (cross[:, 2] > 0).all()
+    np.testing.assert_allclose(cross[:, 2].sum() / 2, segments / 2 * np.sin(2 * np.pi / segments), rtol=1e-12)
+    edges = Counter(tuple(sorted(e)) for a, b, c in t for e in ((a, b), (b, c), (c, a)))
+    boundary = sorted(e for e, k in edges.items() if k == 1)
+    assert set(edges.values()) <= {1, 2}
+    a = 2 * np.pi * np.arange(segments) / segments
+    np.testing.assert_allclose(v[:segments, :2], np.c_[np.cos(a), np.sin(a)], atol=1e-15)
+    assert boundary == sorted(tuple(sorted((i, (i + 1) % segments))) for i in range(segments))
+    if rings > 1 and segments >= 64:
+        longest = np.linalg.norm(p - np.roll(p, 1, axis=1), axis=2).max(axis=1)
+        assert (longest**2 / cross[:, 2]).max() < 8  # a fan of 128 slivers: 20

@@ -593,6 +593,16 @@ def _as_float4(points: np.ndarray) -> np.ndarray:
     return out
 
 
+def leaf_positions(arrays: SceneArrays) -> np.ndarray:
+    """(N * 3, 4) float32: the corners of each prim_refs slot's triangle, in slot order (a
+    sphere's slot repeats triangle 0's): kernels/bvh.cl and packet.cl read a leaf's triangles
+    from here in one contiguous run instead of from T scattered rows of tri_pos. Measured
+    against reading tri_pos (path tracer, 8 lanes, AMD EPYC AVX2, ab_commits --pairs 7, same
+    images): a 100k-triangle mesh 0.94 (diffuse) and 0.90 (glass) of the time, the Cornell box
+    1.00. Costs 48 bytes a triangle more."""
+    return _as_float4(arrays.tri_pos[np.maximum(arrays.prim_refs, 0)])
+
+
 def _buffer(ctx: cl.Context, array: np.ndarray) -> cl.Buffer:
     data = np.ascontiguousarray(array)
     if data.nbytes == 0:  # OpenCL forbids empty buffers; the kernel never reads this one
@@ -618,7 +628,11 @@ def upload(device: Device, scene: Scene, arrays: SceneArrays | None = None) -> D
         np.int32(len(arrays.planes)),
     ]
     if defines["HAS_TRIANGLES"]:
-        args += [_buffer(ctx, _as_float4(arrays.tri_pos)), _buffer(ctx, arrays.tri_mat)]
+        args += [
+            _buffer(ctx, _as_float4(arrays.tri_pos)),
+            _buffer(ctx, arrays.tri_mat),
+            _buffer(ctx, leaf_positions(arrays)),
+        ]
     if defines["HAS_VERTEX_NORMALS"]:
         args.append(_buffer(ctx, arrays.tri_nrm))
     if defines.get("HAS_ANISOTROPIC"):

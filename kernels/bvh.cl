@@ -54,9 +54,10 @@ inline bool attenuate(const Scene* s, int material, int crossings, float3* trans
 }
 
 #ifdef HAS_TRIANGLES
-// Corners of triangle ref with their coordinates permuted for the ray's shear (see
-// intersect_triangle_permuted): three scalar loads per corner at the permuted offsets.
-inline void triangle_permuted(const Scene* s, int ref, const Ray* ray, const RayShear* shear, float3* q0,
+// Corners of triangle ref (in prim_refs slot `slot`) with their coordinates permuted for the
+// ray's shear (see intersect_triangle_permuted): three scalar loads per corner at the permuted
+// offsets, from the slot's copy in leaf_pos (kernels/scene.cl).
+inline void triangle_permuted(const Scene* s, int ref, int slot, const Ray* ray, const RayShear* shear, float3* q0,
                               float3* q1, float3* q2) {
 #ifdef HAS_MOTION
     float3 p0, p1, p2;
@@ -65,7 +66,7 @@ inline void triangle_permuted(const Scene* s, int ref, const Ray* ray, const Ray
     *q1 = permute3(p1, shear);
     *q2 = permute3(p2, shear);
 #else
-    __global const float* v = (__global const float*)(s->tri_pos + 3 * ref);
+    __global const float* v = (__global const float*)(s->leaf_pos + 3 * slot);
     *q0 = (float3)(v[shear->kx], v[shear->ky], v[shear->kz]);
     *q1 = (float3)(v[4 + shear->kx], v[4 + shear->ky], v[4 + shear->kz]);
     *q2 = (float3)(v[8 + shear->kx], v[8 + shear->ky], v[8 + shear->kz]);
@@ -87,13 +88,13 @@ inline float4 bvh_sphere(const Scene* s, int i, const Ray* ray) {
 // In transmit mode it returns false once the segment is fully blocked, in visible mode at
 // any hit (the same hits closest mode reports).
 // `mode` is a constant wherever this is inlined, so each mode compiles without the other.
-inline __attribute__((always_inline)) bool visit_primitive(const Scene* s, int ref, Ray* ray,
+inline __attribute__((always_inline)) bool visit_primitive(const Scene* s, int ref, int slot, Ray* ray,
                                                            const RayShear* shear, float3 op, const int mode,
                                                            Hit* hit, float3* transmit) {
 #ifdef HAS_TRIANGLES
     if (ref >= 0) {
         float3 q0, q1, q2;
-        triangle_permuted(s, ref, ray, shear, &q0, &q1, &q2);
+        triangle_permuted(s, ref, slot, ray, shear, &q0, &q1, &q2);
         float t, b1, b2;
         float reach = TRACE_KEEPS_NEAREST(mode) ? ray->tmax * TIE_SLACK : ray->tmax;
         if (intersect_triangle_permuted(op, reach, shear, q0, q1, q2, &t, &b1, &b2)) {
@@ -175,7 +176,7 @@ inline __attribute__((always_inline)) bool visit_leaf(const Scene* s, int first,
 #if defined(HAS_TRIANGLES) && !defined(HAS_MOTION)
     if (count < LEAF_WIDE_MIN) {
         for (int k = first; k < first + count; ++k)
-            if (!visit_primitive(s, s->prim_refs[k], ray, shear, op, mode, hit, transmit)) return false;
+            if (!visit_primitive(s, s->prim_refs[k], k, ray, shear, op, mode, hit, transmit)) return false;
         return true;
     }
     const int4 lanes = (int4)(0, 1, 2, 3);
@@ -189,11 +190,11 @@ inline __attribute__((always_inline)) bool visit_leaf(const Scene* s, int first,
                            s->prim_refs[k + (n > 3 ? 3 : n - 1)]);
         int4 used = lanes < n;
         int4 tri = used & (refs >= 0);
-        int4 idx = tri ? refs : (int4)(0);  // lanes without a triangle read triangle 0, unused
-        __global const float4* r0 = s->tri_pos + 3 * idx.x;
-        __global const float4* r1 = s->tri_pos + 3 * idx.y;
-        __global const float4* r2 = s->tri_pos + 3 * idx.z;
-        __global const float4* r3 = s->tri_pos + 3 * idx.w;
+        // The corners from leaf_pos, in slot order (a sphere's slot holds triangle 0's, unused).
+        __global const float4* r0 = s->leaf_pos + 3 * k;
+        __global const float4* r1 = s->leaf_pos + 3 * (k + (n > 1));
+        __global const float4* r2 = s->leaf_pos + 3 * (k + (n > 2 ? 2 : n - 1));
+        __global const float4* r3 = s->leaf_pos + 3 * (k + (n > 3 ? 3 : n - 1));
         vec3x4 q0 = corners4(r0[0], r1[0], r2[0], r3[0], kx, ky, kz);
         vec3x4 q1 = corners4(r0[1], r1[1], r2[1], r3[1], kx, ky, kz);
         vec3x4 q2 = corners4(r0[2], r1[2], r2[2], r3[2], kx, ky, kz);
@@ -231,13 +232,13 @@ inline __attribute__((always_inline)) bool visit_leaf(const Scene* s, int first,
         int4 sph = used & (refs < 0);
         if (ANY_4(sph))
             for (int j = 0; j < 4; ++j)
-                if (lane_of(sph, j) && !visit_primitive(s, lane_of(refs, j), ray, shear, op, mode, hit, transmit))
+                if (lane_of(sph, j) && !visit_primitive(s, lane_of(refs, j), k + j, ray, shear, op, mode, hit, transmit))
                     return false;
 #endif
     }
 #else
     for (int k = first; k < first + count; ++k)
-        if (!visit_primitive(s, s->prim_refs[k], ray, shear, op, mode, hit, transmit)) return false;
+        if (!visit_primitive(s, s->prim_refs[k], k, ray, shear, op, mode, hit, transmit)) return false;
 #endif
     return true;
 }

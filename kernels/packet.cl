@@ -231,7 +231,7 @@ inline __attribute__((always_inline)) void trace_packet_body(const Scene* s, Ray
 #endif
 #ifdef HAS_TRIANGLES
                 if (mode == TRACE_OPAQUE && material_transmits(s, s->tri_mat[ref])) continue;
-                __global const float4* v = s->tri_pos + 3 * ref;
+                __global const float4* v = s->leaf_pos + 3 * k;  // slot k's corners (kernels/scene.cl)
                 vec3xP q0 = permute_corner(v[0], kx, ky, kz);
                 vec3xP q1 = permute_corner(v[1], kx, ky, kz);
                 vec3xP q2 = permute_corner(v[2], kx, ky, kz);

@@ -5,8 +5,8 @@
 // requires: types.cl numerics.cl maps.cl
 
 #ifdef HAS_TRIANGLES
-#define TRI_PARAMS , __global const float4* tri_pos, __global const int* tri_mat
-#define TRI_INIT s.tri_pos = tri_pos; s.tri_mat = tri_mat;
+#define TRI_PARAMS , __global const float4* tri_pos, __global const int* tri_mat, __global const float4* leaf_pos
+#define TRI_INIT s.tri_pos = tri_pos; s.tri_mat = tri_mat; s.leaf_pos = leaf_pos;
 #else
 #define TRI_PARAMS
 #define TRI_INIT
@@ -90,6 +90,10 @@ typedef struct {
 #ifdef HAS_TRIANGLES
     __global const float4* tri_pos;  // 3 vertices per triangle, w unused (aligned loads)
     __global const int* tri_mat;
+    // The corners again, in BVH leaf order: prim_refs slot k's triangle at 3k (a sphere's slot
+    // holds triangle 0's, unused), so a leaf's triangles are one contiguous read for the
+    // traversal (device_scene.py leaf_positions).
+    __global const float4* leaf_pos;
 #endif
 #ifdef HAS_VERTEX_NORMALS
     __global const float* tri_nrm;  // 9 floats per triangle, one normal per corner

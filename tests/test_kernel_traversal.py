@@ -19,7 +19,7 @@ import numpy as np
 import pyopencl as cl
 import pytest
 
-from clrender.device_scene import flatten, upload
+from clrender.device_scene import flatten, leaf_positions, upload
 from clrender.program import assemble, build, define_options
 from clrender.scene import load_dict
 from clrender.testing import float4, launch
@@ -712,6 +712,19 @@ def test_glass_skips_the_coincidence_query_only_where_nothing_opaque_is_near(dev
     assert quads[:7].all() and not quads[-1]  # within the margin (gap <= 1e-4), then 1e-2 away
     wall = [m.name for m in ds.scene.materials].index("wall")
     assert a.tri_coincident[a.tri_mat == wall].sum() == 0  # opaque triangles are never flagged
+
+
+def test_leaf_positions_follow_the_bvh_slots():
+    """device_scene.leaf_positions: slot k of prim_refs holds its triangle's corners at rows
+    3k .. 3k + 2 (a sphere's slot triangle 0's), which the traversal reads instead of tri_pos."""
+    rng = np.random.default_rng(615)
+    arrays = flatten(random_scene(rng))
+    rows = leaf_positions(arrays).reshape(-1, 3, 4)
+    refs = arrays.prim_refs
+    assert len(rows) == len(refs) and (refs < 0).any() and (refs >= 0).any()
+    np.testing.assert_array_equal(rows[refs >= 0, :, :3], arrays.tri_pos[refs[refs >= 0]])
+    np.testing.assert_array_equal(rows[refs < 0, :, :3], np.broadcast_to(arrays.tri_pos[0], ((refs < 0).sum(), 3, 3)))
+    assert (rows[..., 3] == 0).all()
 
 
 def test_coincident_candidates_on_the_host():

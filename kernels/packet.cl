@@ -154,6 +154,23 @@ inline __attribute__((always_inline)) void trace_packet_body(const Scene* s, Ray
     for (;;) {
         intP m = lane_mask(bits) & alive;
 #ifdef PACKET_SINGLE_RAY
+        if (mode == TRACE_VISIBLE && bits != 0 && (bits & (bits - 1)) == 0) {
+            // The same for a shadow ray: bvh.cl's walk to its first blocker (a 100k-triangle
+            // diffuse mesh in the Cornell box: 0.94 of the time of packets alone).
+            int j = 31 - clz(bits);
+            Ray ray = {(float3)(((float*)&r->o.x)[j], ((float*)&r->o.y)[j], ((float*)&r->o.z)[j]),
+                       (float3)(((float*)&r->d.x)[j], ((float*)&r->d.y)[j], ((float*)&r->d.z)[j]),
+                       ((float*)&r->tmax)[j], 0.0f};
+            Hit none;
+            none.kind = PRIM_NONE;
+            float3 unused = (float3)(1.0f);
+            if (!walk_tree(s, &ray, TRACE_VISIBLE, &none, &unused, code)) {
+                ((int*)prim)[j] = 0;  // some blocker
+                ((int*)&alive)[j] = 0;
+                if (!ANY_P(alive)) return;
+            }
+            goto pop;
+        }
         if (TRACE_KEEPS_NEAREST(mode) && bits != 0 && (bits & (bits - 1)) == 0) {
             // One ray left in this subtree (a big scene, PACKET_SINGLE_RAY: device_scene.py):
             // bvh.cl's walk, whose node and leaf tests take four children or triangles at once

@@ -41,8 +41,12 @@ EXAMPLE_SCENES = sorted((REPO / "scenes").glob("**/*.toml"))
 EXAMPLE_TEXTS = {p.name: p.read_bytes() for p in EXAMPLE_SCENES}
 
 COMMON = dict(deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
-CI = settings(max_examples=50, **COMMON)
-CI_SMALL = settings(max_examples=40, **COMMON)
+# The suite's runs draw the same examples every time (derandomize): CI keeps no example
+# database, and a failure that kills the worker (one segfault in a cold run, 2026-12-24, not
+# reproduced in 32 random seeds) prints no example to reproduce; a fixed draw fails again on
+# the next run. The slow profile keeps exploring with random draws.
+CI = settings(max_examples=50, derandomize=True, **COMMON)
+CI_SMALL = settings(max_examples=40, derandomize=True, **COMMON)
 SLOW = settings(max_examples=400, **COMMON)
 
 

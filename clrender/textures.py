@@ -467,6 +467,36 @@ def environment_record(env: Environment, texels: _Texels) -> np.ndarray:
     return rec
 
 
+def environment_distribution(env: Environment) -> np.ndarray | None:
+    """The path tracer's importance sampling of a lat-long environment (kernels/lights.cl
+    sample_environment), float32: [rows, columns] (int bits), the rows' cdf, then each row's
+    cdf over its columns. The grid is the image's, evenly spaced in (s, t) (t = 1 - theta / pi,
+    s = (1 - phi / pi) / 2: envmap.cl's lat-long coordinates before the poles' half-row shift);
+    a cell weighs the largest luminance of the texels around it (the bilinear lookup reaches
+    them) times sin(theta) at its centre, plus 1e-4 of the mean so that every direction can be
+    drawn. None for other kinds of map."""
+    if env.kind != "latlong":
+        return None
+    img = env.images[0][::-1, :, :3].astype(np.float64)  # bottom row first: row j covers t in [j, j+1) / R
+    rows, cols = img.shape[:2]
+    lum = np.maximum(img @ np.array([0.2126, 0.7152, 0.0722]) * float(np.dot(env.scale, [0.2126, 0.7152, 0.0722])), 0)
+    t = (np.arange(rows) + 0.5) / rows
+    texel_t = (t * (rows - 1) + 0.5) / rows if env.poles else t  # the texel row the cell's centre reads
+    row = np.clip((texel_t * rows).astype(np.int64), 0, rows - 1)
+    lum = lum[row]
+    padded = np.pad(lum, ((1, 1), (0, 0)), mode="edge")
+    near = np.max([np.roll(padded, k, axis=1)[1 + j : 1 + j + rows] for j in (-1, 0, 1) for k in (-1, 0, 1)], axis=0)
+    weight = near * np.sin(np.pi * (1 - t))[:, None]
+    weight = weight + 1e-4 * max(float(weight.mean()), 1e-30)
+    row_sum = weight.sum(axis=1)
+    marginal = np.cumsum(row_sum) / row_sum.sum()
+    conditional = np.cumsum(weight, axis=1) / row_sum[:, None]
+    marginal[-1] = 1.0
+    conditional[:, -1] = 1.0
+    head = np.array([rows, cols], np.int32).view(np.float32)
+    return np.concatenate([head, marginal.astype(np.float32), conditional.astype(np.float32).ravel()])
+
+
 @dataclass
 class MapArrays:
     """Host arrays of kernels/maps.cl's buffers, in MAPS_PARAMS order, and their defines."""
@@ -479,10 +509,12 @@ class MapArrays:
     uv_maps: np.ndarray | None = None
     prim_uvmap: np.ndarray | None = None
     environment: np.ndarray | None = None
+    env_cdf: np.ndarray | None = None  # environment_distribution, with HAS_ENV_SAMPLING
 
     def buffers(self) -> list[np.ndarray]:
         """The arrays to upload, in kernel parameter order (kernels/maps.cl MAPS_PARAMS)."""
         order = [self.texels, self.textures, self.mat_tex, self.tri_uv, self.uv_maps, self.prim_uvmap, self.environment]
+        order.append(self.env_cdf)
         return [a for a in order if a is not None]
 
 
@@ -531,6 +563,8 @@ def pack_maps(scene: Any, n_triangles: int) -> MapArrays:
             out.defines["HAS_UV_MAPPINGS"] = True
     if env is not None:
         out.environment = environment_record(env, texels)
+        out.env_cdf = environment_distribution(env)
+        out.defines["HAS_ENV_SAMPLING"] = out.env_cdf is not None
     if has_textures or env is not None:
         out.texels = texels.array()
     return out

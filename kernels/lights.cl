@@ -13,7 +13,7 @@ typedef struct {
     bool infinite; // directional: the shadow ray has no end point
 } LightSample;
 
-#ifdef HAS_AREA_LIGHTS
+#if defined(HAS_AREA_LIGHTS) || defined(HAS_ENV_SAMPLING)
 // Index of the first cdf entry >= u among count entries (binary search, fixed iteration bound).
 inline int cdf_search(__global const float* cdf, int first, int count, float u) {
     int lo = 0, hi = count - 1;
@@ -24,7 +24,65 @@ inline int cdf_search(__global const float* cdf, int first, int count, float u) 
     }
     return lo;
 }
+#endif
 
+#ifdef HAS_ENV_SAMPLING
+// The environment as a light of the path tracer (Mitsuba samples its envmap emitter so): a
+// lat-long map drawn by the piecewise-constant density over its (s, t) grid that
+// clrender/textures.py environment_distribution tabulates, t = 1 - theta / pi and
+// s = (1 - phi / pi) / 2 in the map's frame (kernels/envmap.cl's coordinates).
+
+// The map-frame direction of (s, t).
+inline float3 latlong_direction(float s, float t) {
+    float theta = M_PI_F * (1.0f - t), phi = M_PI_F * (1.0f - 2.0f * s);
+    float st = sin(theta);
+    return (float3)(st * sin(phi), cos(theta), st * cos(phi));
+}
+
+// Solid-angle density with which sample_environment draws world direction d (any length).
+float environment_pdf(const Scene* s, float3 d) {
+    __global const Environment* env = s->maps.env;
+    __global const float* cdf = s->maps.env_cdf;
+    float3 m = normalize((float3)(dot(env->rot[0].xyz, d), dot(env->rot[1].xyz, d), dot(env->rot[2].xyz, d)));
+    int rows = as_int(cdf[0]), cols = as_int(cdf[1]);
+    float sin_theta = sqrt(m.x * m.x + m.z * m.z);  // (not from m.y: exact near the poles)
+    if (!(sin_theta > 0.0f)) return 0.0f;
+    float sc = 0.5f - 0.5f * atan2pi(m.x, m.z), tc = 1.0f - acospi(clamp(m.y, -1.0f, 1.0f));
+    int i = clamp((int)(sc * (float)cols), 0, cols - 1), j = clamp((int)(tc * (float)rows), 0, rows - 1);
+    __global const float* marginal = cdf + 2;
+    __global const float* row = cdf + 2 + rows + j * cols;
+    float p_row = marginal[j] - (j > 0 ? marginal[j - 1] : 0.0f);
+    float p_col = row[i] - (i > 0 ? row[i - 1] : 0.0f);
+    return p_row * p_col * (float)(rows * cols) / (2.0f * M_PI_F * M_PI_F * sin_theta);
+}
+
+// A direction towards the environment from u: the row by u.x, the column by u.y, each reused
+// inside its cell; radiance environment_lookup's, density environment_pdf's.
+LightSample sample_environment(const Scene* s, float3 p, float2 u) {
+    __global const float* cdf = s->maps.env_cdf;
+    int rows = as_int(cdf[0]), cols = as_int(cdf[1]);
+    int j = cdf_search(cdf, 2, rows, u.x);
+    float r0 = j > 0 ? cdf[2 + j - 1] : 0.0f, r1 = cdf[2 + j];
+    float fy = clamp((u.x - r0) / fmax(r1 - r0, FLT_MIN), 0.0f, 0x1.fffffep-1f);
+    int first = 2 + rows + j * cols;
+    int i = cdf_search(cdf, first, cols, u.y);
+    float c0 = i > 0 ? cdf[first + i - 1] : 0.0f, c1 = cdf[first + i];
+    float fx = clamp((u.y - c0) / fmax(c1 - c0, FLT_MIN), 0.0f, 0x1.fffffep-1f);
+    float3 m = latlong_direction(((float)i + fx) / (float)cols, ((float)j + fy) / (float)rows);
+    __global const Environment* env = s->maps.env;  // back to the world: rot is a rotation
+    float3 d = normalize(m.x * env->rot[0].xyz + m.y * env->rot[1].xyz + m.z * env->rot[2].xyz);
+    LightSample ls;
+    ls.wi = d;
+    ls.point = p + d;
+    ls.li = environment_lookup(env, s->maps.texels, d);
+    ls.pdf = environment_pdf(s, d);
+    ls.delta = false;
+    ls.infinite = true;
+    return ls;
+}
+#endif
+
+#ifdef HAS_AREA_LIGHTS
 // Solid-angle density of reaching point x (unit normal nl) on area light l from p by light sampling.
 float area_light_pdf(const Scene* s, const Light* l, float3 p, float3 x, float3 nl, float time) {
     if ((int)l->pos_type.w == LIGHT_AREA_SPHERE) {

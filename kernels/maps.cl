@@ -42,7 +42,10 @@
 #define UVMAP_PARAMS
 #define UVMAP_INIT(s)
 #endif
-#ifdef HAS_ENVMAP
+#ifdef HAS_ENV_SAMPLING  // a lat-long map, with the path tracer's sampling tables (textures.py)
+#define ENV_PARAMS , __global const Environment* environment, __global const float* env_cdf
+#define ENV_INIT(s) (s).maps.env = environment; (s).maps.env_cdf = env_cdf;
+#elif defined(HAS_ENVMAP)
 #define ENV_PARAMS , __global const Environment* environment
 #define ENV_INIT(s) (s).maps.env = environment;
 #else
@@ -70,6 +73,9 @@ typedef struct {
 #endif
 #ifdef HAS_ENVMAP
     __global const Environment* env;
+#endif
+#ifdef HAS_ENV_SAMPLING
+    __global const float* env_cdf;  // [rows, columns], the rows' cdf, each row's cdf (lights.cl)
 #endif
 #ifdef HAS_SHADOW_MAPS
     // Not scene buffers: the scanline kernels take these as their own parameters.

@@ -26,6 +26,18 @@
 #define RR_DEPTH 5
 #endif
 
+// The lights next-event estimation picks from, uniformly: the scene's, and a lat-long
+// environment map (HAS_ENV_SAMPLING: kernels/lights.cl sample_environment), as Mitsuba's path
+// integrator picks among its emitters.
+#ifdef HAS_ENV_SAMPLING
+#define NEE_LIGHTS(s) ((s)->num_lights + 1)
+#if defined(LANE_LIGHTS)
+#error "LANE_LIGHTS samples the scene's lights only (clrender/methods/path.py vector_lights)"
+#endif
+#else
+#define NEE_LIGHTS(s) ((s)->num_lights)
+#endif
+
 inline float power_heuristic(float a, float b) {
     float a2 = a * a;
     return a2 > 0.0f ? a2 / (a2 + b * b) : 0.0f;
@@ -70,7 +82,7 @@ float hit_light_pdf(const Scene* s, const Hit* h, const SurfaceHit* sh, float3 f
 #endif
     if (light < 0) return 0.0f;
     Light l = s->lights[light];
-    return area_light_pdf(s, &l, from, sh->p, sh->ng, sh->time) / (float)s->num_lights;
+    return area_light_pdf(s, &l, from, sh->p, sh->ng, sh->time) / (float)NEE_LIGHTS(s);
 }
 #endif
 
@@ -116,9 +128,14 @@ typedef struct {
 void next_event(const Scene* s, __global const Material* m, const SurfaceHit* sh, float3 wo, float3 beta, uint pixel,
                 uint index, uint seed, int depth, PathSampler ps, ShadowTest* shadow) {
     float pick = path_rand(pixel, index, seed, depth, 0);
-    int i = min((int)(pick * s->num_lights), s->num_lights - 1);
+    int n = NEE_LIGHTS(s);
+    int i = min((int)(pick * n), n - 1);
     float2 ul = path_rand2(pixel, index, seed, depth, 1, ps);
+#ifdef HAS_ENV_SAMPLING
+    LightSample ls = i == s->num_lights ? sample_environment(s, sh->p, ul) : sample_one_light(s, i, sh->p, ul, sh->time);
+#else
     LightSample ls = sample_one_light(s, i, sh->p, ul, sh->time);
+#endif
     if (!(ls.pdf > 0.0f && max3(ls.li) > 0.0f)) return;
     float pdf_b;
     float3 f = bsdf_eval(m, sh, wo, ls.wi, &pdf_b);
@@ -126,7 +143,7 @@ void next_event(const Scene* s, __global const Material* m, const SurfaceHit* sh
     if (!(max3(f) > 0.0f)) return;
     // Every surface blocks a path tracer's shadow ray: light through glass arrives by BSDF
     // sampling (refraction), and Whitted's kt-tinted shadows would count it twice.
-    float pdf_l = ls.pdf / (float)s->num_lights;
+    float pdf_l = ls.pdf / (float)n;
     float w = ls.delta ? 1.0f : power_heuristic(pdf_l, pdf_b);
     shadow->ray = shadow_ray(sh, &ls);
     shadow->contribution = beta * f * ls.li * (cos_i * w / pdf_l);
@@ -153,7 +170,11 @@ bool path_vertex(const Scene* s, PathState* st, const Hit* h, bool found, float3
     if (!found && depth == 0) return false;
 #endif
     if (!found) {
-        st->L += st->beta * scene_background(s, st->ray.d, background);
+        float w = 1.0f;
+#ifdef HAS_ENV_SAMPLING  // MIS-weighted against sampling the environment
+        if (!st->prev_delta) w = power_heuristic(st->prev_pdf, environment_pdf(s, st->ray.d) / (float)NEE_LIGHTS(s));
+#endif
+        st->L += st->beta * w * scene_background(s, st->ray.d, background);
         return false;
     }
     SurfaceHit sh = surface_at(s, &st->ray, h);
@@ -170,7 +191,7 @@ bool path_vertex(const Scene* s, PathState* st, const Hit* h, bool found, float3
     float3 wo = -normalize(st->ray.d);
 
     // Next-event estimation: one light, chosen uniformly.
-    if (s->num_lights > 0 && !bsdf_is_delta(m, &sh)) next_event(s, m, &sh, wo, st->beta, pixel, index, seed, depth, ps, shadow);
+    if (NEE_LIGHTS(s) > 0 && !bsdf_is_delta(m, &sh)) next_event(s, m, &sh, wo, st->beta, pixel, index, seed, depth, ps, shadow);
 
     // Continue the path by sampling the BSDF.
     float3 u = (float3)(path_rand(pixel, index, seed, depth, 3), path_rand2(pixel, index, seed, depth, 4, ps));
@@ -683,7 +704,7 @@ inline intL lambert_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL
             // shape.z (row 2, lane 2): the light's total area.
             intL row = 4 * LIGHT_ROWS * (light > 0 ? light : (intL)(0)) + 10;
             floatL area = light >= 0 ? gather_f(light_f, row) : (floatL)(1.0f);
-            floatL pdf_l = area_light_pdf_l(prev_p, p, ng, area) / (float)s->num_lights;
+            floatL pdf_l = area_light_pdf_l(prev_p, p, ng, area) / (float)NEE_LIGHTS(s);
             pdf_l = light >= 0 ? pdf_l : (floatL)(0.0f);
             w = mis ? power_heuristic_l(prev_pdf, pdf_l) : w;
         }
@@ -708,7 +729,7 @@ inline intL lambert_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL
 #else
     // Some light is another kind (a spot, a sphere, textured emission): next_event lane by lane
     // on the lane's SurfaceHit.
-    if (s->num_lights > 0 && ANY_L(nee)) {
+    if (NEE_LIGHTS(s) > 0 && ANY_L(nee)) {
         ShadowLanes shadows = *sl;  // addressed by lane: a copy, so the caller's stays in registers
         for (int j = 0; j < LANES; ++j) {
             if (!lane_i(nee, j)) continue;

@@ -277,15 +277,15 @@ def test_imported_scenes_match_mitsuba_per_pixel(device, name):
     assert_matches_reference(clrender.load(path, defines={"res": "32"}), path.with_suffix(""), device)
 
 
-def assert_matches_reference(scene, stem: Path, device) -> None:
-    """16 renders of 256 spp against Mitsuba's reference STEM.ref.exr with its variance
+def assert_matches_reference(scene, stem: Path, device, spp: int = 256) -> None:
+    """16 renders of `spp` against Mitsuba's reference STEM.ref.exr with its variance
     STEM.ref.var.exr: the per-pixel Z-test passes and the means agree to 0.5 %."""
     from clrender import metrics
 
     ref = clrender.load_image(stem.with_name(stem.name + ".ref.exr"))
     ref_var = clrender.load_image(stem.with_name(stem.name + ".ref.var.exr"))
     renderer = clrender.make_renderer(scene, "path", device=device)
-    stack = np.stack([renderer.render(spp=256, seed=1000 + i).astype(np.float64) for i in range(16)])
+    stack = np.stack([renderer.render(spp=spp, seed=1000 + i).astype(np.float64) for i in range(16)])
     img, img_var = stack.mean(0), metrics.sample_variance(stack) / 16
     ok, fraction, _ = metrics.z_test(img, img_var, ref, ref_var, dof=15)
     assert ok, f"{stem.name}: {fraction:.4f} of pixels pass"
@@ -374,7 +374,10 @@ def test_mitsuba_documentation_scenes_match_mitsuba(device, name):
         "rfilter 'gaussian' is rendered with a box filter",
     ]
     scene = dataclasses.replace(scene, camera=scene.camera.resized(40, 30))
-    assert_matches_reference(scene, root / "refs" / name, device)
+    # 128 spp: with the environment sampled as a light (0c870b2) a sample's variance is 5.4x
+    # lower (benchmarks/bench_path.py matpreview: RMSE^2 x samples), so 128 spp test more
+    # tightly than 256 did before, in less time.
+    assert_matches_reference(scene, root / "refs" / name, device, spp=128)
 
 
 @pytest.mark.parametrize(("segments", "rings"), [(128, 4), (128, 1), (12, 3), (7, 5)])

@@ -374,10 +374,11 @@ def test_mitsuba_documentation_scenes_match_mitsuba(device, name):
         "rfilter 'gaussian' is rendered with a box filter",
     ]
     scene = dataclasses.replace(scene, camera=scene.camera.resized(40, 30))
-    # 128 spp: with the environment sampled as a light (0c870b2) a sample's variance is 5.4x
-    # lower (benchmarks/bench_path.py matpreview: RMSE^2 x samples), so 128 spp test more
-    # tightly than 256 did before, in less time.
-    assert_matches_reference(scene, root / "refs" / name, device, spp=128)
+    # Rough materials at 64 spp: with the environment sampled as a light (0c870b2) a sample's
+    # variance is 5.4x lower there (benchmarks/bench_path.py matpreview: RMSE^2 x samples), so
+    # 64 spp leave 0.74x the variance 256 did before, in a third of the time (they had become
+    # the suite's slowest tests). Smooth ones keep 256: a delta BSDF takes no light sample.
+    assert_matches_reference(scene, root / "refs" / name, device, spp=64 if "rough" in name else 256)
 
 
 @pytest.mark.parametrize(("segments", "rings"), [(128, 4), (128, 1), (12, 3), (7, 5)])

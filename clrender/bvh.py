@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["BVH", "MAX_DEPTH", "overlap_pairs", "build_bvh", "pack_nodes", "refit", "sah_cost", "tree_depth"]
+__all__ = ["BVH", "MAX_DEPTH", "build_bvh", "overlap_pairs", "pack_nodes", "refit", "sah_cost", "tree_depth"]
 
 # Device traversal keeps a 64-entry stack; a few slots of headroom cost nothing.
 MAX_DEPTH = 60

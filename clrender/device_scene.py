@@ -469,11 +469,7 @@ def coincident_candidates(arrays: SceneArrays) -> tuple[np.ndarray, np.ndarray]:
     1.16x faster, AMD EPYC AVX2.)"""
     transmits = arrays.materials[:, 3, :3].max(axis=1) > 0
     n_tri, n_sph = len(arrays.tri_mat), len(arrays.sphere_mat)
-    glass = (
-        np.concatenate([transmits[arrays.tri_mat], transmits[arrays.sphere_mat]])
-        if n_tri + n_sph
-        else np.zeros(0, bool)
-    )
+    glass = np.concatenate([transmits[arrays.tri_mat], transmits[arrays.sphere_mat]])
     tri = arrays.tri_pos.astype(np.float64)
     c, r = arrays.spheres[:, :3].astype(np.float64), arrays.spheres[:, 3:].astype(np.float64)
     lo, hi = _margined(np.concatenate([tri.min(axis=1), c - r]), np.concatenate([tri.max(axis=1), c + r]))
@@ -490,10 +486,10 @@ def coincident_candidates(arrays: SceneArrays) -> tuple[np.ndarray, np.ndarray]:
             np.minimum.at(contact_lo[:, axis], q, np.maximum(lo[q, axis], lo[k, axis]))
             np.maximum.at(contact_hi[:, axis], q, np.minimum(hi[q, axis], hi[k, axis]))
     planes = arrays.planes[~transmits[arrays.plane_mat]].astype(np.float64) if len(arrays.planes) else arrays.planes
+    centre, half = (lo + hi) / 2, (hi - lo) / 2
     for n, w in zip(planes[:, :3], planes[:, 3], strict=True):
         # The margined box's distance range to the plane n.x = w, with the plane's own margin:
         # where it reaches the plane the whole box counts (no tighter box is kept for planes).
-        centre, half = (lo + hi) / 2, (hi - lo) / 2
         reach = half @ np.abs(n) + COINCIDENT_MARGIN * (abs(w) + np.abs(centre).max(axis=1))
         touch = glass & (np.abs(centre @ n - w) <= reach)
         contact_lo[touch], contact_hi[touch] = lo[touch], hi[touch]

@@ -513,8 +513,8 @@ class MapArrays:
 
     def buffers(self) -> list[np.ndarray]:
         """The arrays to upload, in kernel parameter order (kernels/maps.cl MAPS_PARAMS)."""
-        order = [self.texels, self.textures, self.mat_tex, self.tri_uv, self.uv_maps, self.prim_uvmap, self.environment]
-        order.append(self.env_cdf)
+        order = [self.texels, self.textures, self.mat_tex, self.tri_uv, self.uv_maps, self.prim_uvmap, self.environment,
+                 self.env_cdf]  # fmt: skip
         return [a for a in order if a is not None]
 
 

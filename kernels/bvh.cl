@@ -343,24 +343,37 @@ inline __attribute__((always_inline)) bool walk_tree(const Scene* s, Ray* ray, c
 // Visible mode: returns whether nothing lies on the segment. Inlined into one function per mode
 // (trace_closest_hit, trace_transmit, trace_visible, trace_closest_opaque), so the mode tests
 // fold away.
+#ifdef HAS_PLANES
+// The planes before the tree, in index order, for the modes that keep the nearest hit: each
+// plane the ray meets (an opaque one in TRACE_OPAQUE) that is nearer than *hit replaces it and
+// shortens ray->tmax. (Also kernels/packet.cl's, lane by lane.)
+inline void nearest_plane(const Scene* s, Ray* ray, const int mode, Hit* hit) {
+    for (int i = 0; i < s->num_planes; ++i) {
+        float t;
+        if (intersect_plane(ray->o, ray->d, ray->tmax, s->planes[i], &t) &&
+            (mode == TRACE_CLOSEST || !material_transmits(s, s->plane_mat[i])) &&
+            nearer_hit(t, PRIM_PLANE, i, ray->tmax, hit)) {
+            ray->tmax = t;
+            hit->t = t;
+            hit->kind = PRIM_PLANE;
+            hit->index = i;
+        }
+    }
+}
+#endif
+
 inline __attribute__((always_inline)) bool trace_body(const Scene* s, Ray* ray, const int mode, Hit* hit,
                                                       float3* transmit) {
     hit->kind = PRIM_NONE;
 #ifdef HAS_PLANES
-    for (int i = 0; i < s->num_planes; ++i) {
-        float t;
-        if (intersect_plane(ray->o, ray->d, ray->tmax, s->planes[i], &t)) {
-            if (mode == TRACE_TRANSMIT) {
-                if (!attenuate(s, s->plane_mat[i], 1, transmit)) return false;
-            } else if (mode == TRACE_VISIBLE) {
-                return false;
-            } else if ((mode == TRACE_CLOSEST || !material_transmits(s, s->plane_mat[i])) &&
-                       nearer_hit(t, PRIM_PLANE, i, ray->tmax, hit)) {
-                ray->tmax = t;
-                hit->t = t;
-                hit->kind = PRIM_PLANE;
-                hit->index = i;
-            }
+    if (TRACE_KEEPS_NEAREST(mode)) {
+        nearest_plane(s, ray, mode, hit);
+    } else {
+        for (int i = 0; i < s->num_planes; ++i) {
+            float t;
+            if (!intersect_plane(ray->o, ray->d, ray->tmax, s->planes[i], &t)) continue;
+            if (mode == TRACE_VISIBLE) return false;
+            if (!attenuate(s, s->plane_mat[i], 1, transmit)) return false;  // TRACE_TRANSMIT
         }
     }
 #endif

@@ -154,37 +154,31 @@ inline __attribute__((always_inline)) void trace_packet_body(const Scene* s, Ray
     for (;;) {
         intP m = lane_mask(bits) & alive;
 #ifdef PACKET_SINGLE_RAY
-        if (mode == TRACE_VISIBLE && bits != 0 && (bits & (bits - 1)) == 0) {
-            // The same for a shadow ray: bvh.cl's walk to its first blocker (a 100k-triangle
-            // diffuse mesh in the Cornell box: 0.94 of the time of packets alone).
-            int j = 31 - clz(bits);
-            Ray ray = {(float3)(((float*)&r->o.x)[j], ((float*)&r->o.y)[j], ((float*)&r->o.z)[j]),
-                       (float3)(((float*)&r->d.x)[j], ((float*)&r->d.y)[j], ((float*)&r->d.z)[j]),
-                       ((float*)&r->tmax)[j], 0.0f};
-            Hit none;
-            none.kind = PRIM_NONE;
-            float3 unused = (float3)(1.0f);
-            if (!walk_tree(s, &ray, TRACE_VISIBLE, &none, &unused, code)) {
-                ((int*)prim)[j] = 0;  // some blocker
-                ((int*)&alive)[j] = 0;
-                if (!ANY_P(alive)) return;
-            }
-            goto pop;
-        }
-        if (TRACE_KEEPS_NEAREST(mode) && bits != 0 && (bits & (bits - 1)) == 0) {
+        if ((TRACE_KEEPS_NEAREST(mode) || mode == TRACE_VISIBLE) && bits != 0 && (bits & (bits - 1)) == 0) {
             // One ray left in this subtree (a big scene, PACKET_SINGLE_RAY: device_scene.py):
             // bvh.cl's walk, whose node and leaf tests take four children or triangles at once
             // where the packet would take them one by one for a single lane. Its hits obey the
             // same rule (nearer_hit), so they are the packet's. (Walking two or three rays so,
-            // one after the other, was 4 % slower on a 100k-triangle mesh.)
+            // one after the other, was 4 % slower on a 100k-triangle mesh; shadow rays walked so
+            // made a 100k-triangle diffuse mesh in the Cornell box 0.94 of the time.)
             int j = 31 - clz(bits);
             Ray ray = {(float3)(((float*)&r->o.x)[j], ((float*)&r->o.y)[j], ((float*)&r->o.z)[j]),
                        (float3)(((float*)&r->d.x)[j], ((float*)&r->d.y)[j], ((float*)&r->d.z)[j]),
                        ((float*)&r->tmax)[j], 0.0f};
+            float3 unused = (float3)(1.0f);
+            if (mode == TRACE_VISIBLE) {  // the walk to the first blocker
+                Hit none;
+                none.kind = PRIM_NONE;
+                if (!walk_tree(s, &ray, TRACE_VISIBLE, &none, &unused, code)) {
+                    ((int*)prim)[j] = 0;  // some blocker
+                    ((int*)&alive)[j] = 0;
+                    if (!ANY_P(alive)) return;
+                }
+                goto pop;
+            }
             int p = ((int*)prim)[j];  // -1: nothing yet or a plane, which a triangle or sphere beats on a tie
             Hit best = {ray.tmax, ((float*)b1)[j], ((float*)b2)[j],
                         p >= 0 ? PRIM_TRIANGLE : (p <= -2 ? PRIM_SPHERE : PRIM_NONE), p >= 0 ? p : -2 - p};
-            float3 unused = (float3)(1.0f);
             walk_tree(s, &ray, mode, &best, &unused, code);
             ((float*)&r->tmax)[j] = ray.tmax;
             ((float*)b1)[j] = best.b1;
@@ -412,14 +406,7 @@ inline void lanes_closest(const Scene* s, v3 o, v3 d, floatL time, intL alive, f
         Ray r = lane_ray(o, d, time, j);
         Hit best;
         best.kind = PRIM_NONE;
-        for (int i = 0; i < s->num_planes; ++i) {
-            float tp;
-            if (intersect_plane(r.o, r.d, r.tmax, s->planes[i], &tp) && nearer_hit(tp, PRIM_PLANE, i, r.tmax, &best)) {
-                r.tmax = tp;
-                best.kind = PRIM_PLANE;
-                best.index = i;
-            }
-        }
+        nearest_plane(s, &r, TRACE_CLOSEST, &best);
         set_lane_f(&tmax, j, r.tmax);
         if (best.kind == PRIM_PLANE) ((int*)&plane)[j] = best.index;
     }
@@ -477,24 +464,15 @@ inline void lanes_closest(const Scene* s, v3 o, v3 d, floatL time, intL alive, f
     for (int j = 0; ANY_L(asks) && j < LANES; ++j) {
         if (!lane_i(asks, j)) continue;
         Hit h = {lane_f(*t, j), lane_f(*b1, j), lane_f(*b2, j), lane_i(*kind, j), lane_i(*index, j)};
-        if (!may_coincide(s, &h)) continue;
+        if (!may_coincide(s, &h)) continue;  // (asks decided triangles and spheres: this is for planes)
         Ray rj = lane_ray(o, d, time, j);
         SurfaceHit sh;
         surface_point(s, &rj, &h, &sh);
-        if (!near_contact(s, &h, sh.p)) continue;
         Ray across = jumped_segment(&sh);
 #ifdef HAS_PLANES
         Hit best;
         best.kind = PRIM_NONE;
-        for (int i = 0; i < s->num_planes; ++i) {
-            float tp;
-            if (intersect_plane(across.o, across.d, across.tmax, s->planes[i], &tp) &&
-                !material_transmits(s, s->plane_mat[i]) && nearer_hit(tp, PRIM_PLANE, i, across.tmax, &best)) {
-                across.tmax = tp;
-                best.kind = PRIM_PLANE;
-                best.index = i;
-            }
-        }
+        nearest_plane(s, &across, TRACE_OPAQUE, &best);
         if (best.kind == PRIM_PLANE) ((int*)&jplane)[j] = best.index;
 #endif
         v3_set_lane(&jo, j, across.o);

@@ -15,6 +15,7 @@ from functools import cache
 import pyopencl as cl
 
 from .errors import DeviceError
+from .pocl_target import name_known_cpu
 
 
 @dataclass(frozen=True)
@@ -151,6 +152,9 @@ class Device:
     context: cl.Context
     queue: cl.CommandQueue
     programs: dict = field(default_factory=dict)  # in-process program cache
+    # The CPU PoCL 3.0 was told to compile for where its LLVM 14 did not know the host's
+    # (pocl_target.name_known_cpu), else None.
+    target_cpu: str | None = None
 
     @property
     def is_cpu(self) -> bool:
@@ -165,6 +169,8 @@ class Device:
         if "oclgrind" in self.info.platform.lower():
             # Oclgrind's interpreter has no llvm.bitreverse.i32: kernels/sampling.cl shifts instead.
             out["NO_BITREVERSE_INTRINSIC"] = True
+        if self.target_cpu:  # part of PoCL's cache key, which hashes the stored name "generic"
+            out["POCL_TARGET_CPU_" + self.target_cpu.replace("-", "_").upper()] = True
         return out
 
     @property
@@ -182,7 +188,8 @@ class Device:
         return "cl_khr_fp64" in self.device.extensions
 
     def describe(self) -> str:
-        return f"{self.info.name} [{self.info.platform}, {self.info.kind}, {self.info.spec}]"
+        cpu = f", compiled for {self.target_cpu}" if self.target_cpu else ""
+        return f"{self.info.name} [{self.info.platform}, {self.info.kind}, {self.info.spec}{cpu}]"
 
 
 def _resolve_spec(spec: str | None) -> str | None:
@@ -198,9 +205,10 @@ def _resolve_spec(spec: str | None) -> str | None:
 @cache
 def _open(spec: str | None) -> Device:
     info, dev = _pick(spec)
+    target_cpu = name_known_cpu(dev)
     context = cl.Context([dev])
     queue = cl.CommandQueue(context)
-    return Device(info, dev, context, queue)
+    return Device(info, dev, context, queue, target_cpu=target_cpu)
 
 
 def get_device(spec: str | None = None) -> Device:

@@ -6,6 +6,7 @@
     python benchmarks/ab_commits.py --old /tmp/old --images         # every bundled scene x method
     python benchmarks/ab_commits.py --old /tmp/old --images --methods path
     python benchmarks/ab_commits.py --old /tmp/old --pairs 9 --case /tmp/mesh_glass.xml,path,16,128
+    AB_ALLOW=/tmp/mp/d python benchmarks/ab_commits.py --old /tmp/old --pairs 7 --case SCENE.xml,path,16,192
 
 Each render runs in its own process with that checkout's Python code and kernels (its own PoCL
 cache folder), old and new alternating, so a slow moment of the machine hits both. A case's time
@@ -54,13 +55,20 @@ except ImportError:  # a checkout from before the method registry
 def resized(scene, size):
     return dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, width=size, height=size))
 
+def load(path, size):
+    # An XML scene at res = size (AB_ALLOW: the folders, colon-separated, its files may come from), else resized.
+    if path.suffix != ".xml":
+        return resized(clrender.load(path), size)
+    allow = [Path(p) for p in os.environ.get("AB_ALLOW", "").split(":") if p]
+    return clrender.load(path, defines={"res": str(size)}, **({"allow_paths": allow} if allow else {}))
+
 def digest(img):
     return hashlib.sha1(np.ascontiguousarray(img, np.float32).tobytes()).hexdigest()[:12]
 
 if sys.argv[1] == "time":
     name, method, spp, size = sys.argv[2], sys.argv[3], int(sys.argv[4]), int(sys.argv[5])
     path = root / name
-    scene = clrender.load(path, defines={"res": str(size)}) if path.suffix == ".xml" else resized(clrender.load(path), size)
+    scene = load(path, size)
     r = make_renderer(scene, method)
     r.render(spp=2)
     times = []
@@ -70,7 +78,7 @@ if sys.argv[1] == "time":
 elif sys.argv[1] == "serve":  # one render per line read, its seconds and digest printed
     name, method, spp, size = sys.argv[2], sys.argv[3], int(sys.argv[4]), int(sys.argv[5])
     path = root / name
-    scene = clrender.load(path, defines={"res": str(size)}) if path.suffix == ".xml" else resized(clrender.load(path), size)
+    scene = load(path, size)
     r = make_renderer(scene, method)
     r.render(spp=2)
     print("ready", flush=True)

@@ -44,27 +44,45 @@ inline int cube_face_st(float3 d, float2* st) {
     return k;
 }
 
+// World direction d (any length) as a unit direction in the map's frame.
+inline float3 environment_frame(__global const Environment* env, float3 d) {
+    return normalize((float3)(dot(env->rot[0].xyz, d), dot(env->rot[1].xyz, d), dot(env->rot[2].xyz, d)));
+}
+
+// The lat-long (s, t) of map-frame unit direction m: s = (1 - phi / pi) / 2, t = 1 - theta / pi.
+inline float2 latlong_st(float3 m) {
+    return (float2)(0.5f - 0.5f * atan2pi(m.x, m.z), 1.0f - acospi(clamp(m.y, -1.0f, 1.0f)));
+}
+
+// The radiance the map holds at (s, t): its filtered texel times the scale.
+inline float3 environment_texel(__global const Environment* env, __global const float4* texels, int4 img, int wrap,
+                                float2 st) {
+    float4 c = env->info.y == FILTER_NEAREST ? image_nearest(texels, img, wrap, st) : image_bilinear(texels, img, wrap, st);
+    return c.xyz * env->scale.xyz;
+}
+
+// A lat-long map's radiance at (s, t) (latlong_st's coordinates).
+inline float3 latlong_radiance(__global const Environment* env, __global const float4* texels, float2 st) {
+    int4 img = env->face[0];
+    if (env->info.z) {  // rows on the poles: row i from the top at latitude pi i / (R - 1)
+        float rows = (float)img.w;
+        st.y = (st.y * (rows - 1.0f) + 0.5f) / rows;
+    }
+    return environment_texel(env, texels, img, WRAP_REPEAT, st);  // longitude wraps around
+}
+
 // Radiance arriving along direction -d, i.e. seen looking along d (any length).
 float3 environment_lookup(__global const Environment* env, __global const float4* texels, float3 d) {
-    d = (float3)(dot(env->rot[0].xyz, d), dot(env->rot[1].xyz, d), dot(env->rot[2].xyz, d));
-    d = normalize(d);
-    int kind = env->info.x, filter = env->info.y;
-    int4 img = env->face[0];
+    d = environment_frame(env, d);
+    int kind = env->info.x;
+    if (kind == ENV_LATLONG) return latlong_radiance(env, texels, latlong_st(d));
     float2 st;
-    int wrap = WRAP_CLAMP;
+    int4 img = env->face[0];
     if (kind == ENV_CUBE) {
         img = env->face[cube_face_st(d, &st)];
-    } else if (kind == ENV_MIRROR_BALL) {
+    } else {  // ENV_MIRROR_BALL
         float m = 2.0f * sqrt(d.x * d.x + d.y * d.y + (d.z + 1.0f) * (d.z + 1.0f));
         st = m > 0.0f ? (float2)(d.x / m + 0.5f, d.y / m + 0.5f) : (float2)(0.5f, 0.0f);
-    } else {
-        st = (float2)(0.5f - 0.5f * atan2pi(d.x, d.z), 1.0f - acospi(clamp(d.y, -1.0f, 1.0f)));
-        if (env->info.z) {  // rows on the poles: row i from the top at latitude pi i / (R - 1)
-            float rows = (float)img.w;
-            st.y = (st.y * (rows - 1.0f) + 0.5f) / rows;
-        }
-        wrap = WRAP_REPEAT;  // longitude wraps around; latitude stays inside [0, 1] anyway
     }
-    float4 c = filter == FILTER_NEAREST ? image_nearest(texels, img, wrap, st) : image_bilinear(texels, img, wrap, st);
-    return c.xyz * env->scale.xyz;
+    return environment_texel(env, texels, img, WRAP_CLAMP, st);
 }

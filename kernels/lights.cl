@@ -32,32 +32,50 @@ inline int cdf_search(__global const float* cdf, int first, int count, float u) 
 // clrender/textures.py environment_distribution tabulates, t = 1 - theta / pi and
 // s = (1 - phi / pi) / 2 in the map's frame (kernels/envmap.cl's coordinates).
 
-// The map-frame direction of (s, t).
-inline float3 latlong_direction(float s, float t) {
-    float theta = M_PI_F * (1.0f - t), phi = M_PI_F * (1.0f - 2.0f * s);
-    float st = sin(theta);
-    return (float3)(st * sin(phi), cos(theta), st * cos(phi));
+// The map-frame direction of (s, t), and its sin theta.
+inline float3 latlong_direction(float s, float t, float* sin_theta) {
+    float cos_theta, cos_phi;
+    *sin_theta = sin_cos_small(M_PI_F * (1.0f - t), &cos_theta);  // theta in [0, pi], phi in [-pi, pi]
+    float sin_phi = sin_cos_small(M_PI_F * (1.0f - 2.0f * s), &cos_phi);
+    return (float3)(*sin_theta * sin_phi, cos_theta, *sin_theta * cos_phi);
 }
 
-// Solid-angle density with which sample_environment draws world direction d (any length).
-float environment_pdf(const Scene* s, float3 d) {
-    __global const Environment* env = s->maps.env;
-    __global const float* cdf = s->maps.env_cdf;
-    float3 m = normalize((float3)(dot(env->rot[0].xyz, d), dot(env->rot[1].xyz, d), dot(env->rot[2].xyz, d)));
+// Solid-angle density of a direction in a cell of probability p_cell of the rows x cols grid:
+// the cell's share of the (s, t) square over the solid angle dw = 2 pi^2 sin(theta) ds dt.
+inline float latlong_cell_pdf(float p_cell, int rows, int cols, float sin_theta) {
+    return sin_theta > 0.0f ? p_cell * (float)(rows * cols) / (2.0f * M_PI_F * M_PI_F * sin_theta) : 0.0f;
+}
+
+// Density of map-frame unit direction m at (s, t) = latlong_st(m).
+inline float latlong_pdf(__global const float* cdf, float3 m, float2 st) {
     int rows = as_int(cdf[0]), cols = as_int(cdf[1]);
-    float sin_theta = sqrt(m.x * m.x + m.z * m.z);  // (not from m.y: exact near the poles)
-    if (!(sin_theta > 0.0f)) return 0.0f;
-    float sc = 0.5f - 0.5f * atan2pi(m.x, m.z), tc = 1.0f - acospi(clamp(m.y, -1.0f, 1.0f));
-    int i = clamp((int)(sc * (float)cols), 0, cols - 1), j = clamp((int)(tc * (float)rows), 0, rows - 1);
+    int i = clamp((int)(st.x * (float)cols), 0, cols - 1), j = clamp((int)(st.y * (float)rows), 0, rows - 1);
     __global const float* marginal = cdf + 2;
     __global const float* row = cdf + 2 + rows + j * cols;
     float p_row = marginal[j] - (j > 0 ? marginal[j - 1] : 0.0f);
     float p_col = row[i] - (i > 0 ? row[i - 1] : 0.0f);
-    return p_row * p_col * (float)(rows * cols) / (2.0f * M_PI_F * M_PI_F * sin_theta);
+    return latlong_cell_pdf(p_row * p_col, rows, cols, sqrt(m.x * m.x + m.z * m.z));  // (exact near the poles)
+}
+
+// Solid-angle density with which sample_environment draws world direction d (any length).
+float environment_pdf(const Scene* s, float3 d) {
+    float3 m = environment_frame(s->maps.env, d);
+    return latlong_pdf(s->maps.env_cdf, m, latlong_st(m));
+}
+
+// Radiance arriving along -d (any length) from the environment, and (*pdf) the density with
+// which sample_environment draws d: environment_lookup and environment_pdf, the direction's
+// (s, t) found once.
+float3 environment_arrival(const Scene* s, float3 d, float* pdf) {
+    float3 m = environment_frame(s->maps.env, d);
+    float2 st = latlong_st(m);
+    *pdf = latlong_pdf(s->maps.env_cdf, m, st);
+    return latlong_radiance(s->maps.env, s->maps.texels, st);
 }
 
 // A direction towards the environment from u: the row by u.x, the column by u.y, each reused
-// inside its cell; radiance environment_lookup's, density environment_pdf's.
+// inside its cell. Its radiance is the map's at the (s, t) drawn, its density the drawn cell's
+// (what environment_pdf gives the direction but where rounding moves it across a cell edge).
 LightSample sample_environment(const Scene* s, float3 p, float2 u) {
     __global const float* cdf = s->maps.env_cdf;
     int rows = as_int(cdf[0]), cols = as_int(cdf[1]);
@@ -68,14 +86,15 @@ LightSample sample_environment(const Scene* s, float3 p, float2 u) {
     int i = cdf_search(cdf, first, cols, u.y);
     float c0 = i > 0 ? cdf[first + i - 1] : 0.0f, c1 = cdf[first + i];
     float fx = clamp((u.y - c0) / fmax(c1 - c0, FLT_MIN), 0.0f, 0x1.fffffep-1f);
-    float3 m = latlong_direction(((float)i + fx) / (float)cols, ((float)j + fy) / (float)rows);
+    float2 st = (float2)(((float)i + fx) / (float)cols, ((float)j + fy) / (float)rows);
+    float sin_theta;
+    float3 m = latlong_direction(st.x, st.y, &sin_theta);
     __global const Environment* env = s->maps.env;  // back to the world: rot is a rotation
-    float3 d = normalize(m.x * env->rot[0].xyz + m.y * env->rot[1].xyz + m.z * env->rot[2].xyz);
     LightSample ls;
-    ls.wi = d;
-    ls.point = p + d;
-    ls.li = environment_lookup(env, s->maps.texels, d);
-    ls.pdf = environment_pdf(s, d);
+    ls.wi = normalize(m.x * env->rot[0].xyz + m.y * env->rot[1].xyz + m.z * env->rot[2].xyz);
+    ls.point = p + ls.wi;
+    ls.li = latlong_radiance(env, s->maps.texels, st);
+    ls.pdf = latlong_cell_pdf((r1 - r0) * (c1 - c0), rows, cols, sin_theta);
     ls.delta = false;
     ls.infinite = true;
     return ls;

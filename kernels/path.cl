@@ -170,11 +170,14 @@ bool path_vertex(const Scene* s, PathState* st, const Hit* h, bool found, float3
     if (!found && depth == 0) return false;
 #endif
     if (!found) {
-        float w = 1.0f;
 #ifdef HAS_ENV_SAMPLING  // MIS-weighted against sampling the environment
-        if (!st->prev_delta) w = power_heuristic(st->prev_pdf, environment_pdf(s, st->ray.d) / (float)NEE_LIGHTS(s));
+        float pdf_env;
+        float3 le = environment_arrival(s, st->ray.d, &pdf_env);
+        float w = st->prev_delta ? 1.0f : power_heuristic(st->prev_pdf, pdf_env / (float)NEE_LIGHTS(s));
+        st->L += st->beta * w * le;
+#else
+        st->L += st->beta * scene_background(s, st->ray.d, background);
 #endif
-        st->L += st->beta * w * scene_background(s, st->ray.d, background);
         return false;
     }
     SurfaceHit sh = surface_at(s, &st->ray, h);

@@ -114,7 +114,10 @@ def test_environment_sampling_matches_its_density(device, tmp_path, poles, rotat
     wi, pdf = wi_pdf[:, :3].astype(np.float64), wi_pdf[:, 3]
     np.testing.assert_allclose(np.linalg.norm(wi, axis=1), 1, atol=1e-6)
     assert np.isfinite(pdf).all() and (pdf > 0).all()
-    np.testing.assert_array_equal(pdf, li_pdf[:, 3])
+    # The sample's density is its cell's; environment_pdf finds the same cell from the direction
+    # but where rounding moved the direction across a cell edge.
+    same = np.isclose(pdf, li_pdf[:, 3], rtol=2e-6, atol=0)
+    assert (~same).sum() <= n // 10_000, (~same).sum()
     assert np.isfinite(li_pdf[:, :3]).all() and (li_pdf[:, :3] >= 0).all()
 
     # The density integrates to one: sum of pdf dw over the fine grid, dw = 2 pi^2 sin(theta) ds dt.

@@ -625,8 +625,17 @@ def neighbour_radius(positions: np.ndarray, neighbours: int, fallback: float, qu
     pts = positions[rng.choice(count, subset, replace=False)].astype(np.float64)
     q = pts[rng.choice(subset, min(queries, subset), replace=False)]
     radii = []
+    px, py, pz = pts.T.copy()
     for chunk in np.array_split(q, max(1, len(q) // 256)):
-        d2 = ((chunk[:, None, :] - pts[None, :, :]) ** 2).sum(-1)
+        # (dx^2 + dy^2) + dz^2 axis by axis, in place: the bits of summing the squared
+        # differences over the last axis, without its (n, m, 3) temporaries and slow 3-element
+        # reduction (2048 x 16384 pairs: 0.81 -> 0.15 s, AMD EPYC Zen 5).
+        d2 = np.subtract.outer(chunk[:, 0], px)
+        d2 *= d2
+        for axis, p in ((1, py), (2, pz)):
+            step = np.subtract.outer(chunk[:, axis], p)
+            step *= step
+            d2 += step
         radii.append(np.sqrt(np.partition(d2, nearest, axis=1)[:, nearest]))  # [:, 0] is the query itself
     return float(np.median(np.concatenate(radii))) * math.sqrt(neighbours * subset / (nearest * count))
 

@@ -1,6 +1,6 @@
 """The path tracer at each lane width on this CPU: samples/s of 1, 8 and 16 lanes per work-item on
 bench_path.py's scenes, interleaved in one process, so the width clrender picks
-(clrender/methods/path.py cpu_lanes) can be checked on each kind of CPU.
+(clrender/device.py cpu_lanes) can be checked on each kind of CPU.
 
     python benchmarks/bench_lanes.py [--res 256] [--spp 32] [--repeats 3] [--widths 1,8,16] [--scenes a,b,...]
 """
@@ -19,7 +19,7 @@ from bench_path import DATA, DOCS, SCENES, scene_file  # noqa: E402
 from bench_scenes import cpu  # noqa: E402
 
 import clrender  # noqa: E402
-from clrender.methods.path import cpu_lanes  # noqa: E402
+from clrender.device import cpu_lanes  # noqa: E402
 
 
 def main() -> None:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, field
 from functools import cache
+from pathlib import Path
 
 import pyopencl as cl
 
@@ -141,6 +142,20 @@ def _pick(spec: str | None) -> tuple[DeviceInfo, cl.Device]:
             return d
     choices = ", ".join(f"{d[0].spec} ({d[0].name})" for d in devices)
     raise DeviceError(f"unknown device {spec!r}: choose gpu, cpu, or one of {choices}")
+
+
+@cache
+def cpu_lanes() -> int:
+    """Lanes per work-item of the lane-core kernels (kernels/lanes.cl) on this machine's CPU: 16
+    with AVX-512 (PoCL then compiles float16 to one zmm register), else 8 (a ymm register on
+    AVX2; float16 there splits in two and PoCL warns about the 16-wide vector ABI at every first
+    launch). Measured with benchmarks/bench_lanes.py: 16 lanes 1.02-1.25x the speed of 8 on an
+    AVX-512 AMD EPYC (Zen 5)."""
+    try:
+        flags = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return 8
+    return 16 if " avx512f" in flags else 8
 
 
 @dataclass

@@ -23,7 +23,7 @@ import numpy as np
 import pyopencl as cl
 
 from .camera import camera_defines, camera_record
-from .device import Device, check_memory, checked_buffer, get_device
+from .device import Device, check_memory, checked_buffer, cpu_lanes, get_device
 from .device_scene import LOCAL_SIZE, DeviceScene, upload
 from .errors import ClrenderError
 from .program import Program, build, build_notice
@@ -521,3 +521,29 @@ class Renderer:
         """Relative noise of the film as it is now (see :mod:`clrender.progressive`)."""
         sums, comps = self._read_film()
         return noise_estimate(sums, comps, self.stats.spp)
+
+
+LANE_WIDTHS = (1, 8, 16)  # kernels/lanes.cl
+
+
+class LaneRenderer(Renderer):
+    """A method whose image kernel runs on the lane core (kernels/lanes.cl, packet.cl): ``lanes``
+    pixels per work-item, 1, 8 or 16; by default 1 on GPUs and the CPU's vector width
+    (device.cpu_lanes) on CPU devices. Every width renders the same image."""
+
+    def __init__(self, scene, *, lanes: int | None = None, **options) -> None:
+        if lanes is not None and lanes not in LANE_WIDTHS:
+            raise ValueError(f"{self.name}: lanes must be one of {', '.join(map(str, LANE_WIDTHS))}, not {lanes}")
+        self.requested_lanes = lanes
+        super().__init__(scene, **options)
+
+    def lane_width(self) -> int:
+        """The lanes asked for, else the device's width."""
+        if self.requested_lanes is not None:
+            return self.requested_lanes
+        return cpu_lanes() if self.device.is_cpu else 1
+
+    @staticmethod
+    def lane_defines(lanes: int) -> dict[str, object]:
+        """What a kernel of `lanes` lanes is compiled with: LANES, and the packets' width."""
+        return {"LANES": lanes, "RAY_PACKET": lanes} if lanes > 1 else {"LANES": 1}

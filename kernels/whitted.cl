@@ -8,7 +8,7 @@
 // reflection, blurred refraction); the camera adds lens (depth of field) and time (motion blur).
 // Each entry also carries the media its ray is in (kernels/media.cl), so absolute iors refract by
 // the ratio of the two sides' indices.
-// requires: types.cl sampling.cl camera.cl scene.cl bvh.cl optics.cl lights.cl film.cl media.cl
+// requires: types.cl sampling.cl camera.cl scene.cl bvh.cl optics.cl lights.cl film.cl media.cl lanes.cl packet.cl
 
 #ifndef MAX_DEPTH
 #define MAX_DEPTH 8
@@ -182,6 +182,49 @@ __kernel void whitted_eye_media(SCENE_PARAMS, __global const Camera* camera, __g
 }
 #endif
 
+#if LANES > 1
+// On the lane core (kernels/lanes.cl, packet.cl; -DLANES=8|16 on CPUs): a work-item renders
+// LANES consecutive pixels, sample by sample. Each sample's camera rays of all lanes are traced
+// as one packet (lanes_closest gives every lane the hit intersect_scene would), then each lane
+// follows its ray tree from that hit alone (whitted_radiance_from, as the hybrid method does from
+// its rasterised hit): the image of one pixel per work-item, bit for bit.
+__kernel void render_whitted(SCENE_PARAMS, FILM_PARAMS) {
+    const int n_pixels = width * height;
+    const int first_pixel = LANES * (int)get_global_id(0);
+    if (first_pixel >= n_pixels) return;
+    intL pixel = first_pixel + LANE_INDICES;
+    intL alive = pixel < n_pixels;
+    SCENE_INIT(s);
+    Camera cam = *camera;
+    Media eye = media_from_record(as_int4(world[WORLD_EYE_MEDIA]));
+    int rays = 0, bad = 0, overflow = 0, media_overflow = 0;
+    FOR_EACH_SAMPLE(index) {
+        Ray primary[LANES];
+        v3 o = v3_splat((float3)(0.0f)), d = v3_splat((float3)(0.0f, 0.0f, 1.0f));
+        floatL time = (floatL)(0.0f);
+        for (int j = 0; j < LANES; ++j) {
+            if (!lane_i(alive, j)) continue;
+            primary[j] = film_camera_ray(&cam, lane_i(pixel, j), width, index, seed, sampler, spp_total);
+            v3_set_lane(&o, j, primary[j].o);
+            v3_set_lane(&d, j, primary[j].d);
+            set_lane_f(&time, j, primary[j].time);
+        }
+        floatL t, b1, b2;
+        intL kind, prim;
+        lanes_closest(&s, o, d, time, alive, &t, &b1, &b2, &kind, &prim);
+        rays += lane_count(alive);
+        for (int j = 0; j < LANES; ++j) {
+            if (!lane_i(alive, j)) continue;
+            Hit first = {lane_f(t, j), lane_f(b1, j), lane_f(b2, j), lane_i(kind, j), lane_i(prim, j)};
+            float3 L = whitted_radiance_from(&s, primary[j], &first, &eye, world[0].xyz, world[1].xyz,
+                                             (uint)lane_i(pixel, j), index, seed, &rays, &overflow, &media_overflow);
+            FILM_ADD(lane_i(pixel, j), index, L, &bad);
+        }
+    }
+    report_counters(counters, rays, bad, overflow);
+    report_medium_overflows(counters, media_overflow);
+}
+#else
 __kernel void render_whitted(SCENE_PARAMS, FILM_PARAMS) {
     FILM_PIXEL(pixel);
     SCENE_INIT(s);
@@ -197,3 +240,4 @@ __kernel void render_whitted(SCENE_PARAMS, FILM_PARAMS) {
     report_counters(counters, rays, bad, overflow);
     report_medium_overflows(counters, media_overflow);
 }
+#endif

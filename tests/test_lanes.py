@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import clrender
-from clrender.device import get_device
+from clrender.device import cpu_lanes, get_device
 from clrender.device_scene import is_lambert, is_specular, upload
 from clrender.methods import make_renderer
 from clrender.methods import path as path_method
@@ -407,7 +407,7 @@ def test_vector_vertices_mix_with_lane_by_lane_ones(device) -> None:
 def test_lane_width_by_device(device) -> None:
     """GPUs one path per work-item; CPU devices the CPU's width (16 with AVX-512, else 8)."""
     r = make_renderer(sized(REPO / "scenes/cornell.toml", 8, 8), "path")
-    expected = path_method.cpu_lanes() if r.device.is_cpu else 1
+    expected = cpu_lanes() if r.device.is_cpu else 1
     assert r.image_kernel.pixels_per_item == expected
     assert make_renderer(r.scene, "path", variants=False, device_scene=r.dscene).image_kernel.pixels_per_item == 1
     with pytest.raises(ValueError, match="lanes must be one of 1, 8, 16"):
@@ -544,3 +544,27 @@ def test_imported_scenes_render_the_same_at_every_width(name: str) -> None:
     metals, blends."""
     scene = clrender.load(REPO / "tests" / "data" / "mitsuba" / f"{name}.xml", defines={"res": "32"})
     assert same_images(scene, 3, 2, widths=ALL_WIDTHS if name == "orthographic" else WIDTHS_8).max() > 0
+
+
+# Whitted and distributed ray tracing on the lane core (kernels/whitted.cl: camera rays as packets).
+WHITTED_SCENES = ["cornell_whitted", "cornell_caustic", "two_mirrors", "distributed", "transparent_grids",
+                  "env_sphere", "hard/smallpt_walls", "hard/glass_box_on_wall"]  # fmt: skip
+
+
+@pytest.mark.parametrize("method", ["whitted", "distributed"])
+@pytest.mark.parametrize("name", WHITTED_SCENES)
+def test_whitted_widths_give_the_same_image(method: str, name: str) -> None:
+    """23 x 19 pixels (partial work-items), two passes: every width gives the scalar kernel's
+    bits and ray counts (mirrors, glass and its media, masks, an environment map, a thin lens
+    and motion blur, smallpt's huge spheres)."""
+    scene = sized(REPO / f"scenes/{name}.toml", 23, 19)
+    first = make_renderer(scene, method, lanes=1)
+    rs = [first, *(make_renderer(scene, method, lanes=w, device_scene=first.dscene) for w in (8, 16))]
+    assert [r.image_kernel.pixels_per_item for r in rs] == [1, 8, 16]
+    for r in rs:
+        r.render(spp=2, seed=7)
+    images = [r.render(spp=3, seed=9) for r in rs]
+    for r, img in zip(rs[1:], images[1:], strict=True):
+        assert np.array_equal(images[0], img), f"{method} lanes={r.image_kernel.pixels_per_item} differs"
+        assert r.stats.rays == first.stats.rays
+    assert np.isfinite(images[0]).all() and images[0].max() > 0

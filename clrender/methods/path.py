@@ -5,28 +5,11 @@ work-item (vector lanes, packet traversal) on CPU devices."""
 
 from __future__ import annotations
 
-from functools import cache
-from pathlib import Path
-
 import numpy as np
 
 from ..device_scene import LIGHT_AREA_TRIANGLES, LIGHT_KIND, is_lambert, is_specular
-from ..render import ImageKernel, Renderer
+from ..render import ImageKernel, LaneRenderer
 from ..scene import Settings
-
-WIDTHS = (1, 8, 16)
-
-
-@cache
-def cpu_lanes() -> int:
-    """Lanes per work-item on this machine's CPU: 16 with AVX-512 (PoCL then compiles float16 to
-    one zmm register), else 8 (a ymm register on AVX2; float16 there splits in two and PoCL warns
-    about the 16-wide vector ABI at every first launch)."""
-    try:
-        flags = Path("/proc/cpuinfo").read_text()
-    except OSError:
-        return 8
-    return 16 if " avx512f" in flags else 8
 
 
 def lambert_lanes(dscene) -> bool:
@@ -70,18 +53,16 @@ def path_kernel(
     `lambert`, their light samples too where `lane_lights` (point and directional lights among
     them where `delta_lights`: without, the light kind is not read), and specular vertices where
     `specular` (which needs `lambert`)."""
-    defines: dict[str, object] = {"LANES": lanes}
-    if lanes > 1:
-        defines["RAY_PACKET"] = lanes
-        if lambert:
-            defines["LANE_LAMBERT"] = True
-            defines["LANE_LIGHTS"] = lane_lights
-            defines["LANE_DELTA_LIGHTS"] = lane_lights and delta_lights
-            defines["LANE_SPECULAR"] = specular
+    defines = LaneRenderer.lane_defines(lanes)
+    if lanes > 1 and lambert:
+        defines["LANE_LAMBERT"] = True
+        defines["LANE_LIGHTS"] = lane_lights
+        defines["LANE_DELTA_LIGHTS"] = lane_lights and delta_lights
+        defines["LANE_SPECULAR"] = specular
     return ImageKernel("path.cl", "render_path", defines, lanes)
 
 
-class PathRenderer(Renderer):
+class PathRenderer(LaneRenderer):
     """``lanes`` picks the paths per work-item (1, 8 or 16; default: 1 on GPUs, the CPU's
     vector width on CPU devices); ``variants=False`` is ``lanes=1`` (the scalar form, for
     comparisons)."""
@@ -96,18 +77,13 @@ class PathRenderer(Renderer):
         return {"MAX_DEPTH": settings.max_depth, "RR_DEPTH": settings.rr_depth, "HIDE_EMITTERS": settings.hide_emitters}
 
     def __init__(self, scene, *, variants: bool = True, lanes: int | None = None, **options) -> None:
-        if lanes is not None and lanes not in WIDTHS:
-            raise ValueError(f"path: lanes must be one of {', '.join(map(str, WIDTHS))}, not {lanes}")
         self.variants = variants
-        self.requested_lanes = lanes
-        super().__init__(scene, **options)
+        super().__init__(scene, lanes=lanes if variants or lanes is not None else 1, **options)
 
     def choose_kernel(self) -> ImageKernel:
         """Lanes as asked, else 1 on GPUs and the CPU's width on CPU devices; the vector
         Lambertian vertex where it covers the scene."""
-        lanes = self.requested_lanes
-        if lanes is None:
-            lanes = cpu_lanes() if self.variants and self.device.is_cpu else 1
+        lanes = self.lane_width()
         d = self.dscene
         delta = bool(np.any(d.arrays.lights[: d.arrays.num_lights, 0, 3] != LIGHT_AREA_TRIANGLES))
         return path_kernel(lanes, lambert_lanes(d), vector_lights(d), specular_lanes(d), delta)

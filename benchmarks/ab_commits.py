@@ -35,6 +35,7 @@ CASES = [  # scene (relative to a checkout), method, spp, size
     ("scenes/spheres.toml", "path", 64, 128),
     ("scenes/textured_box.toml", "path", 64, 128),
     ("scenes/cornell_whitted.toml", "whitted", 32, 128),
+    ("scenes/distributed.toml", "distributed", 16, 128),
     ("scenes/cornell_caustic.toml", "photon", 8, 64),
     ("scenes/cornell_caustic.toml", "sppm", 8, 64),
 ]

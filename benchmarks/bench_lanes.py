@@ -1,6 +1,6 @@
 """The path tracer at each lane width on this CPU: samples/s of 1, 8 and 16 lanes per work-item on
 bench_path.py's scenes, interleaved in one process, so the width clrender picks
-(clrender/device.py cpu_lanes) can be checked on each kind of CPU.
+(clrender/device.py cpu_lanes, Device.lanes) can be checked on each kind of CPU.
 
     python benchmarks/bench_lanes.py [--res 256] [--spp 32] [--repeats 3] [--widths 1,8,16] [--scenes a,b,...]
 """
@@ -19,7 +19,6 @@ from bench_path import DATA, DOCS, SCENES, scene_file  # noqa: E402
 from bench_scenes import cpu  # noqa: E402
 
 import clrender  # noqa: E402
-from clrender.device import cpu_lanes  # noqa: E402
 
 
 def main() -> None:
@@ -32,7 +31,7 @@ def main() -> None:
     args = p.parse_args()
     widths = [int(w) for w in args.widths.split(",")]
     device = clrender.get_device()
-    print(f"{cpu()}; {device.describe()}; clrender picks {cpu_lanes()} lanes here")
+    print(f"{cpu()}; {device.describe()}; clrender picks {device.lanes} lanes here")
     print(f"{args.res}x{args.res}, {args.spp} spp, median of {args.repeats} interleaved renders\n")
     head = " | ".join(f"{w} lanes Ms/s" for w in widths)
     ratios = "".join(f" {w}/{widths[0]} |" for w in widths[1:])

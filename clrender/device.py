@@ -16,7 +16,7 @@ from pathlib import Path
 import pyopencl as cl
 
 from .errors import DeviceError
-from .pocl_target import name_known_cpu
+from .pocl_target import name_known_cpu, stored_cpu
 
 
 @dataclass(frozen=True)
@@ -144,18 +144,29 @@ def _pick(spec: str | None) -> tuple[DeviceInfo, cl.Device]:
     raise DeviceError(f"unknown device {spec!r}: choose gpu, cpu, or one of {choices}")
 
 
+# LLVM 14's CPUs with AVX-512 (what PoCL 3.0 may be compiling for: pocl_target.stored_cpu).
+AVX512_TARGETS = ("skylake-avx512", "cascadelake", "cooperlake", "cannonlake", "icelake-client",
+                  "icelake-server", "tigerlake", "sapphirerapids", "knl", "knm", "x86-64-v4")  # fmt: skip
+
+
 @cache
-def cpu_lanes() -> int:
+def _cpu_has_avx512() -> bool:
+    try:
+        return " avx512f" in Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return False
+
+
+def cpu_lanes(compiled_for: str | None = None) -> int:
     """Lanes per work-item of the lane-core kernels (kernels/lanes.cl) on this machine's CPU: 16
     with AVX-512 (PoCL then compiles float16 to one zmm register), else 8 (a ymm register on
-    AVX2; float16 there splits in two and PoCL warns about the 16-wide vector ABI at every first
-    launch). Measured with benchmarks/bench_lanes.py: 16 lanes 1.02-1.25x the speed of 8 on an
-    AVX-512 AMD EPYC (Zen 5)."""
-    try:
-        flags = Path("/proc/cpuinfo").read_text()
-    except OSError:
+    AVX2; float16 there splits in two). `compiled_for`, the CPU PoCL 3.0 compiles for where
+    known: an AVX-512 host whose compiler targets a CPU without it (LLVM 14 calls AMD's Zen 4
+    znver3) gets 8. Measured with benchmarks/bench_lanes.py: 16 lanes 1.02-1.25x the speed of 8
+    on an AVX-512 AMD EPYC (Zen 5, compiled for skylake-avx512)."""
+    if not _cpu_has_avx512():
         return 8
-    return 16 if " avx512f" in flags else 8
+    return 16 if compiled_for is None or compiled_for in AVX512_TARGETS else 8
 
 
 @dataclass
@@ -170,6 +181,12 @@ class Device:
     # The CPU PoCL 3.0 was told to compile for where its LLVM 14 did not know the host's
     # (pocl_target.name_known_cpu), else None.
     target_cpu: str | None = None
+
+    @property
+    def lanes(self) -> int:
+        """Lanes per work-item of the lane-core kernels: the CPU's vector width (cpu_lanes) on
+        CPU devices, 1 on GPUs."""
+        return cpu_lanes(stored_cpu(self.device)) if self.is_cpu else 1
 
     @property
     def is_cpu(self) -> bool:

@@ -23,7 +23,7 @@ import numpy as np
 import pyopencl as cl
 
 from .camera import camera_defines, camera_record
-from .device import Device, check_memory, checked_buffer, cpu_lanes, get_device
+from .device import Device, check_memory, checked_buffer, get_device
 from .device_scene import LOCAL_SIZE, DeviceScene, upload
 from .errors import ClrenderError
 from .program import Program, build, build_notice
@@ -529,7 +529,7 @@ LANE_WIDTHS = (1, 8, 16)  # kernels/lanes.cl
 class LaneRenderer(Renderer):
     """A method whose image kernel runs on the lane core (kernels/lanes.cl, packet.cl): ``lanes``
     pixels per work-item, 1, 8 or 16; by default 1 on GPUs and the CPU's vector width
-    (device.cpu_lanes) on CPU devices. Every width renders the same image."""
+    (Device.lanes) on CPU devices. Every width renders the same image."""
 
     def __init__(self, scene, *, lanes: int | None = None, **options) -> None:
         if lanes is not None and lanes not in LANE_WIDTHS:
@@ -541,7 +541,7 @@ class LaneRenderer(Renderer):
         """The lanes asked for, else the device's width."""
         if self.requested_lanes is not None:
             return self.requested_lanes
-        return cpu_lanes() if self.device.is_cpu else 1
+        return self.device.lanes
 
     @staticmethod
     def lane_defines(lanes: int) -> dict[str, object]:

@@ -11,10 +11,12 @@ import numpy as np
 import pytest
 
 import clrender
+from clrender import device as device_module
 from clrender.device import cpu_lanes, get_device
 from clrender.device_scene import is_lambert, is_specular, upload
 from clrender.methods import make_renderer
 from clrender.methods import path as path_method
+from clrender.pocl_target import stored_cpu
 from clrender.testing import run_kernel
 
 REPO = Path(__file__).resolve().parents[1]
@@ -407,7 +409,8 @@ def test_vector_vertices_mix_with_lane_by_lane_ones(device) -> None:
 def test_lane_width_by_device(device) -> None:
     """GPUs one path per work-item; CPU devices the CPU's width (16 with AVX-512, else 8)."""
     r = make_renderer(sized(REPO / "scenes/cornell.toml", 8, 8), "path")
-    expected = cpu_lanes() if r.device.is_cpu else 1
+    expected = cpu_lanes(stored_cpu(r.device.device)) if r.device.is_cpu else 1
+    assert r.device.lanes == expected
     assert r.image_kernel.pixels_per_item == expected
     assert make_renderer(r.scene, "path", variants=False, device_scene=r.dscene).image_kernel.pixels_per_item == 1
     with pytest.raises(ValueError, match="lanes must be one of 1, 8, 16"):
@@ -568,3 +571,13 @@ def test_whitted_widths_give_the_same_image(method: str, name: str) -> None:
         assert np.array_equal(images[0], img), f"{method} lanes={r.image_kernel.pixels_per_item} differs"
         assert r.stats.rays == first.stats.rays
     assert np.isfinite(images[0]).all() and images[0].max() > 0
+
+
+def test_sixteen_lanes_only_where_the_compiler_targets_avx512(monkeypatch) -> None:
+    """16 lanes on AVX-512 hosts whose kernels are compiled for AVX-512; LLVM 14 compiles AMD's
+    Zen 4 as znver3 (AVX2): 8 there, as on AVX2 hosts."""
+    monkeypatch.setattr(device_module, "_cpu_has_avx512", lambda: True)
+    assert cpu_lanes() == 16 and cpu_lanes("skylake-avx512") == 16 and cpu_lanes("x86-64-v4") == 16
+    assert cpu_lanes("znver3") == 8 and cpu_lanes("haswell") == 8
+    monkeypatch.setattr(device_module, "_cpu_has_avx512", lambda: False)
+    assert cpu_lanes() == 8 and cpu_lanes("skylake-avx512") == 8

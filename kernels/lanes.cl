@@ -48,6 +48,13 @@ typedef LCAT(vec3x, LANES) v3;
 #error "LANES must be 1, 8 or 16"
 #endif
 
+// `FOR_EACH_LANE(j, m) body`: the body for each lane j set in mask m, lowest first; the mask is
+// read once, at the start. (A scan of all LANES lanes, testing each, ran its compare and branch
+// sixteen times per bounce for the few lanes a mask holds.)
+#define FOR_EACH_LANE(j, m) \
+    for (int lanes_left_ = MASK_BITS_L(m), j = 0; lanes_left_ != 0 && ((j = 31 - clz(lanes_left_ & -lanes_left_)), 1); \
+         lanes_left_ &= lanes_left_ - 1)
+
 // How many lanes of a mask are set.
 inline int lane_count(intL m) { return popcount(MASK_BITS_L(m)); }
 
@@ -135,8 +142,8 @@ inline v3 v3_normalize(v3 v) {
     v3 r = v3_make(v.x / len, v.y / len, v.z / len);
     intL odd = !((l2 >= FLT_MIN) & (l2 <= FLT_MAX));
     if (ANY_L(odd))
-        for (int j = 0; j < LANES; ++j)
-            if (lane_i(odd, j)) v3_set_lane(&r, j, normalize(v3_lane(v, j)));
+        FOR_EACH_LANE(j, odd)
+            v3_set_lane(&r, j, normalize(v3_lane(v, j)));
     return r;
 }
 
@@ -146,8 +153,8 @@ inline floatL v3_length(v3 v) {
     floatL len = sqrt_l(l2);
     intL odd = !((l2 >= FLT_MIN) & (l2 <= FLT_MAX));
     if (ANY_L(odd))
-        for (int j = 0; j < LANES; ++j)
-            if (lane_i(odd, j)) set_lane_f(&len, j, length(v3_lane(v, j)));
+        FOR_EACH_LANE(j, odd)
+            set_lane_f(&len, j, length(v3_lane(v, j)));
     return len;
 }
 

@@ -399,8 +399,7 @@ inline void lanes_closest(const Scene* s, v3 o, v3 d, floatL time, intL alive, f
     *kind = (intL)(PRIM_NONE);
     *index = (intL)(0);
 #ifdef LANES_BY_RAY
-    for (int j = 0; j < LANES; ++j) {
-        if (!lane_i(alive, j)) continue;
+    FOR_EACH_LANE(j, alive) {
         Ray r = lane_ray(o, d, time, j);
         Hit h;
         if (!intersect_scene(s, &r, &h)) continue;
@@ -410,8 +409,7 @@ inline void lanes_closest(const Scene* s, v3 o, v3 d, floatL time, intL alive, f
     floatL tmax = (floatL)(INFINITY);
     intL plane = (intL)(-1);
 #ifdef HAS_PLANES
-    for (int j = 0; j < LANES; ++j) {  // bvh.cl's trace_body: planes first, in index order
-        if (!lane_i(alive, j)) continue;
+    FOR_EACH_LANE(j, alive) {  // bvh.cl's trace_body: planes first, in index order
         Ray r = lane_ray(o, d, time, j);
         Hit best;
         best.kind = PRIM_NONE;
@@ -513,16 +511,14 @@ inline void lanes_closest(const Scene* s, v3 o, v3 d, floatL time, intL alive, f
 inline intL lanes_visible(const Scene* s, v3 o, v3 d, floatL tmax, floatL time, intL alive) {
 #ifdef LANES_BY_RAY
     intL seen = alive;
-    for (int j = 0; j < LANES; ++j) {
-        if (!lane_i(alive, j)) continue;
+    FOR_EACH_LANE(j, alive) {
         Ray r = {v3_lane(o, j), v3_lane(d, j), lane_f(tmax, j), lane_f(time, j)};
         if (!unoccluded(s, r)) ((int*)&seen)[j] = 0;
     }
     return seen;
 #else
 #ifdef HAS_PLANES
-    for (int j = 0; j < LANES; ++j) {
-        if (!lane_i(alive, j)) continue;
+    FOR_EACH_LANE(j, alive) {
         float3 oj = v3_lane(o, j), dj = v3_lane(d, j);
         for (int i = 0; i < s->num_planes; ++i) {
             float tp;

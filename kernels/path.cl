@@ -313,8 +313,8 @@ inline void start_lane(PathLanes* P, int j, uint index, Ray r) {
 
 // Clear shadow segments add their contributions.
 inline void add_light(PathLanes* P, intL seen, const ShadowLanes* sl) {
-    for (int j = 0; j < LANES; ++j)
-        if (lane_i(seen, j)) P->st[j].L += v3_lane(sl->contribution, j);
+    FOR_EACH_LANE(j, seen)
+        P->st[j].L += v3_lane(sl->contribution, j);
 }
 #endif
 
@@ -333,8 +333,7 @@ inline intL general_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL
                              floatL b2, intL kind, intL index, float3 background, intL pixel, uint seed,
                              PathSampler ps) {
     intL ending = (intL)(0);
-    for (int j = 0; j < LANES; ++j) {
-        if (!lane_i(lanes, j)) continue;
+    FOR_EACH_LANE(j, lanes) {
         Hit h = {lane_f(t, j), lane_f(b1, j), lane_f(b2, j), lane_i(kind, j), lane_i(index, j)};
         ShadowTest sh;
 #ifdef LANE_LAMBERT
@@ -734,8 +733,7 @@ inline intL lambert_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL
     // on the lane's SurfaceHit.
     if (NEE_LIGHTS(s) > 0 && ANY_L(nee)) {
         ShadowLanes shadows = *sl;  // addressed by lane: a copy, so the caller's stays in registers
-        for (int j = 0; j < LANES; ++j) {
-            if (!lane_i(nee, j)) continue;
+        FOR_EACH_LANE(j, nee) {
             SurfaceHit sh = lane_surface_hit(s, j, p, perr, ng, n, front, m, lane_i(tri, j), lane_f(b1, j), lane_f(b2, j));
             sh.time = lane_f(P->time, j);
             ShadowTest st;
@@ -865,8 +863,7 @@ inline void start_lanes(PathLanes* P, intL start, intL done, const Camera* cam, 
     // Lane by lane into local vectors, so that P is never addressed by lane (see the kernel).
     v3 co = P->o, cd = P->d;
     floatL ct = P->time;
-    for (int j = 0; j < LANES; ++j) {
-        if (!lane_i(start, j)) continue;
+    FOR_EACH_LANE(j, start) {
         Ray r = film_camera_ray(cam, lane_i(pixel, j), width, lane_sample(P, j), seed, sampler, spp_total);
         v3_set_lane(&co, j, r.o);
         v3_set_lane(&cd, j, r.d);
@@ -885,8 +882,7 @@ inline void start_lanes(PathLanes* P, intL start, intL done, const Camera* cam, 
     P->depth = start ? (intL)(0) : P->depth;
     P->skip = start ? (intL)(0) : P->skip;
 #else
-    for (int j = 0; j < LANES; ++j) {
-        if (!lane_i(start, j)) continue;
+    FOR_EACH_LANE(j, start) {
         uint index = (uint)lane_i(done, j) + sample_start;
         start_lane(P, j, index, film_camera_ray(cam, lane_i(pixel, j), width, index, seed, sampler, spp_total));
     }
@@ -998,10 +994,9 @@ __kernel void render_path(SCENE_PARAMS, FILM_PARAMS) {
 
         // Completed samples go to the film in each pixel's index order.
         if (ANY_L(ending)) {
-            for (int j = 0; j < LANES; ++j)
-                if (lane_i(ending, j))
-                    film_add(accum, accum_comp, lane_i(pixel, j), n_pixels, lane_sample(&P, j),
-                             guard_radiance(lane_radiance(&P, j), &bad));
+            FOR_EACH_LANE(j, ending)
+                film_add(accum, accum_comp, lane_i(pixel, j), n_pixels, lane_sample(&P, j),
+                         guard_radiance(lane_radiance(&P, j), &bad));
             done = ending ? done + 1 : done;
             busy = busy & !ending;
         }

@@ -202,8 +202,7 @@ __kernel void render_whitted(SCENE_PARAMS, FILM_PARAMS) {
         Ray primary[LANES];
         v3 o = v3_splat((float3)(0.0f)), d = v3_splat((float3)(0.0f, 0.0f, 1.0f));
         floatL time = (floatL)(0.0f);
-        for (int j = 0; j < LANES; ++j) {
-            if (!lane_i(alive, j)) continue;
+        FOR_EACH_LANE(j, alive) {
             primary[j] = film_camera_ray(&cam, lane_i(pixel, j), width, index, seed, sampler, spp_total);
             v3_set_lane(&o, j, primary[j].o);
             v3_set_lane(&d, j, primary[j].d);
@@ -213,8 +212,7 @@ __kernel void render_whitted(SCENE_PARAMS, FILM_PARAMS) {
         intL kind, prim;
         lanes_closest(&s, o, d, time, alive, &t, &b1, &b2, &kind, &prim);
         rays += lane_count(alive);
-        for (int j = 0; j < LANES; ++j) {
-            if (!lane_i(alive, j)) continue;
+        FOR_EACH_LANE(j, alive) {
             Hit first = {lane_f(t, j), lane_f(b1, j), lane_f(b2, j), lane_i(kind, j), lane_i(prim, j)};
             float3 L = whitted_radiance_from(&s, primary[j], &first, &eye, world[0].xyz, world[1].xyz,
                                              (uint)lane_i(pixel, j), index, seed, &rays, &overflow, &media_overflow);

@@ -9,8 +9,8 @@ setting for the CPU name, and it calls its name function directly (no PLT to int
 one place left is the name it stored in its device record: this module points that at the
 newest CPU of PoCL's own kernel-library variants whose instruction sets the host has (its avx512
 variant is built for skylake-avx512, avx2 for haswell, and so on), then checks that a program
-builds. It acts only on PoCL 3.0 / LLVM 14 CPU devices whose stored name reads "generic", and
-only there reads the record, at the offset of that build (0x280, checked by reading "generic").
+builds. It acts only on that wheel's CPU device (its exact version string) whose stored name
+reads "generic", and only there reads the record, at the offset of that build (0x280).
 """
 
 from __future__ import annotations
@@ -55,9 +55,14 @@ def candidate_cpus(flags: set[str]) -> list[str]:
     return [name for name, needs in _VARIANTS if needs <= flags]
 
 
+# The platform version of the pocl-binary-distribution 3.0 wheel, whose device record this
+# module reads: other builds (other options, another LLVM) may lay the record out otherwise.
+_WHEEL_VERSION = ("PoCL 3.0-rc2", "RELOC", "LLVM 14.0.6", "DISTRO")
+
+
 def _is_affected(device: cl.Device) -> bool:
     version = device.platform.version
-    return "PoCL 3.0" in version and "LLVM 14." in version and bool(device.type & cl.device_type.CPU)
+    return all(part in version for part in _WHEEL_VERSION) and bool(device.type & cl.device_type.CPU)
 
 
 def _slot(device: cl.Device) -> ctypes.c_void_p:

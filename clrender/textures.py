@@ -470,7 +470,7 @@ def environment_record(env: Environment, texels: _Texels) -> np.ndarray:
 def environment_distribution(env: Environment) -> np.ndarray | None:
     """The path tracer's importance sampling of a lat-long environment (kernels/lights.cl
     sample_environment), float32: [rows, columns] (int bits), the rows' cdf, then each row's
-    cdf over its columns. The grid is the image's, evenly spaced in (s, t) (t = 1 - theta / pi,
+    cdf over its columns, then the guide (cdf_guide, int bits) of the rows' cdf and each row's. The grid is the image's, evenly spaced in (s, t) (t = 1 - theta / pi,
     s = (1 - phi / pi) / 2: envmap.cl's lat-long coordinates before the poles' half-row shift);
     a cell weighs the largest luminance of the texels around it (the bilinear lookup reaches
     them) times sin(theta) at its centre, plus 1e-4 of the mean so that every direction can be
@@ -493,8 +493,22 @@ def environment_distribution(env: Environment) -> np.ndarray | None:
     conditional = np.cumsum(weight, axis=1) / row_sum[:, None]
     marginal[-1] = 1.0
     conditional[:, -1] = 1.0
+    marginal, conditional = marginal.astype(np.float32), conditional.astype(np.float32)
     head = np.array([rows, cols], np.int32).view(np.float32)
-    return np.concatenate([head, marginal.astype(np.float32), conditional.astype(np.float32).ravel()])
+    guides = [cdf_guide(marginal)] + [cdf_guide(row) for row in conditional]
+    return np.concatenate([head, marginal, conditional.ravel(), np.concatenate(guides).view(np.float32)])
+
+
+def cdf_guide(cdf: np.ndarray) -> np.ndarray:
+    """Where kernels/lights.cl's cdf_search_guided starts and ends its search for the first
+    entry >= u among the n entries of float32 `cdf`: entry k (k = 0 .. n) is the first index
+    whose entry falls in bucket k or later, a bucket being the kernel's (int)(u * n) of float32
+    arithmetic; the answer for u in bucket k lies in [guide[k], guide[k + 1]] (the float
+    product and truncation keep the order of the entries). int32, n + 1 entries."""
+    n = len(cdf)
+    bucket = np.floor(cdf.astype(np.float32) * np.float32(n))  # float32 product, as the kernel's
+    guide = np.searchsorted(bucket, np.arange(n + 1), side="left")
+    return np.minimum(guide, n - 1).astype(np.int32)
 
 
 @dataclass

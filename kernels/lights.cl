@@ -27,6 +27,20 @@ inline int cdf_search(__global const float* cdf, int first, int count, float u) 
 #endif
 
 #ifdef HAS_ENV_SAMPLING
+// cdf_search's answer from the guide of those entries (clrender/textures.py cdf_guide): the
+// search runs between the guide's entries for u's bucket, one or two entries apart where
+// cdf_search halved 2^9-2^10 (the museum map's 256 rows and 512 columns).
+inline int cdf_search_guided(__global const float* cdf, int first, int count, __global const int* guide, float u) {
+    int k = min((int)(u * (float)count), count - 1);
+    int lo = guide[k], hi = guide[k + 1];
+    while (lo < hi) {
+        int mid = (lo + hi) >> 1;
+        if (cdf[first + mid] < u) lo = mid + 1;
+        else hi = mid;
+    }
+    return lo;
+}
+
 // The environment as a light of the path tracer (Mitsuba samples its envmap emitter so): a
 // lat-long map drawn by the piecewise-constant density over its (s, t) grid that
 // clrender/textures.py environment_distribution tabulates, t = 1 - theta / pi and
@@ -79,11 +93,12 @@ float3 environment_arrival(const Scene* s, float3 d, float* pdf) {
 LightSample sample_environment(const Scene* s, float3 p, float2 u) {
     __global const float* cdf = s->maps.env_cdf;
     int rows = as_int(cdf[0]), cols = as_int(cdf[1]);
-    int j = cdf_search(cdf, 2, rows, u.x);
+    __global const int* guides = (__global const int*)(cdf + 2 + rows + rows * cols);  // rows', then each row's
+    int j = cdf_search_guided(cdf, 2, rows, guides, u.x);
     float r0 = j > 0 ? cdf[2 + j - 1] : 0.0f, r1 = cdf[2 + j];
     float fy = clamp((u.x - r0) / fmax(r1 - r0, FLT_MIN), 0.0f, 0x1.fffffep-1f);
     int first = 2 + rows + j * cols;
-    int i = cdf_search(cdf, first, cols, u.y);
+    int i = cdf_search_guided(cdf, first, cols, guides + (rows + 1) + j * (cols + 1), u.y);
     float c0 = i > 0 ? cdf[first + i - 1] : 0.0f, c1 = cdf[first + i];
     float fx = clamp((u.y - c0) / fmax(c1 - c0, FLT_MIN), 0.0f, 0x1.fffffep-1f);
     float2 st = (float2)(((float)i + fx) / (float)cols, ((float)j + fy) / (float)rows);

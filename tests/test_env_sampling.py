@@ -15,7 +15,7 @@ from clrender.device_scene import upload
 from clrender.program import build
 from clrender.scene import load_dict
 from clrender.testing import launch
-from clrender.textures import environment_distribution
+from clrender.textures import cdf_guide, environment_distribution
 
 SRC = r"""
 // Per work-item: sample_environment at u[i] (its direction and density, then environment_pdf of
@@ -69,7 +69,7 @@ def cell_probabilities(cdf: np.ndarray) -> np.ndarray:
     """(rows, columns) probability of each cell, from the tables as the kernel reads them."""
     rows, cols = cdf[:2].view(np.int32)
     marginal = cdf[2 : 2 + rows].astype(np.float64)
-    conditional = cdf[2 + rows :].reshape(rows, cols).astype(np.float64)
+    conditional = cdf[2 + rows : 2 + rows + rows * cols].reshape(rows, cols).astype(np.float64)
     p_row = np.diff(marginal, prepend=0.0)
     p_col = np.diff(conditional, axis=1, prepend=0.0)
     return p_row[:, None] * p_col
@@ -150,3 +150,29 @@ def test_path_tracer_samples_the_environment_alike_at_every_width(tmp_path):
     assert clrender.make_renderer(scene, "path").dscene.defines["HAS_ENV_SAMPLING"]
     np.testing.assert_array_equal(images[0], images[1])
     assert np.isfinite(images[0]).all() and images[0].max() > 0
+
+
+def test_the_guide_brackets_every_answer_of_the_search():
+    """cdf_guide: for every float32 u in [0, 1), the first entry >= u lies between the guide's
+    entries of u's bucket ((int)(u * n) in float32, as cdf_search_guided computes it): on cdfs
+    with runs of equal entries, steps far below a bucket and a first entry of 1, at u on and
+    next to every bucket edge and entry."""
+    rng = np.random.default_rng(3)
+    w = rng.random(300) ** 8
+    w[40:90] = 0.0  # a run of equal entries
+    w[200] = 1e6  # one cell holding nearly everything: steps of ~1e-9 elsewhere
+    cdfs = [np.cumsum(w) / w.sum(), np.linspace(0, 1, 7)[1:], np.array([1.0]), np.r_[np.zeros(5), 1.0]]
+    for cdf in cdfs:
+        cdf = cdf.astype(np.float32)
+        cdf[-1] = 1.0
+        n = len(cdf)
+        guide = cdf_guide(cdf)
+        assert guide.dtype == np.int32 and len(guide) == n + 1
+        edges = (np.arange(n, dtype=np.float64) / n).astype(np.float32)
+        u = np.concatenate([rng.random(20000).astype(np.float32), edges, cdf,
+                            np.nextafter(edges, np.float32(0)), np.nextafter(edges, np.float32(1)),
+                            np.nextafter(cdf, np.float32(0)), np.nextafter(cdf, np.float32(1))])  # fmt: skip
+        u = u[(u >= 0) & (u < 1)].astype(np.float32)
+        answer = np.searchsorted(cdf, u, side="left")  # the first entry >= u
+        bucket = np.minimum((u * np.float32(n)).astype(np.int32), n - 1)
+        assert (guide[bucket] <= answer).all() and (answer <= guide[bucket + 1]).all()

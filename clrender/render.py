@@ -91,6 +91,15 @@ class ImageKernel:
         return self.name if self.pixels_per_item == 1 else f"{self.name}, {self.pixels_per_item} lanes"
 
 
+def lane_items(width: int, height: int, lanes: int) -> int:
+    """Work-items of a film for kernels of `lanes` pixels each: one a pixel, else one a tile
+    of kernels/lanes.cl's lane_tile_pixels (4 x 4 at 16 lanes, 4 x 2 at 8)."""
+    if lanes == 1:
+        return width * height
+    tile_h = lanes // 4
+    return -(-width // 4) * -(-height // tile_h)
+
+
 def film_buffers(ctx: cl.Context, cam, settings) -> tuple[cl.Buffer, ...]:
     """The FILM_PARAMS buffers of kernels/film.cl: camera, world (background, ambient, the media
     around the camera: none until a method's eye-media kernel finds them), the two half-buffer
@@ -172,7 +181,7 @@ class Renderer:
         self.width, self.height = cam.width, cam.height
         self.n_pixels = cam.width * cam.height
         self.camera_buf, self.world_buf, self.accum, self.accum_comp, self.counters = film_buffers(ctx, cam, settings)
-        items = -(-self.n_pixels // self.image_kernel.pixels_per_item)
+        items = lane_items(cam.width, cam.height, self.image_kernel.pixels_per_item)
         self.global_size = (-(-items // LOCAL_SIZE) * LOCAL_SIZE,)
         self._warm = False
         self.stats = self.new_stats()

@@ -55,6 +55,28 @@ typedef LCAT(vec3x, LANES) v3;
     for (int lanes_left_ = MASK_BITS_L(m), j = 0; lanes_left_ != 0 && ((j = 31 - clz(lanes_left_ & -lanes_left_)), 1); \
          lanes_left_ &= lanes_left_ - 1)
 
+// The pixels of work-item `item` on a width x height film: a tile of LANE_TILE_W x LANE_TILE_H
+// pixels (4 x 4 at 16 lanes, 4 x 2 at 8), tiles in rows (clrender/render.py sizes the launch
+// to match); lanes past the film's edge get pixel width * height. Camera rays of a tile stay
+// closer together than those of a row of LANES pixels, so their packet visits fewer nodes.
+// Random numbers follow the pixel, so any layout gives one pixel per work-item's image.
+#if LANES == 16
+#define LANE_TILE_W 4
+#define LANE_TILE_H 4
+#elif LANES == 8
+#define LANE_TILE_W 4
+#define LANE_TILE_H 2
+#else
+#define LANE_TILE_W 1
+#define LANE_TILE_H 1
+#endif
+inline intL lane_tile_pixels(int item, int width, int height) {
+    int tiles_x = (width + LANE_TILE_W - 1) / LANE_TILE_W;
+    intL x = (item % tiles_x) * LANE_TILE_W + LANE_INDICES % LANE_TILE_W;
+    intL y = (item / tiles_x) * LANE_TILE_H + LANE_INDICES / LANE_TILE_W;
+    return ((x < width) & (y < height)) ? y * width + x : (intL)(width * height);
+}
+
 // How many lanes of a mask are set.
 inline int lane_count(intL m) { return popcount(MASK_BITS_L(m)); }
 

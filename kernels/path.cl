@@ -891,9 +891,8 @@ inline void start_lanes(PathLanes* P, intL start, intL done, const Camera* cam, 
 
 __kernel void render_path(SCENE_PARAMS, FILM_PARAMS) {
     const int n_pixels = width * height;
-    const int first_pixel = LANES * (int)get_global_id(0);
-    if (first_pixel >= n_pixels) return;
-    intL pixel = first_pixel + LANE_INDICES;
+    intL pixel = lane_tile_pixels((int)get_global_id(0), width, height);
+    if (!ANY_L(pixel < n_pixels)) return;
     SCENE_INIT(s);
     Camera cam = *camera;
     PathSampler ps = {max(sampler, 0), spp_total};

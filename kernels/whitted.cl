@@ -184,16 +184,15 @@ __kernel void whitted_eye_media(SCENE_PARAMS, __global const Camera* camera, __g
 
 #if LANES > 1
 // On the lane core (kernels/lanes.cl, packet.cl; -DLANES=8|16 on CPUs): a work-item renders
-// LANES consecutive pixels, sample by sample. Each sample's camera rays of all lanes are traced
+// a tile of LANES pixels (lane_tile_pixels), sample by sample. Each sample's camera rays of all lanes are traced
 // as one packet (lanes_closest gives every lane the hit intersect_scene would), then each lane
 // follows its ray tree from that hit alone (whitted_radiance_from, as the hybrid method does from
 // its rasterised hit): the image of one pixel per work-item, bit for bit.
 __kernel void render_whitted(SCENE_PARAMS, FILM_PARAMS) {
     const int n_pixels = width * height;
-    const int first_pixel = LANES * (int)get_global_id(0);
-    if (first_pixel >= n_pixels) return;
-    intL pixel = first_pixel + LANE_INDICES;
+    intL pixel = lane_tile_pixels((int)get_global_id(0), width, height);
     intL alive = pixel < n_pixels;
+    if (!ANY_L(alive)) return;
     SCENE_INIT(s);
     Camera cam = *camera;
     Media eye = media_from_record(as_int4(world[WORLD_EYE_MEDIA]));

@@ -546,11 +546,19 @@ class LaneRenderer(Renderer):
         self.requested_lanes = lanes
         super().__init__(scene, **options)
 
-    def lane_width(self) -> int:
-        """The lanes asked for, else the device's width."""
+    def lane_width(self, *, one_if_moving: bool = False) -> int:
+        """The lanes asked for, else the device's width; with `one_if_moving`, one where shapes
+        move (packets trace such scenes ray by ray: kernels/packet.cl), unless asked."""
         if self.requested_lanes is not None:
             return self.requested_lanes
+        if one_if_moving and self.dscene.defines.get("HAS_MOTION"):
+            return 1
         return self.device.lanes
+
+    def lane_kernel(self) -> ImageKernel:
+        """The method's image kernel at lane_width(one_if_moving=True)."""
+        lanes = self.lane_width(one_if_moving=True)
+        return ImageKernel(self.entry, self.kernel_name, self.lane_defines(lanes), lanes)
 
     @staticmethod
     def lane_defines(lanes: int) -> dict[str, object]:

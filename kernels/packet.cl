@@ -12,7 +12,7 @@
 // may differ, since the visiting order differs.
 // Spheres in the leaves are tested lane by lane (bvh.cl's scalar test), planes before the
 // tree by lanes_closest; scenes with moving shapes trace each ray alone (bvh.cl).
-// requires: types.cl numerics.cl intersect.cl scene.cl bvh.cl lanes.cl
+// requires: types.cl numerics.cl intersect.cl scene.cl bvh.cl lanes.cl film.cl
 
 #ifdef RAY_PACKET
 #if RAY_PACKET != 8 && RAY_PACKET != 16
@@ -541,3 +541,27 @@ inline intL lanes_visible(const Scene* s, v3 o, v3 d, floatL tmax, floatL time, 
 #endif
 }
 #endif  // LANES
+
+#ifdef LANES
+// The camera rays of sample `index` through the pixels of a lane tile (the lanes of `alive`:
+// film.cl's film_camera_ray, into ray[j]) and their closest hits, traced as one packet
+// (lanes_closest: first[j] is the hit intersect_scene would give ray[j]).
+inline void lanes_camera_hits(const Scene* s, const Camera* cam, intL pixel, intL alive, int width, uint index,
+                              uint seed, int sampler, uint spp_total, Ray* ray, Hit* first) {
+    v3 o = v3_splat((float3)(0.0f)), d = v3_splat((float3)(0.0f, 0.0f, 1.0f));
+    floatL time = (floatL)(0.0f);
+    FOR_EACH_LANE(j, alive) {
+        ray[j] = film_camera_ray(cam, lane_i(pixel, j), width, index, seed, sampler, spp_total);
+        v3_set_lane(&o, j, ray[j].o);
+        v3_set_lane(&d, j, ray[j].d);
+        set_lane_f(&time, j, ray[j].time);
+    }
+    floatL t, b1, b2;
+    intL kind, prim;
+    lanes_closest(s, o, d, time, alive, &t, &b1, &b2, &kind, &prim);
+    FOR_EACH_LANE(j, alive) {
+        Hit h = {lane_f(t, j), lane_f(b1, j), lane_f(b2, j), lane_i(kind, j), lane_i(prim, j)};
+        first[j] = h;
+    }
+}
+#endif

@@ -68,10 +68,20 @@ inline float camera_path_rand(const CameraPath* cp, uint k) {
 // Traces the next segment (at most MAX_DEPTH in all): adds the background on a miss, else the
 // emission of the surface hit (h, sh) and sets cp->wo. True when there is a surface to shade: a
 // hit on the active side of its material (the back of a one-sided surface ends the path).
-bool camera_path_hit(const Scene* s, CameraPath* cp, float3 background, int* rays, Hit* h, SurfaceHit* sh) {
+// `first`, when not null, is the first segment's hit found another way (a packet of camera rays:
+// kernels/packet.cl lanes_camera_hits); PRIM_NONE there means the ray left the scene.
+bool camera_path_hit_from(const Scene* s, CameraPath* cp, float3 background, int* rays, Hit* h, SurfaceHit* sh,
+                          const Hit* first) {
     if (cp->depth >= MAX_DEPTH) return false;
     *rays += 1;
-    if (!intersect_scene(s, &cp->ray, h)) {
+    bool found;
+    if (first != 0 && cp->depth == 0) {
+        *h = *first;
+        found = h->kind != PRIM_NONE;
+    } else {
+        found = intersect_scene(s, &cp->ray, h);
+    }
+    if (!found) {
         cp->L += cp->beta * scene_background(s, cp->ray.d, background);
         return false;
     }
@@ -79,6 +89,10 @@ bool camera_path_hit(const Scene* s, CameraPath* cp, float3 background, int* ray
     cp->L += cp->beta * surface_emission(s, sh);
     cp->wo = -normalize(cp->ray.d);
     return material_active_side(&s->materials[sh->material], sh->front);
+}
+
+inline bool camera_path_hit(const Scene* s, CameraPath* cp, float3 background, int* rays, Hit* h, SurfaceHit* sh) {
+    return camera_path_hit_from(s, cp, background, rays, h, sh, 0);
 }
 
 // Continues the path from sh along a delta lobe (mirror, glass), Russian roulette from RR_DEPTH

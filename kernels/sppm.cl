@@ -15,11 +15,76 @@
 // probability p of the non-delta lobes (beta / p) and otherwise follows a delta lobe, so one
 // visible point per pixel and iteration suffices.
 // The camera path (delta bounces to the visible point) is photon_camera.cl's, as for the photon method.
-// requires: photon_estimate.cl
+// requires: photon_estimate.cl lanes.cl packet.cl
 
-__kernel void sppm_camera(SCENE_PARAMS, FILM_PARAMS, __global float4* vp_p, __global float4* vp_ns,
-                          __global float4* vp_ng, __global float4* vp_wo, __global float4* vp_beta,
-                          __global int* vp_mat, __global float4* vp_tex) {
+#define SPPM_VP_PARAMS                                                                                 \
+    __global float4 *vp_p, __global float4 *vp_ns, __global float4 *vp_ng, __global float4 *vp_wo, \
+        __global float4 *vp_beta, __global int *vp_mat, __global float4 *vp_tex
+#define SPPM_VP_ARGS vp_p, vp_ns, vp_ng, vp_wo, vp_beta, vp_mat, vp_tex
+
+// One camera sample of `pixel` (ray, and its first hit where found another way): its emission
+// and direct light, returned; where `record` (the iteration's first sample) its visible point,
+// *recorded set when it left one.
+float3 sppm_camera_sample(const Scene* s, Ray ray, const Hit* first, float3 background, int pixel, uint index,
+                          uint seed, bool record, bool* recorded, SPPM_VP_PARAMS, int* rays) {
+    CameraPath cp = camera_path_start(ray, pixel, index, seed);
+    Hit h;
+    SurfaceHit sh;
+    while (camera_path_hit_from(s, &cp, background, rays, &h, &sh, first)) {
+        __global const Material* m = &s->materials[sh.material];
+        float p_nd = has_nondelta_lobe(m, &sh) ? bsdf_nondelta_probability(m, &sh, cp.wo) : 0.0f;
+        if (camera_path_rand(&cp, CAMERA_DIM_PICK) < p_nd) {  // the pick of camera_path_delta
+            float3 b = cp.beta / p_nd;
+            float3 ul = (float3)(camera_path_rand(&cp, 0), camera_path_rand(&cp, 1), camera_path_rand(&cp, 2));
+            cp.L += b * direct_shadow_ray(s, m, &sh, cp.wo, ul, rays);
+            if (!record) break;
+            vp_p[pixel] = (float4)(sh.p, 0.0f);
+            vp_ns[pixel] = (float4)(sh.ns, sh.front ? 1.0f : 0.0f);
+            vp_ng[pixel] = (float4)(sh.ng, 0.0f);
+            vp_wo[pixel] = (float4)(cp.wo, 0.0f);
+            vp_beta[pixel] = (float4)(b, 1.0f);
+            vp_mat[pixel] = sh.material;
+#ifdef HAS_TEXTURES
+            vp_tex[3 * pixel] = (float4)(sh.kd, 0.0f);  // the textured coefficients bsdf_eval reads
+            vp_tex[3 * pixel + 1] = (float4)(sh.ks, 0.0f);
+            vp_tex[3 * pixel + 2] = (float4)(sh.kr, 0.0f);
+#endif
+            *recorded = true;
+            break;
+        }
+        if (!camera_path_delta(s, &cp, &sh)) break;  // it picks a delta lobe here (pick >= p_nd)
+    }
+    return cp.L;
+}
+
+#if LANES > 1
+// On the lane core (as kernels/whitted.cl's): a lane tile's camera rays of each sample traced as
+// one packet, then each pixel's path alone from its hit; the image of one pixel per work-item.
+__kernel void sppm_camera(SCENE_PARAMS, FILM_PARAMS, SPPM_VP_PARAMS) {
+    const int n_pixels = width * height;
+    intL pixel = lane_tile_pixels((int)get_global_id(0), width, height);
+    intL alive = pixel < n_pixels;
+    if (!ANY_L(alive)) return;
+    SCENE_INIT(s);
+    Camera cam = *camera;
+    int rays = 0, bad = 0;
+    bool recorded[LANES];
+    FOR_EACH_LANE(j, alive) recorded[j] = false;
+    FOR_EACH_SAMPLE(index) {
+        Ray primary[LANES];
+        Hit first[LANES];
+        lanes_camera_hits(&s, &cam, pixel, alive, width, index, seed, sampler, spp_total, primary, first);
+        FOR_EACH_LANE(j, alive) {
+            float3 L = sppm_camera_sample(&s, primary[j], &first[j], world[0].xyz, lane_i(pixel, j), index, seed,
+                                          index == sample_start, &recorded[j], SPPM_VP_ARGS, &rays);
+            FILM_ADD(lane_i(pixel, j), index, L, &bad);
+        }
+    }
+    FOR_EACH_LANE(j, alive) if (!recorded[j]) vp_beta[lane_i(pixel, j)] = (float4)(0.0f);
+    report_counters(counters, rays, bad, 0);
+}
+#else
+__kernel void sppm_camera(SCENE_PARAMS, FILM_PARAMS, SPPM_VP_PARAMS) {
     FILM_PIXEL(pixel);
     SCENE_INIT(s);
     Camera cam = *camera;
@@ -27,38 +92,14 @@ __kernel void sppm_camera(SCENE_PARAMS, FILM_PARAMS, __global float4* vp_p, __gl
     bool recorded = false;
     FOR_EACH_SAMPLE(index) {  // the first sample leaves the visible point
         Ray ray = film_camera_ray(&cam, pixel, width, index, seed, sampler, spp_total);
-        CameraPath cp = camera_path_start(ray, pixel, index, seed);
-        Hit h;
-        SurfaceHit sh;
-        while (camera_path_hit(&s, &cp, world[0].xyz, &rays, &h, &sh)) {
-            __global const Material* m = &s.materials[sh.material];
-            float p_nd = has_nondelta_lobe(m, &sh) ? bsdf_nondelta_probability(m, &sh, cp.wo) : 0.0f;
-            if (camera_path_rand(&cp, CAMERA_DIM_PICK) < p_nd) {  // the pick of camera_path_delta
-                float3 b = cp.beta / p_nd;
-                float3 ul = (float3)(camera_path_rand(&cp, 0), camera_path_rand(&cp, 1), camera_path_rand(&cp, 2));
-                cp.L += b * direct_shadow_ray(&s, m, &sh, cp.wo, ul, &rays);
-                if (index > sample_start) break;
-                vp_p[pixel] = (float4)(sh.p, 0.0f);
-                vp_ns[pixel] = (float4)(sh.ns, sh.front ? 1.0f : 0.0f);
-                vp_ng[pixel] = (float4)(sh.ng, 0.0f);
-                vp_wo[pixel] = (float4)(cp.wo, 0.0f);
-                vp_beta[pixel] = (float4)(b, 1.0f);
-                vp_mat[pixel] = sh.material;
-#ifdef HAS_TEXTURES
-                vp_tex[3 * pixel] = (float4)(sh.kd, 0.0f);  // the textured coefficients bsdf_eval reads
-                vp_tex[3 * pixel + 1] = (float4)(sh.ks, 0.0f);
-                vp_tex[3 * pixel + 2] = (float4)(sh.kr, 0.0f);
-#endif
-                recorded = true;
-                break;
-            }
-            if (!camera_path_delta(&s, &cp, &sh)) break;  // it picks a delta lobe here (pick >= p_nd)
-        }
-        FILM_ADD(pixel, index, cp.L, &bad);
+        float3 L = sppm_camera_sample(&s, ray, 0, world[0].xyz, pixel, index, seed, index == sample_start, &recorded,
+                                      SPPM_VP_ARGS, &rays);
+        FILM_ADD(pixel, index, L, &bad);
     }
     if (!recorded) vp_beta[pixel] = (float4)(0.0f);
     report_counters(counters, rays, bad, 0);
 }
+#endif
 
 // state_tau: (tau rgb in W of path flux, N); state_r: R. Pixels without a visible point keep theirs.
 __kernel void sppm_update(__global const Material* materials, PHOTON_MAP_PARAMS(pm), int n_pixels, float alpha,

@@ -199,21 +199,11 @@ __kernel void render_whitted(SCENE_PARAMS, FILM_PARAMS) {
     int rays = 0, bad = 0, overflow = 0, media_overflow = 0;
     FOR_EACH_SAMPLE(index) {
         Ray primary[LANES];
-        v3 o = v3_splat((float3)(0.0f)), d = v3_splat((float3)(0.0f, 0.0f, 1.0f));
-        floatL time = (floatL)(0.0f);
-        FOR_EACH_LANE(j, alive) {
-            primary[j] = film_camera_ray(&cam, lane_i(pixel, j), width, index, seed, sampler, spp_total);
-            v3_set_lane(&o, j, primary[j].o);
-            v3_set_lane(&d, j, primary[j].d);
-            set_lane_f(&time, j, primary[j].time);
-        }
-        floatL t, b1, b2;
-        intL kind, prim;
-        lanes_closest(&s, o, d, time, alive, &t, &b1, &b2, &kind, &prim);
+        Hit first[LANES];
+        lanes_camera_hits(&s, &cam, pixel, alive, width, index, seed, sampler, spp_total, primary, first);
         rays += lane_count(alive);
         FOR_EACH_LANE(j, alive) {
-            Hit first = {lane_f(t, j), lane_f(b1, j), lane_f(b2, j), lane_i(kind, j), lane_i(prim, j)};
-            float3 L = whitted_radiance_from(&s, primary[j], &first, &eye, world[0].xyz, world[1].xyz,
+            float3 L = whitted_radiance_from(&s, primary[j], &first[j], &eye, world[0].xyz, world[1].xyz,
                                              (uint)lane_i(pixel, j), index, seed, &rays, &overflow, &media_overflow);
             FILM_ADD(lane_i(pixel, j), index, L, &bad);
         }

@@ -554,12 +554,17 @@ WHITTED_SCENES = ["cornell_whitted", "cornell_caustic", "two_mirrors", "distribu
                   "env_sphere", "hard/smallpt_walls", "hard/glass_box_on_wall"]  # fmt: skip
 
 
-@pytest.mark.parametrize("method", ["whitted", "distributed"])
-@pytest.mark.parametrize("name", WHITTED_SCENES)
-def test_whitted_widths_give_the_same_image(method: str, name: str) -> None:
-    """23 x 19 pixels (partial work-items), two passes: every width gives the scalar kernel's
+CAMERA_LANE_CASES = [(m, name) for m in ("whitted", "distributed") for name in WHITTED_SCENES] + [
+    ("sppm", name) for name in ("cornell_caustic", "textured_box", "distributed", "hard/glass_box_on_wall")
+]
+
+
+@pytest.mark.parametrize(("method", "name"), CAMERA_LANE_CASES)
+def test_camera_packet_widths_give_the_same_image(method: str, name: str) -> None:
+    """Whitted, distributed and SPPM's camera pass take each sample's camera rays as packets:
+    at 23 x 19 pixels (partial work-items), in two passes, every width gives the scalar kernel's
     bits and ray counts (mirrors, glass and its media, masks, an environment map, a thin lens
-    and motion blur, smallpt's huge spheres)."""
+    and motion blur, smallpt's huge spheres, SPPM's visible points and photon passes)."""
     scene = sized(REPO / f"scenes/{name}.toml", 23, 19)
     first = make_renderer(scene, method, lanes=1)
     rs = [first, *(make_renderer(scene, method, lanes=w, device_scene=first.dscene) for w in (8, 16))]

@@ -24,10 +24,12 @@ from ..photon_map import (
     photon_buffer,
 )
 from ..progressive import FilmState
+from ..render import ImageKernel, LaneRenderer, lane_items
 
 
-class SPPMRenderer(PhotonPassRenderer):
-    """``camera_samples`` overrides the camera samples per pixel and iteration."""
+class SPPMRenderer(LaneRenderer, PhotonPassRenderer):
+    """``camera_samples`` overrides the camera samples per pixel and iteration. The camera pass
+    runs on the lane core on CPU devices (``lanes``: LaneRenderer)."""
 
     name = "sppm"
     entry = "sppm.cl"
@@ -59,6 +61,9 @@ class SPPMRenderer(PhotonPassRenderer):
         self.emitted = 0
         self.radius0 = 0.0
 
+    def choose_kernel(self) -> ImageKernel:
+        return self.lane_kernel()
+
     def prepare(self, seed: int) -> None:
         """A fresh estimate: no iterations, N = tau = 0 (the film is reset by the loop)."""
         cl.enqueue_fill_buffer(self.device.queue, self.tau, np.zeros(1, np.float32), 0, 16 * self.n_pixels)
@@ -85,7 +90,7 @@ class SPPMRenderer(PhotonPassRenderer):
         launch_items(
             q,
             self.kernel,
-            self.n_pixels,
+            lane_items(self.width, self.height, self.image_kernel.pixels_per_item),
             *self.dscene.args,
             *self.film_args(it * self.camera_samples, self.camera_samples, seed, True, 1 << 20),
             *self.vp,

@@ -22,9 +22,6 @@ class WhittedRenderer(LaneRenderer):
         return {"MAX_DEPTH": settings.max_depth, "WHITTED_STACK": STACK_SIZE}
 
     def choose_kernel(self) -> ImageKernel:
-        """The device's lanes, but one where shapes move: moving scenes trace ray by ray
-        (kernels/packet.cl), and 16 lanes were then 1.05x the time on scenes/distributed.toml."""
-        lanes = self.lane_width()
-        if self.requested_lanes is None and self.dscene.defines.get("HAS_MOTION"):
-            lanes = 1
-        return ImageKernel(self.entry, self.kernel_name, self.lane_defines(lanes), lanes)
+        """The device's lanes, one where shapes move (16 lanes were 1.05x the time on
+        scenes/distributed.toml, whose sphere moves)."""
+        return self.lane_kernel()

@@ -76,6 +76,12 @@ inline intL lane_tile_pixels(int item, int width, int height) {
     intL y = (item / tiles_x) * LANE_TILE_H + LANE_INDICES / LANE_TILE_W;
     return ((x < width) & (y < height)) ? y * width + x : (intL)(width * height);
 }
+// The lane kernels' counterpart of film.cl's FILM_PIXEL: the work-item's tile of pixels and the
+// lanes whose pixel is on the film (a kernel of FILM_PARAMS); work-items past the film return.
+#define LANE_PIXELS(pixel, on_film)                                        \
+    intL pixel = lane_tile_pixels((int)get_global_id(0), width, height); \
+    intL on_film = pixel < width * height;                                \
+    if (!ANY_L(on_film)) return
 
 // How many lanes of a mask are set.
 inline int lane_count(intL m) { return popcount(MASK_BITS_L(m)); }

@@ -891,8 +891,7 @@ inline void start_lanes(PathLanes* P, intL start, intL done, const Camera* cam, 
 
 __kernel void render_path(SCENE_PARAMS, FILM_PARAMS) {
     const int n_pixels = width * height;
-    intL pixel = lane_tile_pixels((int)get_global_id(0), width, height);
-    if (!ANY_L(pixel < n_pixels)) return;
+    LANE_PIXELS(pixel, on_film);
     SCENE_INIT(s);
     Camera cam = *camera;
     PathSampler ps = {max(sampler, 0), spp_total};
@@ -900,7 +899,7 @@ __kernel void render_path(SCENE_PARAMS, FILM_PARAMS) {
     int rays = 0, bad = 0;
 
     // Per lane: samples done, and the path in flight.
-    intL done = pixel < n_pixels ? (intL)(0) : (intL)(sample_count);
+    intL done = on_film ? (intL)(0) : (intL)(sample_count);
     intL busy = (intL)(0);
     PathLanes P;
 #ifdef LANE_LAMBERT

@@ -61,10 +61,7 @@ float3 sppm_camera_sample(const Scene* s, Ray ray, const Hit* first, float3 back
 // On the lane core (as kernels/whitted.cl's): a lane tile's camera rays of each sample traced as
 // one packet, then each pixel's path alone from its hit; the image of one pixel per work-item.
 __kernel void sppm_camera(SCENE_PARAMS, FILM_PARAMS, SPPM_VP_PARAMS) {
-    const int n_pixels = width * height;
-    intL pixel = lane_tile_pixels((int)get_global_id(0), width, height);
-    intL alive = pixel < n_pixels;
-    if (!ANY_L(alive)) return;
+    LANE_PIXELS(pixel, alive);
     SCENE_INIT(s);
     Camera cam = *camera;
     int rays = 0, bad = 0;

@@ -189,10 +189,7 @@ __kernel void whitted_eye_media(SCENE_PARAMS, __global const Camera* camera, __g
 // follows its ray tree from that hit alone (whitted_radiance_from, as the hybrid method does from
 // its rasterised hit): the image of one pixel per work-item, bit for bit.
 __kernel void render_whitted(SCENE_PARAMS, FILM_PARAMS) {
-    const int n_pixels = width * height;
-    intL pixel = lane_tile_pixels((int)get_global_id(0), width, height);
-    intL alive = pixel < n_pixels;
-    if (!ANY_L(alive)) return;
+    LANE_PIXELS(pixel, alive);
     SCENE_INIT(s);
     Camera cam = *camera;
     Media eye = media_from_record(as_int4(world[WORLD_EYE_MEDIA]));

@@ -2,8 +2,11 @@
 
     python benchmarks/bench_rays.py [--triangles 1000000] [--device D]
 
-With the ``bench`` extra installed (embreex), the same rays also go through Embree in the
-same run, and the ratio is printed. Numbers are medians over repeated launches.
+With the ``bench`` extra installed (embreex), the same rays also go through Embree (single
+rays, rtcIntersect1) in the same run, and the ratio is printed. Numbers are medians over
+repeated launches. Closest hits are measured one ray per work-item and, on CPU devices, in
+packets of the device's lanes (trace_closest_packet), on camera rays in row order and in 4x4
+tiles (the order the lane kernels trace a film in; Embree gets the same order) and on random rays.
 """
 
 from __future__ import annotations
@@ -79,9 +82,19 @@ def pad4(a: np.ndarray) -> np.ndarray:
     return out
 
 
-def bench_clrender(device, dscene, rays: dict, repeats: int) -> dict:
-    program = build(device, ["trace_rays.cl"], dscene.defines)
-    kernel = program.kernel("trace_closest")
+def tile_order(width: int, height: int, tile: int = 4) -> np.ndarray:
+    """Row-major pixel indices in tile order: tile x tile blocks, blocks in rows (as the lane
+    kernels walk a film: kernels/lanes.cl lane_tile_pixels)."""
+    idx = np.arange(width * height).reshape(height // tile, tile, width // tile, tile)
+    return idx.transpose(0, 2, 1, 3).ravel()
+
+
+def bench_clrender(device, dscene, rays: dict, repeats: int, packet: int = 0) -> dict:
+    """Closest hits of each ray set, one ray per work-item, or with `packet` rays per work-item
+    (trace_closest_packet: kernels/packet.cl)."""
+    defines = {**dscene.defines, **({"RAY_PACKET": packet} if packet else {})}
+    program = build(device, ["trace_rays.cl"], defines)
+    kernel = program.kernel("trace_closest_packet" if packet else "trace_closest")
     ctx, q = device.context, device.queue
     out = {}
     for name, (o, d) in rays.items():
@@ -91,7 +104,8 @@ def bench_clrender(device, dscene, rays: dict, repeats: int) -> dict:
         db = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=pad4(d))
         hb = cl.Buffer(ctx, mf.WRITE_ONLY, n * 16)
         kernel.set_args(*dscene.args, ob, db, np.int32(n), hb)
-        gsize = (-(-n // LOCAL_SIZE) * LOCAL_SIZE,)
+        items = -(-n // packet) if packet else n
+        gsize = (-(-items // LOCAL_SIZE) * LOCAL_SIZE,)
 
         def run(kernel=kernel, gsize=gsize):
             cl.enqueue_nd_range_kernel(q, kernel, gsize, (LOCAL_SIZE,))
@@ -160,8 +174,11 @@ def main() -> None:
         builds.append(arrays.build_seconds)
     dscene = upload(device, scene, arrays)
     n_tri = len(arrays.tri_pos)
-    rays = {"coherent": primary_rays(scene), "incoherent": random_rays(1 << 20)}
+    o, d = primary_rays(scene)
+    tiles = tile_order(scene.camera.width, scene.camera.height)
+    rays = {"coherent": (o, d), "coherent, 4x4 tiles": (o[tiles], d[tiles]), "incoherent": random_rays(1 << 20)}
     ours = bench_clrender(device, dscene, rays, args.repeats)
+    packets = bench_clrender(device, dscene, rays, args.repeats, packet=device.lanes) if device.lanes > 1 else {}
     verts = arrays.tri_pos.reshape(-1, 3, 3)
     embree = bench_embree(verts, rays, args.repeats)
 
@@ -169,13 +186,16 @@ def main() -> None:
     if embree:
         rows[-1] = (*rows[-1][:2], f"Embree build {embree['build']:.3f} s")
     for name in rays:
-        mr, hits = ours[name]
-        cell = ""
-        if embree:
-            er, res = embree[name]
-            agree = np.mean((hits[:, 3].view(np.int32) >= 0) == (res["geomID"] >= 0))
-            cell = f"Embree {er:.2f} Mrays/s, ratio {mr / er:.2f}, hit agreement {agree:.5f}"
-        rows.append((f"closest hit, {name} ({len(rays[name][0]):,} rays)", f"{mr:.2f} Mrays/s", cell))
+        for form, results in (("", ours), (f", packets of {device.lanes}", packets)):
+            if name not in results:
+                continue
+            mr, hits = results[name]
+            cell = ""
+            if embree:
+                er, res = embree[name]
+                agree = np.mean((hits[:, 3].view(np.int32) >= 0) == (res["geomID"] >= 0))
+                cell = f"Embree {er:.2f} Mrays/s, ratio {mr / er:.2f}, hit agreement {agree:.5f}"
+            rows.append((f"closest hit, {name}{form} ({len(rays[name][0]):,} rays)", f"{mr:.2f} Mrays/s", cell))
     cold, warm, files = compile_times(args.device)
     rows.append(("compile whitted (cold PoCL cache)", f"{cold:.3f} s", "build + first launch"))
     rows.append(("compile whitted (warm PoCL cache)", f"{warm:.3f} s", f"{files} files in the cache"))

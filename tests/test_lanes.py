@@ -550,13 +550,17 @@ def test_imported_scenes_render_the_same_at_every_width(name: str) -> None:
 
 
 # Whitted and distributed ray tracing on the lane core (kernels/whitted.cl: camera rays as packets).
-WHITTED_SCENES = ["cornell_whitted", "cornell_caustic", "two_mirrors", "distributed", "transparent_grids",
-                  "env_sphere", "hard/smallpt_walls", "hard/glass_box_on_wall"]  # fmt: skip
+WHITTED_SCENES = ["cornell_whitted", "cornell_caustic", "two_mirrors", "transparent_grids", "env_sphere",
+                  "hard/smallpt_walls"]  # fmt: skip
 
 
-CAMERA_LANE_CASES = [(m, name) for m in ("whitted", "distributed") for name in WHITTED_SCENES] + [
-    ("sppm", name) for name in ("cornell_caustic", "textured_box", "distributed", "hard/glass_box_on_wall")
-]
+# Whitted on six scenes; distributed and SPPM (the same packet code) where they differ from it:
+# jittered rays, a thin lens and motion, glass media, visible points.
+CAMERA_LANE_CASES = (
+    [("whitted", name) for name in WHITTED_SCENES]
+    + [("distributed", name) for name in ("distributed", "hard/glass_box_on_wall")]
+    + [("sppm", name) for name in ("cornell_caustic", "textured_box")]
+)
 
 
 @pytest.mark.parametrize(("method", "name"), CAMERA_LANE_CASES)

@@ -162,8 +162,8 @@ def cpu_lanes(compiled_for: str | None = None) -> int:
     with AVX-512 (PoCL then compiles float16 to one zmm register), else 8 (a ymm register on
     AVX2; float16 there splits in two). `compiled_for`, the CPU PoCL 3.0 compiles for where
     known: an AVX-512 host whose compiler targets a CPU without it (LLVM 14 calls AMD's Zen 4
-    znver3) gets 8. Measured with benchmarks/bench_lanes.py: 16 lanes 1.02-1.25x the speed of 8
-    on an AVX-512 AMD EPYC (Zen 5, compiled for skylake-avx512)."""
+    znver3) gets 8. Measured with benchmarks/bench_lanes.py: 16 lanes 1.02-1.26x the speed of 8
+    on an AVX-512 AMD EPYC (Zen 5, compiled for skylake-avx512), two runs."""
     if not _cpu_has_avx512():
         return 8
     return 16 if compiled_for is None or compiled_for in AVX512_TARGETS else 8

@@ -30,6 +30,7 @@ from .device import get_device, list_devices, why_default
 from .errors import ClrenderError
 from .imageio import check_output_path, save, save_layers
 from .paths import check_not_an_input
+from .render import LaneRenderer
 from .scene import MAX_DEPTH_LIMIT, MAX_IMAGE_SIZE, METHODS, SAMPLERS, Scene, load
 from .validate import MAX_SPP_REQUEST
 
@@ -128,7 +129,7 @@ def _parser() -> argparse.ArgumentParser:
         "--lanes",
         type=int,
         choices=(1, 8, 16),
-        help="path: paths per work-item (default 1 on GPUs, else the CPU's width)",
+        help="path, whitted, distributed, sppm: pixels per work-item (default 1 on GPUs, else the CPU's width)",
     )
     r.add_argument(
         "--allow-path",
@@ -216,8 +217,9 @@ def _render(args: argparse.Namespace) -> int:
     if extra and (method or scene.settings.method) not in ("scanline", "hybrid"):
         raise ClrenderError("--affine applies to the scanline and hybrid methods only")
     if args.lanes is not None:
-        if (method or scene.settings.method) != "path":
-            raise ClrenderError("--lanes applies to the path method only")
+        if not issubclass(methods.get(method or scene.settings.method), LaneRenderer):
+            on_lanes = ", ".join(m for m in METHODS if issubclass(methods.get(m), LaneRenderer))
+            raise ClrenderError(f"--lanes applies to the {on_lanes} methods only")
         extra["lanes"] = args.lanes
     halts = progressive.halts_from(args, meta)
     method_class = methods.get(method or scene.settings.method)

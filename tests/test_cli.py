@@ -80,13 +80,19 @@ def test_tiny_render(tmp_path: Path) -> None:
 
 
 def test_lanes_flag(tmp_path: Path) -> None:
-    """--lanes picks the path tracer's width (printed with the kernel); other methods refuse it."""
+    """--lanes picks the width of the methods on the lane core (printed with the kernel); the
+    others refuse it in one line."""
     proc = clrender("render", CORNELL, *TINY, "--method", "path", "--lanes", "16", "-o", "out.png", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert "method: path (render_path, 16 lanes)" in proc.stdout
-    line = one_error_line(clrender("render", CORNELL, *TINY, "--lanes", "8", "-o", "w.png", cwd=tmp_path))
-    assert line == "error: --lanes applies to the path method only"
-    assert not (tmp_path / "w.png").exists()
+    proc = clrender("render", CORNELL, *TINY, "--method", "whitted", "--lanes", "8", "-o", "w.png", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "method: whitted (render_whitted, 8 lanes)" in proc.stdout
+    line = one_error_line(
+        clrender("render", CORNELL, *TINY, "--method", "raycast", "--lanes", "8", "-o", "r.png", cwd=tmp_path)
+    )
+    assert line == "error: --lanes applies to the whitted, distributed, path, sppm methods only"
+    assert not (tmp_path / "r.png").exists()
 
 
 def test_unknown_method_is_an_argparse_error(tmp_path: Path) -> None:

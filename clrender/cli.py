@@ -213,16 +213,16 @@ def _render(args: argparse.Namespace) -> int:
         method = method or meta["method"]
         max_depth = meta["max_depth"] if max_depth is None else max_depth
         seed = meta["seed"] if seed is None else seed
+    method_class = methods.get(method or scene.settings.method)
     extra: dict[str, object] = {"affine": True} if args.affine else {}
     if extra and (method or scene.settings.method) not in ("scanline", "hybrid"):
         raise ClrenderError("--affine applies to the scanline and hybrid methods only")
     if args.lanes is not None:
-        if not issubclass(methods.get(method or scene.settings.method), LaneRenderer):
+        if not issubclass(method_class, LaneRenderer):
             on_lanes = ", ".join(m for m in METHODS if issubclass(methods.get(m), LaneRenderer))
             raise ClrenderError(f"--lanes applies to the {on_lanes} methods only")
         extra["lanes"] = args.lanes
     halts = progressive.halts_from(args, meta)
-    method_class = methods.get(method or scene.settings.method)
     if halts.noise is not None:  # refused before anything compiles
         method_class.require("noise")
     if args.checkpoint is not None:

@@ -11,12 +11,11 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, field
 from functools import cache
-from pathlib import Path
 
 import pyopencl as cl
 
 from .errors import DeviceError
-from .pocl_target import name_known_cpu, stored_cpu
+from .pocl_target import cpu_flags, name_known_cpu, stored_cpu
 
 
 @dataclass(frozen=True)
@@ -149,12 +148,8 @@ AVX512_TARGETS = ("skylake-avx512", "cascadelake", "cooperlake", "cannonlake", "
                   "icelake-server", "tigerlake", "sapphirerapids", "knl", "knm", "x86-64-v4")  # fmt: skip
 
 
-@cache
 def _cpu_has_avx512() -> bool:
-    try:
-        return " avx512f" in Path("/proc/cpuinfo").read_text()
-    except OSError:
-        return False
+    return "avx512f" in cpu_flags()
 
 
 def cpu_lanes(compiled_for: str | None = None) -> int:

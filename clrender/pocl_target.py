@@ -16,6 +16,7 @@ reads "generic", and only there reads the record, at the offset of that build (0
 from __future__ import annotations
 
 import ctypes
+from functools import cache
 from pathlib import Path
 
 import pyopencl as cl
@@ -39,18 +40,20 @@ _VARIANTS = (
 _kept: list[ctypes.Array] = []  # the names PoCL's records point at live as long as the process
 
 
-def _cpu_flags() -> set[str]:
+@cache
+def cpu_flags() -> frozenset[str]:
+    """The host CPU's flags, as /proc/cpuinfo lists them (empty where it cannot be read)."""
     try:
         text = Path("/proc/cpuinfo").read_text()
     except OSError:
-        return set()
+        return frozenset()
     for line in text.splitlines():
         if line.startswith("flags"):
-            return set(line.split(":", 1)[1].split())
-    return set()
+            return frozenset(line.split(":", 1)[1].split())
+    return frozenset()
 
 
-def candidate_cpus(flags: set[str]) -> list[str]:
+def candidate_cpus(flags: frozenset[str] | set[str]) -> list[str]:
     """The LLVM CPU names of PoCL's kernel-library variants that ``flags`` allow, newest first."""
     return [name for name, needs in _VARIANTS if needs <= flags]
 
@@ -95,7 +98,7 @@ def name_known_cpu(device: cl.Device) -> str | None:
         return None
     slot = _slot(device)
     original = slot.value
-    for name in candidate_cpus(_cpu_flags()):
+    for name in candidate_cpus(cpu_flags()):
         text = ctypes.create_string_buffer(name.encode())
         _kept.append(text)
         slot.value = ctypes.addressof(text)

@@ -181,8 +181,8 @@ class Renderer:
         self.width, self.height = cam.width, cam.height
         self.n_pixels = cam.width * cam.height
         self.camera_buf, self.world_buf, self.accum, self.accum_comp, self.counters = film_buffers(ctx, cam, settings)
-        items = lane_items(cam.width, cam.height, self.image_kernel.pixels_per_item)
-        self.global_size = (-(-items // LOCAL_SIZE) * LOCAL_SIZE,)
+        self.work_items = lane_items(cam.width, cam.height, self.image_kernel.pixels_per_item)
+        self.global_size = (-(-self.work_items // LOCAL_SIZE) * LOCAL_SIZE,)
         self._warm = False
         self.stats = self.new_stats()
         self.stats.compile_seconds = self.program.build_seconds
@@ -555,8 +555,9 @@ class LaneRenderer(Renderer):
             return 1
         return self.device.lanes
 
-    def lane_kernel(self) -> ImageKernel:
-        """The method's image kernel at lane_width(one_if_moving=True)."""
+    def choose_kernel(self) -> ImageKernel:
+        """The method's image kernel at the lane width, one lane where shapes move (16 lanes
+        were 1.05x the time on scenes/distributed.toml, whose sphere moves, for Whitted)."""
         lanes = self.lane_width(one_if_moving=True)
         return ImageKernel(self.entry, self.kernel_name, self.lane_defines(lanes), lanes)
 

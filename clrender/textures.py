@@ -470,8 +470,9 @@ def environment_record(env: Environment, texels: _Texels) -> np.ndarray:
 def environment_distribution(env: Environment) -> np.ndarray | None:
     """The path tracer's importance sampling of a lat-long environment (kernels/lights.cl
     sample_environment), float32: [rows, columns] (int bits), the rows' cdf, then each row's
-    cdf over its columns, then the guide (cdf_guide, int bits) of the rows' cdf and each row's. The grid is the image's, evenly spaced in (s, t) (t = 1 - theta / pi,
-    s = (1 - phi / pi) / 2: envmap.cl's lat-long coordinates before the poles' half-row shift);
+    cdf over its columns, then the guide (cdf_guide, int bits) of the rows' cdf and each row's.
+    The grid is the image's, evenly spaced in (s, t) (t = 1 - theta / pi, s = (1 - phi / pi) / 2:
+    envmap.cl's lat-long coordinates before the poles' half-row shift);
     a cell weighs the largest luminance of the texels around it (the bilinear lookup reaches
     them) times sin(theta) at its centre, plus 1e-4 of the mean so that every direction can be
     drawn. None for other kinds of map."""

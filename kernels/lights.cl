@@ -14,15 +14,20 @@ typedef struct {
 } LightSample;
 
 #if defined(HAS_AREA_LIGHTS) || defined(HAS_ENV_SAMPLING)
-// Index of the first cdf entry >= u among count entries (binary search, fixed iteration bound).
-inline int cdf_search(__global const float* cdf, int first, int count, float u) {
-    int lo = 0, hi = count - 1;
+// Index of the first cdf entry >= u among entries lo .. hi of those from `first`, given that
+// the answer lies there (binary search, at most log2(hi - lo + 1) steps).
+inline int cdf_search_between(__global const float* cdf, int first, int lo, int hi, float u) {
     while (lo < hi) {
         int mid = (lo + hi) >> 1;
         if (cdf[first + mid] < u) lo = mid + 1;
         else hi = mid;
     }
     return lo;
+}
+
+// Index of the first cdf entry >= u among count entries.
+inline int cdf_search(__global const float* cdf, int first, int count, float u) {
+    return cdf_search_between(cdf, first, 0, count - 1, u);
 }
 #endif
 
@@ -32,13 +37,7 @@ inline int cdf_search(__global const float* cdf, int first, int count, float u) 
 // cdf_search halved 2^9-2^10 (the museum map's 256 rows and 512 columns).
 inline int cdf_search_guided(__global const float* cdf, int first, int count, __global const int* guide, float u) {
     int k = min((int)(u * (float)count), count - 1);
-    int lo = guide[k], hi = guide[k + 1];
-    while (lo < hi) {
-        int mid = (lo + hi) >> 1;
-        if (cdf[first + mid] < u) lo = mid + 1;
-        else hi = mid;
-    }
-    return lo;
+    return cdf_search_between(cdf, first, guide[k], guide[k + 1], u);
 }
 
 // The environment as a light of the path tracer (Mitsuba samples its envmap emitter so): a

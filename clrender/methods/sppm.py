@@ -24,7 +24,7 @@ from ..photon_map import (
     photon_buffer,
 )
 from ..progressive import FilmState
-from ..render import ImageKernel, LaneRenderer, lane_items
+from ..render import LaneRenderer
 
 
 class SPPMRenderer(LaneRenderer, PhotonPassRenderer):
@@ -61,9 +61,6 @@ class SPPMRenderer(LaneRenderer, PhotonPassRenderer):
         self.emitted = 0
         self.radius0 = 0.0
 
-    def choose_kernel(self) -> ImageKernel:
-        return self.lane_kernel()
-
     def prepare(self, seed: int) -> None:
         """A fresh estimate: no iterations, N = tau = 0 (the film is reset by the loop)."""
         cl.enqueue_fill_buffer(self.device.queue, self.tau, np.zeros(1, np.float32), 0, 16 * self.n_pixels)
@@ -90,7 +87,7 @@ class SPPMRenderer(LaneRenderer, PhotonPassRenderer):
         launch_items(
             q,
             self.kernel,
-            lane_items(self.width, self.height, self.image_kernel.pixels_per_item),
+            self.work_items,
             *self.dscene.args,
             *self.film_args(it * self.camera_samples, self.camera_samples, seed, True, 1 << 20),
             *self.vp,

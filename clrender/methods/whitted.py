@@ -5,7 +5,7 @@ packet, then each pixel's ray tree alone (the same image at every width)."""
 
 from __future__ import annotations
 
-from ..render import ImageKernel, LaneRenderer
+from ..render import LaneRenderer
 from ..scene import Settings
 
 STACK_SIZE = 16  # pending rays per sample; depth-first order needs at most max_depth + 1
@@ -20,8 +20,3 @@ class WhittedRenderer(LaneRenderer):
     @classmethod
     def defines(cls, settings: Settings) -> dict[str, object]:
         return {"MAX_DEPTH": settings.max_depth, "WHITTED_STACK": STACK_SIZE}
-
-    def choose_kernel(self) -> ImageKernel:
-        """The device's lanes, one where shapes move (16 lanes were 1.05x the time on
-        scenes/distributed.toml, whose sphere moves)."""
-        return self.lane_kernel()

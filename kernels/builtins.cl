@@ -69,6 +69,16 @@ CLR_OVL float8 clr_sqrt(float8 x) { return clr_lib_sqrt(x); }
 #endif
 // Two halves (no AVX-512 builtin here: this source is compiled unchanged on either ISA).
 CLR_OVL float16 clr_sqrt(float16 x) { return (float16)(clr_sqrt(x.lo), clr_sqrt(x.hi)); }
+#ifdef cl_khr_fp64  // the packets' sphere roots (kernels/intersect.cl)
+#if defined(__AVX__) && defined(__x86_64__)
+CLR_OVL double4 clr_sqrt(double4 x) { return __builtin_ia32_sqrtpd256(x); }  // vsqrtpd
+#else
+CLR_DEF_LIB1(sqrt, double4)
+CLR_OVL double4 clr_sqrt(double4 x) { return clr_lib_sqrt(x); }
+#endif
+CLR_OVL double8 clr_sqrt(double8 x) { return (double8)(clr_sqrt(x.lo), clr_sqrt(x.hi)); }
+CLR_OVL double16 clr_sqrt(double16 x) { return (double16)(clr_sqrt(x.lo), clr_sqrt(x.hi)); }
+#endif
 
 // isfinite: the exponent is not all ones (the library's is a call).
 CLR_OVL int clr_isfinite(float x) { return (as_uint(x) & 0x7f800000u) != 0x7f800000u; }

@@ -1,75 +1,6 @@
 // Ray-primitive intersection: spheres (cancellation-free), watertight triangles, planes, boxes.
 // requires: types.cl numerics.cl
 
-// Both roots of |o + t d - c|^2 = r^2, t0 <= t1. The discriminant comes from the squared
-// distance of the centre to the ray line (Ray Tracing Gems ch. 7), not from b^2 - 4ac, and the
-// roots from q = b + sign(b) sqrt(.), so neither cancels. That alone does not make float roots
-// exact: f = o - c rounds by eps |f|, and the discriminant inherits that error amplified by the
-// conditioning (for a radius-1e5 wall seen from 50 units inside it, t was off by thousands of
-// ulps and a re-spawned ray could miss the wall or hit it at ~0). Where the device has doubles
-// the whole evaluation is therefore done in double on the exact float inputs and rounded once,
-// so the roots are correct to one float rounding (what surface_at's error bound assumes) and
-// |f|^2 - r^2 always has the right sign for an origin that offset_ray_origin moved off the
-// surface.
-bool sphere_roots(float3 o, float3 d, float3 c, float radius, float* t0, float* t1) {
-#ifdef cl_khr_fp64
-    double3 f = convert_double3(o) - convert_double3(c);
-    double3 dd = convert_double3(d);
-    double r = (double)radius;
-    double a = dot(dd, dd);
-    double b = -dot(f, dd);
-    double3 perp = f + (b / a) * dd;
-    double disc = r * r - dot(perp, perp);
-    if (!(disc >= 0.0)) return false;
-    double q = b + copysign(sqrt(a * disc), b);
-    double cc = dot(f, f) - r * r;
-    double ta = (q != 0.0) ? cc / q : 0.0;
-    double tb = q / a;
-    *t0 = (float)fmin(ta, tb);
-    *t1 = (float)fmax(ta, tb);
-#else
-    float3 f = o - c;
-    float a = dot(d, d);
-    float b = -dot(f, d);
-    float3 perp = f + (b / a) * d;
-    float disc = radius * radius - dot(perp, perp);
-    if (!(disc >= 0.0f)) return false;
-    float q = b + copysign(sqrt(a * disc), b);
-    float cc = dot(f, f) - radius * radius;
-    float ta = (q != 0.0f) ? cc / q : 0.0f;
-    float tb = q / a;
-    *t0 = fmin(ta, tb);
-    *t1 = fmax(ta, tb);
-#endif
-    return true;
-}
-
-#ifdef cl_khr_fp64
-inline float sphere_root_floor(float3 o, float3 d, float3 c, float radius, float t) { return 0.0f; }
-#else
-// Without doubles |f|^2 - r^2 cancels: a root closer than its own error bound is the surface
-// the ray left, not a hit.
-inline float sphere_root_floor(float3 o, float3 d, float3 c, float radius, float t) {
-    float3 f = o - c;
-    float q = fabs(dot(f, d)) + sqrt(dot(d, d)) * radius;
-    return gamma_n(7) * (dot(f, f) + radius * radius) / fmax(q, FLT_MIN) + gamma_n(3) * fabs(t);
-}
-#endif
-
-// Nearest root in (0, tmax].
-bool intersect_sphere(float3 o, float3 d, float tmax, float4 sphere, float* t_hit) {
-    float t0, t1;
-    if (!sphere_roots(o, d, sphere.xyz, sphere.w, &t0, &t1)) return false;
-    if (t0 > tmax || t1 <= 0.0f) return false;
-    float t = t0;
-    if (t <= sphere_root_floor(o, d, sphere.xyz, sphere.w, t0)) {
-        t = t1;
-        if (t > tmax || t <= sphere_root_floor(o, d, sphere.xyz, sphere.w, t1)) return false;
-    }
-    *t_hit = t;
-    return true;
-}
-
 // Per-ray constants of the watertight test (Woop, Benthin, Wald, JCGT 2013): the axis where
 // the direction is largest becomes z, and the shear maps the direction to (0, 0, 1).
 typedef struct {
@@ -157,6 +88,88 @@ DEFINE_VEC3()
 DEFINE_VEC3(4)
 DEFINE_VEC3(8)
 DEFINE_VEC3(16)
+
+// Both roots of |o + t d - c|^2 = r^2, t0 <= t1, one (ray, sphere) pair per lane of W-wide
+// vectors (W empty: one ray; 8 or 16: a packet of rays against one sphere, kernels/packet.cl),
+// every width the same operations in the same order, so all agree bit for bit. Returns the
+// lanes whose line meets the sphere. The discriminant comes from the squared distance of the
+// centre to the ray line (Ray Tracing Gems ch. 7), not from b^2 - 4ac, and the roots from
+// q = b + sign(b) sqrt(.), so neither cancels. That alone does not make float roots exact:
+// f = o - c rounds by eps |f|, and the discriminant inherits that error amplified by the
+// conditioning (for a radius-1e5 wall seen from 50 units inside it, t was off by thousands of
+// ulps and a re-spawned ray could miss the wall or hit it at ~0). Where the device has doubles
+// the whole evaluation is therefore done in double on the exact float inputs and rounded once,
+// so the roots are correct to one float rounding (what surface_at's error bound assumes) and
+// |f|^2 - r^2 always has the right sign for an origin that offset_ray_origin moved off the
+// surface. Sums are written out and signs taken from the sign bit: PoCL compiles dot and
+// copysign on vectors to calls.
+#ifdef cl_khr_fp64
+#define SPHERE_REAL(W) double##W
+#define SPHERE_UP(W, x) TO_DOUBLE##W(x)
+#define SPHERE_DOWN(W, x) TO_FLOAT##W(x)
+#define SPHERE_MASK(W, m) TO_INT##W(m)  // double comparisons give long lanes
+#define SPHERE_SIGNED(W, x) (as_long##W(x) < 0)
+#else
+#define SPHERE_REAL(W) float##W
+#define SPHERE_UP(W, x) (x)
+#define SPHERE_DOWN(W, x) (x)
+#define SPHERE_MASK(W, m) (m)
+#define SPHERE_SIGNED(W, x) (as_int##W(x) < 0)
+#endif
+#define DEFINE_SPHERE_ROOTS(W)                                                                     \
+    inline int##W sphere_roots_x##W(vec3x##W o, vec3x##W d, vec3x##W c, float##W radius, float##W* t0, \
+                                    float##W* t1) {                                                \
+        SPHERE_REAL(W) fx = SPHERE_UP(W, o.x) - SPHERE_UP(W, c.x);                                \
+        SPHERE_REAL(W) fy = SPHERE_UP(W, o.y) - SPHERE_UP(W, c.y);                                \
+        SPHERE_REAL(W) fz = SPHERE_UP(W, o.z) - SPHERE_UP(W, c.z);                                \
+        SPHERE_REAL(W) dx = SPHERE_UP(W, d.x), dy = SPHERE_UP(W, d.y), dz = SPHERE_UP(W, d.z);    \
+        SPHERE_REAL(W) r = SPHERE_UP(W, radius);                                                   \
+        SPHERE_REAL(W) a = dx * dx + dy * dy + dz * dz;                                            \
+        SPHERE_REAL(W) b = -(fx * dx + fy * dy + fz * dz);                                         \
+        SPHERE_REAL(W) k = b / a;                                                                  \
+        SPHERE_REAL(W) px = fx + k * dx, py = fy + k * dy, pz = fz + k * dz;                       \
+        SPHERE_REAL(W) disc = r * r - (px * px + py * py + pz * pz);                               \
+        int##W meets = SPHERE_MASK(W, disc >= 0.0f); /* false for NaN too */                      \
+        SPHERE_REAL(W) root = sqrt(a * disc); /* NaN in lanes that miss, unused */               \
+        SPHERE_REAL(W) q = b + (SPHERE_SIGNED(W, b) ? -root : root);                              \
+        SPHERE_REAL(W) cc = (fx * fx + fy * fy + fz * fz) - r * r;                                 \
+        SPHERE_REAL(W) ta = q != 0.0f ? cc / q : (SPHERE_REAL(W))(0.0f);                           \
+        SPHERE_REAL(W) tb = q / a;                                                                 \
+        *t0 = SPHERE_DOWN(W, ta < tb ? ta : tb);                                                   \
+        *t1 = SPHERE_DOWN(W, ta < tb ? tb : ta);                                                   \
+        return meets;                                                                              \
+    }
+
+// Without doubles |f|^2 - r^2 cancels: a root closer than its own error bound is the surface
+// the ray left, not a hit. With doubles the roots are exact enough that 0 is the floor.
+#ifdef cl_khr_fp64
+#define SPHERE_ROOT_FLOOR(W, o, d, c, radius, t) ((float##W)(0.0f))
+#else
+#define SPHERE_ROOT_FLOOR(W, o, d, c, radius, t) sphere_root_floor_x##W(o, d, c, radius, t)
+#endif
+#define DEFINE_SPHERE_ROOT_FLOOR(W)                                                                \
+    inline float##W sphere_root_floor_x##W(vec3x##W o, vec3x##W d, vec3x##W c, float##W radius, float##W t) { \
+        float##W fx = o.x - c.x, fy = o.y - c.y, fz = o.z - c.z;                                   \
+        float##W q = ABS_F(W, fx * d.x + fy * d.y + fz * d.z) + sqrt(d.x * d.x + d.y * d.y + d.z * d.z) * radius; \
+        q = q > FLT_MIN ? q : (float##W)(FLT_MIN);                                                 \
+        return gamma_n(7) * ((fx * fx + fy * fy + fz * fz) + radius * radius) / q + gamma_n(3) * ABS_F(W, t); \
+    }
+
+// Nearest root in (0, tmax] for the lanes of `active`: returns the lanes hit, *t_hit set there.
+#define DEFINE_SPHERE_TEST(W)                                                                      \
+    DEFINE_SPHERE_ROOTS(W)                                                                         \
+    DEFINE_SPHERE_ROOT_FLOOR(W)                                                                    \
+    inline __attribute__((always_inline)) int##W intersect_sphere_x##W(vec3x##W o, vec3x##W d, float##W tmax, \
+                                                                       vec3x##W c, float##W radius, int##W active, \
+                                                                       float##W* t_hit) {          \
+        float##W t0, t1;                                                                           \
+        int##W ok = active & sphere_roots_x##W(o, d, c, radius, &t0, &t1);                         \
+        ok = ok & !((t0 > tmax) | (t1 <= 0.0f));                                                   \
+        int##W far = t0 <= SPHERE_ROOT_FLOOR(W, o, d, c, radius, t0);                              \
+        ok = ok & !(far & ((t1 > tmax) | (t1 <= SPHERE_ROOT_FLOOR(W, o, d, c, radius, t1))));      \
+        *t_hit = far ? t1 : t0;                                                                    \
+        return ok;                                                                                 \
+    }
 
 // Zero-area corners (repeated or collinear) give an exactly zero cross product of the edges
 // when the edges are exact: in double they are (float differences fit in 53 bits), and equal
@@ -274,6 +287,30 @@ inline bool triangle_degenerate(float3 p0, float3 p1, float3 p2) {
 #define MAX_F(W, a, b) ((((a) > (b)) | ((b) != (b))) ? (a) : (b))
 DEFINE_TRIANGLE_TEST()
 DEFINE_TRIANGLE_TEST(4)
+DEFINE_SPHERE_TEST()
+// Packet widths only with packets (see DEFINE_DEGENERATE's instances).
+#if defined(RAY_PACKET) && RAY_PACKET == 8
+DEFINE_SPHERE_TEST(8)
+#elif defined(RAY_PACKET) && RAY_PACKET == 16
+DEFINE_SPHERE_TEST(16)
+#endif
+
+// Scalar forms (one ray, one sphere), used by traversal, lights and rasterisation.
+inline bool sphere_roots(float3 o, float3 d, float3 c, float radius, float* t0, float* t1) {
+    vec3x vo = {o.x, o.y, o.z}, vd = {d.x, d.y, d.z}, vc = {c.x, c.y, c.z};
+    return sphere_roots_x(vo, vd, vc, radius, t0, t1);
+}
+
+inline float sphere_root_floor(float3 o, float3 d, float3 c, float radius, float t) {
+    vec3x vo = {o.x, o.y, o.z}, vd = {d.x, d.y, d.z}, vc = {c.x, c.y, c.z};
+    return SPHERE_ROOT_FLOOR(, vo, vd, vc, radius, t);
+}
+
+bool intersect_sphere(float3 o, float3 d, float tmax, float4 sphere, float* t_hit) {
+    vec3x vo = {o.x, o.y, o.z}, vd = {d.x, d.y, d.z}, vc = {sphere.x, sphere.y, sphere.z};
+    return intersect_sphere_x(vo, vd, tmax, vc, sphere.w, 1, t_hit);
+}
+
 // Packet widths only with packets (see DEFINE_DEGENERATE's instances).
 #if defined(RAY_PACKET) && RAY_PACKET == 8
 DEFINE_TRIANGLE_TEST(8)

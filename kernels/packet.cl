@@ -10,8 +10,8 @@
 // intersect_triangle_x<W> are the instances of one source), so a packet finds the hits that
 // intersect_scene finds; only which of several primitives at exactly the same distance wins
 // may differ, since the visiting order differs.
-// Spheres in the leaves are tested lane by lane (bvh.cl's scalar test), planes before the
-// tree by lanes_closest; scenes with moving shapes trace each ray alone (bvh.cl).
+// Spheres in the leaves are tested against the whole packet too, planes before the tree lane
+// by lane (lanes_closest); scenes with moving shapes trace each ray alone (bvh.cl).
 // requires: types.cl numerics.cl intersect.cl scene.cl bvh.cl lanes.cl film.cl
 
 #ifdef RAY_PACKET
@@ -27,6 +27,7 @@
 #define ANY_P PCAT(ANY_, RAY_PACKET)
 #define slab_test_xP PCAT(slab_test_x, RAY_PACKET)
 #define intersect_triangle_xP PCAT(intersect_triangle_x, RAY_PACKET)
+#define intersect_sphere_xP PCAT(intersect_sphere_x, RAY_PACKET)
 #define ABS_P(x) PCAT(as_float, RAY_PACKET)(PCAT(as_int, RAY_PACKET)(x) & 0x7fffffff)
 
 #if RAY_PACKET == 16
@@ -91,30 +92,26 @@ typedef struct {
 } RayPacket;
 
 #ifdef HAS_SPHERES
-// Sphere i against the rays in the lanes of m, one by one with bvh.cl's test. Closest mode:
-// the sphere replaces a lane's hit by bvh.cl's nearer_hit rule (*prim: >= 0 a triangle, -1
-// nothing yet or a plane, <= -2 the sphere -2 - prim). Visible mode: a hit lane is done.
+// Sphere i against the rays in the lanes of m, all at once (intersect.cl's sphere test at the
+// packet's width: per lane the scalar test's bits). Closest mode: the sphere replaces a lane's
+// hit by bvh.cl's nearer_hit rule (*prim: >= 0 a triangle, -1 nothing yet or a plane, <= -2
+// the sphere -2 - prim; a triangle wins a tie, a plane loses it, a lower sphere wins it).
+// Visible mode: a hit lane is done.
 inline void packet_sphere(const Scene* s, RayPacket* r, intP m, int i, const int mode, intP* prim, intP* alive) {
     if (mode == TRACE_OPAQUE && material_transmits(s, s->sphere_mat[i])) return;
     float4 sp = s->spheres[i];
-    int bits = lane_bits(m);
-    for (int j = 0; j < RAY_PACKET; ++j) {
-        if (!((bits >> j) & 1)) continue;
-        float3 o = (float3)(((float*)&r->o.x)[j], ((float*)&r->o.y)[j], ((float*)&r->o.z)[j]);
-        float3 d = (float3)(((float*)&r->d.x)[j], ((float*)&r->d.y)[j], ((float*)&r->d.z)[j]);
-        float tmax = ((float*)&r->tmax)[j], t;
-        if (!intersect_sphere(o, d, tmax, sp, &t)) continue;
-        int p = ((int*)prim)[j];
-        if (mode == TRACE_VISIBLE) {
-            ((int*)prim)[j] = -2 - i;
-            ((int*)alive)[j] = 0;
-            continue;
-        }
-        Hit best = {tmax, 0.0f, 0.0f, p >= 0 ? PRIM_TRIANGLE : (p <= -2 ? PRIM_SPHERE : PRIM_NONE), p >= 0 ? p : -2 - p};
-        if (!nearer_hit(t, PRIM_SPHERE, i, tmax, &best)) continue;
-        ((float*)&r->tmax)[j] = t;
-        ((int*)prim)[j] = -2 - i;
+    vec3xP c = {(floatP)(sp.x), (floatP)(sp.y), (floatP)(sp.z)};
+    floatP t;
+    intP h = intersect_sphere_xP(r->o, r->d, r->tmax, c, (floatP)(sp.w), m, &t);
+    if (mode == TRACE_VISIBLE) {
+        *prim = h ? (intP)(-2 - i) : *prim;
+        *alive = *alive & !h;
+        return;
     }
+    intP tie_won = (*prim == -1) | ((*prim <= -2) & ((intP)(i) < -2 - *prim));
+    h = h & ((t < r->tmax) | ((t == r->tmax) & tie_won));
+    r->tmax = h ? t : r->tmax;
+    *prim = h ? (intP)(-2 - i) : *prim;
 }
 #endif
 

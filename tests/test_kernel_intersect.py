@@ -350,6 +350,77 @@ def test_sphere_far_from_origin(device, fp64):
     check_spheres(device, fp64, o2, rand_dirs(rng, n), np.c_[c, r], what="far sphere, near", min_hits=0.05)
 
 
+SPHERE_LANES_SRC = r"""
+#define PCAT_(a, b) a##b
+#define PCAT(a, b) PCAT_(a, b)
+#define floatW PCAT(float, RAY_PACKET)
+#define intW PCAT(int, RAY_PACKET)
+// Rays (and spheres) RAY_PACKET * i onwards, one per lane, through the packets' sphere test.
+__kernel void sphere_lanes_k(__global const float4* o, __global const float4* d,
+                             __global const float4* sph, __global const float* tmax,
+                             __global float* t_out) {
+    int base = get_global_id(0) * RAY_PACKET;
+    float ox[RAY_PACKET], oy[RAY_PACKET], oz[RAY_PACKET], dx[RAY_PACKET], dy[RAY_PACKET],
+        dz[RAY_PACKET], cx[RAY_PACKET], cy[RAY_PACKET], cz[RAY_PACKET], r[RAY_PACKET], tm[RAY_PACKET];
+    for (int j = 0; j < RAY_PACKET; ++j) {
+        ox[j] = o[base + j].x; oy[j] = o[base + j].y; oz[j] = o[base + j].z;
+        dx[j] = d[base + j].x; dy[j] = d[base + j].y; dz[j] = d[base + j].z;
+        cx[j] = sph[base + j].x; cy[j] = sph[base + j].y; cz[j] = sph[base + j].z;
+        r[j] = sph[base + j].w; tm[j] = tmax[base + j];
+    }
+#define LOADW(a) (*(floatW*)(a))
+    PCAT(vec3x, RAY_PACKET) vo = {LOADW(ox), LOADW(oy), LOADW(oz)}, vd = {LOADW(dx), LOADW(dy), LOADW(dz)},
+                            vc = {LOADW(cx), LOADW(cy), LOADW(cz)};
+    floatW t;
+    intW hit = PCAT(intersect_sphere_x, RAY_PACKET)(vo, vd, LOADW(tm), vc, LOADW(r), (intW)(-1), &t);
+    for (int j = 0; j < RAY_PACKET; ++j) t_out[base + j] = ((int*)&hit)[j] ? ((float*)&t)[j] : -1.0f;
+}
+"""
+
+
+@pytest.mark.parametrize("width", [8, 16])
+def test_sphere_test_at_packet_widths_matches_the_scalar_test_bit_for_bit(device, fp64, width):
+    """intersect_sphere_x8/x16 (one lane per ray, kernels/packet.cl's sphere test) against
+    intersect_sphere, on the hard cases above mixed: random, grazing, inside, huge and tiny
+    radii, far centres, tmax cutting the roots, rays starting on the surface."""
+    rng = np.random.default_rng(120 + width)
+    n = 4096
+    r = 10 ** rng.uniform(-3, 5, n)
+    c = rng.uniform(-1, 1, (n, 3)) * 10 ** rng.uniform(-2, 5, (n, 1))
+    kind = rng.integers(0, 4, n)
+    dirs = rand_dirs(rng, n)
+    o = np.where((kind == 0)[:, None], c + 3 * r[:, None] * dirs, c + (r * rng.uniform(0, 1.001, n))[:, None] * dirs)
+    o[kind == 3] = (c + r[:, None] * dirs)[kind == 3]  # on the surface (to float rounding)
+    aim = c + 1.05 * r[:, None] * rand_dirs(rng, n) * rng.uniform(0.9, 1, (n, 1))  # many near tangency
+    d = np.where((kind == 1)[:, None], rand_dirs(rng, n), aim - o) * 10 ** rng.uniform(-1, 1, (n, 1))
+    tmax = np.where(rng.uniform(size=n) < 0.3, rng.uniform(0, 4, n) * r, np.inf)
+    args = [float4(f32(o)), float4(f32(d)), f32(np.c_[c, r]), f32(tmax), np.zeros(n, np.float32)]
+    scalar = _launch(device, "sphere_k", [a.copy() for a in args], n, fp64=fp64)[-1]
+    if fp64:
+        lanes = run_kernel(
+            SPHERE_LANES_SRC,
+            ["intersect.cl"],
+            "sphere_lanes_k",
+            args,
+            n // width,
+            device=device,
+            defines={"RAY_PACKET": width},
+        )[-1]
+    else:
+        source = f"#undef cl_khr_fp64\n#define RAY_PACKET {width}\n" + assemble(["intersect.cl"], SPHERE_LANES_SRC)
+        kernel = cl.Program(device.context, source).build(options=["-cl-std=CL1.2"]).sphere_lanes_k
+        bufs = [
+            cl.Buffer(device.context, cl.mem_flags.READ_WRITE | cl.mem_flags.COPY_HOST_PTR, hostbuf=a) for a in args
+        ]
+        kernel.set_args(*bufs)
+        cl.enqueue_nd_range_kernel(device.queue, kernel, (n // width,), None)
+        lanes = np.empty(n, np.float32)
+        cl.enqueue_copy(device.queue, lanes, bufs[-1])
+        device.queue.finish()
+    assert 0.2 < (scalar > 0).mean() < 0.9  # hits and misses both
+    np.testing.assert_array_equal(lanes.view(np.uint32), scalar.view(np.uint32))
+
+
 # ------------------------------------------------------------------------------------------
 # ray-triangle
 

@@ -162,6 +162,7 @@ def main() -> None:
     ap.add_argument("--triangles", type=int, default=1_000_000)
     ap.add_argument("--device")
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--node-width", type=int, choices=(4, 8), help="children per BVH node (default: upload's choice)")
     args = ap.parse_args()
     device = clrender.get_device(args.device)
     print(f"device: {device.describe()}")
@@ -172,7 +173,8 @@ def main() -> None:
     for _ in range(3):
         arrays = flatten(scene)
         builds.append(arrays.build_seconds)
-    dscene = upload(device, scene, arrays)
+    dscene = upload(device, scene, arrays, bvh_node_width=args.node_width)
+    print(f"BVH nodes of {dscene.defines['BVH_WIDTH']} children")
     n_tri = len(arrays.tri_pos)
     o, d = primary_rays(scene)
     tiles = tile_order(scene.camera.width, scene.camera.height)

@@ -43,20 +43,26 @@ def launch_items(queue: cl.CommandQueue, kernel: cl.Kernel, n: int, *args) -> No
     cl.enqueue_nd_range_kernel(queue, kernel, (size,), (LOCAL_SIZE,))
 
 
-def pack_bvh(bvh: BVH) -> np.ndarray:
-    """Device layout of kernels/bvh.cl: a 4-wide BVH collapsed from the binary one, one record of
-    8 float4 per node holding its four children in SoA form, so the kernel tests the four boxes
-    with one float4 operation per step. Record rows: lo.x, hi.x, lo.y, hi.y, lo.z, hi.z (one lane
-    per child), ref, count (int bits). Per child: count > 0 a leaf whose primitives start at
-    prim_refs[ref], count == 0 an inner child at record ref, count < 0 an empty slot with an
-    inverted box (+inf, -inf) that no ray enters. Records are numbered breadth first, root 0.
+BVH_STACK = {4: 96, 8: 224}  # BVH_STACK in kernels/bvh.cl, by node width
 
-    Each record takes a binary inner node's two children, replaces each inner one by its two
-    children, and with one leaf child also opens the largest inner grandchild."""
-    bvh_stack = 96  # BVH_STACK in kernels/bvh.cl
 
-    def empty_records(n: int) -> np.ndarray:  # n records whose four slots are empty
-        rec = np.zeros((n, 8, 4), np.float32)
+def pack_bvh(bvh: BVH, width: int = 4) -> np.ndarray:
+    """Device layout of kernels/bvh.cl: a ``width``-wide BVH (4 or 8, BVH_WIDTH) collapsed from
+    the binary one, one record of 8 rows of ``width`` floats per node holding its children in
+    SoA form, so the kernel tests all their boxes with one vector operation per step. Record
+    rows: lo.x, hi.x, lo.y, hi.y, lo.z, hi.z (one lane per child), ref, count (int bits). Per
+    child: count > 0 a leaf whose primitives start at prim_refs[ref], count == 0 an inner child
+    at record ref, count < 0 an empty slot with an inverted box (+inf, -inf) that no ray enters.
+    Records are numbered breadth first, root 0; returned as float4 rows.
+
+    Each record takes a binary inner node's two children and replaces each inner one by its two
+    children (so every record spans two binary levels, which bounds the depth and the device
+    stack), then, while a slot is free, opens the inner child of largest surface area."""
+    if width not in BVH_STACK:
+        raise ValueError(f"BVH width {width}: 4 or 8")
+
+    def empty_records(n: int) -> np.ndarray:  # n records whose slots are all empty
+        rec = np.zeros((n, 8, width), np.float32)
         rec[:, 0:6:2] = np.inf
         rec[:, 1:6:2] = -np.inf
         rec[:, 7] = np.int32(-1).view(np.float32)
@@ -79,36 +85,37 @@ def pack_bvh(bvh: BVH) -> np.ndarray:
     depth = 0
     while frontier.size:
         f = frontier.size
-        slots = np.full((f, 4), -1, np.int64)
+        slots = np.full((f, width), -1, np.int64)
         slots[:, 0], slots[:, 1] = first[frontier], first[frontier] + 1
-        # Open both children where inner, so that every record spans two binary levels (the
-        # 4-wide depth is then at most half the binary one, which bounds the device stack);
-        # with one leaf child, also open the largest inner grandchild.
         used = np.full(f, 2, np.int64)
-        for j in (0, 1):
+        for j in (0, 1):  # both children opened where inner: two binary levels per record
             rows = np.flatnonzero(inner[slots[:, j]])
             opened = slots[rows, j]
             slots[rows, j] = first[opened]
             slots[rows, used[rows]] = first[opened] + 1
             used[rows] += 1
-        cand = np.where(slots >= 0, slots, 0)
-        score = np.where((slots >= 0) & inner[cand], area[cand], -np.inf)
-        j = np.argmax(score, axis=1)
-        rows = np.flatnonzero((used == 3) & np.isfinite(score[np.arange(f), j]))
-        opened = slots[rows, j[rows]]
-        slots[rows, j[rows]] = first[opened]
-        slots[rows, 3] = first[opened] + 1
+        for _ in range(width - 2):  # then the largest inner child, while a slot is free
+            cand = np.where(slots >= 0, slots, 0)
+            score = np.where((slots >= 0) & inner[cand], area[cand], -np.inf)
+            j = np.argmax(score, axis=1)
+            rows = np.flatnonzero((used < width) & np.isfinite(score[np.arange(f), j]))
+            if not rows.size:
+                break
+            opened = slots[rows, j[rows]]
+            slots[rows, j[rows]] = first[opened]
+            slots[rows, used[rows]] = first[opened] + 1
+            used[rows] += 1
         valid = slots >= 0
         cand = np.where(valid, slots, 0)
         is_inner = valid & inner[cand]
-        child_record = np.full((f, 4), -1, np.int64)
+        child_record = np.full((f, width), -1, np.int64)
         child_record[is_inner] = n_records + f + np.arange(int(is_inner.sum()))
         levels.append((slots, valid, is_inner, child_record))
         n_records += f
         frontier = slots[is_inner]
         depth += 1
-    if 3 * depth + 3 > bvh_stack:
-        raise ValueError(f"BVH too deep for the device stack: 4-wide depth {depth}")
+    if (width - 1) * (depth + 1) > BVH_STACK[width]:
+        raise ValueError(f"BVH too deep for the device stack: {width}-wide depth {depth}")
     rec = empty_records(n_records)
     start = 0
     for slots, valid, is_inner, child_record in levels:
@@ -609,14 +616,31 @@ def _buffer(ctx: cl.Context, array: np.ndarray) -> cl.Buffer:
     )
 
 
-def upload(device: Device, scene: Scene, arrays: SceneArrays | None = None) -> DeviceScene:
-    """Flatten (if needed) and copy the scene to the device."""
+def bvh_width(device: Device, arrays: SceneArrays) -> int:
+    """Children per BVH node (kernels/bvh.cl BVH_WIDTH): 8 for big scenes on CPUs, where the
+    single-ray walks (and packets' one-ray subtrees) test eight boxes in one float8 slab test
+    and descend a third fewer levels, else 4. Measured against 4 (path tracer, 16 lanes,
+    benchmarks/ab_commits.py --pairs 7-9, AMD EPYC Zen 5 AVX-512, same images): the 100k-triangle
+    mesh in the Cornell box 0.89-0.96 diffuse, 0.91-0.93 glass, matpreview 0.97; the small
+    scenes' packets test the empty slots too: materials.xml 1.05, the Cornell box 1.01. GPUs
+    keep 4 (unmeasured)."""
+    big = len(arrays.tri_pos) + len(arrays.spheres) >= SINGLE_RAY_PRIMITIVES
+    return 8 if device.is_cpu and big else 4
+
+
+def upload(
+    device: Device, scene: Scene, arrays: SceneArrays | None = None, bvh_node_width: int | None = None
+) -> DeviceScene:
+    """Flatten (if needed) and copy the scene to the device (``bvh_node_width``: 4 or 8
+    children per BVH node, else bvh_width's choice)."""
     arrays = arrays or flatten(scene)
     start = time.perf_counter()
     ctx = device.context
     defines = feature_defines(arrays, scene)
+    width = bvh_width(device, arrays) if bvh_node_width is None else bvh_node_width
+    defines["BVH_WIDTH"] = width
     args = [
-        _buffer(ctx, pack_bvh(arrays.bvh)),
+        _buffer(ctx, pack_bvh(arrays.bvh, width)),
         _buffer(ctx, arrays.prim_refs),
         _buffer(ctx, arrays.materials),
         _buffer(ctx, arrays.lights),

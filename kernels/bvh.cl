@@ -6,19 +6,32 @@
 // within the hit's error bound (prefer_coincident_opaque).
 // requires: types.cl numerics.cl intersect.cl scene.cl
 
-// Node records (pack_bvh in clrender/device_scene.py): a 4-wide BVH collapsed from the binary
-// one, 8 float4 per node, the four children's boxes in SoA form so that one slab test covers
-// all four (slab_test_x4):
+// Node records (pack_bvh in clrender/device_scene.py): a BVH_WIDTH-wide BVH (4 or 8) collapsed
+// from the binary one, 8 rows of BVH_WIDTH floats per node, the children's boxes in SoA form so
+// that one slab test covers all of them (slab_test_x4 or x8):
 //   [0] lo.x  [1] hi.x  [2] lo.y  [3] hi.y  [4] lo.z  [5] hi.z    one lane per child
 //   [6] ref (int bits): an inner child's node index, or a leaf's first index into prim_refs
 //   [7] count (int bits): > 0 a leaf of that many primitives, 0 an inner child, < 0 an empty
 //       slot, whose box is inverted (lo = +inf, hi = -inf) and so never entered.
 // No float lane carries int bits: small ints read as floats are denormals, and arithmetic on
 // them (even in an unused lane) costs a microcode assist of ~100 cycles on x86.
-#define BVH_NODE_SIZE 8
-// A visit pushes at most 3 children, and the 4-wide tree is at most 30 deep (the binary one
-// at most 60, bvh.py MAX_DEPTH); pack_bvh checks 3 * depth + 3 <= BVH_STACK.
-#define BVH_STACK 96
+#ifndef BVH_WIDTH
+#define BVH_WIDTH 4
+#endif
+#if BVH_WIDTH != 4 && BVH_WIDTH != 8
+#error "BVH_WIDTH must be 4 or 8"
+#endif
+#define BCAT_(a, b) a##b
+#define BCAT(a, b) BCAT_(a, b)
+#define floatN BCAT(float, BVH_WIDTH)
+#define intN BCAT(int, BVH_WIDTH)
+#define vec3xN BCAT(vec3x, BVH_WIDTH)
+#define slab_test_xN BCAT(slab_test_x, BVH_WIDTH)
+#define BVH_NODE_SIZE (2 * BVH_WIDTH)  // float4 per record
+// A visit pushes at most BVH_WIDTH - 1 children (and writes BVH_WIDTH - 1 slots), and the tree
+// is at most 30 records deep (each spans two binary levels at least, the binary one at most 60
+// deep, bvh.py MAX_DEPTH); pack_bvh checks (BVH_WIDTH - 1) * (depth + 1) <= BVH_STACK.
+#define BVH_STACK (BVH_WIDTH == 4 ? 96 : 224)
 #define TRACE_CLOSEST 0
 #define TRACE_TRANSMIT 1
 #define TRACE_VISIBLE 2
@@ -258,6 +271,84 @@ inline int4 sort4(int4 k) {
     return (int4)(k.x, lo.y, hi.z, k.w);  // (1,2)
 }
 
+#if BVH_WIDTH == 8
+// One compare-exchange layer of sort8: each lane against its partner (o, a swizzle of k) keeps
+// the smaller where take_min is set, else the larger.
+inline int8 exchange8(int8 k, int8 o, int8 take_min) {
+    int8 lo = k < o ? k : o, hi = k < o ? o : k;
+    return take_min ? lo : hi;
+}
+
+// Sorts eight ints ascending: a bitonic network of six layers on swizzles.
+inline int8 sort8(int8 k) {
+    k = exchange8(k, k.s10325476, (int8)(-1, 0, 0, -1, -1, 0, 0, -1));
+    k = exchange8(k, k.s23016745, (int8)(-1, -1, 0, 0, 0, 0, -1, -1));
+    k = exchange8(k, k.s10325476, (int8)(-1, 0, -1, 0, 0, -1, 0, -1));
+    k = exchange8(k, k.s45670123, (int8)(-1, -1, -1, -1, 0, 0, 0, 0));
+    k = exchange8(k, k.s23016745, (int8)(-1, -1, 0, 0, -1, -1, 0, 0));
+    return exchange8(k, k.s10325476, (int8)(-1, 0, -1, 0, -1, 0, -1, 0));
+}
+#define LANE_IDS_N (int8)(0, 1, 2, 3, 4, 5, 6, 7)
+#define COUNT_N(m) popcount(MASK_BITS_8(m))
+#define VECTOR_N(a) (int8)(a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7])
+#define LANE_N(u, j) (u).lane[j]  // through memory
+#else
+#define sort8 sort4
+#define LANE_IDS_N (int4)(0, 1, 2, 3)
+#define COUNT_N(m) (-((m).x + (m).y + (m).z + (m).w))
+#define VECTOR_N(a) (int4)(a[0], a[1], a[2], a[3])
+#define LANE_N(u, j) lane_of((u).v, j)  // three selects
+#endif
+#define sortN BCAT(sort, BVH_WIDTH)
+#define as_intN BCAT(as_int, BVH_WIDTH)
+// A node's ints as one vector and lane by lane (a union: reading a vector's lanes through an
+// int pointer breaks the type rules the optimiser relies on).
+typedef union {
+    intN v;
+    int lane[BVH_WIDTH];
+} LanesN;
+
+// A node's hit children, their sort keys ascending (entry distance bits with the lane in the
+// low bits, misses INT_MAX after them) and each lane's code: all but the nearest go onto the
+// stack, farthest first, each with its entry distance (the lane bits dropped, which rounds it
+// down: still a conservative bound for the skip test); returns the nearest's code. Children go
+// by run-time lane through memory: a select chain on the lane becomes jumps that incoherent
+// rays mispredict (11-19% slower).
+#if BVH_WIDTH == 4
+inline int push_children(int4 key, int4 child, int nhit, int* stack_code, float* stack_t, int* top) {
+    int childs[4] = {child.x, child.y, child.z, child.w};
+    if (nhit > 1) {
+        // The farthest three by selects on nhit (the generic loop below cost the Whitted
+        // Cornell box 1.06x), written whether hit or not, nhit - 1 kept.
+        int e0 = nhit == 4 ? key.w : (nhit == 3 ? key.z : key.y);
+        int e1 = nhit == 4 ? key.z : key.y;
+        int e2 = key.y;
+        stack_code[*top] = childs[e0 & 3];
+        stack_t[*top] = as_float(e0 & ~3);
+        stack_code[*top + 1] = childs[e1 & 3];
+        stack_t[*top + 1] = as_float(e1 & ~3);
+        stack_code[*top + 2] = childs[e2 & 3];
+        stack_t[*top + 2] = as_float(e2 & ~3);
+        *top += nhit - 1;
+    }
+    return childs[key.x & 3];
+}
+#else
+inline int push_children(int8 key, int8 child, int nhit, int* stack_code, float* stack_t, int* top) {
+    LanesN childs = {child}, keys = {key};
+    if (nhit > 1) {
+        // Slot j takes the key nhit - 1 - j: every slot written, nhit - 1 kept.
+        for (int j = 0; j < 7; ++j) {
+            int e = keys.lane[max(nhit - 1 - j, 0)];
+            stack_code[*top + j] = childs.lane[e & 7];
+            stack_t[*top + j] = as_float(e & ~7);
+        }
+        *top += nhit - 1;
+    }
+    return childs.lane[keys.v.s0 & 7];
+}
+#endif
+
 // What trace_body returns once the whole tree was walked.
 inline bool trace_result(const int mode, const Hit* hit, const float3* transmit) {
     if (mode == TRACE_TRANSMIT) return max3(*transmit) > 0.0f;
@@ -265,7 +356,7 @@ inline bool trace_result(const int mode, const Hit* hit, const float3* transmit)
 }
 
 #if defined(HAS_TRIANGLES) || defined(HAS_SPHERES)
-// trace_body's walk of the BVH from the record `code` (0: the root; ~(4 node + lane): the leaf in
+// trace_body's walk of the BVH from the record `code` (0: the root; ~(BVH_WIDTH node + lane): the leaf in
 // that slot), for a ray whose hit so far is *hit: the whole tree for trace_body, a subtree for
 // a packet that only one ray still follows (kernels/packet.cl).
 inline __attribute__((always_inline)) bool walk_tree(const Scene* s, Ray* ray, const int mode, Hit* hit,
@@ -274,56 +365,37 @@ inline __attribute__((always_inline)) bool walk_tree(const Scene* s, Ray* ray, c
     float3 op = permute3(ray->o, &shear);
     float3 inv_d = 1.0f / ray->d;
     bool parallel = any_parallel(inv_d);
-    vec3x4 o4 = splat3x4(ray->o), inv4 = splat3x4(inv_d);
+    vec3xN oN = {(floatN)(ray->o.x), (floatN)(ray->o.y), (floatN)(ray->o.z)};
+    vec3xN invN = {(floatN)(inv_d.x), (floatN)(inv_d.y), (floatN)(inv_d.z)};
     // Near plane of each axis: row 0/2/4 (lo) for a positive direction, 1/3/5 (hi) otherwise.
     int nx = inv_d.x < 0.0f, ny = 2 + (inv_d.y < 0.0f), nz = 4 + (inv_d.z < 0.0f);
     const float slack = 1.0f + 2.0f * gamma_n(3);  // entry distances carry rounding
-    const int4 lanes = (int4)(0, 1, 2, 3);
     __global const int* node_ints = (__global const int*)s->bvh_nodes;
-    // Stack entries: an inner node's index, or ~(4 * node + lane) for the leaf in that slot,
-    // with the entry distance, skipped once a closer hit is known.
+    // Stack entries: an inner node's index, or ~(BVH_WIDTH * node + lane) for the leaf in that
+    // slot, with the entry distance, skipped once a closer hit is known.
     int stack_code[BVH_STACK];
     float stack_t[BVH_STACK];
     int top = 0;
     for (;;) {
         if (code >= 0) {
-            __global const float4* n = s->bvh_nodes + BVH_NODE_SIZE * code;
-            vec3x4 near = {n[nx], n[ny], n[nz]}, far = {n[nx ^ 1], n[ny ^ 1], n[nz ^ 1]};
-            float4 tn;
-            int4 hit4 = slab_test_x4(near, far, o4, inv4, (float4)(ray->tmax), parallel, &tn);
-            int nhit = -(hit4.x + hit4.y + hit4.z + hit4.w);
+            __global const floatN* n = (__global const floatN*)(s->bvh_nodes + BVH_NODE_SIZE * code);
+            vec3xN near = {n[nx], n[ny], n[nz]}, far = {n[nx ^ 1], n[ny ^ 1], n[nz ^ 1]};
+            floatN tn;
+            intN hits = slab_test_xN(near, far, oN, invN, (floatN)(ray->tmax), parallel, &tn);
+            int nhit = COUNT_N(hits);
             if (nhit > 0) {
-                int4 count = as_int4(n[7]);
-                int4 child = count > 0 ? ~(4 * code + lanes) : as_int4(n[6]);
+                intN count = as_intN(n[7]);
+                intN child = count > 0 ? ~(BVH_WIDTH * code + LANE_IDS_N) : as_intN(n[6]);
                 // Sort the hit children by entry distance: key = distance bits (ordered like
-                // the floats, tn >= +0) with the lane in the two low bits; misses sort last.
-                // The distance put on the stack loses those bits, rounding it down (still a
-                // conservative bound for the skip test).
-                int4 key = hit4 ? ((as_int4(tn) & ~3) | lanes) : (int4)(INT_MAX);
-                key = sort4(key);
-                // The child of a sorted key's lane, through memory: a select chain on the
-                // run-time lane becomes jumps that incoherent rays mispredict (11-19% slower).
-                int childs[4] = {child.x, child.y, child.z, child.w};
-                if (nhit > 1) {
-                    // Nearest child next; the others onto the stack, farthest first.
-                    int e0 = nhit == 4 ? key.w : (nhit == 3 ? key.z : key.y);
-                    int e1 = nhit == 4 ? key.z : key.y;
-                    int e2 = key.y;
-                    stack_code[top] = childs[e0 & 3];
-                    stack_t[top] = as_float(e0 & ~3);
-                    stack_code[top + 1] = childs[e1 & 3];
-                    stack_t[top + 1] = as_float(e1 & ~3);
-                    stack_code[top + 2] = childs[e2 & 3];
-                    stack_t[top + 2] = as_float(e2 & ~3);
-                    top += nhit - 1;
-                }
-                code = childs[key.x & 3];
+                // the floats, tn >= +0) with the lane in the low bits; misses sort last.
+                intN key = hits ? ((as_intN(tn) & ~(BVH_WIDTH - 1)) | LANE_IDS_N) : (intN)(INT_MAX);
+                code = push_children(sortN(key), child, nhit, stack_code, stack_t, &top);
                 continue;
             }
         } else {
             int slot = ~code;
-            int rec = (slot >> 2) * (4 * BVH_NODE_SIZE) + (slot & 3);
-            int first = node_ints[rec + 24], count = node_ints[rec + 28];
+            int rec = (slot / BVH_WIDTH) * (8 * BVH_WIDTH) + (slot & (BVH_WIDTH - 1));
+            int first = node_ints[rec + 6 * BVH_WIDTH], count = node_ints[rec + 7 * BVH_WIDTH];
             if (!visit_leaf(s, first, count, ray, &shear, op, mode, hit, transmit)) return false;
         }
         for (;;) {

@@ -346,9 +346,9 @@ bool intersect_plane(float3 o, float3 d, float tmax, float4 plane, float* t_hit)
     return true;
 }
 
-// Slab test, one (ray, box) pair per lane of W-wide vectors: one ray against the four children
-// of a 4-wide BVH node (W = 4, kernels/bvh.cl) or a packet of rays against one box (W = 8, 16,
-// kernels/packet.cl). The caller picks each axis's near and far planes by the sign of the
+// Slab test, one (ray, box) pair per lane of W-wide vectors: one ray against the children of a
+// 4- or 8-wide BVH node (W = 4, 8, kernels/bvh.cl) or a packet of rays against one box (W = 8,
+// 16, kernels/packet.cl). The caller picks each axis's near and far planes by the sign of the
 // direction (near = lo where inv_d >= 0), which orders the two slab distances without
 // min/max: lo - o <= hi - o survives rounding, and so does the product with inv_d. inv_d may
 // hold infinities (no fast-math: they are exact here). Boxes with lo = +inf, hi = -inf (empty
@@ -386,10 +386,12 @@ bool intersect_plane(float3 o, float3 d, float tmax, float4 plane, float* t_hit)
         return tnear <= tfar;                                                                      \
     }
 DEFINE_SLAB_TEST(4)
-// Packet widths only with packets (see DEFINE_DEGENERATE's instances).
-#if defined(RAY_PACKET) && RAY_PACKET == 8
+// Packet widths only with packets (see DEFINE_DEGENERATE's instances); 8 also for a BVH of
+// 8-wide nodes (kernels/bvh.cl, BVH_WIDTH).
+#if (defined(RAY_PACKET) && RAY_PACKET == 8) || (defined(BVH_WIDTH) && BVH_WIDTH == 8)
 DEFINE_SLAB_TEST(8)
-#elif defined(RAY_PACKET) && RAY_PACKET == 16
+#endif
+#if defined(RAY_PACKET) && RAY_PACKET == 16
 DEFINE_SLAB_TEST(16)
 #endif
 

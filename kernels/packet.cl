@@ -1,5 +1,5 @@
 // Ray packets for CPU devices: one work-item traces RAY_PACKET rays (8 or 16) together, one
-// ray per lane of float8/float16 vectors, through the same 4-wide BVH as bvh.cl, with one
+// ray per lane of float8/float16 vectors, through the same BVH as bvh.cl, with one
 // shared stack and a mask of the rays still in play. PoCL does not vectorise across
 // work-items when the kernel has loops (traversal is one), so a single ray per work-item runs
 // as scalar code; a packet puts the vector units to work whenever its rays visit the same
@@ -186,12 +186,13 @@ inline __attribute__((always_inline)) void trace_packet_body(const Scene* s, Ray
 #endif
         if (code >= 0) {
             __global const float* nf = (__global const float*)(s->bvh_nodes + BVH_NODE_SIZE * code);
-            int keys[4], child_bits[4];
+            int key_of[BVH_WIDTH], child_bits[BVH_WIDTH];
             int nhit = 0;
 #pragma unroll
-            for (int c = 0; c < 4; ++c) {
+            for (int c = 0; c < BVH_WIDTH; ++c) {
                 // Child c's box (lane c of rows 0-5) against every ray; near plane per ray.
-                float lx = nf[c], hx = nf[4 + c], ly = nf[8 + c], hy = nf[12 + c], lz = nf[16 + c], hz = nf[20 + c];
+                float lx = nf[c], hx = nf[BVH_WIDTH + c], ly = nf[2 * BVH_WIDTH + c], hy = nf[3 * BVH_WIDTH + c];
+                float lz = nf[4 * BVH_WIDTH + c], hz = nf[5 * BVH_WIDTH + c];
                 vec3xP near = {neg_x ? (floatP)(hx) : (floatP)(lx), neg_y ? (floatP)(hy) : (floatP)(ly),
                                neg_z ? (floatP)(hz) : (floatP)(lz)};
                 vec3xP far = {neg_x ? (floatP)(lx) : (floatP)(hx), neg_y ? (floatP)(ly) : (floatP)(hy),
@@ -200,7 +201,7 @@ inline __attribute__((always_inline)) void trace_packet_body(const Scene* s, Ray
                 intP h = slab_test_xP(near, far, r->o, inv_d, r->tmax, parallel, &tn) & m;
                 child_bits[c] = lane_bits(h);
                 // Sort key as in bvh.cl, from the nearest entry over the rays: distance bits
-                // (>= +0) with the child in the two low bits; boxes no ray entered sort last.
+                // (>= +0) with the child in the low bits; boxes no ray entered sort last.
                 // Only closest hits in big scenes (PACKET_SINGLE_RAY) take the order: other modes,
                 // and scenes of fewer primitives, take the children as they come (ordered, the
                 // Cornell box took 1.06x the time, Mitsuba's matpreview 0.94x; AVX-512 Zen 5).
@@ -209,30 +210,29 @@ inline __attribute__((always_inline)) void trace_packet_body(const Scene* s, Ray
 #else
                 float t = 0.0f;
 #endif
-                keys[c] = child_bits[c] ? (as_int(t) & ~3) | c : INT_MAX;
+                key_of[c] = child_bits[c] ? (as_int(t) & ~(BVH_WIDTH - 1)) | c : INT_MAX;
                 nhit += child_bits[c] != 0;
             }
             if (nhit > 0) {
-                int4 count = as_int4(s->bvh_nodes[BVH_NODE_SIZE * code + 7]);
-                int4 child = count > 0 ? ~(4 * code + (int4)(0, 1, 2, 3)) : as_int4(s->bvh_nodes[BVH_NODE_SIZE * code + 6]);
-                int4 key = sort4((int4)(keys[0], keys[1], keys[2], keys[3]));
-                int4 cbits = (int4)(child_bits[0], child_bits[1], child_bits[2], child_bits[3]);
+                __global const intN* rows = (__global const intN*)nf;
+                LanesN childs = {rows[7] > 0 ? ~(BVH_WIDTH * code + LANE_IDS_N) : rows[6]};
+                LanesN keys = {sortN(VECTOR_N(key_of))};
                 // Nearest child next, the others onto the stack, farthest first.
                 for (int j = nhit - 1; j > 0; --j) {
-                    int e = lane_of(key, j);
-                    stack_code[top] = lane_of(child, e & 3);
-                    stack_bits[top] = lane_of(cbits, e & 3);
-                    stack_t[top] = as_float(e & ~3);
+                    int e = LANE_N(keys, j);
+                    stack_code[top] = LANE_N(childs, e & (BVH_WIDTH - 1));
+                    stack_bits[top] = child_bits[e & (BVH_WIDTH - 1)];
+                    stack_t[top] = as_float(e & ~(BVH_WIDTH - 1));
                     ++top;
                 }
-                code = lane_of(child, key.x & 3);
-                bits = lane_of(cbits, key.x & 3);
+                code = LANE_N(childs, keys.lane[0] & (BVH_WIDTH - 1));
+                bits = child_bits[keys.lane[0] & (BVH_WIDTH - 1)];
                 continue;
             }
         } else {
             int slot = ~code;
-            int rec = (slot >> 2) * (4 * BVH_NODE_SIZE) + (slot & 3);
-            int first = node_ints[rec + 24], count = node_ints[rec + 28];
+            int rec = (slot / BVH_WIDTH) * (8 * BVH_WIDTH) + (slot & (BVH_WIDTH - 1));
+            int first = node_ints[rec + 6 * BVH_WIDTH], count = node_ints[rec + 7 * BVH_WIDTH];
             for (int k = first; k < first + count; ++k) {
                 int ref = s->prim_refs[k];
 #ifdef HAS_SPHERES

@@ -81,7 +81,7 @@
     TRI_INIT NRM_INIT TAN_INIT SPH_INIT PLN_INIT AREA_INIT MOTION_INIT GLASS_INIT MAPS_INIT(s)
 
 typedef struct {
-    __global const float4* bvh_nodes;  // 4-wide records, see pack_bvh() in clrender/device_scene.py
+    __global const float4* bvh_nodes;  // BVH_WIDTH-wide records, see pack_bvh() in clrender/device_scene.py
     __global const int* prim_refs;
     __global const Material* materials;
     __global const Light* lights;

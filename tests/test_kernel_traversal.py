@@ -19,7 +19,7 @@ import numpy as np
 import pyopencl as cl
 import pytest
 
-from clrender.device_scene import flatten, leaf_positions, upload
+from clrender.device_scene import BVH_STACK, flatten, leaf_positions, pack_bvh, upload
 from clrender.program import assemble, build, define_options
 from clrender.scene import load_dict
 from clrender.testing import float4, launch
@@ -433,9 +433,15 @@ def random_scene(rng, ntri=400, nsph=60, plane=True):
     return load_dict({"camera": CAMERA, "shapes": shapes})
 
 
-def test_bvh_equals_brute_force_random_scene(device):
+@pytest.fixture(params=[4, 8], ids=["bvh4", "bvh8"])
+def node_width(request):
+    """Children per BVH node (kernels/bvh.cl BVH_WIDTH): CPUs take 8 for big scenes."""
+    return request.param
+
+
+def test_bvh_equals_brute_force_random_scene(device, node_width):
     rng = np.random.default_rng(601)
-    ds = upload(device, random_scene(rng))
+    ds = upload(device, random_scene(rng), bvh_node_width=node_width)
     n = 8192
     o = rng.uniform(-12, 12, (n, 3))
     d = unit(rng.normal(size=(n, 3))) * 10 ** rng.uniform(-1, 1, (n, 1))
@@ -449,7 +455,7 @@ def test_bvh_equals_brute_force_random_scene(device):
     assert {1, 2, 3} <= set(np.unique(kind))
 
 
-def test_bvh_equals_brute_force_closed_mesh(device, icosphere):
+def test_bvh_equals_brute_force_closed_mesh(device, node_width, icosphere):
     """A closed jittered mesh (ties at shared edges) with spheres inside, shot from inside."""
     rng = np.random.default_rng(602)
     verts, faces = icosphere(3)
@@ -457,7 +463,7 @@ def test_bvh_equals_brute_force_closed_mesh(device, icosphere):
     shapes = [mesh(verts[faces])]
     for c in rng.uniform(-2, 2, (20, 3)):
         shapes.append({"type": "sphere", "center": c.tolist(), "radius": 0.3})
-    ds = upload(device, load_dict({"camera": CAMERA, "shapes": shapes}))
+    ds = upload(device, load_dict({"camera": CAMERA, "shapes": shapes}), bvh_node_width=node_width)
     n = 8192
     o = rng.uniform(-1, 1, (n, 3)) * 2.5
     edges_mid = (verts[faces[:, 0]] + verts[faces[:, 1]]) / 2
@@ -467,7 +473,7 @@ def test_bvh_equals_brute_force_closed_mesh(device, icosphere):
     assert (kind != 0).all()  # closed: everything hits something
 
 
-def test_bvh_axis_aligned_rays_on_box_faces(device):
+def test_bvh_axis_aligned_rays_on_box_faces(device, node_width):
     """Axis-aligned boxes and rays with zero direction components lying exactly in their face
     planes (box bounds equal the origin's coordinate): the slab test must not cull them."""
     shapes = []
@@ -475,7 +481,7 @@ def test_bvh_axis_aligned_rays_on_box_faces(device):
         for j in range(4):
             shapes.append({"type": "box", "min": [3 * i, 0, 3 * j], "max": [3 * i + 1, 1, 3 * j + 1]})
     shapes.append({"type": "sphere", "center": [20, 5, 20], "radius": 1})
-    ds = upload(device, load_dict({"camera": CAMERA, "shapes": shapes}))
+    ds = upload(device, load_dict({"camera": CAMERA, "shapes": shapes}), bvh_node_width=node_width)
     o, d = [], []
     for y in (0.0, 1.0, 0.5):
         for z in np.arange(4) * 3 + np.array([[0.0], [0.5], [1.0]]):
@@ -491,7 +497,7 @@ def test_bvh_axis_aligned_rays_on_box_faces(device):
     assert (kind == 1).all()
 
 
-def test_bvh_equals_brute_force_awkward_scene(device):
+def test_bvh_equals_brute_force_awkward_scene(device, node_width):
     """What stresses a builder and the traversal's culling: 50 copies of one sphere and of one
     triangle (coincident centroids), a flat patch of coplanar triangles (zero-thickness boxes)
     shot along its plane and through it, a cluster 1e5 away, tiny and huge primitives."""
@@ -508,7 +514,7 @@ def test_bvh_equals_brute_force_awkward_scene(device):
         shapes.append({"type": "sphere", "center": c.tolist(), "radius": 0.2})
     shapes.append({"type": "sphere", "center": [-4, 0, 0], "radius": 1e-3})
     shapes.append({"type": "sphere", "center": [0, 0, 1e5 + 10], "radius": 1e5})
-    ds = upload(device, load_dict({"camera": CAMERA, "shapes": shapes}))
+    ds = upload(device, load_dict({"camera": CAMERA, "shapes": shapes}), bvh_node_width=node_width)
     n = 4096
     o = rng.uniform(-6, 6, (n, 3))
     d = unit(rng.normal(size=(n, 3)))
@@ -528,11 +534,11 @@ def test_bvh_equals_brute_force_awkward_scene(device):
 # opaque surfaces under glass (kernels/bvh.cl trace_closest_opaque, prefer_coincident_opaque)
 
 
-def test_closest_opaque_equals_brute_force_skipping_glass(device):
+def test_closest_opaque_equals_brute_force_skipping_glass(device, node_width):
     """TRACE_OPAQUE mode looks through transmitting spheres, quads, planes (and the 4-wide leaf
     lanes of their triangles) to the nearest opaque primitive, as brute force does."""
     rng = np.random.default_rng(611)
-    ds = upload(device, transmit_scene(rng))
+    ds = upload(device, transmit_scene(rng), bvh_node_width=node_width)
     a = ds.arrays
     mat = {1: a.tri_mat, 2: a.sphere_mat, 3: a.plane_mat}
     kt = np.array([m.kt.max() for m in ds.scene.materials])
@@ -727,6 +733,49 @@ def test_leaf_positions_follow_the_bvh_slots():
     assert (rows[..., 3] == 0).all()
 
 
+@pytest.mark.parametrize("width", [4, 8])
+def test_packed_records_hold_every_primitive_once_inside_its_boxes(width):
+    """pack_bvh(width): walking the records from the root reaches every prim_refs slot exactly
+    once, every child box holds its subtree's primitives, empty slots are inverted boxes, and
+    the depth fits the device stack."""
+    rng = np.random.default_rng(616 + width)
+    arrays = flatten(random_scene(rng, ntri=3000, nsph=200))
+    rec = pack_bvh(arrays.bvh, width).reshape(-1, 8, width)
+    ints = rec.view(np.int32)
+    corners = leaf_positions(arrays).reshape(-1, 3, 4)[..., :3]
+    sph = arrays.spheres
+    seen = np.zeros(len(arrays.prim_refs), int)
+    stack, deepest = [(0, 1)], 0
+    while stack:
+        node, depth = stack.pop()
+        deepest = max(deepest, depth)
+        for c in range(width):
+            lo, hi, count, ref = rec[node, 0:6:2, c], rec[node, 1:6:2, c], ints[node, 7, c], ints[node, 6, c]
+            if count < 0:
+                assert (lo == np.inf).all() and (hi == -np.inf).all()
+                continue
+            if count == 0:
+                stack.append((ref, depth + 1))
+                sub = [ref]
+                while sub:  # the child's subtree must lie in its box
+                    n = sub.pop()
+                    for cc in range(width):
+                        k = ints[n, 7, cc]
+                        if k == 0:
+                            sub.append(ints[n, 6, cc])
+                        elif k > 0:
+                            assert (rec[n, 0:6:2, cc] >= lo).all() and (rec[n, 1:6:2, cc] <= hi).all()
+                continue
+            slots = np.arange(ref, ref + count)
+            seen[slots] += 1
+            for k in slots:
+                p = arrays.prim_refs[k]
+                pts = corners[k] if p >= 0 else sph[~p, :3] + np.array([[-1.0], [1.0]]) * sph[~p, 3]
+                assert (pts >= lo - 1e-6 * np.abs(lo)).all() and (pts <= hi + 1e-6 * np.abs(hi)).all()
+    assert (seen == 1).all()
+    assert (width - 1) * (deepest + 1) <= BVH_STACK[width]
+
+
 def test_coincident_candidates_on_the_host():
     """Which glass primitives keep the query: none without opaque surfaces, those near an opaque
     plane, and every glass primitive once anything moves (swept boxes are not tracked)."""
@@ -831,11 +880,11 @@ def transmit_ref(ds, o, d, tmax, skip_triangles=()):
     return tr, amb
 
 
-def test_transmittance_equals_brute_force(device):
+def test_transmittance_equals_brute_force(device, node_width):
     """Shadow segments through semi-transparent spheres (two crossings each), quads and a
     plane: the product of kt over all crossings; exactly 0 through anything opaque."""
     rng = np.random.default_rng(603)
-    ds = upload(device, transmit_scene(rng))
+    ds = upload(device, transmit_scene(rng), bvh_node_width=node_width)
     n = 8192
     a = rng.uniform(-8, 8, (n, 3))
     b = rng.uniform(-8, 8, (n, 3))

@@ -50,12 +50,13 @@ def _run(device, dscene, kernel: cl.Kernel, per_item: int, o: np.ndarray, d: np.
     return res
 
 
+@pytest.mark.parametrize("node_width", [4, 8])
 @pytest.mark.parametrize("width", [8, 16])
-def test_packets_answer_exactly_like_single_rays(width):
+def test_packets_answer_exactly_like_single_rays(width, node_width):
     rng = np.random.default_rng(width)
     scene = clrender.load_dict(_soup(rng, 400))
     device = clrender.get_device()
-    dscene = upload(device, scene)
+    dscene = upload(device, scene, bvh_node_width=node_width)
     prog = build(device, ["trace_rays.cl"], {**dscene.defines, "RAY_PACKET": width})
     n = 3000  # not a multiple of the packet width: the last packet is partial
     # coherent (a pinhole fan) then incoherent rays, and axis-parallel directions

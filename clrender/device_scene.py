@@ -616,16 +616,15 @@ def _buffer(ctx: cl.Context, array: np.ndarray) -> cl.Buffer:
     )
 
 
-def bvh_width(device: Device, arrays: SceneArrays) -> int:
-    """Children per BVH node (kernels/bvh.cl BVH_WIDTH): 8 for big scenes on CPUs, where the
-    single-ray walks (and packets' one-ray subtrees) test eight boxes in one float8 slab test
-    and descend a third fewer levels, else 4. Measured against 4 (path tracer, 16 lanes,
-    benchmarks/ab_commits.py --pairs 7-9, AMD EPYC Zen 5 AVX-512, same images): the 100k-triangle
-    mesh in the Cornell box 0.89-0.96 diffuse, 0.91-0.93 glass, matpreview 0.97; the small
-    scenes' packets test the empty slots too: materials.xml 1.05, the Cornell box 1.01. GPUs
-    keep 4 (unmeasured)."""
-    big = len(arrays.tri_pos) + len(arrays.spheres) >= SINGLE_RAY_PRIMITIVES
-    return 8 if device.is_cpu and big else 4
+def bvh_width(device: Device) -> int:
+    """Children per BVH node (kernels/bvh.cl BVH_WIDTH): 8 on CPUs, where a single ray tests
+    eight boxes in one float8 slab test and descends a third fewer levels, else 4. Measured
+    against 4 (benchmarks/ab_commits.py --pairs 7-9, AMD EPYC Zen 5 AVX-512, same images): the
+    100k-triangle mesh in the Cornell box 0.93 diffuse, 0.86 glass, matpreview 0.95, the Cornell
+    box 0.96, cornell_caustic 0.97, shapes.xml 0.98, Whitted 0.93, photon 0.98, SPPM 0.96;
+    spheres.toml 1.00; materials.xml (five primitives) 1.02-1.03 and distributed.toml (moving)
+    1.03 slower. GPUs keep 4 (unmeasured)."""
+    return 8 if device.is_cpu else 4
 
 
 def upload(
@@ -637,7 +636,7 @@ def upload(
     start = time.perf_counter()
     ctx = device.context
     defines = feature_defines(arrays, scene)
-    width = bvh_width(device, arrays) if bvh_node_width is None else bvh_node_width
+    width = bvh_width(device) if bvh_node_width is None else bvh_node_width
     defines["BVH_WIDTH"] = width
     args = [
         _buffer(ctx, pack_bvh(arrays.bvh, width)),

@@ -188,8 +188,20 @@ inline __attribute__((always_inline)) void trace_packet_body(const Scene* s, Ray
             __global const float* nf = (__global const float*)(s->bvh_nodes + BVH_NODE_SIZE * code);
             int key_of[BVH_WIDTH], child_bits[BVH_WIDTH];
             int nhit = 0;
+#if BVH_WIDTH == 8
+            // Slots fill from the first (pack_bvh), so the children end at the first empty one:
+            // the packet skips the rest (8-wide records are often part full; mesh_glass 0.98).
+            int used = BVH_WIDTH - COUNT_N(as_intN(((__global const floatN*)nf)[7]) < 0);
+#endif
 #pragma unroll
             for (int c = 0; c < BVH_WIDTH; ++c) {
+#if BVH_WIDTH == 8
+                if (c >= used) {
+                    key_of[c] = INT_MAX;
+                    child_bits[c] = 0;
+                    continue;
+                }
+#endif
                 // Child c's box (lane c of rows 0-5) against every ray; near plane per ray.
                 float lx = nf[c], hx = nf[BVH_WIDTH + c], ly = nf[2 * BVH_WIDTH + c], hy = nf[3 * BVH_WIDTH + c];
                 float lz = nf[4 * BVH_WIDTH + c], hz = nf[5 * BVH_WIDTH + c];

@@ -435,7 +435,7 @@ def random_scene(rng, ntri=400, nsph=60, plane=True):
 
 @pytest.fixture(params=[4, 8], ids=["bvh4", "bvh8"])
 def node_width(request):
-    """Children per BVH node (kernels/bvh.cl BVH_WIDTH): CPUs take 8 for big scenes."""
+    """Children per BVH node (kernels/bvh.cl BVH_WIDTH): CPUs take 8, GPUs 4."""
     return request.param
 
 
@@ -749,6 +749,8 @@ def test_packed_records_hold_every_primitive_once_inside_its_boxes(width):
     while stack:
         node, depth = stack.pop()
         deepest = max(deepest, depth)
+        used = ints[node, 7] >= 0
+        assert used[: used.sum()].all()  # slots fill from the first (packet.cl stops at an empty one)
         for c in range(width):
             lo, hi, count, ref = rec[node, 0:6:2, c], rec[node, 1:6:2, c], ints[node, 7, c], ints[node, 6, c]
             if count < 0:

@@ -153,11 +153,12 @@ inline __attribute__((always_inline)) void trace_packet_body(const Scene* s, Ray
 #ifdef PACKET_SINGLE_RAY
         if ((TRACE_KEEPS_NEAREST(mode) || mode == TRACE_VISIBLE) && bits != 0 && (bits & (bits - 1)) == 0) {
             // One ray left in this subtree (a big scene, PACKET_SINGLE_RAY: device_scene.py):
-            // bvh.cl's walk, whose node and leaf tests take four children or triangles at once
-            // where the packet would take them one by one for a single lane. Its hits obey the
-            // same rule (nearer_hit), so they are the packet's. (Walking two or three rays so,
-            // one after the other, was 4 % slower on a 100k-triangle mesh; shadow rays walked so
-            // made a 100k-triangle diffuse mesh in the Cornell box 0.94 of the time.)
+            // bvh.cl's walk, whose node and leaf tests take all of a node's children (or four
+            // triangles) at once where the packet would take them one by one for a single lane.
+            // Its hits obey the same rule (nearer_hit), so they are the packet's. (Walking two or
+            // three rays so, one after the other, was 4 % slower on a 100k-triangle mesh with
+            // 4-wide nodes, 0-3 % with 8-wide ones; shadow rays walked so made a 100k-triangle
+            // diffuse mesh in the Cornell box 0.94 of the time.)
             int j = 31 - clz(bits);
             Ray ray = {(float3)(((float*)&r->o.x)[j], ((float*)&r->o.y)[j], ((float*)&r->o.z)[j]),
                        (float3)(((float*)&r->d.x)[j], ((float*)&r->d.y)[j], ((float*)&r->d.z)[j]),

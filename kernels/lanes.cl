@@ -314,3 +314,54 @@ inline v3 offset_ray_origin_l(v3 p, v3 perr, v3 ng, v3 w) {
     v3 po = v3_add(p, offset);
     return v3_make(nudge_l(po.x, offset.x), nudge_l(po.y, offset.y), nudge_l(po.z, offset.z));
 }
+
+// numerics.cl's guard_radiance in every lane of `lanes`: non-finite radiance counts in *bad
+// and becomes black, the rest is clamped at zero (the builtins' fmax, lane-wise).
+inline v3 guard_radiance_l(v3 c, intL lanes, int* bad) {
+    intL finite = ((as_intL(c.x) & 0x7f800000) != 0x7f800000) & ((as_intL(c.y) & 0x7f800000) != 0x7f800000) &
+                  ((as_intL(c.z) & 0x7f800000) != 0x7f800000);
+    *bad += lane_count(lanes & !finite);
+    floatL zero = (floatL)(0.0f);
+    return v3_select(finite, v3_make(fmax_l(c.x, zero), fmax_l(c.y, zero), fmax_l(c.z, zero)), v3_splat((float3)(0.0f)));
+}
+
+// film.cl's two Kahan sums per pixel (even and odd sample indices) for the pixels of a
+// work-item's lanes, held in registers for the whole launch and written back once: each pixel
+// belongs to one lane of one work-item, and film_lanes_add performs film_add's operations in
+// its order, so the film gets film_add's bits (adding into memory sample by sample, lane by
+// lane, was 8 % of materials.xml's profile: every lane's radiance went through the stack).
+typedef struct {
+    v3 sum[2], comp[2];
+} FilmLanes;
+
+inline FilmLanes film_lanes_load(__global const float4* sum, __global const float4* comp, intL pixel, intL on_film,
+                                 int n_pixels) {
+    intL at = on_film ? pixel : (intL)(0);
+    FilmLanes f = {{gather_v3(sum, at), gather_v3(sum, at + n_pixels)},
+                   {gather_v3(comp, at), gather_v3(comp, at + n_pixels)}};
+    return f;
+}
+
+// film_add of `value` into the lanes of `lanes`, each at its sample index.
+inline void film_lanes_add(FilmLanes* f, intL lanes, uintL index, v3 value) {
+    intL odd = as_intL(index & 1u) != 0;
+    for (int h = 0; h < 2; ++h) {
+        intL m = lanes & (h ? odd : !odd);
+        v3 y = v3_sub(value, f->comp[h]);
+        v3 t = v3_add(f->sum[h], y);
+        f->comp[h] = v3_select(m, v3_sub(v3_sub(t, f->sum[h]), y), f->comp[h]);
+        f->sum[h] = v3_select(m, t, f->sum[h]);
+    }
+}
+
+// The lanes' sums back into the film (the w lanes as they were: film_add keeps them 0).
+inline void film_lanes_store(__global float4* sum, __global float4* comp, const FilmLanes* f, intL pixel, intL on_film,
+                             int n_pixels) {
+    FOR_EACH_LANE(j, on_film) {
+        for (int h = 0; h < 2; ++h) {
+            int slot = lane_i(pixel, j) + h * n_pixels;
+            sum[slot] = (float4)(v3_lane(f->sum[h], j), sum[slot].w);
+            comp[slot] = (float4)(v3_lane(f->comp[h], j), comp[slot].w);
+        }
+    }
+}

@@ -234,7 +234,8 @@ typedef struct {
 } PathLanes;
 
 inline uint lane_sample(const PathLanes* P, int j) { return (uint)lane_i(as_intL(P->index), j); }
-inline float3 lane_radiance(const PathLanes* P, int j) { return v3_lane(P->L, j); }
+inline v3 lanes_radiance(const PathLanes* P) { return P->L; }
+inline uintL lanes_index(const PathLanes* P) { return P->index; }
 
 inline void lanes_rays(const PathLanes* P, v3* o, v3* d, floatL* time) {
     *o = P->o;
@@ -285,7 +286,16 @@ typedef struct {
 } PathLanes;
 
 inline uint lane_sample(const PathLanes* P, int j) { return P->index[j]; }
-inline float3 lane_radiance(const PathLanes* P, int j) { return P->st[j].L; }
+inline v3 lanes_radiance(const PathLanes* P) {
+    v3 L = v3_splat((float3)(0.0f));
+    for (int j = 0; j < LANES; ++j) v3_set_lane(&L, j, P->st[j].L);
+    return L;
+}
+inline uintL lanes_index(const PathLanes* P) {
+    uintL index;
+    for (int j = 0; j < LANES; ++j) ((uint*)&index)[j] = P->index[j];
+    return index;
+}
 
 // The rays the lanes trace next.
 inline void lanes_rays(const PathLanes* P, v3* o, v3* d, floatL* time) {
@@ -911,6 +921,7 @@ __kernel void render_path(SCENE_PARAMS, FILM_PARAMS) {
     Ray none = {(float3)(0.0f), (float3)(0.0f, 0.0f, 1.0f), INFINITY, 0.0f};
     for (int j = 0; j < LANES; ++j) start_lane(&P, j, 0u, none);  // lanes that never start stay defined
 #endif
+    FilmLanes film = film_lanes_load(accum, accum_comp, pixel, on_film, n_pixels);
     ShadowLanes sl;
     sl.o = sl.d = sl.contribution = v3_splat((float3)(0.0f));
     sl.tmax = (floatL)(0.0f);
@@ -992,12 +1003,11 @@ __kernel void render_path(SCENE_PARAMS, FILM_PARAMS) {
 
         // Completed samples go to the film in each pixel's index order.
         if (ANY_L(ending)) {
-            FOR_EACH_LANE(j, ending)
-                film_add(accum, accum_comp, lane_i(pixel, j), n_pixels, lane_sample(&P, j),
-                         guard_radiance(lane_radiance(&P, j), &bad));
+            film_lanes_add(&film, ending, lanes_index(&P), guard_radiance_l(lanes_radiance(&P), ending, &bad));
             done = ending ? done + 1 : done;
             busy = busy & !ending;
         }
     }
+    film_lanes_store(accum, accum_comp, &film, pixel, on_film, n_pixels);
     report_counters(counters, rays, bad, 0);
 }

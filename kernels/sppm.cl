@@ -67,16 +67,19 @@ __kernel void sppm_camera(SCENE_PARAMS, FILM_PARAMS, SPPM_VP_PARAMS) {
     int rays = 0, bad = 0;
     bool recorded[LANES];
     FOR_EACH_LANE(j, alive) recorded[j] = false;
+    FilmLanes film = film_lanes_load(accum, accum_comp, pixel, alive, width * height);
     FOR_EACH_SAMPLE(index) {
         Ray primary[LANES];
         Hit first[LANES];
         lanes_camera_hits(&s, &cam, pixel, alive, width, index, seed, sampler, spp_total, primary, first);
+        v3 L = v3_splat((float3)(0.0f));
         FOR_EACH_LANE(j, alive) {
-            float3 L = sppm_camera_sample(&s, primary[j], &first[j], world[0].xyz, lane_i(pixel, j), index, seed,
-                                          index == sample_start, &recorded[j], SPPM_VP_ARGS, &rays);
-            FILM_ADD(lane_i(pixel, j), index, L, &bad);
+            v3_set_lane(&L, j, sppm_camera_sample(&s, primary[j], &first[j], world[0].xyz, lane_i(pixel, j), index,
+                                                  seed, index == sample_start, &recorded[j], SPPM_VP_ARGS, &rays));
         }
+        film_lanes_add(&film, alive, (uintL)(index), guard_radiance_l(L, alive, &bad));
     }
+    film_lanes_store(accum, accum_comp, &film, pixel, alive, width * height);
     FOR_EACH_LANE(j, alive) if (!recorded[j]) vp_beta[lane_i(pixel, j)] = (float4)(0.0f);
     report_counters(counters, rays, bad, 0);
 }

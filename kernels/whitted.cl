@@ -194,17 +194,21 @@ __kernel void render_whitted(SCENE_PARAMS, FILM_PARAMS) {
     Camera cam = *camera;
     Media eye = media_from_record(as_int4(world[WORLD_EYE_MEDIA]));
     int rays = 0, bad = 0, overflow = 0, media_overflow = 0;
+    FilmLanes film = film_lanes_load(accum, accum_comp, pixel, alive, width * height);
     FOR_EACH_SAMPLE(index) {
         Ray primary[LANES];
         Hit first[LANES];
         lanes_camera_hits(&s, &cam, pixel, alive, width, index, seed, sampler, spp_total, primary, first);
         rays += lane_count(alive);
+        v3 L = v3_splat((float3)(0.0f));
         FOR_EACH_LANE(j, alive) {
-            float3 L = whitted_radiance_from(&s, primary[j], &first[j], &eye, world[0].xyz, world[1].xyz,
-                                             (uint)lane_i(pixel, j), index, seed, &rays, &overflow, &media_overflow);
-            FILM_ADD(lane_i(pixel, j), index, L, &bad);
+            v3_set_lane(&L, j, whitted_radiance_from(&s, primary[j], &first[j], &eye, world[0].xyz, world[1].xyz,
+                                                     (uint)lane_i(pixel, j), index, seed, &rays, &overflow,
+                                                     &media_overflow));
         }
+        film_lanes_add(&film, alive, (uintL)(index), guard_radiance_l(L, alive, &bad));
     }
+    film_lanes_store(accum, accum_comp, &film, pixel, alive, width * height);
     report_counters(counters, rays, bad, overflow);
     report_medium_overflows(counters, media_overflow);
 }

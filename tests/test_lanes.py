@@ -189,6 +189,72 @@ def test_rand_unit_and_sobol_lanes_match_scalar(lanes: int) -> None:
     assert (out_lanes >= 0).all() and (out_lanes < 1).all()
 
 
+FILM_SRC = r"""
+// Work-item i owns pixels L i .. L i + L - 1; step k adds values[k][pixel] at sample index
+// start + k to the pixels whose mask bit is set: film_lanes_* into (sum, comp), film_add with
+// guard_radiance pixel by pixel into (sum2, comp2).
+__kernel void film_k(__global const float4* values, __global const int* masks, __global float4* sum,
+                     __global float4* comp, __global float4* sum2, __global float4* comp2, __global int* bad,
+                     int steps, uint start) {
+    int n_pixels = get_global_size(0) * LANES;
+    intL pixel = (int)get_global_id(0) * LANES + LANE_INDICES;
+    intL all = pixel >= 0;
+    FilmLanes film = film_lanes_load(sum, comp, pixel, all, n_pixels);
+    int bad_lanes = 0, bad_scalar = 0;
+    for (int k = 0; k < steps; ++k) {
+        v3 value = gather_v3(values, k * n_pixels + pixel);
+        intL on = (gather_i(masks, k * n_pixels + pixel) != 0) & all;
+        film_lanes_add(&film, on, (uintL)(start + k), guard_radiance_l(value, on, &bad_lanes));
+        FOR_EACH_LANE(j, on)
+            film_add(sum2, comp2, lane_i(pixel, j), n_pixels, start + k,
+                     guard_radiance(v3_lane(value, j), &bad_scalar));
+    }
+    film_lanes_store(sum, comp, &film, pixel, all, n_pixels);
+    atomic_add(&bad[0], bad_lanes);
+    atomic_add(&bad[1], bad_scalar);
+}
+"""
+
+
+@pytest.mark.parametrize("lanes", WIDTHS)
+def test_film_lanes_add_like_film_add(lanes: int) -> None:
+    """kernels/lanes.cl's film in registers: the same Kahan sums and compensations as film.cl's
+    film_add, bit for bit, over a resumed film (nonzero sums, odd first index), random masks,
+    values spanning 1e-8..1e8, and NaN, infinities and negatives (guard_radiance's cases)."""
+    rng = np.random.default_rng(7)
+    n, steps = 64 * lanes, 40
+    values = np.zeros((steps, n, 4), np.float32)
+    values[..., :3] = 10.0 ** rng.uniform(-8, 8, (steps, n, 3)) * rng.choice([1, -1], (steps, n, 3), p=[0.9, 0.1])
+    odd = rng.uniform(size=(steps, n)) < 0.02
+    values[odd, rng.integers(0, 3, odd.sum())] = rng.choice([np.nan, np.inf, -np.inf], odd.sum())
+    masks = (rng.uniform(size=(steps, n)) < 0.7).astype(np.int32)
+    start_sum = np.zeros((2 * n, 4), np.float32)
+    start_sum[:, :3] = rng.uniform(0, 1e4, (2 * n, 3))
+    start_comp = np.zeros((2 * n, 4), np.float32)
+    start_comp[:, :3] = rng.normal(0, 1e-4, (2 * n, 3))
+    out = run_kernel(
+        FILM_SRC,
+        ["lanes.cl", "film.cl"],
+        "film_k",
+        [
+            values,
+            masks,
+            start_sum.copy(),
+            start_comp.copy(),
+            start_sum.copy(),
+            start_comp.copy(),
+            np.zeros(2, np.int32),
+        ],
+        n // lanes,
+        defines={"LANES": lanes},
+        scalars=[np.int32(steps), np.uint32(3)],
+    )
+    np.testing.assert_array_equal(out[2].view(np.uint32), out[4].view(np.uint32))
+    np.testing.assert_array_equal(out[3].view(np.uint32), out[5].view(np.uint32))
+    assert out[6][0] == out[6][1] > 0
+    assert not np.array_equal(out[2], start_sum)
+
+
 @pytest.mark.parametrize("lanes", WIDTHS)
 def test_sin_cos_lanes_match_scalar(lanes: int) -> None:
     rng = np.random.default_rng(2)

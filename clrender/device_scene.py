@@ -616,15 +616,16 @@ def _buffer(ctx: cl.Context, array: np.ndarray) -> cl.Buffer:
     )
 
 
-def bvh_width(device: Device) -> int:
+def bvh_width(device: Device, arrays: SceneArrays) -> int:
     """Children per BVH node (kernels/bvh.cl BVH_WIDTH): 8 on CPUs, where a single ray tests
     eight boxes in one float8 slab test and descends a third fewer levels, else 4. Measured
     against 4 (benchmarks/ab_commits.py --pairs 7-9, AMD EPYC Zen 5 AVX-512, same images): the
     100k-triangle mesh in the Cornell box 0.93 diffuse, 0.86 glass, matpreview 0.95, the Cornell
     box 0.96, cornell_caustic 0.97, shapes.xml 0.98, Whitted 0.93, photon 0.98, SPPM 0.96;
-    spheres.toml 1.00; materials.xml (five primitives) 1.02-1.03 and distributed.toml (moving)
-    1.03 slower. GPUs keep 4 (unmeasured)."""
-    return 8 if device.is_cpu else 4
+    spheres.toml 1.00; materials.xml (five primitives) 1.02-1.03. Scenes that move keep 4
+    (distributed.toml 1.03 with 8, twice: their swept boxes overlap, so wide nodes enter more
+    children), as do GPUs (unmeasured)."""
+    return 8 if device.is_cpu and not arrays.has_motion else 4
 
 
 def upload(
@@ -636,7 +637,7 @@ def upload(
     start = time.perf_counter()
     ctx = device.context
     defines = feature_defines(arrays, scene)
-    width = bvh_width(device) if bvh_node_width is None else bvh_node_width
+    width = bvh_width(device, arrays) if bvh_node_width is None else bvh_node_width
     defines["BVH_WIDTH"] = width
     args = [
         _buffer(ctx, pack_bvh(arrays.bvh, width)),

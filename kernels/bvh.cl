@@ -293,7 +293,6 @@ inline int8 sort8(int8 k) {
 #define VECTOR_N(a) (int8)(a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7])
 #define LANE_N(u, j) (u).lane[j]  // through memory
 #else
-#define sort8 sort4
 #define LANE_IDS_N (int4)(0, 1, 2, 3)
 #define COUNT_N(m) (-((m).x + (m).y + (m).z + (m).w))
 #define VECTOR_N(a) (int4)(a[0], a[1], a[2], a[3])

@@ -623,8 +623,7 @@ def bvh_width(device: Device, arrays: SceneArrays) -> int:
     100k-triangle mesh in the Cornell box 0.93 diffuse, 0.86 glass, matpreview 0.95, the Cornell
     box 0.96, cornell_caustic 0.97, shapes.xml 0.98, Whitted 0.93, photon 0.98, SPPM 0.96;
     spheres.toml 1.00; materials.xml (five primitives) 1.02-1.03. Scenes that move keep 4
-    (distributed.toml 1.03 with 8, twice: their swept boxes overlap, so wide nodes enter more
-    children), as do GPUs (unmeasured)."""
+    (distributed.toml took 1.03x the time with 8, twice), as do GPUs (unmeasured)."""
     return 8 if device.is_cpu and not arrays.has_motion else 4
 
 

@@ -733,6 +733,15 @@ def test_leaf_positions_follow_the_bvh_slots():
     assert (rows[..., 3] == 0).all()
 
 
+def test_node_width_by_device_and_motion(device):
+    """CPUs get 8-wide nodes, GPUs 4; scenes that move keep 4 (device_scene.bvh_width)."""
+    still = {"camera": CAMERA, "shapes": [{"type": "sphere", "center": [0, 0, 0], "radius": 1}]}
+    moving = {"camera": CAMERA, "shapes": [{**still["shapes"][0], "motion": {"translate": [1, 0, 0]}}]}
+    assert upload(device, load_dict(still)).defines["BVH_WIDTH"] == (8 if device.is_cpu else 4)
+    assert upload(device, load_dict(moving)).defines["BVH_WIDTH"] == 4
+    assert upload(device, load_dict(still), bvh_node_width=4).defines["BVH_WIDTH"] == 4
+
+
 @pytest.mark.parametrize("width", [4, 8])
 def test_packed_records_hold_every_primitive_once_inside_its_boxes(width):
     """pack_bvh(width): walking the records from the root reaches every prim_refs slot exactly

@@ -193,6 +193,7 @@ class Device:
         out: dict[str, object] = {}
         if self.is_cpu:  # kernels/builtins.cl: inline forms of the builtins PoCL calls out of line
             out["INLINE_BUILTINS"] = True
+            out["FILM_STRIPES"] = 16  # kernels/film.cl film_order: every work-group samples the whole film
         if "oclgrind" in self.info.platform.lower():
             # Oclgrind's interpreter has no llvm.bitreverse.i32: kernels/sampling.cl shifts instead.
             out["NO_BITREVERSE_INTRINSIC"] = True

@@ -56,11 +56,31 @@ inline void film_add(__global float4* sum, __global float4* comp, int pixel, int
     sum[slot] = t;
 }
 
+// Where in the film's order work-item `item` of a launch works. PoCL's CPU device deals its
+// threads work-groups in contiguous runs that shrink as the launch drains (the first a thread's
+// share of all groups), so with the film in order one thread could take the costly rows and the
+// other wait: a 120x120 Whitted render kept 1.41 of 2 cores busy. With FILM_STRIPES (CPU
+// devices, clrender/device.py) the launch's items go to the film in runs of `run` consecutive
+// items (a divisor of the launch's size), dealt in turn to FILM_STRIPES stripes of the film
+// (run k to stripe k % FILM_STRIPES): every group then holds a sample of the whole image. A
+// pixel's samples depend on the pixel alone, so images do not change. GPUs schedule groups
+// themselves and keep the film's order (a warp's items stay neighbours).
+#ifdef FILM_STRIPES
+inline int film_order(int item, int run) {
+    int runs = (int)get_global_size(0) / run, r = item / run;
+    if (r >= runs) return item;
+    int per_stripe = runs / FILM_STRIPES, longer = runs % FILM_STRIPES, stripe = r % FILM_STRIPES;
+    return (stripe * per_stripe + min(stripe, longer) + r / FILM_STRIPES) * run + item % run;
+}
+#else
+inline int film_order(int item, int run) { return item; }
+#endif
+
 // The per-pixel sample loop every image kernel shares: the work-item's pixel (work-items past the
 // film return), its samples sample_start .. sample_start + sample_count - 1 in index order, and
 // each sample's radiance into the film (non-finite values counted in `bad` and dropped).
-#define FILM_PIXEL(pixel)         \
-    int pixel = get_global_id(0); \
+#define FILM_PIXEL(pixel)                             \
+    int pixel = film_order((int)get_global_id(0), 64); \
     if (pixel >= width * height) return
 #define FOR_EACH_SAMPLE(index) for (uint index = sample_start; index - sample_start < sample_count; ++index)
 #define FILM_ADD(pixel, index, L, bad) \

@@ -79,7 +79,7 @@ inline intL lane_tile_pixels(int item, int width, int height) {
 // The lane kernels' counterpart of film.cl's FILM_PIXEL: the work-item's tile of pixels and the
 // lanes whose pixel is on the film (a kernel of FILM_PARAMS); work-items past the film return.
 #define LANE_PIXELS(pixel, on_film)                                        \
-    intL pixel = lane_tile_pixels((int)get_global_id(0), width, height); \
+    intL pixel = lane_tile_pixels(film_order((int)get_global_id(0), 16), width, height); \
     intL on_film = pixel < width * height;                                \
     if (!ANY_L(on_film)) return
 

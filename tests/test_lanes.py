@@ -367,6 +367,42 @@ def test_widths_give_the_same_image(sampler: str) -> None:
     assert all(np.array_equal(ones[0], img) for img in ones[1:])
 
 
+ORDER_SRC = r"""
+__kernel void order_k(__global int* seen, int run) {
+    int i = film_order((int)get_global_id(0), run);
+    if (i >= 0 && i < (int)get_global_size(0)) atomic_inc(&seen[i]);
+    else atomic_inc(&seen[get_global_size(0)]);  // out of the launch: a bug
+}
+"""
+
+
+@pytest.mark.parametrize("items, run", [(64, 16), (960, 16), (1024, 16), (4160, 16), (14400 // 64 * 64, 64), (448, 64)])
+def test_film_order_deals_every_item_once(device, items: int, run: int) -> None:
+    """kernels/film.cl film_order (CPU devices: FILM_STRIPES): a permutation of the launch's
+    items, so every pixel and tile is rendered by exactly one work-item."""
+    seen = run_kernel(ORDER_SRC, ["film.cl"], "order_k", [np.zeros(items + 1, np.int32)], items,
+                      scalars=[np.int32(run)])[0]  # fmt: skip
+    assert (seen[:items] == 1).all() and seen[items] == 0
+    assert device.defines.get("FILM_STRIPES") == (16 if device.is_cpu else None)
+
+
+def test_striped_film_order_gives_every_width_the_same_image(monkeypatch) -> None:
+    """At 120 x 96 the launch has enough runs (45 of 16 tiles, 180 of 64 pixels) that film_order
+    permutes them: one pixel per work-item and 16 lanes still give the same bits, and the same
+    as the film in order (FILM_STRIPES off)."""
+    scene = sized(REPO / "scenes/cornell.toml", 120, 96)
+    image = same_images(scene, 2, 3, widths=(1, 16))
+    assert image.mean() > 0.05
+    if not get_device().is_cpu:
+        return
+    defines = device_module.Device.defines.fget
+    monkeypatch.setattr(device_module.Device, "defines", property(lambda d: {**defines(d), "FILM_STRIPES": None}))
+    for lanes in (1, 16):
+        in_order = make_renderer(scene, "path", lanes=lanes)
+        assert not any(o.startswith("-DFILM_STRIPES") for o in in_order.program.options)
+        assert np.array_equal(in_order.render(spp=2, seed=3), image)
+
+
 def test_two_sided_materials() -> None:
     """Two-sided walls and a two-sided light (both sides active) go the same way at every width."""
     scene = sized(REPO / "scenes/cornell.toml", 24, 24)

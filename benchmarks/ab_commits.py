@@ -13,7 +13,7 @@ cache folder), old and new alternating, so a slow moment of the machine hits bot
 is the median over rounds of the median of 5 renders after a warm-up; with --pairs, both sides
 stay warm in their processes and render in turn, and new/old is the median of the pairs'
 ratios (the steadier figure when the machine's speed drifts). Images are compared by a
-hash of their float32 bytes (``--images``: 24x24, 2 spp, seed 3).
+hash of their float32 bytes (``--images``: 24x24 or ``--image-size``, 2 spp, seed 3).
 """
 
 from __future__ import annotations
@@ -89,7 +89,7 @@ else:
     from clrender.scene import METHODS
     METHODS = sys.argv[2].split(",") if len(sys.argv) > 2 and sys.argv[2] else METHODS
     for path in sorted((root / "scenes").glob("*.toml")) + sorted((root / "scenes" / "hard").glob("*.toml")):
-        scene = resized(clrender.load(path), 24)
+        scene = resized(clrender.load(path), int(os.environ.get("AB_IMAGE_SIZE", "24")))
         for method in METHODS:
             try:
                 print(path.name, method, digest(make_renderer(scene, method).render(spp=2, seed=3)), flush=True)
@@ -144,6 +144,7 @@ def main() -> None:
     p.add_argument("--rounds", type=int, default=3)
     p.add_argument("--images", action="store_true")
     p.add_argument("--methods", default="", help="--images: only these methods (comma-separated)")
+    p.add_argument("--image-size", type=int, default=24, help="--images: square size of the renders")
     p.add_argument("--only", default="", help="timing: only the cases whose scene or method contains this")
     p.add_argument("--pairs", type=int, default=0, help="timing: N renders per side, alternating in warm processes")
     p.add_argument(
@@ -151,6 +152,7 @@ def main() -> None:
     )
     args = p.parse_args()
     if args.images:
+        os.environ["AB_IMAGE_SIZE"] = str(args.image_size)
         old, new = run(args.old, "images", args.methods).splitlines(), run(NEW, "images", args.methods).splitlines()
         differ = [f"{a} -> {b.split()[-1]}" for a, b in zip(old, new, strict=True) if a != b]
         print(f"{len(old) - len(differ)} of {len(old)} images identical")

@@ -348,6 +348,23 @@ inline int push_children(int8 key, int8 child, int nhit, int* stack_code, float*
 }
 #endif
 
+// The codes of record `code`'s children, lane by lane: an inner child's record, or ~(BVH_WIDTH *
+// code + lane) for the leaf in that slot (what the walks push and decode with leaf_range).
+inline intN node_children(const Scene* s, int code) {
+    __global const intN* rows = (__global const intN*)(s->bvh_nodes + BVH_NODE_SIZE * code);
+    return rows[7] > 0 ? ~(BVH_WIDTH * code + LANE_IDS_N) : rows[6];
+}
+
+// The leaf in slot ~code (node_children's code of a leaf): its primitives are
+// prim_refs[*first .. *first + *count).
+inline void leaf_range(const Scene* s, int code, int* first, int* count) {
+    int slot = ~code;
+    __global const int* rec = (__global const int*)s->bvh_nodes + (slot / BVH_WIDTH) * (8 * BVH_WIDTH) +
+                              (slot & (BVH_WIDTH - 1));  // lane `slot % BVH_WIDTH` of its record
+    *first = rec[6 * BVH_WIDTH];
+    *count = rec[7 * BVH_WIDTH];
+}
+
 // What trace_body returns once the whole tree was walked.
 inline bool trace_result(const int mode, const Hit* hit, const float3* transmit) {
     if (mode == TRACE_TRANSMIT) return max3(*transmit) > 0.0f;
@@ -369,7 +386,6 @@ inline __attribute__((always_inline)) bool walk_tree(const Scene* s, Ray* ray, c
     // Near plane of each axis: row 0/2/4 (lo) for a positive direction, 1/3/5 (hi) otherwise.
     int nx = inv_d.x < 0.0f, ny = 2 + (inv_d.y < 0.0f), nz = 4 + (inv_d.z < 0.0f);
     const float slack = 1.0f + 2.0f * gamma_n(3);  // entry distances carry rounding
-    __global const int* node_ints = (__global const int*)s->bvh_nodes;
     // Stack entries: an inner node's index, or ~(BVH_WIDTH * node + lane) for the leaf in that
     // slot, with the entry distance, skipped once a closer hit is known.
     int stack_code[BVH_STACK];
@@ -383,8 +399,7 @@ inline __attribute__((always_inline)) bool walk_tree(const Scene* s, Ray* ray, c
             intN hits = slab_test_xN(near, far, oN, invN, (floatN)(ray->tmax), parallel, &tn);
             int nhit = COUNT_N(hits);
             if (nhit > 0) {
-                intN count = as_intN(n[7]);
-                intN child = count > 0 ? ~(BVH_WIDTH * code + LANE_IDS_N) : as_intN(n[6]);
+                intN child = node_children(s, code);
                 // Sort the hit children by entry distance: key = distance bits (ordered like
                 // the floats, tn >= +0) with the lane in the low bits; misses sort last.
                 intN key = hits ? ((as_intN(tn) & ~(BVH_WIDTH - 1)) | LANE_IDS_N) : (intN)(INT_MAX);
@@ -392,9 +407,8 @@ inline __attribute__((always_inline)) bool walk_tree(const Scene* s, Ray* ray, c
                 continue;
             }
         } else {
-            int slot = ~code;
-            int rec = (slot / BVH_WIDTH) * (8 * BVH_WIDTH) + (slot & (BVH_WIDTH - 1));
-            int first = node_ints[rec + 6 * BVH_WIDTH], count = node_ints[rec + 7 * BVH_WIDTH];
+            int first, count;
+            leaf_range(s, code, &first, &count);
             if (!visit_leaf(s, first, count, ray, &shear, op, mode, hit, transmit)) return false;
         }
         for (;;) {

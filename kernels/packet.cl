@@ -140,7 +140,6 @@ inline __attribute__((always_inline)) void trace_packet_body(const Scene* s, Ray
                           (ABS_P(inv_d.z) == INFINITY));
     intP neg_x = inv_d.x < 0.0f, neg_y = inv_d.y < 0.0f, neg_z = inv_d.z < 0.0f;
     const float slack = 1.0f + 2.0f * gamma_n(3);
-    __global const int* node_ints = (__global const int*)s->bvh_nodes;
 
     // Stack entries as in bvh.cl, plus the bit mask of the rays that entered the box; the
     // entry distance is the smallest over those rays.
@@ -227,8 +226,7 @@ inline __attribute__((always_inline)) void trace_packet_body(const Scene* s, Ray
                 nhit += child_bits[c] != 0;
             }
             if (nhit > 0) {
-                __global const intN* rows = (__global const intN*)nf;
-                LanesN childs = {rows[7] > 0 ? ~(BVH_WIDTH * code + LANE_IDS_N) : rows[6]};
+                LanesN childs = {node_children(s, code)};
                 LanesN keys = {sortN(VECTOR_N(key_of))};
                 // Nearest child next, the others onto the stack, farthest first.
                 for (int j = nhit - 1; j > 0; --j) {
@@ -243,9 +241,8 @@ inline __attribute__((always_inline)) void trace_packet_body(const Scene* s, Ray
                 continue;
             }
         } else {
-            int slot = ~code;
-            int rec = (slot / BVH_WIDTH) * (8 * BVH_WIDTH) + (slot & (BVH_WIDTH - 1));
-            int first = node_ints[rec + 6 * BVH_WIDTH], count = node_ints[rec + 7 * BVH_WIDTH];
+            int first, count;
+            leaf_range(s, code, &first, &count);
             for (int k = first; k < first + count; ++k) {
                 int ref = s->prim_refs[k];
 #ifdef HAS_SPHERES

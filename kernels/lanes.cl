@@ -317,9 +317,9 @@ inline v3 offset_ray_origin_l(v3 p, v3 perr, v3 ng, v3 w) {
 
 // numerics.cl's guard_radiance in every lane of `lanes`: non-finite radiance counts in *bad
 // and becomes black, the rest is clamped at zero (the builtins' fmax, lane-wise).
+inline intL isfinite_l(floatL x) { return (as_intL(x) & 0x7f800000) != 0x7f800000; }  // builtins.cl's
 inline v3 guard_radiance_l(v3 c, intL lanes, int* bad) {
-    intL finite = ((as_intL(c.x) & 0x7f800000) != 0x7f800000) & ((as_intL(c.y) & 0x7f800000) != 0x7f800000) &
-                  ((as_intL(c.z) & 0x7f800000) != 0x7f800000);
+    intL finite = isfinite_l(c.x) & isfinite_l(c.y) & isfinite_l(c.z);
     *bad += lane_count(lanes & !finite);
     floatL zero = (floatL)(0.0f);
     return v3_select(finite, v3_make(fmax_l(c.x, zero), fmax_l(c.y, zero), fmax_l(c.z, zero)), v3_splat((float3)(0.0f)));

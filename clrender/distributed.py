@@ -142,7 +142,12 @@ def render(
     seed = scene.settings.seed if seed is None else seed
     key = scene_hash(scene, method, max_depth if max_depth is not None else scene.settings.max_depth)
     workers = max(1, len(client.scheduler_info().get("workers", {})))
-    scene_future = client.scatter(scene, broadcast=True)
+    # A fresh data key per render (hash=False): scattered by its content hash, a second render of
+    # the same scene (render_reference's second half-buffer, a re-render) reused the key that the
+    # first render's future was releasing, and its tasks were cancelled for "lost dependencies"
+    # (test_distributed_dask.py under pytest -n 2: 6 of 10 runs failed, 0 of 8 with this). The
+    # workers' renderer cache keys on scene_hash, not on this.
+    scene_future = client.scatter(scene, broadcast=True, hash=False)
     futures = [
         client.submit(
             _worker_render, scene_future, key, method, max_depth, device, seed, start, count, spp, pure=True, retries=2

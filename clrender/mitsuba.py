@@ -734,8 +734,8 @@ class _Converter:
         elif t == "obj":
             name = self.filename(obj)
             shape = {"type": "mesh", "filename": name, "transform": [{"matrix": m.tolist()}]}
-            if obj.get("face_normals", False):
-                shape["face_normals"] = True
+            # Mitsuba's meshes without normals get angle-weighted vertex normals, unless flat.
+            shape["face_normals" if obj.get("face_normals", False) else "smooth_normals"] = True
         elif t in ("ply", "serialized"):
             path = resolve_input(self.source, f"{self.where(obj)} filename", self.filename(obj), self.base_dir)
             reader = read_ply if t == "ply" else lambda p: read_serialized(p, int(obj.get("shape_index", 0)))
@@ -745,8 +745,8 @@ class _Converter:
                 raise self.error(obj, f"{t} '{path.name}': {err}") from None
             shape = {"type": "mesh", "vertices": verts.tolist(), "triangles": faces.tolist(),
                      "transform": [{"matrix": m.tolist()}]}  # fmt: skip
-            if normals is not None and not obj.get("face_normals", False):
-                shape["normals"] = normals.tolist()
+            if not obj.get("face_normals", False):
+                shape.update({"normals": normals.tolist()} if normals is not None else {"smooth_normals": True})
             if uvs is not None:
                 shape["uvs"] = uvs.tolist()
         else:
@@ -781,10 +781,11 @@ class _Converter:
             u = np.cross(axis, [1, 0, 0] if abs(axis[0]) < 0.9 * np.linalg.norm(axis) else [0, 1, 0])
             u = u / np.linalg.norm(u)
             v = np.cross(axis / np.linalg.norm(axis), u)
-            circle = r * (np.cos(a)[:, None] * u + np.sin(a)[:, None] * v)
-            verts = np.vstack([p0 + circle, p1 + circle])
+            radial = np.cos(a)[:, None] * u + np.sin(a)[:, None] * v
+            verts = np.vstack([p0 + r * radial, p1 + r * radial])
             tris = [t for i in range(n) for t in ([i, (i + 1) % n, n + i], [(i + 1) % n, n + (i + 1) % n, n + i])]
-        return {"vertices": verts.tolist(), "triangles": tris}
+            # The analytic cylinder's shading normal is its radial one: the strip interpolates it.
+            return {"vertices": verts.tolist(), "triangles": tris, "normals": np.vstack([radial, radial]).tolist()}
 
     def emitter(self, obj: dict) -> None:
         t = obj.get("type")

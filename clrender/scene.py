@@ -480,7 +480,42 @@ def _box_triangles(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarr
 _INLINE_MESH_KEYS = ("vertices", "triangles", "normals", "uvs")
 
 
-def _mesh_arrays(f: Fields, base_dir: Path) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+def smooth_vertex_normals(pos: np.ndarray, vertex: np.ndarray) -> np.ndarray:
+    """Per-corner shading normals (F,3,3) of triangles `pos` (F,3,3) whose corners are one
+    vertex where `vertex` (F,3) agrees: each face's unit normal added to its corners' vertices,
+    weighted by the corner's interior angle (Thuermer and Wuethrich 1998, how Mitsuba gives a
+    mesh without normals smooth ones; unlike area weights, independent of how a polygon is cut
+    into triangles), then normalised. Zero-area faces add nothing; a vertex that got nothing
+    has a zero normal, which the kernels replace by the geometric one."""
+    face_n = np.cross(pos[:, 1] - pos[:, 0], pos[:, 2] - pos[:, 0])
+    length = np.linalg.norm(face_n, axis=1, keepdims=True)
+    valid = length[:, 0] > 0
+    face_n = np.divide(face_n, length, out=np.zeros_like(face_n), where=length > 0)
+    count = int(vertex.max()) + 1 if vertex.size else 0
+    acc = np.zeros((count, 3))
+    for k in range(3):
+        a, b = pos[:, (k + 1) % 3] - pos[:, k], pos[:, (k + 2) % 3] - pos[:, k]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            a = a / np.linalg.norm(a, axis=1, keepdims=True)
+            b = b / np.linalg.norm(b, axis=1, keepdims=True)
+            # The angle between unit vectors without acos's loss near 0 and pi.
+            dot = np.einsum("ij,ij->i", a, b)
+            angle = np.where(
+                dot < 0,
+                np.pi - 2 * np.arcsin(np.minimum(np.linalg.norm(a + b, axis=1) / 2, 1)),
+                2 * np.arcsin(np.minimum(np.linalg.norm(a - b, axis=1) / 2, 1)),
+            )
+        weight = np.where(valid, np.nan_to_num(angle), 0.0)
+        for axis in range(3):
+            acc[:, axis] += np.bincount(vertex[:, k], weights=face_n[:, axis] * weight, minlength=count)
+    length = np.linalg.norm(acc, axis=1, keepdims=True)
+    normals = np.divide(acc, length, out=np.zeros_like(acc), where=length > 0)
+    return normals[vertex]
+
+
+def _mesh_arrays(f: Fields, base_dir: Path) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None, np.ndarray]:
+    """A mesh shape's per-corner positions, normals and uvs, and which vertex each corner is
+    (the file's, or an OBJ's distinct position and uv pairs, as Mitsuba's OBJ reader keeps them)."""
     present = [k for k in _INLINE_MESH_KEYS if f.has(k)]
     if f.has("filename"):
         if present:
@@ -493,9 +528,12 @@ def _mesh_arrays(f: Fields, base_dir: Path) -> tuple[np.ndarray, np.ndarray | No
         if obj.normals is not None and obj.face_nrm is not None and (obj.face_nrm >= 0).all():
             nrm = obj.normals[obj.face_nrm]
         uv = None
+        corners = obj.face_pos.reshape(-1, 1)
         if obj.uvs is not None and obj.face_uv is not None and (obj.face_uv >= 0).all():
             uv = obj.uvs[obj.face_uv]
-        return pos, nrm, uv
+            corners = np.c_[corners, obj.face_uv.reshape(-1, 1)]
+        vertex = np.unique(corners, axis=0, return_inverse=True)[1].reshape(-1, 3)
+        return pos, nrm, uv, vertex
     if not present:
         f.done(allowed=("filename", *_INLINE_MESH_KEYS))  # a misspelt filename or vertices key
         raise f.error("vertices", "is required (or give filename = an OBJ file)")
@@ -513,7 +551,7 @@ def _mesh_arrays(f: Fields, base_dir: Path) -> tuple[np.ndarray, np.ndarray | No
         if len(uvs) != len(vertices):
             raise f.error("uvs", f"needs one uv per vertex ({len(vertices)}), got {len(uvs)}")
         uv = uvs[tris]
-    return pos, nrm, uv
+    return pos, nrm, uv, tris
 
 
 def _rows(f: Fields, key: str, width: int, integer: bool) -> list[Any]:
@@ -652,18 +690,27 @@ class _Builder:
             pos, uv = _box_triangles(lo, hi)
             self.add_mesh(f, m, pos, None, uv, material)
         else:
-            pos, nrm, uv = _mesh_arrays(f, self.base_dir)
+            pos, nrm, uv, vertex = _mesh_arrays(f, self.base_dir)
+            smooth = f.boolean("smooth_normals", False)
             if f.boolean("face_normals", False):  # flat shading: the file's normals are not used
+                if smooth:
+                    raise f.error("smooth_normals", "cannot be combined with face_normals = true (flat shading)")
                 nrm = None
-            self.add_mesh(f, m, pos, nrm, uv, material)
+            # Without normals of its own, smooth_normals gives the mesh Mitsuba's vertex normals.
+            self.add_mesh(f, m, pos, nrm, uv, material, smooth_vertices=vertex if smooth and nrm is None else None)
         f.done()
 
-    def add_mesh(self, f: Fields, m: np.ndarray, pos, nrm, uv, material: int) -> None:
+    def add_mesh(
+        self, f: Fields, m: np.ndarray, pos, nrm, uv, material: int, smooth_vertices: np.ndarray | None = None
+    ) -> None:
+        """Adds a triangle shape in world space; with smooth_vertices (which vertex each corner
+        is), its shading normals are smooth_vertex_normals of the transformed triangles."""
         if f.boolean("flip_normals", False):  # the other side becomes the front (Mitsuba's flip_normals)
             corners = [0, 2, 1]
             pos = pos[:, corners]
             nrm = None if nrm is None else -nrm[:, corners]
             uv = None if uv is None else uv[:, corners]
+            smooth_vertices = None if smooth_vertices is None else smooth_vertices[:, corners]
         uv_spec = tx.uv_mapping_spec(f)
         uv_map = tx.uv_mapping(uv_spec, m, pos.reshape(-1, 3).min(axis=0), pos.reshape(-1, 3).max(axis=0))
         with np.errstate(over="ignore", invalid="ignore"):
@@ -679,6 +726,8 @@ class _Builder:
         if nrm is not None:
             nrm = tf.apply_normals(m, nrm)
             nrm = np.nan_to_num(nrm)  # zero-length file normals fall back to geometric in the kernel
+        elif smooth_vertices is not None:  # in world space, as Mitsuba's readers compute them
+            nrm = smooth_vertex_normals(pos, smooth_vertices)
         # Degenerate triangles can never be hit (the watertight test rejects them); dropping
         # them keeps them out of the BVH and is reported once per scene.
         area2 = np.linalg.norm(np.cross(pos[:, 1] - pos[:, 0], pos[:, 2] - pos[:, 0]), axis=1)

@@ -148,7 +148,7 @@ class SceneArrays:
 
     tri_pos: np.ndarray  # (T,3,3) float32
     tri_mat: np.ndarray  # (T,) int32
-    tri_nrm: np.ndarray | None  # (T,3,3) float32
+    tri_nrm: np.ndarray | None  # (T,3,4) float32: corner normals, w of corner 0 = 1 where a triangle has them
     spheres: np.ndarray  # (S,4) float32
     sphere_mat: np.ndarray
     planes: np.ndarray  # (P,4) float32
@@ -376,10 +376,11 @@ def flatten(scene: Scene) -> SceneArrays:
     if any(m.normals is not None for m in scene.meshes):
         parts = []
         for m in scene.meshes:
-            if m.normals is not None:
-                parts.append(m.normals)
-            else:  # a zero normal makes the kernel use the geometric one
-                parts.append(np.zeros_like(m.positions))
+            rows = np.zeros((len(m.positions), 3, 4))
+            if m.normals is not None:  # w of the first corner flags them (else all zero: geometric)
+                rows[:, :, :3] = m.normals
+                rows[:, 0, 3] = 1.0
+            parts.append(rows)
         tri_nrm = np.concatenate(parts).astype(np.float32)
     spheres = np.array([[*s.center, s.radius] for s in scene.spheres], np.float32).reshape(-1, 4)
     sphere_mat = np.array([s.material for s in scene.spheres], np.int32)

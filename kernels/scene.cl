@@ -12,7 +12,7 @@
 #define TRI_INIT
 #endif
 #ifdef HAS_VERTEX_NORMALS
-#define NRM_PARAMS , __global const float* tri_nrm
+#define NRM_PARAMS , __global const float4* tri_nrm
 #define NRM_INIT s.tri_nrm = tri_nrm;
 #else
 #define NRM_PARAMS
@@ -96,7 +96,9 @@ typedef struct {
     __global const float4* leaf_pos;
 #endif
 #ifdef HAS_VERTEX_NORMALS
-    __global const float* tri_nrm;  // 9 floats per triangle, one normal per corner
+    // 3 per triangle, one normal per corner; w of the first is 1 where the triangle has them,
+    // else all are zero (a mesh without normals beside one with them: the geometric normal).
+    __global const float4* tri_nrm;
 #endif
 #ifdef HAS_ANISOTROPIC
     __global const float4* tri_tangent;  // dp/du per triangle (clrender/device_scene.py)
@@ -247,13 +249,15 @@ SurfaceHit surface_at(const Scene* s, const Ray* r, const Hit* h) {
 #ifdef HAS_TRIANGLES
     if (h->kind == PRIM_TRIANGLE) {
 #ifdef HAS_VERTEX_NORMALS
-        float b0 = 1.0f - h->b1 - h->b2;
-        float3 n = b0 * vload3(3 * h->index + 0, s->tri_nrm) + h->b1 * vload3(3 * h->index + 1, s->tri_nrm) +
-                   h->b2 * vload3(3 * h->index + 2, s->tri_nrm);
-        float len = length(n);
-        if (len > 0.0f) {
-            n /= len;
-            sh.ns = dot(n, sh.ng) < 0.0f ? -n : n;  // keep the geometric winding's side
+        __global const float4* corner_n = s->tri_nrm + 3 * h->index;
+        if (corner_n[0].w != 0.0f) {
+            float b0 = 1.0f - h->b1 - h->b2;
+            float3 n = b0 * corner_n[0].xyz + h->b1 * corner_n[1].xyz + h->b2 * corner_n[2].xyz;
+            float len = length(n);
+            if (len > 0.0f) {
+                n /= len;
+                sh.ns = dot(n, sh.ng) < 0.0f ? -n : n;  // keep the geometric winding's side
+            }
         }
 #endif
         sh.uv = (float2)(h->b1, h->b2);

@@ -1046,7 +1046,7 @@ def test_surface_at(device, icosphere):
     np.testing.assert_array_equal(misc[tri, 0], misc[tri, 2])  # uv = (b1, b2)
     bary = np.c_[1 - b1 - b2, b1, b2]
     np.testing.assert_allclose(f64(p[tri, :3]), np.einsum("ni,nij->nj", bary, tp), atol=1e-5)
-    tn = f64(ds.arrays.tri_nrm[index[tri]])
+    tn = f64(ds.arrays.tri_nrm[index[tri], :, :3])
     interp = unit(np.einsum("ni,nij->nj", bary, tn))
     interp *= np.where((interp * f64(ng[tri, :3])).sum(1) < 0, -1, 1)[:, None]
     np.testing.assert_allclose(f64(ns[tri, :3]), interp, atol=1e-5)

@@ -427,6 +427,75 @@ inline intL cdf_search_l(__global const float* cdf, intL first, intL count, floa
     return lo;
 }
 
+#ifdef HAS_ENV_SAMPLING
+// lights.cl's environment_arrival in lanes (for the lanes of `lanes`; the others measure +z):
+// the radiance arriving along -d from the lat-long environment and the density with which
+// sample_environment draws d. The operations of envmap.cl's environment_frame, latlong_st and
+// latlong_radiance (texture.cl's image_nearest or image_bilinear, repeating) and of
+// lights.cl's latlong_pdf, in their order; atan2pi and acospi are the library's, lane by lane.
+inline v3 texels_l(__global const float4* texels, int4 img, intL c, intL r) {
+    return gather_v3(texels, img.y + r * img.z + c);
+}
+inline intL wrap_repeat_near_l(intL i, int n) {  // texture.cl's wrap_index_near, WRAP_REPEAT
+    intL k = i < 0 ? i + n : (i >= n ? i - n : i);
+    k = k < 0 ? (intL)(0) : k;  // clamp: max, then min
+    return n - 1 < k ? (intL)(n - 1) : k;
+}
+inline v3 environment_arrival_l(const Scene* s, v3 d, intL lanes, floatL* pdf) {
+    __global const Environment* env = s->maps.env;
+    d = v3_select(lanes, d, v3_make((floatL)(0.0f), (floatL)(0.0f), (floatL)(1.0f)));
+    v3 m = v3_normalize(v3_make(v3_dot(v3_splat(env->rot[0].xyz), d), v3_dot(v3_splat(env->rot[1].xyz), d),
+                                v3_dot(v3_splat(env->rot[2].xyz), d)));
+    floatL st_x, st_y;
+    FOR_EACH_LANE(j, lanes) {
+        float2 st = latlong_st(v3_lane(m, j));
+        set_lane_f(&st_x, j, st.x);
+        set_lane_f(&st_y, j, st.y);
+    }
+    st_x = lanes ? st_x : (floatL)(0.5f);
+    st_y = lanes ? st_y : (floatL)(0.5f);
+
+    // latlong_pdf
+    __global const float* cdf = s->maps.env_cdf;
+    int rows = as_int(cdf[0]), cols = as_int(cdf[1]);
+    intL i = TO_INTL(st_x * (float)cols), k = TO_INTL(st_y * (float)rows);
+    i = i < 0 ? (intL)(0) : i;
+    i = cols - 1 < i ? (intL)(cols - 1) : i;
+    k = k < 0 ? (intL)(0) : k;
+    k = rows - 1 < k ? (intL)(rows - 1) : k;
+    intL first = 2 + rows + k * cols;
+    floatL p_row = gather_f(cdf, 2 + k) - (k > 0 ? gather_f(cdf, 1 + k) : (floatL)(0.0f));
+    floatL p_col = gather_f(cdf, first + i) - (i > 0 ? gather_f(cdf, first + i - 1) : (floatL)(0.0f));
+    floatL sin_theta = sqrt_l(m.x * m.x + m.z * m.z);
+    *pdf = sin_theta > 0.0f ? p_row * p_col * (float)(rows * cols) / (2.0f * M_PI_F * M_PI_F * sin_theta)
+                            : (floatL)(0.0f);
+
+    // latlong_radiance
+    int4 img = env->face[0];
+    if (env->info.z) st_y = (st_y * ((float)img.w - 1.0f) + 0.5f) / (float)img.w;
+    v3 c;
+    if (env->info.y == FILTER_NEAREST) {
+        floatL u = st_x - floor(st_x), v = st_y - floor(st_y);
+        intL col = TO_INTL(u * (float)img.z), row = TO_INTL(v * (float)img.w);
+        c = texels_l(s->maps.texels, img, img.z - 1 < col ? (intL)(img.z - 1) : col,
+                     img.w - 1 < row ? (intL)(img.w - 1) : row);
+    } else {
+        floatL x = (st_x - floor(st_x)) * (float)img.z - 0.5f;
+        floatL y = (st_y - floor(st_y)) * (float)img.w - 0.5f;
+        floatL x0 = floor(x), y0 = floor(y);
+        floatL fx = x - x0, fy = y - y0;
+        intL c0 = TO_INTL(x0), r0 = TO_INTL(y0);
+        intL ca = wrap_repeat_near_l(c0, img.z), cb = wrap_repeat_near_l(c0 + 1, img.z);
+        intL ra = wrap_repeat_near_l(r0, img.w), rb = wrap_repeat_near_l(r0 + 1, img.w);
+        __global const float4* tex = s->maps.texels;
+        v3 bottom = v3_add(v3_scale(texels_l(tex, img, ca, ra), 1.0f - fx), v3_scale(texels_l(tex, img, cb, ra), fx));
+        v3 top = v3_add(v3_scale(texels_l(tex, img, ca, rb), 1.0f - fx), v3_scale(texels_l(tex, img, cb, rb), fx));
+        c = v3_add(v3_scale(bottom, 1.0f - fy), v3_scale(top, fy));
+    }
+    return v3_mul(c, v3_splat(env->scale.xyz));
+}
+#endif
+
 // Per-lane gathers from the scene (lanes of dead paths read triangle 0).
 typedef struct {
     v3 p0, p1, p2;
@@ -977,15 +1046,25 @@ __kernel void render_path(SCENE_PARAMS, FILM_PARAMS) {
         if (ANY_L(spec)) ending = ending | specular_vertices(&s, &P, spec, spec_mat, t, b1, b2, kind, index, pixel, seed);
         rest = rest & !spec;
 #endif
-#ifndef HAS_ENVMAP
-        // Escaped paths see the constant background (path_vertex's first case, in vector form).
+#if !defined(HAS_ENVMAP) || defined(HAS_ENV_SAMPLING)
+        // Escaped paths see the constant background or the sampled environment (path_vertex's
+        // first case, in vector form).
         intL escaped = rest & (kind == PRIM_NONE);
 #ifdef HIDE_EMITTERS
         intL seen = escaped & (P.depth > 0);  // camera rays do not see the background
 #else
         intL seen = escaped;
 #endif
+#ifdef HAS_ENV_SAMPLING  // MIS-weighted against sampling the environment
+        if (ANY_L(seen)) {
+            floatL pdf_env;
+            v3 le = environment_arrival_l(&s, P.d, seen, &pdf_env);
+            floatL w = P.prev_delta ? (floatL)(1.0f) : power_heuristic_l(P.prev_pdf, pdf_env / (float)NEE_LIGHTS(&s));
+            P.L = v3_select(seen, v3_add(P.L, v3_mul(v3_scale(P.beta, w), le)), P.L);
+        }
+#else
         P.L = v3_select(seen, v3_add(P.L, v3_mul(P.beta, v3_splat(background))), P.L);
+#endif
         ending = ending | escaped;
         rest = rest & !escaped;
 #endif

@@ -81,6 +81,18 @@ inline int wrap_index(int i, int n, int wrap) {
     return k < 0 ? k + n : k;
 }
 
+// wrap_index for the indices image_bilinear computes, which reduce_coord keeps within one
+// period outside [0, n) (mirror: two), without the integer division (kernels/path.cl's lanes
+// would run sixteen of those one by one); any other index (a NaN coordinate's) is clamped
+// into the image.
+inline int wrap_index_near(int i, int n, int wrap) {
+    if (wrap == WRAP_CLAMP) return clamp(i, 0, n - 1);
+    int p = wrap == WRAP_MIRROR ? 2 * n : n;
+    int k = i < 0 ? i + p : (i >= p ? i - p : i);
+    if (wrap == WRAP_MIRROR) k = k < n ? k : p - 1 - k;
+    return clamp(k, 0, n - 1);
+}
+
 // Moves s by whole periods of the wrap mode into a small range (the lookup is unchanged), so
 // huge coordinates neither overflow the integer texel index nor lose the fraction's bits.
 inline float reduce_coord(float s, int wrap) {
@@ -113,8 +125,8 @@ float4 image_bilinear(__global const float4* texels, int4 img, int wrap, float2 
     float x0 = floor(x), y0 = floor(y);
     float fx = x - x0, fy = y - y0;
     int c0 = (int)x0, r0 = (int)y0;
-    int ca = wrap_index(c0, img.z, wrap), cb = wrap_index(c0 + 1, img.z, wrap);
-    int ra = wrap_index(r0, img.w, wrap), rb = wrap_index(r0 + 1, img.w, wrap);
+    int ca = wrap_index_near(c0, img.z, wrap), cb = wrap_index_near(c0 + 1, img.z, wrap);
+    int ra = wrap_index_near(r0, img.w, wrap), rb = wrap_index_near(r0 + 1, img.w, wrap);
     float4 bottom = texel_at(texels, img, ca, ra) * (1.0f - fx) + texel_at(texels, img, cb, ra) * fx;
     float4 top = texel_at(texels, img, ca, rb) * (1.0f - fx) + texel_at(texels, img, cb, rb) * fx;
     return bottom * (1.0f - fy) + top * fy;

@@ -651,6 +651,21 @@ def test_imported_scenes_render_the_same_at_every_width(name: str) -> None:
     assert same_images(scene, 3, 2, widths=ALL_WIDTHS if name == "orthographic" else WIDTHS_8).max() > 0
 
 
+@pytest.mark.parametrize(("filter_", "poles", "hide"), [("bilinear", True, False), ("nearest", False, True)])
+def test_latlong_environment_at_every_width(filter_: str, poles: bool, hide: bool) -> None:
+    """Mitsuba's matpreview (a lat-long environment sampled as a light, a Lambertian triangle
+    among rough plastic and a texture): escaped paths take the environment in vector form
+    (path.cl environment_arrival_l), at either filter, with and without rows on the poles and
+    hide_emitters; every width gives the scalar tracer's bits."""
+    root = REPO / "tests" / "data" / "mitsuba" / "mitsuba-data"
+    scene = clrender.load(root / "docs" / "scenes" / "bsdf_roughplastic_beckmann.xml", allow_paths=[root / "common"])
+    env = dataclasses.replace(scene.environment, filter=filter_, poles=poles)
+    settings = dataclasses.replace(scene.settings, hide_emitters=hide)
+    scene = dataclasses.replace(scene, camera=scene.camera.resized(21, 15), environment=env, settings=settings)
+    assert make_renderer(scene, "path", lanes=8).image_kernel.defines["LANE_LAMBERT"]
+    assert same_images(scene, 3, 5, widths=ALL_WIDTHS).max() > 0
+
+
 # Whitted and distributed ray tracing on the lane core (kernels/whitted.cl: camera rays as packets).
 WHITTED_SCENES = ["cornell_whitted", "cornell_caustic", "two_mirrors", "transparent_grids", "env_sphere",
                   "hard/smallpt_walls"]  # fmt: skip

@@ -125,16 +125,25 @@ typedef struct {
 
 // Next-event estimation at vertex sh of a path carrying beta: one light, chosen uniformly, and
 // sampled; *shadow gets the segment to test and what it adds to L when clear (pending).
+// `env`, when not null, is what sample_environment draws here for the light sample's random
+// numbers, drawn beforehand (the lanes' sample_environment_l); its point is found here.
 void next_event(const Scene* s, __global const Material* m, const SurfaceHit* sh, float3 wo, float3 beta, uint pixel,
-                uint index, uint seed, int depth, PathSampler ps, ShadowTest* shadow) {
+                uint index, uint seed, int depth, PathSampler ps, const LightSample* env, ShadowTest* shadow) {
     float pick = path_rand(pixel, index, seed, depth, 0);
     int n = NEE_LIGHTS(s);
     int i = min((int)(pick * n), n - 1);
-    float2 ul = path_rand2(pixel, index, seed, depth, 1, ps);
+    LightSample ls;
 #ifdef HAS_ENV_SAMPLING
-    LightSample ls = i == s->num_lights ? sample_environment(s, sh->p, ul) : sample_one_light(s, i, sh->p, ul, sh->time);
+    if (i == s->num_lights && env) {
+        ls = *env;
+        ls.point = sh->p + ls.wi;
+    } else {
+        float2 ul = path_rand2(pixel, index, seed, depth, 1, ps);
+        ls = i == s->num_lights ? sample_environment(s, sh->p, ul) : sample_one_light(s, i, sh->p, ul, sh->time);
+    }
 #else
-    LightSample ls = sample_one_light(s, i, sh->p, ul, sh->time);
+    float2 ul = path_rand2(pixel, index, seed, depth, 1, ps);
+    ls = sample_one_light(s, i, sh->p, ul, sh->time);
 #endif
     if (!(ls.pdf > 0.0f && max3(ls.li) > 0.0f)) return;
     float pdf_b;
@@ -151,11 +160,11 @@ void next_event(const Scene* s, __global const Material* m, const SurfaceHit* sh
 }
 
 // One vertex of the path: the closest-hit query of st->ray found h (found) or nothing. Adds
-// what the vertex emits (MIS-weighted), prepares next-event estimation (*shadow) and samples
-// the BSDF for the next ray. Returns false when the path ends (escaped, absorbed, depth limit,
+// what the vertex emits (MIS-weighted), prepares next-event estimation (*shadow; env: as for
+// next_event) and samples the BSDF for the next ray. Returns false when the path ends (escaped, absorbed, depth limit,
 // roulette). The operations and random dimensions are those of the one-loop scalar tracer.
 bool path_vertex(const Scene* s, PathState* st, const Hit* h, bool found, float3 background, uint pixel, uint index,
-                 uint seed, PathSampler ps, ShadowTest* shadow) {
+                 uint seed, PathSampler ps, const LightSample* env, ShadowTest* shadow) {
     shadow->pending = 0;
     int depth = st->depth;
 #ifdef HIDE_EMITTERS
@@ -194,7 +203,8 @@ bool path_vertex(const Scene* s, PathState* st, const Hit* h, bool found, float3
     float3 wo = -normalize(st->ray.d);
 
     // Next-event estimation: one light, chosen uniformly.
-    if (NEE_LIGHTS(s) > 0 && !bsdf_is_delta(m, &sh)) next_event(s, m, &sh, wo, st->beta, pixel, index, seed, depth, ps, shadow);
+    if (NEE_LIGHTS(s) > 0 && !bsdf_is_delta(m, &sh))
+        next_event(s, m, &sh, wo, st->beta, pixel, index, seed, depth, ps, env, shadow);
 
     // Continue the path by sampling the BSDF.
     float3 u = (float3)(path_rand(pixel, index, seed, depth, 3), path_rand2(pixel, index, seed, depth, 4, ps));
@@ -222,6 +232,34 @@ typedef struct {
     floatL tmax;
     intL pending;
 } ShadowLanes;
+
+#if defined(LANE_LAMBERT) && defined(HAS_ENV_SAMPLING)
+// The environment's light samples of the lanes that pick it for next-event estimation, drawn
+// together in vector form (sample_environment_l) for next_event.
+typedef struct {
+    v3 wi, li;
+    floatL pdf;
+    intL lanes;  // the lanes that pick the environment
+} EnvSamples;
+
+// Lane j's sample, if it picked the environment, in *ls: its address, else null.
+inline const LightSample* env_lane_sample(const EnvSamples* e, int j, LightSample* ls) {
+    if (!e || !lane_i(e->lanes, j)) return 0;
+    ls->wi = v3_lane(e->wi, j);
+    ls->li = v3_lane(e->li, j);
+    ls->pdf = lane_f(e->pdf, j);
+    ls->delta = false;
+    ls->infinite = true;
+    return ls;
+}
+#define ENV_SAMPLES_ARG , const EnvSamples* env
+#define ENV_ARG(e) , (e)
+#define ENV_LANE(env, j, ls) env_lane_sample(env, j, ls)
+#else
+#define ENV_SAMPLES_ARG
+#define ENV_ARG(e)
+#define ENV_LANE(env, j, ls) 0
+#endif
 
 #ifdef LANE_LAMBERT
 // The paths of a work-item's lanes as vectors, one lane per path: the vector vertex
@@ -341,11 +379,12 @@ inline void set_shadow_lane(ShadowLanes* sl, int j, const ShadowTest* st) {
 // Their shadow segments go to sl (pending), other lanes' entries are left as they are.
 inline intL general_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL lanes, floatL t, floatL b1,
                              floatL b2, intL kind, intL index, float3 background, intL pixel, uint seed,
-                             PathSampler ps) {
+                             PathSampler ps ENV_SAMPLES_ARG) {
     intL ending = (intL)(0);
     FOR_EACH_LANE(j, lanes) {
         Hit h = {lane_f(t, j), lane_f(b1, j), lane_f(b2, j), lane_i(kind, j), lane_i(index, j)};
         ShadowTest sh;
+        LightSample env_j;
 #ifdef LANE_LAMBERT
         PathState st = lane_state(P, j);
         PathState* state = &st;
@@ -353,7 +392,7 @@ inline intL general_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL
         PathState* state = &P->st[j];
 #endif
         bool goes_on = path_vertex(s, state, &h, h.kind != PRIM_NONE, background, (uint)lane_i(pixel, j),
-                                   lane_sample(P, j), seed, ps, &sh);
+                                   lane_sample(P, j), seed, ps, ENV_LANE(env, j, &env_j), &sh);
 #ifdef LANE_LAMBERT
         set_lane_state(P, j, &st);
 #endif
@@ -428,11 +467,15 @@ inline intL cdf_search_l(__global const float* cdf, intL first, intL count, floa
 }
 
 #ifdef HAS_ENV_SAMPLING
-// lights.cl's environment_arrival in lanes (for the lanes of `lanes`; the others measure +z):
-// the radiance arriving along -d from the lat-long environment and the density with which
-// sample_environment draws d. The operations of envmap.cl's environment_frame, latlong_st and
-// latlong_radiance (texture.cl's image_nearest or image_bilinear, repeating) and of
-// lights.cl's latlong_pdf, in their order; atan2pi and acospi are the library's, lane by lane.
+// The lat-long environment in lanes: lights.cl's environment_arrival and sample_environment,
+// each lane performing their operations in their order (envmap.cl's environment_frame,
+// latlong_st and latlong_radiance with texture.cl's image_nearest or image_bilinear,
+// repeating; lights.cl's latlong_pdf, cdf_search_guided, latlong_direction and
+// latlong_cell_pdf), so every lane gives the scalar functions' bits. Their gathers issue every
+// lane's texel and table reads together, where lane after lane the cache misses came one after
+// another. atan2pi and acospi stay the library's, lane by lane (the vector builtins gave the
+// same bits on this project's AVX-512 CPU and 0.97 of matpreview's time, but nothing promises
+// that everywhere).
 inline v3 texels_l(__global const float4* texels, int4 img, intL c, intL r) {
     return gather_v3(texels, img.y + r * img.z + c);
 }
@@ -441,44 +484,18 @@ inline intL wrap_repeat_near_l(intL i, int n) {  // texture.cl's wrap_index_near
     k = k < 0 ? (intL)(0) : k;  // clamp: max, then min
     return n - 1 < k ? (intL)(n - 1) : k;
 }
-inline v3 environment_arrival_l(const Scene* s, v3 d, intL lanes, floatL* pdf) {
+inline intL min_i_l(intL a, int b) { return b < a ? (intL)(b) : a; }  // builtins.cl's min
+
+// latlong_radiance at (st_x, st_y).
+inline v3 latlong_radiance_l(const Scene* s, floatL st_x, floatL st_y) {
     __global const Environment* env = s->maps.env;
-    d = v3_select(lanes, d, v3_make((floatL)(0.0f), (floatL)(0.0f), (floatL)(1.0f)));
-    v3 m = v3_normalize(v3_make(v3_dot(v3_splat(env->rot[0].xyz), d), v3_dot(v3_splat(env->rot[1].xyz), d),
-                                v3_dot(v3_splat(env->rot[2].xyz), d)));
-    floatL st_x, st_y;
-    FOR_EACH_LANE(j, lanes) {
-        float2 st = latlong_st(v3_lane(m, j));
-        set_lane_f(&st_x, j, st.x);
-        set_lane_f(&st_y, j, st.y);
-    }
-    st_x = lanes ? st_x : (floatL)(0.5f);
-    st_y = lanes ? st_y : (floatL)(0.5f);
-
-    // latlong_pdf
-    __global const float* cdf = s->maps.env_cdf;
-    int rows = as_int(cdf[0]), cols = as_int(cdf[1]);
-    intL i = TO_INTL(st_x * (float)cols), k = TO_INTL(st_y * (float)rows);
-    i = i < 0 ? (intL)(0) : i;
-    i = cols - 1 < i ? (intL)(cols - 1) : i;
-    k = k < 0 ? (intL)(0) : k;
-    k = rows - 1 < k ? (intL)(rows - 1) : k;
-    intL first = 2 + rows + k * cols;
-    floatL p_row = gather_f(cdf, 2 + k) - (k > 0 ? gather_f(cdf, 1 + k) : (floatL)(0.0f));
-    floatL p_col = gather_f(cdf, first + i) - (i > 0 ? gather_f(cdf, first + i - 1) : (floatL)(0.0f));
-    floatL sin_theta = sqrt_l(m.x * m.x + m.z * m.z);
-    *pdf = sin_theta > 0.0f ? p_row * p_col * (float)(rows * cols) / (2.0f * M_PI_F * M_PI_F * sin_theta)
-                            : (floatL)(0.0f);
-
-    // latlong_radiance
     int4 img = env->face[0];
     if (env->info.z) st_y = (st_y * ((float)img.w - 1.0f) + 0.5f) / (float)img.w;
     v3 c;
     if (env->info.y == FILTER_NEAREST) {
         floatL u = st_x - floor(st_x), v = st_y - floor(st_y);
-        intL col = TO_INTL(u * (float)img.z), row = TO_INTL(v * (float)img.w);
-        c = texels_l(s->maps.texels, img, img.z - 1 < col ? (intL)(img.z - 1) : col,
-                     img.w - 1 < row ? (intL)(img.w - 1) : row);
+        c = texels_l(s->maps.texels, img, min_i_l(TO_INTL(u * (float)img.z), img.z - 1),
+                     min_i_l(TO_INTL(v * (float)img.w), img.w - 1));
     } else {
         floatL x = (st_x - floor(st_x)) * (float)img.z - 0.5f;
         floatL y = (st_y - floor(st_y)) * (float)img.w - 0.5f;
@@ -493,6 +510,93 @@ inline v3 environment_arrival_l(const Scene* s, v3 d, intL lanes, floatL* pdf) {
         c = v3_add(v3_scale(bottom, 1.0f - fy), v3_scale(top, fy));
     }
     return v3_mul(c, v3_splat(env->scale.xyz));
+}
+
+// latlong_cell_pdf.
+inline floatL latlong_cell_pdf_l(floatL p_cell, int rows, int cols, floatL sin_theta) {
+    return sin_theta > 0.0f ? p_cell * (float)(rows * cols) / (2.0f * M_PI_F * M_PI_F * sin_theta) : (floatL)(0.0f);
+}
+
+// environment_arrival for the lanes of `lanes` (the others measure +z): the radiance arriving
+// along -d and (*pdf) the density with which sample_environment draws d.
+inline v3 environment_arrival_l(const Scene* s, v3 d, intL lanes, floatL* pdf) {
+    __global const Environment* env = s->maps.env;
+    d = v3_select(lanes, d, v3_make((floatL)(0.0f), (floatL)(0.0f), (floatL)(1.0f)));
+    v3 m = v3_normalize(v3_make(v3_dot(v3_splat(env->rot[0].xyz), d), v3_dot(v3_splat(env->rot[1].xyz), d),
+                                v3_dot(v3_splat(env->rot[2].xyz), d)));
+    floatL st_x = (floatL)(0.5f), st_y = (floatL)(0.5f);
+    FOR_EACH_LANE(j, lanes) {
+        float2 st = latlong_st(v3_lane(m, j));
+        set_lane_f(&st_x, j, st.x);
+        set_lane_f(&st_y, j, st.y);
+    }
+    // latlong_pdf
+    __global const float* cdf = s->maps.env_cdf;
+    int rows = as_int(cdf[0]), cols = as_int(cdf[1]);
+    intL i = TO_INTL(st_x * (float)cols), k = TO_INTL(st_y * (float)rows);
+    i = min_i_l(i < 0 ? (intL)(0) : i, cols - 1);
+    k = min_i_l(k < 0 ? (intL)(0) : k, rows - 1);
+    intL first = 2 + rows + k * cols;
+    floatL p_row = gather_f(cdf, 2 + k) - (k > 0 ? gather_f(cdf, 1 + k) : (floatL)(0.0f));
+    floatL p_col = gather_f(cdf, first + i) - (i > 0 ? gather_f(cdf, first + i - 1) : (floatL)(0.0f));
+    *pdf = latlong_cell_pdf_l(p_row * p_col, rows, cols, sqrt_l(m.x * m.x + m.z * m.z));
+    return latlong_radiance_l(s, st_x, st_y);
+}
+
+// cdf_search_guided in every lane: count entries from cdf[first], the guide from `guide`.
+inline intL cdf_search_guided_l(__global const float* cdf, intL first, int count, __global const int* guide,
+                                intL guide_first, floatL u) {
+    intL k = guide_first + min_i_l(TO_INTL(u * (float)count), count - 1);
+    intL lo = gather_i(guide, k), hi = gather_i(guide, k + 1);
+    for (intL open = lo < hi; ANY_L(open); open = lo < hi) {  // cdf_search_between
+        intL mid = (lo + hi) >> 1;
+        intL below = gather_f(cdf, first + mid) < u;
+        lo = (open & below) ? mid + 1 : lo;
+        hi = (open & !below) ? mid : hi;
+    }
+    return lo;
+}
+
+// floatL clamp(x, 0, 0x1.fffffep-1f) as builtins.cl orders it (max, then min).
+inline floatL clamp_below_one_l(floatL x) {
+    x = x < 0.0f ? (floatL)(0.0f) : x;
+    return 0x1.fffffep-1f < x ? (floatL)(0x1.fffffep-1f) : x;
+}
+
+// next_event's light pick for the lanes of `lanes` and, for those that pick the environment,
+// sample_environment at the light sample's random numbers (without the point, which needs the
+// vertex: next_event adds it).
+inline EnvSamples env_samples_l(const Scene* s, intL lanes, uintL upix, uintL sample, uint seed, intL depth,
+                                PathSampler ps) {
+    EnvSamples e;
+    int n = NEE_LIGHTS(s);
+    floatL pick = path_rand_l(upix, sample, seed, depth, 0);
+    e.lanes = lanes & (min_i_l(TO_INTL(pick * (float)n), n - 1) == s->num_lights);
+    if (!ANY_L(e.lanes)) return e;
+    floatL ux, uy;
+    path_rand2_l(upix, sample, seed, depth, 1, ps, &ux, &uy);
+    __global const float* cdf = s->maps.env_cdf;
+    int rows = as_int(cdf[0]), cols = as_int(cdf[1]);
+    __global const int* guides = (__global const int*)(cdf + 2 + rows + rows * cols);
+    intL j = cdf_search_guided_l(cdf, (intL)(2), rows, guides, (intL)(0), ux);
+    floatL r0 = j > 0 ? gather_f(cdf, 1 + j) : (floatL)(0.0f), r1 = gather_f(cdf, 2 + j);
+    floatL fy = clamp_below_one_l((ux - r0) / fmax_l(r1 - r0, (floatL)(FLT_MIN)));
+    intL first = 2 + rows + j * cols;
+    intL i = cdf_search_guided_l(cdf, first, cols, guides, (rows + 1) + j * (cols + 1), uy);
+    floatL c0 = i > 0 ? gather_f(cdf, first + i - 1) : (floatL)(0.0f), c1 = gather_f(cdf, first + i);
+    floatL fx = clamp_below_one_l((uy - c0) / fmax_l(c1 - c0, (floatL)(FLT_MIN)));
+    floatL st_x = (TO_FLOATL(i) + fx) / (float)cols, st_y = (TO_FLOATL(j) + fy) / (float)rows;
+    // latlong_direction
+    floatL cos_theta, cos_phi;
+    floatL sin_theta = sin_cos_small_l(M_PI_F * (1.0f - st_y), &cos_theta);
+    floatL sin_phi = sin_cos_small_l(M_PI_F * (1.0f - 2.0f * st_x), &cos_phi);
+    v3 m = v3_make(sin_theta * sin_phi, cos_theta, sin_theta * cos_phi);
+    __global const Environment* env = s->maps.env;  // back to the world: rot is a rotation
+    e.wi = v3_normalize(v3_add(v3_add(v3_scale(v3_splat(env->rot[0].xyz), m.x), v3_scale(v3_splat(env->rot[1].xyz), m.y)),
+                               v3_scale(v3_splat(env->rot[2].xyz), m.z)));
+    e.li = latlong_radiance_l(s, st_x, st_y);
+    e.pdf = latlong_cell_pdf_l((r1 - r0) * (c1 - c0), rows, cols, sin_theta);
+    return e;
 }
 #endif
 
@@ -823,13 +927,18 @@ inline intL lambert_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL
     // on the lane's SurfaceHit.
     if (NEE_LIGHTS(s) > 0 && ANY_L(nee)) {
         ShadowLanes shadows = *sl;  // addressed by lane: a copy, so the caller's stays in registers
+#ifdef HAS_ENV_SAMPLING
+        EnvSamples env_nee = env_samples_l(s, nee, upix, sample, seed, depth, ps);
+        const EnvSamples* env = &env_nee;
+#endif
         FOR_EACH_LANE(j, nee) {
+            LightSample env_j;
             SurfaceHit sh = lane_surface_hit(s, j, p, perr, ng, n, front, m, lane_i(tri, j), lane_f(b1, j), lane_f(b2, j));
             sh.time = lane_f(P->time, j);
             ShadowTest st;
             st.pending = 0;
             next_event(s, &s->materials[sh.material], &sh, v3_lane(wo, j), v3_lane(beta, j), (uint)lane_i(pixel, j),
-                       (uint)lane_i(as_intL(sample), j), seed, lane_i(depth, j), ps, &st);
+                       (uint)lane_i(as_intL(sample), j), seed, lane_i(depth, j), ps, ENV_LANE(env, j, &env_j), &st);
             if (st.pending) set_shadow_lane(&shadows, j, &st);
         }
         *sl = shadows;
@@ -1074,14 +1183,19 @@ __kernel void render_path(SCENE_PARAMS, FILM_PARAMS) {
             // slower than with the vector vertex alone, benchmarks/ab_commits.py).
             PathLanes lanes = P;
             ShadowLanes shadows = sl;
+#ifdef HAS_ENV_SAMPLING
+            EnvSamples env_rest = env_samples_l(&s, rest, as_uintL(pixel), P.index, seed, P.depth, ps);
+            const EnvSamples* env = &env_rest;
+#endif
             ending = ending | general_vertices(&s, &lanes, &shadows, rest, t, b1, b2, kind, index, background, pixel,
-                                               seed, ps);
+                                               seed, ps ENV_ARG(env));
             P = lanes;
             sl = shadows;
         }
 #else
         if (ANY_L(rest))
-            ending = ending | general_vertices(&s, &P, &sl, rest, t, b1, b2, kind, index, background, pixel, seed, ps);
+            ending = ending | general_vertices(&s, &P, &sl, rest, t, b1, b2, kind, index, background, pixel, seed,
+                                               ps ENV_ARG(0));
 #endif
         // Next-event estimation's shadow rays, all lanes at once (a shadow ray keeps its
         // vertex's time, which the next ray shares).

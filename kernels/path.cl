@@ -15,8 +15,8 @@
 // camera of the scalar code, and the same operations in the same order at every width, so
 // every width renders the same image (tests compare them). Lanes that hit a Lambertian
 // triangle (LANE_LAMBERT) shade together in vector form instead (lambert_vertices, the same
-// operations lane-wise), and sample point, directional and triangle lights in vector form
-// too (LANE_LIGHTS, lambert_next_event).
+// operations lane-wise), and sample point, directional and triangle lights and a lat-long
+// environment in vector form too (LANE_LIGHTS, lambert_next_event).
 // requires: types.cl sampling.cl camera.cl scene.cl bvh.cl optics.cl lights.cl bsdf.cl film.cl lanes.cl packet.cl
 
 #ifndef MAX_DEPTH
@@ -31,9 +31,6 @@
 // integrator picks among its emitters.
 #ifdef HAS_ENV_SAMPLING
 #define NEE_LIGHTS(s) ((s)->num_lights + 1)
-#if defined(LANE_LIGHTS)
-#error "LANE_LIGHTS samples the scene's lights only (clrender/methods/path.py vector_lights)"
-#endif
 #else
 #define NEE_LIGHTS(s) ((s)->num_lights)
 #endif
@@ -563,18 +560,11 @@ inline floatL clamp_below_one_l(floatL x) {
     return 0x1.fffffep-1f < x ? (floatL)(0x1.fffffep-1f) : x;
 }
 
-// next_event's light pick for the lanes of `lanes` and, for those that pick the environment,
-// sample_environment at the light sample's random numbers (without the point, which needs the
+// sample_environment at (ux, uy) for the lanes of `lanes` (without the point, which needs the
 // vertex: next_event adds it).
-inline EnvSamples env_samples_l(const Scene* s, intL lanes, uintL upix, uintL sample, uint seed, intL depth,
-                                PathSampler ps) {
+inline EnvSamples sample_environment_l(const Scene* s, floatL ux, floatL uy, intL lanes) {
     EnvSamples e;
-    int n = NEE_LIGHTS(s);
-    floatL pick = path_rand_l(upix, sample, seed, depth, 0);
-    e.lanes = lanes & (min_i_l(TO_INTL(pick * (float)n), n - 1) == s->num_lights);
-    if (!ANY_L(e.lanes)) return e;
-    floatL ux, uy;
-    path_rand2_l(upix, sample, seed, depth, 1, ps, &ux, &uy);
+    e.lanes = lanes;
     __global const float* cdf = s->maps.env_cdf;
     int rows = as_int(cdf[0]), cols = as_int(cdf[1]);
     __global const int* guides = (__global const int*)(cdf + 2 + rows + rows * cols);
@@ -597,6 +587,23 @@ inline EnvSamples env_samples_l(const Scene* s, intL lanes, uintL upix, uintL sa
     e.li = latlong_radiance_l(s, st_x, st_y);
     e.pdf = latlong_cell_pdf_l((r1 - r0) * (c1 - c0), rows, cols, sin_theta);
     return e;
+}
+
+// next_event's light pick for the lanes of `lanes` and, for those that pick the environment,
+// its sample at the light sample's random numbers.
+inline EnvSamples env_samples_l(const Scene* s, intL lanes, uintL upix, uintL sample, uint seed, intL depth,
+                                PathSampler ps) {
+    int n = NEE_LIGHTS(s);
+    floatL pick = path_rand_l(upix, sample, seed, depth, 0);
+    intL env = lanes & (min_i_l(TO_INTL(pick * (float)n), n - 1) == s->num_lights);
+    if (!ANY_L(env)) {
+        EnvSamples none;
+        none.lanes = env;
+        return none;
+    }
+    floatL ux, uy;
+    path_rand2_l(upix, sample, seed, depth, 1, ps, &ux, &uy);
+    return sample_environment_l(s, ux, uy, env);
 }
 #endif
 
@@ -732,8 +739,9 @@ inline SurfaceHit lane_surface_hit(const Scene* s, int j, v3 p, v3 perr, v3 ng, 
 #ifdef LANE_LIGHTS
 // next_event, in vector form, for the lanes of `nee`: Lambertian vertices at p (error bound
 // perr, geometric normal ng and shading normal n facing the ray) of paths carrying beta. Every
-// light is a point light without a cone, a directional light or a triangle area light of
-// untextured emission (LANE_LIGHTS: clrender/methods/path.py vector_lights), each lane
+// light is a point light without a cone, a directional light, a triangle area light of
+// untextured emission or the sampled lat-long environment (sample_environment_l; LANE_LIGHTS:
+// clrender/methods/path.py vector_lights), each lane
 // performing sample_one_light's and next_event's operations in their order. Writes sl for
 // every lane, pending for the lanes whose sample adds light when its segment is clear.
 // (Inlined: as a call, with its vectors passed through memory, the Cornell box ran 1.05x slower.)
@@ -744,13 +752,20 @@ inline __attribute__((always_inline)) void lambert_next_event(const Scene* s, v3
     floatL pick = path_rand_l(upix, sample, seed, depth, 0);
     floatL ux, uy;
     path_rand2_l(upix, sample, seed, depth, 1, ps, &ux, &uy);
-    intL light = TO_INTL(pick * (float)s->num_lights);
-    light = light < s->num_lights - 1 ? light : (intL)(s->num_lights - 1);  // min as builtins.cl
+    int n_lights = NEE_LIGHTS(s);
+    intL light = TO_INTL(pick * (float)n_lights);
+    light = light < n_lights - 1 ? light : (intL)(n_lights - 1);  // min as builtins.cl
+#ifdef HAS_ENV_SAMPLING
+    intL env = nee & (light == s->num_lights);  // the environment, after the scene's lights
+    light = env ? (intL)(0) : light;  // (their rows read light 0's, unused)
+#else
+    intL env = (intL)(0);
+#endif
     __global const float4* rows = (__global const float4*)s->lights;
 #ifdef LANE_DELTA_LIGHTS
     // pos_type (row 0): position or direction, and the kind; power (row 1).
     floatL kind = gather_f((__global const float*)s->lights, 4 * LIGHT_ROWS * light + 3);
-    intL directional = kind == (float)LIGHT_DIRECTIONAL, point = kind == (float)LIGHT_POINT;
+    intL directional = !env & (kind == (float)LIGHT_DIRECTIONAL), point = !env & (kind == (float)LIGHT_POINT);
 #else
     intL directional = (intL)(0), point = (intL)(0);  // triangle area lights only
 #endif
@@ -776,9 +791,17 @@ inline __attribute__((always_inline)) void lambert_next_event(const Scene* s, v3
     }
     floatL pdf = (floatL)(1.0f);
     intL lit = nee;
+#ifdef HAS_ENV_SAMPLING
+    if (ANY_L(env)) {  // sample_environment_l: along wi without end
+        EnvSamples e = sample_environment_l(s, ux, uy, env);
+        wi = v3_select(env, e.wi, wi);
+        li = v3_select(env, e.li, li);
+        pdf = env ? e.pdf : pdf;
+    }
+#endif
 #ifdef HAS_AREA_LIGHTS
     // Triangle area lights: one of the light's triangles by area (the cdf), a point on it.
-    intL area = nee & !directional & !point;
+    intL area = nee & !directional & !point & !env;
     if (ANY_L(area)) {
         // The shape record (row 2): first, count (int bits), area, material; other lanes read
         // light 0's cdf entry and material 0, unused.
@@ -824,14 +847,15 @@ inline __attribute__((always_inline)) void lambert_next_event(const Scene* s, v3
     v3 f = lambert_eval_l(m, active, n, ng, wo, wi, &pdf_b);
     floatL cos_i = abs_l(v3_dot(n, wi));
     lit = lit & (max3_l(f) > 0.0f);
-    floatL pdf_l = pdf / (float)s->num_lights;
+    floatL pdf_l = pdf / (float)n_lights;
     floatL w = (directional | point) ? (floatL)(1.0f) : power_heuristic_l(pdf_l, pdf_b);
-    // shadow_ray: spawn_ray along wi for directional lights, spawn_ray_to the sample otherwise
-    // (every surface blocks a path tracer's shadow ray).
-    v3 so = offset_ray_origin_l(p, perr, ng, v3_select(directional, wi, v3_sub(target, p)));
+    // shadow_ray: spawn_ray along wi for directional lights and the environment, spawn_ray_to
+    // the sample otherwise (every surface blocks a path tracer's shadow ray).
+    intL infinite = directional | env;
+    v3 so = offset_ray_origin_l(p, perr, ng, v3_select(infinite, wi, v3_sub(target, p)));
     sl->o = so;
-    sl->d = v3_select(directional, wi, v3_sub(target, so));
-    sl->tmax = directional ? (floatL)(INFINITY) : (floatL)(1.0f - 1e-4f);
+    sl->d = v3_select(infinite, wi, v3_sub(target, so));
+    sl->tmax = infinite ? (floatL)(INFINITY) : (floatL)(1.0f - 1e-4f);
     sl->contribution = v3_scale(v3_mul(v3_mul(beta, f), li), cos_i * w / pdf_l);
     sl->pending = lit;
 }
@@ -920,7 +944,7 @@ inline intL lambert_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL
     // Next-event estimation: one light, chosen uniformly.
     intL nee = go & (max3_l(m.kd) > 0.0f);  // a black Lambertian is a delta BSDF to path_vertex
 #ifdef LANE_LIGHTS
-    if (s->num_lights > 0 && ANY_L(nee))
+    if (NEE_LIGHTS(s) > 0 && ANY_L(nee))
         lambert_next_event(s, p, perr, ng, n, wo, beta, m, active, nee, upix, sample, seed, depth, ps, sl);
 #else
     // Some light is another kind (a spot, a sphere, textured emission): next_event lane by lane

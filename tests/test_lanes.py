@@ -655,14 +655,16 @@ def test_imported_scenes_render_the_same_at_every_width(name: str) -> None:
 def test_latlong_environment_at_every_width(filter_: str, poles: bool, hide: bool) -> None:
     """Mitsuba's matpreview (a lat-long environment sampled as a light, a Lambertian triangle
     among rough plastic and a texture): escaped paths take the environment in vector form
-    (path.cl environment_arrival_l), at either filter, with and without rows on the poles and
-    hide_emitters; every width gives the scalar tracer's bits."""
+    (path.cl environment_arrival_l), lanes on other surfaces draw its light samples together
+    (env_samples_l), Lambertian ones in lambert_next_event, at either filter, with and without
+    rows on the poles and hide_emitters; every width gives the scalar tracer's bits."""
     root = REPO / "tests" / "data" / "mitsuba" / "mitsuba-data"
     scene = clrender.load(root / "docs" / "scenes" / "bsdf_roughplastic_beckmann.xml", allow_paths=[root / "common"])
     env = dataclasses.replace(scene.environment, filter=filter_, poles=poles)
     settings = dataclasses.replace(scene.settings, hide_emitters=hide)
     scene = dataclasses.replace(scene, camera=scene.camera.resized(21, 15), environment=env, settings=settings)
-    assert make_renderer(scene, "path", lanes=8).image_kernel.defines["LANE_LAMBERT"]
+    defines = make_renderer(scene, "path", lanes=8).image_kernel.defines
+    assert defines["LANE_LAMBERT"] and defines["LANE_LIGHTS"]  # the environment in lambert_next_event too
     assert same_images(scene, 3, 5, widths=ALL_WIDTHS).max() > 0
 
 

@@ -33,10 +33,10 @@ def specular_lanes(dscene) -> bool:
 
 def vector_lights(dscene) -> bool:
     """Every light is a point light without a cone, a directional light or a triangle area
-    light whose emission is untextured, and no environment map is sampled as a light
+    light whose emission is untextured, besides a lat-long environment sampled as a light
     (HAS_ENV_SAMPLING, kernels/path.cl NEE_LIGHTS): the vector vertex samples them in vector
     form (kernels/path.cl lambert_next_event)."""
-    if dscene.defines.get("HAS_SPOT_LIGHTS") or dscene.defines.get("HAS_ENV_SAMPLING"):
+    if dscene.defines.get("HAS_SPOT_LIGHTS"):
         return False
     lights = dscene.arrays.lights[: dscene.arrays.num_lights]
     kinds = lights[:, 0, 3]

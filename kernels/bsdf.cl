@@ -342,7 +342,7 @@ float3 surface_eval(__global const Material* m, const SurfaceHit* sh, float3 wo,
             float exponent = m->kd_exponent.w;
             float3 axis = reflect_dir(-wo, n);
             float cos_a = fmax(dot(axis, wi), 0.0f);
-            f += local_w * material_ks(m, sh) * ((exponent + 2.0f) * (0.5f / M_PI_F) * pow(cos_a, exponent));
+            f += local_w * material_ks(m, sh) * ((exponent + 2.0f) * (0.5f / M_PI_F) * unit_pow(cos_a, exponent));
             *pdf += c.glossy * pdf_phong_lobe(axis, exponent, wi);
         }
     }

@@ -28,7 +28,7 @@ float3 local_brdf_kd_ks(float3 kd, float3 ks, float exponent, float3 ns, float3 
     float3 f = kd * (1.0f / M_PI_F);
     if (max3(ks) > 0.0f) {
         float cos_a = dot(reflect_dir(-wl, ns), wv);
-        if (cos_a > 0.0f) f += ks * ((exponent + 2.0f) * (0.5f / M_PI_F) * pow(cos_a, exponent));
+        if (cos_a > 0.0f) f += ks * ((exponent + 2.0f) * (0.5f / M_PI_F) * unit_pow(cos_a, exponent));
     }
     return f * irradiance;
 }

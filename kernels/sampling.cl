@@ -141,7 +141,7 @@ float pdf_phong_lobe(float3 axis, float exponent, float3 w) {
     float e = phong_exponent(exponent);
     float c = fmin(dot(axis, w), 1.0f);
     if (!(c >= 0.0f)) return 0.0f;
-    return (e + 1.0f) * SAMPLING_INV_2PI * pow(c, e);
+    return (e + 1.0f) * SAMPLING_INV_2PI * unit_pow(c, e);
 }
 
 // Inverting the cdf gives cos = u^(1/(n+1)). For large n cos is within an ulp of 1, so sin comes
@@ -152,7 +152,7 @@ float3 sample_phong_lobe(float2 u, float3 axis, float exponent, float* pdf) {
     float log_cos = log(u.x) / (e + 1.0f);
     float cos_t = exp(log_cos);
     float sin_t = sqrt(fmax(0.0f, -expm1(2.0f * log_cos)));
-    *pdf = (e + 1.0f) * SAMPLING_INV_2PI * pow(u.x, e / (e + 1.0f));
+    *pdf = (e + 1.0f) * SAMPLING_INV_2PI * unit_pow(u.x, e / (e + 1.0f));
     return frame_to_world(axis, spherical_direction(sin_t, cos_t, SAMPLING_2PI * u.y));
 }
 

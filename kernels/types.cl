@@ -129,3 +129,17 @@ typedef struct {
 
 inline float comp3(float3 v, int i) { return i == 0 ? v.x : (i == 1 ? v.y : v.z); }
 inline float max3(float3 v) { return fmax(v.x, fmax(v.y, v.z)); }
+
+// x^y for x in [0, 1] and y >= 0, as the Phong lobes raise cosines (optics.cl, sampling.cl,
+// bsdf.cl): exp2(y log2 x), in double where the device has it (then within an ulp of the
+// exact power), else in float (about |y log2 x| ulps: tests/test_kernel_numerics.py). PoCL's
+// pow takes the extended-precision route of the general case: 19 % of textured_box.toml's
+// path-tracing time.
+inline float unit_pow(float x, float y) {
+    if (y == 0.0f) return 1.0f;  // pow(x, 0) is 1 for every x
+#ifdef cl_khr_fp64
+    return (float)exp2((double)y * log2((double)x));
+#else
+    return exp2(y * log2(x));
+#endif
+}

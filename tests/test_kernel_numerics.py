@@ -357,3 +357,61 @@ def test_rand_unit_decorrelated(grid):
     expected = n / 256
     chi2 = ((h - expected) ** 2 / expected).sum()
     assert chi2 < 370, chi2  # 99.99 % quantile of chi^2(255) is about 366
+
+
+UNIT_POW_SRC = r"""
+__kernel void unit_pow_k(__global const float* x, __global const float* y, __global float* out) {
+    int i = get_global_id(0);
+    out[i] = unit_pow(x[i], y[i]);
+}
+"""
+
+
+def _unit_pow(device, x: np.ndarray, y: np.ndarray, fp64: bool) -> np.ndarray:
+    """types.cl's unit_pow as the device builds it, or (fp64=False) as a device without
+    doubles does."""
+    import pyopencl as cl
+
+    from clrender.program import assemble
+
+    out = np.zeros_like(x)
+    if fp64:
+        return run_kernel(UNIT_POW_SRC, ["types.cl"], "unit_pow_k", [x, y, out], len(x), device=device)[2]
+    source = "#undef cl_khr_fp64\n" + assemble(["types.cl"], UNIT_POW_SRC)
+    kernel = cl.Program(device.context, source).build(options=["-cl-std=CL1.2"]).unit_pow_k
+    mf = cl.mem_flags
+    bufs = [cl.Buffer(device.context, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=a) for a in (x, y, out)]
+    kernel(device.queue, (len(x),), None, *bufs)
+    cl.enqueue_copy(device.queue, out, bufs[2])
+    return out
+
+
+@pytest.mark.parametrize("fp64", [True, False], ids=["fp64", "fp32"])
+def test_unit_pow_is_pow_on_the_unit_interval(device, fp64):
+    """x^y for the Phong lobes' cosines (x in [0, 1], y >= 0): with doubles within an ulp of the
+    float64 power; in float32 within the error exp2(y log2 x) carries (about y log2 x ulps).
+    Edge cases: y = 0 gives 1 (even at x = 0 and NaN), x = 0 gives 0, x = 1 gives 1 for any y."""
+    if fp64 and not device.has_fp64:
+        pytest.skip("device has no cl_khr_fp64")
+    rng = np.random.default_rng(5)
+    n = 20000
+    x = np.concatenate([rng.random(n // 2), 1 - rng.random(n // 4) * 1e-6, rng.random(n // 4) ** 8]).astype(np.float32)
+    y = np.concatenate([10 ** rng.uniform(-3, 4, n // 2), 10 ** rng.uniform(0, 7, n // 4), rng.random(n // 4)])
+    y = y.astype(np.float32)
+    edge_x = np.array([0, 0, np.nan, 1, 1, 0.5, 0.25, 1e-30, 0.999], np.float32)
+    edge_y = np.array([0, 3, 0, 1e30, 0.5, 1, 2, 1, 1e30], np.float32)
+    x, y = np.concatenate([x, edge_x]), np.concatenate([y, edge_y])
+    got = _unit_pow(device, x, y, fp64).astype(np.float64)
+    with np.errstate(invalid="ignore"):
+        ref = np.power(x.astype(np.float64), y.astype(np.float64))
+    ref[y == 0] = 1.0
+    normal = ref >= np.finfo(np.float32).tiny
+    rel = np.abs(got[normal] - ref[normal]) / ref[normal]
+    if fp64:
+        assert rel.max() <= 2.0**-23
+    else:
+        with np.errstate(invalid="ignore"):  # (the NaN edge case: y = 0)
+            exponent = np.nan_to_num(np.abs(y * np.log2(np.maximum(x, 1e-45))))[normal]
+        assert (rel <= (4 + exponent) * 2.0**-23).all()  # ln 2 |y log2 x| (1.5 ulp) + exp2's ulp
+    assert (np.abs(got[~normal] - ref[~normal]) <= 2.0**-126).all()  # tiny results stay tiny
+    np.testing.assert_array_equal(got[-9:][[0, 1, 2, 3, 4, 5, 6, 8]], [1, 0, 1, 1, 1, 0.5, 0.0625, 0])

@@ -312,9 +312,10 @@ def _material_flags(m: Material) -> int:
 
 
 def is_lambert(m: Material) -> bool:
-    """The BSDF is kd / pi and nothing else, with constant kd and emission: what the path
-    tracer's vector vertex (kernels/path.cl lambert_vertices) shades."""
-    plain = not (m.fresnel or m.plastic or m.thin or m.textures or m.blend is not None or m.eta is not None)
+    """The BSDF is kd / pi and nothing else, kd constant or textured, emission constant: what
+    the path tracer's vector vertex (kernels/path.cl lambert_vertices) shades."""
+    textured = set(m.textures) - {"kd"}
+    plain = not (m.fresnel or m.plastic or m.thin or textured or m.blend is not None or m.eta is not None)
     return plain and m.opacity >= 1.0 and not (np.any(m.kr) or np.any(m.kt) or np.any(m.ks))
 
 

@@ -719,7 +719,7 @@ inline SurfaceHit lane_surface_hit(const Scene* s, int j, v3 p, v3 perr, v3 ng, 
     sh.perr = v3_lane(perr, j);
     sh.ng = v3_lane(ng, j);
     sh.ns = v3_lane(ns, j);
-    sh.uv = (float2)(b1, b2);  // a MAT_LAMBERT material reads no texture
+    sh.uv = (float2)(b1, b2);  // (the Lambertian BSDF reads kd alone: m's, textured or not)
     sh.front = lane_i(front, j) != 0;
     sh.material = s->tri_mat[tri];
 #ifdef HAS_TEXTURES
@@ -890,8 +890,8 @@ inline __attribute__((always_inline)) intL continue_paths(PathLanes* P, intL sca
 }
 
 // path_vertex, in vector form, for the lanes of `vec`: each hit a triangle whose material is
-// MAT_LAMBERT, in a LANE_LAMBERT scene (clrender/methods/path.py lambert_lanes: nothing
-// moves). Light sampling is vector code where every light is a point, directional or triangle
+// MAT_LAMBERT (kd / pi, kd constant or textured), in a LANE_LAMBERT scene
+// (clrender/methods/path.py lambert_lanes: nothing moves). Light sampling is vector code where every light is a point, directional or triangle
 // area light (LANE_LIGHTS: lambert_next_event), else next_event lane by lane. Each lane performs
 // path_vertex's operations in its order, so the image is the one path_vertex renders; tests
 // compare them. Runs before general_vertices: writes sl for every lane, pending for its own.
@@ -905,11 +905,27 @@ inline intL lambert_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL
     intL hit = vec, ending = (intL)(0);
     intL tri = hit ? index : (intL)(0);
     Corners c = gather_corners(s, tri);
-    LambertLanes m = gather_materials(s, gather_i(s->tri_mat, tri));
+    intL mat = gather_i(s->tri_mat, tri);
+    LambertLanes m = gather_materials(s, mat);
     v3 p, perr, ng;
     intL front;
     lanes_surface(c, b1, b2, d, &p, &perr, &ng, &front);
     intL active = front | m.two_sided;
+#ifdef HAS_TEXTURES
+    // A textured kd (MAT_LAMBERT allows one): surface_at's texture_surface lane by lane, at the
+    // point and the outward normal surface_point gave, for the lanes whose kd has a texture.
+    intL textured = hit & (gather_i((__global const int*)s->maps.mat_tex, 4 * mat) >= 0);
+    FOR_EACH_LANE(j, textured) {
+        Hit hj = {0.0f, lane_f(b1, j), lane_f(b2, j), PRIM_TRIANGLE, lane_i(tri, j)};
+        SurfaceHit sh;
+        sh.p = v3_lane(p, j);
+        float3 ngj = v3_lane(ng, j);
+        sh.ng = lane_i(front, j) ? ngj : -ngj;
+        sh.material = lane_i(mat, j);
+        texture_surface(&s->maps, &s->materials[sh.material], &hj, &sh);
+        v3_set_lane(&m.kd, j, sh.kd);
+    }
+#endif
 
     // Emission, MIS-weighted against light sampling for BSDF-sampled hits.
     v3 le = v3_select(active, m.emission, v3_splat((float3)(0.0f)));

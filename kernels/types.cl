@@ -68,8 +68,8 @@ typedef struct {
 #define MAT_MASK 256      // params.w is the opacity: the rest of the light passes through untouched
 #define MAT_BLEND 512     // (1 - w) this material's BSDF + w another's (Mitsuba's blendbsdf): w in
                           // eta.w, the other's offset from this record in k.w (int bits)
-#define MAT_LAMBERT 1024  // the BSDF is kd / pi alone, kd and emission untextured (the path tracer's
-                          // vector vertex, kernels/path.cl lambert_vertices)
+#define MAT_LAMBERT 1024  // the BSDF is kd / pi alone, kd constant or textured, emission untextured
+                          // (the path tracer's vector vertex, kernels/path.cl lambert_vertices)
 #define MAT_SPECULAR 2048  // delta lobes only (a smooth dielectric, or a mirror of kr alone), untextured,
                            // not emitting (kernels/path.cl specular_vertices)
 

@@ -463,13 +463,14 @@ def test_scenes_without_a_tree(shapes: list) -> None:
         ("tests/data/mitsuba/materials.xml", True, True, True),  # glass, a mirror, a rough metal
         ("tests/data/mitsuba/conductors.xml", True, True, False),  # conductors' Fresnel terms: lane by lane
         ("tests/data/mitsuba/sheets.xml", True, False, False),  # spot lights: light samples lane by lane
-        ("scenes/textured_box.toml", False, True, False),  # textured materials read textures: lane by lane
-        ("scenes/env_sphere.toml", False, True, False),  # no triangle
+        ("scenes/textured_box.toml", True, True, False),  # a textured kd: its texture lane by lane in the vector vertex
+        ("scenes/env_sphere.toml", True, True, False),  # spheres, and a quad of textured kd
         ("scenes/distributed.toml", False, True, False),  # moving spheres: every lane alone
     ],
 )
 def test_vector_vertices_where_they_apply(device, name: str, lambert: bool, lane_lights: bool, specular: bool) -> None:
-    """Vector Lambertian vertices wherever a MAT_LAMBERT triangle is and nothing moves; their
+    """Vector Lambertian vertices wherever a MAT_LAMBERT triangle (kd constant or textured) is
+    and nothing moves; their
     light samples in vector form where every light is a point, directional or (untextured)
     triangle area light; vector specular vertices where a smooth dielectric or a plain mirror
     is hit as well."""
@@ -666,6 +667,23 @@ def test_latlong_environment_at_every_width(filter_: str, poles: bool, hide: boo
     defines = make_renderer(scene, "path", lanes=8).image_kernel.defines
     assert defines["LANE_LAMBERT"] and defines["LANE_LIGHTS"]  # the environment in lambert_next_event too
     assert same_images(scene, 3, 5, widths=ALL_WIDTHS).max() > 0
+
+
+def test_textured_lambert_seen_from_inside(tmp_path) -> None:
+    """A textured kd in the vector vertex (texture_surface lane by lane): a two-sided checkered
+    box mapped by its faces (uv_mapping "box", which reads the outward normal's sign) seen
+    from inside, so every hit is on a back side; every width gives the scalar tracer's bits."""
+    path = tmp_path / "inside.toml"
+    path.write_text(
+        "[camera]\neye = [0.2, 0.1, 0.3]\nlook_at = [1, -0.5, -1]\nfov = 80\nwidth = 21\nheight = 17\n"
+        '[materials.checks]\nkd = { procedural = "checker", checks = 4, colors = [0.2, 0.8] }\ntwo_sided = true\n'
+        '[[shapes]]\ntype = "box"\nmin = [-1, -1, -1]\nmax = [1, 1, 1]\nmaterial = "checks"\nuv_mapping = "box"\n'
+        '[[lights]]\ntype = "point"\nposition = [0, 0.5, 0]\nintensity = [2, 2, 2]\n'
+    )
+    scene = clrender.load(path)
+    assert make_renderer(scene, "path", lanes=8).image_kernel.defines["LANE_LAMBERT"]
+    img = same_images(scene, 4, 3)
+    assert img.std() > 0.05 * img.mean()  # the checks show
 
 
 # Whitted and distributed ray tracing on the lane core (kernels/whitted.cl: camera rays as packets).

@@ -113,6 +113,17 @@ typedef struct {
     int skip;         // hide_emitters: emitters the camera ray passed through
 } PathState;
 
+// With a sampled environment, next_event and path_vertex take the environment's light sample
+// drawn beforehand (null: draw it there); other scenes compile them without the parameter
+// (with it, unused, cornell_caustic took 1.09x the time: the calls changed).
+#ifdef HAS_ENV_SAMPLING
+#define ENV_SAMPLE_PARAM , const LightSample* env
+#define ENV_SAMPLE_PASS(x) , (x)
+#else
+#define ENV_SAMPLE_PARAM
+#define ENV_SAMPLE_PASS(x)
+#endif
+
 // A light sample waiting for its shadow ray: the contribution it adds if the segment is clear.
 typedef struct {
     Ray ray;
@@ -125,12 +136,12 @@ typedef struct {
 // `env`, when not null, is what sample_environment draws here for the light sample's random
 // numbers, drawn beforehand (the lanes' sample_environment_l); its point is found here.
 void next_event(const Scene* s, __global const Material* m, const SurfaceHit* sh, float3 wo, float3 beta, uint pixel,
-                uint index, uint seed, int depth, PathSampler ps, const LightSample* env, ShadowTest* shadow) {
+                uint index, uint seed, int depth, PathSampler ps ENV_SAMPLE_PARAM, ShadowTest* shadow) {
     float pick = path_rand(pixel, index, seed, depth, 0);
     int n = NEE_LIGHTS(s);
     int i = min((int)(pick * n), n - 1);
-    LightSample ls;
 #ifdef HAS_ENV_SAMPLING
+    LightSample ls;
     if (i == s->num_lights && env) {
         ls = *env;
         ls.point = sh->p + ls.wi;
@@ -140,7 +151,7 @@ void next_event(const Scene* s, __global const Material* m, const SurfaceHit* sh
     }
 #else
     float2 ul = path_rand2(pixel, index, seed, depth, 1, ps);
-    ls = sample_one_light(s, i, sh->p, ul, sh->time);
+    LightSample ls = sample_one_light(s, i, sh->p, ul, sh->time);
 #endif
     if (!(ls.pdf > 0.0f && max3(ls.li) > 0.0f)) return;
     float pdf_b;
@@ -161,7 +172,7 @@ void next_event(const Scene* s, __global const Material* m, const SurfaceHit* sh
 // next_event) and samples the BSDF for the next ray. Returns false when the path ends (escaped, absorbed, depth limit,
 // roulette). The operations and random dimensions are those of the one-loop scalar tracer.
 bool path_vertex(const Scene* s, PathState* st, const Hit* h, bool found, float3 background, uint pixel, uint index,
-                 uint seed, PathSampler ps, const LightSample* env, ShadowTest* shadow) {
+                 uint seed, PathSampler ps ENV_SAMPLE_PARAM, ShadowTest* shadow) {
     shadow->pending = 0;
     int depth = st->depth;
 #ifdef HIDE_EMITTERS
@@ -201,7 +212,7 @@ bool path_vertex(const Scene* s, PathState* st, const Hit* h, bool found, float3
 
     // Next-event estimation: one light, chosen uniformly.
     if (NEE_LIGHTS(s) > 0 && !bsdf_is_delta(m, &sh))
-        next_event(s, m, &sh, wo, st->beta, pixel, index, seed, depth, ps, env, shadow);
+        next_event(s, m, &sh, wo, st->beta, pixel, index, seed, depth, ps ENV_SAMPLE_PASS(env), shadow);
 
     // Continue the path by sampling the BSDF.
     float3 u = (float3)(path_rand(pixel, index, seed, depth, 3), path_rand2(pixel, index, seed, depth, 4, ps));
@@ -251,10 +262,12 @@ inline const LightSample* env_lane_sample(const EnvSamples* e, int j, LightSampl
 }
 #define ENV_SAMPLES_ARG , const EnvSamples* env
 #define ENV_ARG(e) , (e)
-#define ENV_LANE(env, j, ls) env_lane_sample(env, j, ls)
+#define ENV_LANE_DECL(ls) LightSample ls;
+#define ENV_LANE(env, j, ls) env_lane_sample(env, j, &ls)
 #else
 #define ENV_SAMPLES_ARG
 #define ENV_ARG(e)
+#define ENV_LANE_DECL(ls)
 #define ENV_LANE(env, j, ls) 0
 #endif
 
@@ -381,7 +394,7 @@ inline intL general_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL
     FOR_EACH_LANE(j, lanes) {
         Hit h = {lane_f(t, j), lane_f(b1, j), lane_f(b2, j), lane_i(kind, j), lane_i(index, j)};
         ShadowTest sh;
-        LightSample env_j;
+        ENV_LANE_DECL(env_j)
 #ifdef LANE_LAMBERT
         PathState st = lane_state(P, j);
         PathState* state = &st;
@@ -389,7 +402,7 @@ inline intL general_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL
         PathState* state = &P->st[j];
 #endif
         bool goes_on = path_vertex(s, state, &h, h.kind != PRIM_NONE, background, (uint)lane_i(pixel, j),
-                                   lane_sample(P, j), seed, ps, ENV_LANE(env, j, &env_j), &sh);
+                                   lane_sample(P, j), seed, ps ENV_SAMPLE_PASS(ENV_LANE(env, j, env_j)), &sh);
 #ifdef LANE_LAMBERT
         set_lane_state(P, j, &st);
 #endif
@@ -972,13 +985,14 @@ inline intL lambert_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL
         const EnvSamples* env = &env_nee;
 #endif
         FOR_EACH_LANE(j, nee) {
-            LightSample env_j;
+            ENV_LANE_DECL(env_j)
             SurfaceHit sh = lane_surface_hit(s, j, p, perr, ng, n, front, m, lane_i(tri, j), lane_f(b1, j), lane_f(b2, j));
             sh.time = lane_f(P->time, j);
             ShadowTest st;
             st.pending = 0;
             next_event(s, &s->materials[sh.material], &sh, v3_lane(wo, j), v3_lane(beta, j), (uint)lane_i(pixel, j),
-                       (uint)lane_i(as_intL(sample), j), seed, lane_i(depth, j), ps, ENV_LANE(env, j, &env_j), &st);
+                       (uint)lane_i(as_intL(sample), j), seed, lane_i(depth, j), ps ENV_SAMPLE_PASS(ENV_LANE(env, j, env_j)),
+                       &st);
             if (st.pending) set_shadow_lane(&shadows, j, &st);
         }
         *sl = shadows;

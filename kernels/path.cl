@@ -464,9 +464,9 @@ inline floatL power_heuristic_l(floatL a, floatL b) {
     return a2 > 0.0f ? a2 / (a2 + b * b) : (floatL)(0.0f);
 }
 
-// lights.cl's cdf_search in every lane, each in its light's cdf cdf[first .. first + count).
-inline intL cdf_search_l(__global const float* cdf, intL first, intL count, floatL u) {
-    intL lo = (intL)(0), hi = count - 1;
+// lights.cl's cdf_search_between in every lane: the first entry >= u of cdf[first + lo ..
+// first + hi], each lane in its own range.
+inline intL cdf_search_between_l(__global const float* cdf, intL first, intL lo, intL hi, floatL u) {
     for (intL open = lo < hi; ANY_L(open); open = lo < hi) {
         intL mid = (lo + hi) >> 1;
         intL below = gather_f(cdf, first + mid) < u;
@@ -474,6 +474,27 @@ inline intL cdf_search_l(__global const float* cdf, intL first, intL count, floa
         hi = (open & !below) ? mid : hi;
     }
     return lo;
+}
+
+// lights.cl's cdf_search in every lane, each in its light's cdf cdf[first .. first + count).
+inline intL cdf_search_l(__global const float* cdf, intL first, intL count, floatL u) {
+    return cdf_search_between_l(cdf, first, (intL)(0), count - 1, u);
+}
+
+// builtins.cl's int min(a, b), and clamp(k, 0, hi) (max, then min), per lane.
+inline intL min_i_l(intL a, int b) { return b < a ? (intL)(b) : a; }
+inline intL clamp_i_l(intL k, int hi) { return min_i_l(k < 0 ? (intL)(0) : k, hi); }
+
+// builtins.cl's clamp(x, 0, 0x1.fffffep-1f) (max, then min), per lane.
+inline floatL clamp_below_one_l(floatL x) {
+    x = x < 0.0f ? (floatL)(0.0f) : x;
+    return 0x1.fffffep-1f < x ? (floatL)(0x1.fffffep-1f) : x;
+}
+
+// next_event's light pick, min((int)(pick * n), n - 1) of the NEE_LIGHTS(s) lights, per lane.
+inline intL nee_light_l(const Scene* s, floatL pick) {
+    int n = NEE_LIGHTS(s);
+    return min_i_l(TO_INTL(pick * (float)n), n - 1);
 }
 
 #ifdef HAS_ENV_SAMPLING
@@ -490,11 +511,8 @@ inline v3 texels_l(__global const float4* texels, int4 img, intL c, intL r) {
     return gather_v3(texels, img.y + r * img.z + c);
 }
 inline intL wrap_repeat_near_l(intL i, int n) {  // texture.cl's wrap_index_near, WRAP_REPEAT
-    intL k = i < 0 ? i + n : (i >= n ? i - n : i);
-    k = k < 0 ? (intL)(0) : k;  // clamp: max, then min
-    return n - 1 < k ? (intL)(n - 1) : k;
+    return clamp_i_l(i < 0 ? i + n : (i >= n ? i - n : i), n - 1);
 }
-inline intL min_i_l(intL a, int b) { return b < a ? (intL)(b) : a; }  // builtins.cl's min
 
 // latlong_radiance at (st_x, st_y).
 inline v3 latlong_radiance_l(const Scene* s, floatL st_x, floatL st_y) {
@@ -544,8 +562,8 @@ inline v3 environment_arrival_l(const Scene* s, v3 d, intL lanes, floatL* pdf) {
     __global const float* cdf = s->maps.env_cdf;
     int rows = as_int(cdf[0]), cols = as_int(cdf[1]);
     intL i = TO_INTL(st_x * (float)cols), k = TO_INTL(st_y * (float)rows);
-    i = min_i_l(i < 0 ? (intL)(0) : i, cols - 1);
-    k = min_i_l(k < 0 ? (intL)(0) : k, rows - 1);
+    i = clamp_i_l(i, cols - 1);
+    k = clamp_i_l(k, rows - 1);
     intL first = 2 + rows + k * cols;
     floatL p_row = gather_f(cdf, 2 + k) - (k > 0 ? gather_f(cdf, 1 + k) : (floatL)(0.0f));
     floatL p_col = gather_f(cdf, first + i) - (i > 0 ? gather_f(cdf, first + i - 1) : (floatL)(0.0f));
@@ -557,20 +575,7 @@ inline v3 environment_arrival_l(const Scene* s, v3 d, intL lanes, floatL* pdf) {
 inline intL cdf_search_guided_l(__global const float* cdf, intL first, int count, __global const int* guide,
                                 intL guide_first, floatL u) {
     intL k = guide_first + min_i_l(TO_INTL(u * (float)count), count - 1);
-    intL lo = gather_i(guide, k), hi = gather_i(guide, k + 1);
-    for (intL open = lo < hi; ANY_L(open); open = lo < hi) {  // cdf_search_between
-        intL mid = (lo + hi) >> 1;
-        intL below = gather_f(cdf, first + mid) < u;
-        lo = (open & below) ? mid + 1 : lo;
-        hi = (open & !below) ? mid : hi;
-    }
-    return lo;
-}
-
-// floatL clamp(x, 0, 0x1.fffffep-1f) as builtins.cl orders it (max, then min).
-inline floatL clamp_below_one_l(floatL x) {
-    x = x < 0.0f ? (floatL)(0.0f) : x;
-    return 0x1.fffffep-1f < x ? (floatL)(0x1.fffffep-1f) : x;
+    return cdf_search_between_l(cdf, first, gather_i(guide, k), gather_i(guide, k + 1), u);
 }
 
 // sample_environment at (ux, uy) for the lanes of `lanes` (without the point, which needs the
@@ -606,9 +611,7 @@ inline EnvSamples sample_environment_l(const Scene* s, floatL ux, floatL uy, int
 // its sample at the light sample's random numbers.
 inline EnvSamples env_samples_l(const Scene* s, intL lanes, uintL upix, uintL sample, uint seed, intL depth,
                                 PathSampler ps) {
-    int n = NEE_LIGHTS(s);
-    floatL pick = path_rand_l(upix, sample, seed, depth, 0);
-    intL env = lanes & (min_i_l(TO_INTL(pick * (float)n), n - 1) == s->num_lights);
+    intL env = lanes & (nee_light_l(s, path_rand_l(upix, sample, seed, depth, 0)) == s->num_lights);
     if (!ANY_L(env)) {
         EnvSamples none;
         none.lanes = env;
@@ -765,9 +768,7 @@ inline __attribute__((always_inline)) void lambert_next_event(const Scene* s, v3
     floatL pick = path_rand_l(upix, sample, seed, depth, 0);
     floatL ux, uy;
     path_rand2_l(upix, sample, seed, depth, 1, ps, &ux, &uy);
-    int n_lights = NEE_LIGHTS(s);
-    intL light = TO_INTL(pick * (float)n_lights);
-    light = light < n_lights - 1 ? light : (intL)(n_lights - 1);  // min as builtins.cl
+    intL light = nee_light_l(s, pick);
 #ifdef HAS_ENV_SAMPLING
     intL env = nee & (light == s->num_lights);  // the environment, after the scene's lights
     light = env ? (intL)(0) : light;  // (their rows read light 0's, unused)
@@ -828,8 +829,7 @@ inline __attribute__((always_inline)) void lambert_next_event(const Scene* s, v3
         floatL c0 = k > 0 ? gather_f(s->light_cdf, first + (k > 0 ? k - 1 : (intL)(0))) : (floatL)(0.0f);
         floatL c1 = gather_f(s->light_cdf, first + k);
         floatL t = (ux - c0) / fmax_l(c1 - c0, (floatL)(FLT_MIN));
-        t = t < 0.0f ? (floatL)(0.0f) : t;  // clamp as builtins.cl: min(max(t, 0), hi)
-        floatL uxt = 0x1.fffffep-1f < t ? (floatL)(0x1.fffffep-1f) : t;
+        floatL uxt = clamp_below_one_l(t);
         LambertLanes lm = {v3_splat((float3)(0.0f)), gather_v3(rows_m + 4, MATERIAL_ROWS * lmat), two_sided_l(s, lmat)};
 #ifdef HAS_TEXTURES
         floatL zero = (floatL)(0.0f);  // texture_surface's bound on an untextured emission
@@ -860,7 +860,7 @@ inline __attribute__((always_inline)) void lambert_next_event(const Scene* s, v3
     v3 f = lambert_eval_l(m, active, n, ng, wo, wi, &pdf_b);
     floatL cos_i = abs_l(v3_dot(n, wi));
     lit = lit & (max3_l(f) > 0.0f);
-    floatL pdf_l = pdf / (float)n_lights;
+    floatL pdf_l = pdf / (float)NEE_LIGHTS(s);
     floatL w = (directional | point) ? (floatL)(1.0f) : power_heuristic_l(pdf_l, pdf_b);
     // shadow_ray: spawn_ray along wi for directional lights and the environment, spawn_ray_to
     // the sample otherwise (every surface blocks a path tracer's shadow ray).

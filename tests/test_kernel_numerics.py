@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from clrender.testing import float4, run_kernel
+from clrender.testing import float4, launch, run_kernel
 
 EPS = 2.0**-24
 
@@ -379,11 +379,7 @@ def _unit_pow(device, x: np.ndarray, y: np.ndarray, fp64: bool) -> np.ndarray:
         return run_kernel(UNIT_POW_SRC, ["types.cl"], "unit_pow_k", [x, y, out], len(x), device=device)[2]
     source = "#undef cl_khr_fp64\n" + assemble(["types.cl"], UNIT_POW_SRC)
     kernel = cl.Program(device.context, source).build(options=["-cl-std=CL1.2"]).unit_pow_k
-    mf = cl.mem_flags
-    bufs = [cl.Buffer(device.context, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=a) for a in (x, y, out)]
-    kernel(device.queue, (len(x),), None, *bufs)
-    cl.enqueue_copy(device.queue, out, bufs[2])
-    return out
+    return launch(device, kernel, [x, y, out], len(x))[2]
 
 
 @pytest.mark.parametrize("fp64", [True, False], ids=["fp64", "fp32"])

@@ -513,9 +513,18 @@ def smooth_vertex_normals(pos: np.ndarray, vertex: np.ndarray) -> np.ndarray:
     return normals[vertex]
 
 
+def _vertex_ids(keys: np.ndarray) -> np.ndarray:
+    """Which vertex each corner is, from _mesh_arrays' keys: (F,3) vertex indices already, or
+    (F,3,2) an OBJ's position and uv indices, whose distinct pairs are its vertices (as
+    Mitsuba's OBJ reader keeps them), numbered."""
+    if keys.ndim == 2:
+        return keys
+    return np.unique(keys.reshape(-1, 2), axis=0, return_inverse=True)[1].reshape(keys.shape[:2])
+
+
 def _mesh_arrays(f: Fields, base_dir: Path) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None, np.ndarray]:
-    """A mesh shape's per-corner positions, normals and uvs, and which vertex each corner is
-    (the file's, or an OBJ's distinct position and uv pairs, as Mitsuba's OBJ reader keeps them)."""
+    """A mesh shape's per-corner positions, normals and uvs, and the keys of its corners'
+    vertices (_vertex_ids)."""
     present = [k for k in _INLINE_MESH_KEYS if f.has(k)]
     if f.has("filename"):
         if present:
@@ -528,12 +537,11 @@ def _mesh_arrays(f: Fields, base_dir: Path) -> tuple[np.ndarray, np.ndarray | No
         if obj.normals is not None and obj.face_nrm is not None and (obj.face_nrm >= 0).all():
             nrm = obj.normals[obj.face_nrm]
         uv = None
-        corners = obj.face_pos.reshape(-1, 1)
+        keys = obj.face_pos
         if obj.uvs is not None and obj.face_uv is not None and (obj.face_uv >= 0).all():
             uv = obj.uvs[obj.face_uv]
-            corners = np.c_[corners, obj.face_uv.reshape(-1, 1)]
-        vertex = np.unique(corners, axis=0, return_inverse=True)[1].reshape(-1, 3)
-        return pos, nrm, uv, vertex
+            keys = np.stack([obj.face_pos, obj.face_uv], axis=-1)
+        return pos, nrm, uv, keys
     if not present:
         f.done(allowed=("filename", *_INLINE_MESH_KEYS))  # a misspelt filename or vertices key
         raise f.error("vertices", "is required (or give filename = an OBJ file)")
@@ -690,14 +698,15 @@ class _Builder:
             pos, uv = _box_triangles(lo, hi)
             self.add_mesh(f, m, pos, None, uv, material)
         else:
-            pos, nrm, uv, vertex = _mesh_arrays(f, self.base_dir)
+            pos, nrm, uv, keys = _mesh_arrays(f, self.base_dir)
             smooth = f.boolean("smooth_normals", False)
             if f.boolean("face_normals", False):  # flat shading: the file's normals are not used
                 if smooth:
                     raise f.error("smooth_normals", "cannot be combined with face_normals = true (flat shading)")
                 nrm = None
             # Without normals of its own, smooth_normals gives the mesh Mitsuba's vertex normals.
-            self.add_mesh(f, m, pos, nrm, uv, material, smooth_vertices=vertex if smooth and nrm is None else None)
+            vertex = _vertex_ids(keys) if smooth and nrm is None else None
+            self.add_mesh(f, m, pos, nrm, uv, material, smooth_vertices=vertex)
         f.done()
 
     def add_mesh(

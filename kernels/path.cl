@@ -628,10 +628,12 @@ typedef struct {
     v3 p0, p1, p2;
 } Corners;
 
+#ifdef HAS_TRIANGLES
 inline Corners gather_corners(const Scene* s, intL tri) {
     Corners c = {gather_v3(s->tri_pos, 3 * tri), gather_v3(s->tri_pos + 1, 3 * tri), gather_v3(s->tri_pos + 2, 3 * tri)};
     return c;
 }
+#endif
 
 // What the lanes need of a Lambertian material: kd, emission, and whether it is two-sided.
 typedef struct {
@@ -708,6 +710,105 @@ inline v3 lanes_shading_normal(const Scene* s, intL tri, floatL b1, floatL b2, v
 }
 #endif
 
+// surface_at for the lanes of `on`, each hit a triangle or a sphere (kind, index; distance t
+// along o + t d, barycentrics b1, b2): point, error bound, geometric normal ng and shading
+// normal n facing the ray (a sphere's shading normal is its geometric one), the side `front`
+// and, where mat is not 0, the material.
+#ifdef HAS_TRIANGLES
+// Triangle lanes (other lanes read triangle 0).
+inline __attribute__((always_inline)) void lanes_triangle_surface(const Scene* s, intL tri, floatL b1, floatL b2,
+                                                                 v3 d, v3* p, v3* perr, v3* ng, v3* n, intL* front) {
+    lanes_surface(gather_corners(s, tri), b1, b2, d, p, perr, ng, front);
+#ifdef HAS_VERTEX_NORMALS
+    *n = lanes_shading_normal(s, tri, b1, b2, *ng, *front);
+#else
+    *n = *ng;  // flat triangles: the shading normal is the geometric one
+#endif
+}
+#endif
+
+#ifdef HAS_SPHERES
+#define SCENE_SPHERES true
+#else
+#define SCENE_SPHERES false
+#endif
+#ifdef LANE_LAMBERT_SPHERES
+#define LAMBERT_SPHERES true
+#else
+#define LAMBERT_SPHERES false
+#endif
+// Without `spheres` every hit is a triangle's. (Always inlined: its results through memory,
+// the Cornell box took 1.05x the time.)
+inline __attribute__((always_inline)) void lanes_surface_at(const Scene* s, intL on, intL kind, intL index, v3 o,
+                                                           v3 d, floatL t, floatL b1, floatL b2, v3* p, v3* perr,
+                                                           v3* ng, v3* n, intL* front, intL* mat,
+                                                           const bool spheres) {
+#ifdef HAS_TRIANGLES
+    if (!spheres) {  // no selects (they cost the Cornell box 1.05x its time)
+        intL tri = on ? index : (intL)(0);
+        lanes_triangle_surface(s, tri, b1, b2, d, p, perr, ng, n, front);
+        if (mat) *mat = gather_i(s->tri_mat, tri);
+        return;
+    }
+#endif
+#ifdef HAS_SPHERES
+    *p = *perr = *ng = *n = v3_splat((float3)(0.0f));
+    *front = (intL)(0);
+    if (mat) *mat = (intL)(0);
+#ifdef HAS_TRIANGLES
+    intL on_tri = on & (kind == PRIM_TRIANGLE);
+    if (ANY_L(on_tri)) {
+        intL tri = on_tri ? index : (intL)(0);
+        v3 tp, te, tn, ts;
+        intL tf;
+        lanes_triangle_surface(s, tri, b1, b2, d, &tp, &te, &tn, &ts, &tf);
+        *p = v3_select(on_tri, tp, *p);
+        *perr = v3_select(on_tri, te, *perr);
+        *ng = v3_select(on_tri, tn, *ng);
+        *n = v3_select(on_tri, ts, *n);
+        *front = on_tri ? tf : *front;
+        if (mat) *mat = on_tri ? gather_i(s->tri_mat, tri) : *mat;
+    }
+#endif
+    intL on_sphere = on & (kind == PRIM_SPHERE);
+    if (ANY_L(on_sphere)) {
+        intL sphere = on_sphere ? index : (intL)(0);
+        v3 sp, se, sn;
+        intL sf;
+        lanes_sphere_surface(s, on_sphere, sphere, o, d, t, &sp, &se, &sn, &sf);
+        *p = v3_select(on_sphere, sp, *p);
+        *perr = v3_select(on_sphere, se, *perr);
+        *ng = v3_select(on_sphere, sn, *ng);
+        *n = v3_select(on_sphere, sn, *n);
+        *front = on_sphere ? sf : *front;
+        if (mat) *mat = on_sphere ? gather_i(s->sphere_mat, sphere) : *mat;
+    }
+#endif
+}
+
+// The lanes of `busy` whose hit lambert_vertices shades: a triangle, or (LANE_LAMBERT_SPHERES:
+// clrender/methods/path.py lambert_spheres) a sphere that is no area light, whose material is
+// MAT_LAMBERT. (An emitting sphere is always a light, device_scene.py _lights: its hits are
+// path_vertex's.)
+inline intL lambert_hits(const Scene* s, intL busy, intL kind, intL index) {
+    intL on = (intL)(0), mat = (intL)(0);
+#ifdef HAS_TRIANGLES
+    intL on_tri = busy & (kind == PRIM_TRIANGLE);
+    on = on_tri;
+    mat = gather_i(s->tri_mat, on_tri ? index : (intL)(0));
+#endif
+#ifdef LANE_LAMBERT_SPHERES
+    intL on_sphere = busy & (kind == PRIM_SPHERE);
+    intL sphere = on_sphere ? index : (intL)(0);
+#ifdef HAS_AREA_LIGHTS
+    on_sphere = on_sphere & (gather_i(s->sphere_light, sphere) < 0);
+#endif
+    on = on | on_sphere;
+    mat = on_sphere ? gather_i(s->sphere_mat, sphere) : mat;
+#endif
+    return on & ((material_flags_l(s, mat) & MAT_LAMBERT) != 0);
+}
+
 // area_light_pdf for triangle lights of total area `area`.
 inline floatL area_light_pdf_l(v3 p, v3 x, v3 nl, floatL area) {
     v3 to = v3_sub(x, p);
@@ -729,15 +830,16 @@ inline v3 lambert_eval_l(LambertLanes m, intL active, v3 n, v3 ng, v3 wo, v3 wi,
 #ifndef LANE_LIGHTS
 // The SurfaceHit surface_at builds for lane j of a Lambertian triangle hit (for next_event).
 inline SurfaceHit lane_surface_hit(const Scene* s, int j, v3 p, v3 perr, v3 ng, v3 ns, intL front, LambertLanes m,
-                                   int tri, float b1, float b2) {
+                                   int material, int kind, int index, float b1, float b2) {
     SurfaceHit sh;
     sh.p = v3_lane(p, j);
     sh.perr = v3_lane(perr, j);
     sh.ng = v3_lane(ng, j);
     sh.ns = v3_lane(ns, j);
-    sh.uv = (float2)(b1, b2);  // (the Lambertian BSDF reads kd alone: m's, textured or not)
+    // (The Lambertian BSDF reads kd alone, m's, textured or not: a sphere's uv is not needed.)
+    sh.uv = kind == PRIM_TRIANGLE ? (float2)(b1, b2) : (float2)(0.0f);
     sh.front = lane_i(front, j) != 0;
-    sh.material = s->tri_mat[tri];
+    sh.material = material;
 #ifdef HAS_TEXTURES
     __global const Material* mat = &s->materials[sh.material];
     sh.kd = v3_lane(m.kd, j);
@@ -746,7 +848,8 @@ inline SurfaceHit lane_surface_hit(const Scene* s, int j, v3 p, v3 perr, v3 ng, 
     sh.emission = v3_lane(m.emission, j);
 #endif
 #ifdef HAS_ANISOTROPIC
-    sh.dpdu = s->tri_tangent[tri].xyz;
+    float3 out = sh.front ? sh.ng : -sh.ng;  // surface_at's tangent comes before orient_normals
+    sh.dpdu = kind == PRIM_TRIANGLE ? s->tri_tangent[index].xyz : (float3)(-out.y, out.x, 0.0f);
 #endif
     return sh;
 }
@@ -909,27 +1012,25 @@ inline __attribute__((always_inline)) intL continue_paths(PathLanes* P, intL sca
 // path_vertex's operations in its order, so the image is the one path_vertex renders; tests
 // compare them. Runs before general_vertices: writes sl for every lane, pending for its own.
 // Returns the lanes of vec whose path ended.
-inline intL lambert_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL vec, floatL b1, floatL b2,
-                             intL index, intL pixel, uint seed, PathSampler ps) {
+inline intL lambert_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL vec, floatL t, floatL b1,
+                             floatL b2, intL kind, intL index, intL pixel, uint seed, PathSampler ps) {
     v3 d = P->d, L = P->L, beta = P->beta, prev_p = P->prev_p;
     floatL prev_pdf = P->prev_pdf;
     intL depth = P->depth, prev_delta = P->prev_delta;
     uintL sample = P->index, upix = as_uintL(pixel);
     intL hit = vec, ending = (intL)(0);
-    intL tri = hit ? index : (intL)(0);
-    Corners c = gather_corners(s, tri);
-    intL mat = gather_i(s->tri_mat, tri);
+    intL tri = (hit & (kind == PRIM_TRIANGLE)) ? index : (intL)(0);  // (spheres emit nothing here)
+    v3 p, perr, ng, n;
+    intL front, mat;
+    lanes_surface_at(s, hit, kind, index, P->o, d, t, b1, b2, &p, &perr, &ng, &n, &front, &mat, LAMBERT_SPHERES);
     LambertLanes m = gather_materials(s, mat);
-    v3 p, perr, ng;
-    intL front;
-    lanes_surface(c, b1, b2, d, &p, &perr, &ng, &front);
     intL active = front | m.two_sided;
 #ifdef HAS_TEXTURES
     // A textured kd (MAT_LAMBERT allows one): surface_at's texture_surface lane by lane, at the
     // point and the outward normal surface_point gave, for the lanes whose kd has a texture.
     intL textured = hit & (gather_i((__global const int*)s->maps.mat_tex, 4 * mat) >= 0);
     FOR_EACH_LANE(j, textured) {
-        Hit hj = {0.0f, lane_f(b1, j), lane_f(b2, j), PRIM_TRIANGLE, lane_i(tri, j)};
+        Hit hj = {lane_f(t, j), lane_f(b1, j), lane_f(b2, j), lane_i(kind, j), lane_i(index, j)};
         SurfaceHit sh;
         sh.p = v3_lane(p, j);
         float3 ngj = v3_lane(ng, j);
@@ -964,11 +1065,6 @@ inline intL lambert_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL
     ending = ending | (hit & (depth + 1 >= MAX_DEPTH));
     intL go = hit & !ending;
     v3 wo = v3_neg(v3_normalize(d));
-#ifdef HAS_VERTEX_NORMALS
-    v3 n = lanes_shading_normal(s, tri, b1, b2, ng, front);
-#else
-    v3 n = ng;  // flat triangles: the shading normal is the geometric one
-#endif
 
     // Next-event estimation: one light, chosen uniformly.
     intL nee = go & (max3_l(m.kd) > 0.0f);  // a black Lambertian is a delta BSDF to path_vertex
@@ -986,7 +1082,8 @@ inline intL lambert_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL
 #endif
         FOR_EACH_LANE(j, nee) {
             ENV_LANE_DECL(env_j)
-            SurfaceHit sh = lane_surface_hit(s, j, p, perr, ng, n, front, m, lane_i(tri, j), lane_f(b1, j), lane_f(b2, j));
+            SurfaceHit sh = lane_surface_hit(s, j, p, perr, ng, n, front, m, lane_i(mat, j), lane_i(kind, j),
+                                             lane_i(index, j), lane_f(b1, j), lane_f(b2, j));
             sh.time = lane_f(P->time, j);
             ShadowTest st;
             st.pending = 0;
@@ -1029,39 +1126,9 @@ inline intL specular_vertices(const Scene* s, PathLanes* P, intL spec, intL mat,
     uintL sample = P->index, upix = as_uintL(pixel);
 
     // surface_at: point, error bound, normals facing the ray (shading = geometric on spheres).
-    v3 p = v3_splat((float3)(0.0f)), perr = p, ng = p, n = p;
-    intL front = (intL)(0);
-    intL on_tri = spec & (kind == PRIM_TRIANGLE);
-    if (ANY_L(on_tri)) {
-        intL tri = on_tri ? index : (intL)(0);
-        v3 tp, te, tn;
-        intL tf;
-        lanes_surface(gather_corners(s, tri), b1, b2, d, &tp, &te, &tn, &tf);
-#ifdef HAS_VERTEX_NORMALS
-        v3 ts = lanes_shading_normal(s, tri, b1, b2, tn, tf);
-#else
-        v3 ts = tn;
-#endif
-        p = v3_select(on_tri, tp, p);
-        perr = v3_select(on_tri, te, perr);
-        ng = v3_select(on_tri, tn, ng);
-        n = v3_select(on_tri, ts, n);
-        front = on_tri ? tf : front;
-    }
-#ifdef HAS_SPHERES
-    intL on_sphere = spec & (kind == PRIM_SPHERE);
-    if (ANY_L(on_sphere)) {
-        intL sphere = on_sphere ? index : (intL)(0);
-        v3 sp, se, sn;
-        intL sf;
-        lanes_sphere_surface(s, on_sphere, sphere, o, d, t, &sp, &se, &sn, &sf);
-        p = v3_select(on_sphere, sp, p);
-        perr = v3_select(on_sphere, se, perr);
-        ng = v3_select(on_sphere, sn, ng);
-        n = v3_select(on_sphere, sn, n);
-        front = on_sphere ? sf : front;
-    }
-#endif
+    v3 p, perr, ng, n;
+    intL front;
+    lanes_surface_at(s, spec, kind, index, o, d, t, b1, b2, &p, &perr, &ng, &n, &front, 0, SCENE_SPHERES);
     __global const float4* rows = (__global const float4*)s->materials;
     intL row = MATERIAL_ROWS * mat;
     // ks_ior.w (row 1, lane 3): the relative index.
@@ -1188,18 +1255,20 @@ __kernel void render_path(SCENE_PARAMS, FILM_PARAMS) {
         intL rest = busy, ending = (intL)(0);
 #ifdef LANE_LAMBERT
         // Lanes on a Lambertian triangle shade together in vector form, the others one by one.
-        intL vec = busy & (kind == PRIM_TRIANGLE);
-        vec = vec & ((material_flags_l(&s, gather_i(s.tri_mat, vec ? index : (intL)(0))) & MAT_LAMBERT) != 0);
+        intL vec = lambert_hits(&s, busy, kind, index);
 #ifdef HIDE_EMITTERS
         vec = vec & (P.depth > 0);  // camera rays pass through emitters: path_vertex's business
 #endif
-        if (ANY_L(vec)) ending = lambert_vertices(&s, &P, &sl, vec, b1, b2, index, pixel, seed, ps);
+        if (ANY_L(vec)) ending = lambert_vertices(&s, &P, &sl, vec, t, b1, b2, kind, index, pixel, seed, ps);
         rest = busy & !vec;
 #ifdef LANE_SPECULAR
         // Lanes on a smooth dielectric or a mirror (triangle or sphere) too.
         intL spec = rest & (kind != PRIM_NONE);
-        intL spec_mat = kind == PRIM_TRIANGLE ? gather_i(s.tri_mat, (spec & (kind == PRIM_TRIANGLE)) ? index : (intL)(0))
-                                               : (intL)(0);
+        intL spec_mat = (intL)(0);
+#ifdef HAS_TRIANGLES
+        spec_mat = kind == PRIM_TRIANGLE ? gather_i(s.tri_mat, (spec & (kind == PRIM_TRIANGLE)) ? index : (intL)(0))
+                                         : spec_mat;
+#endif
 #ifdef HAS_SPHERES
         spec_mat = kind == PRIM_SPHERE ? gather_i(s.sphere_mat, (spec & (kind == PRIM_SPHERE)) ? index : (intL)(0))
                                        : spec_mat;

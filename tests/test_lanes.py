@@ -466,11 +466,12 @@ def test_scenes_without_a_tree(shapes: list) -> None:
         ("scenes/textured_box.toml", True, True, False),  # a textured kd: its texture lane by lane in the vector vertex
         ("scenes/env_sphere.toml", True, True, False),  # spheres, and a quad of textured kd
         ("scenes/distributed.toml", False, True, False),  # moving spheres: every lane alone
+        ("scenes/hard/smallpt_walls.toml", True, True, False),  # Lambertian spheres alone, a point light
     ],
 )
 def test_vector_vertices_where_they_apply(device, name: str, lambert: bool, lane_lights: bool, specular: bool) -> None:
-    """Vector Lambertian vertices wherever a MAT_LAMBERT triangle (kd constant or textured) is
-    and nothing moves; their
+    """Vector Lambertian vertices wherever a MAT_LAMBERT triangle or sphere (kd constant or
+    textured) is and nothing moves; their
     light samples in vector form where every light is a point, directional or (untextured)
     triangle area light; vector specular vertices where a smooth dielectric or a plain mirror
     is hit as well."""
@@ -479,6 +480,93 @@ def test_vector_vertices_where_they_apply(device, name: str, lambert: bool, lane
     assert path_method.lambert_lanes(dscene) == lambert
     assert path_method.vector_lights(dscene) == lane_lights
     assert path_method.specular_lanes(dscene) == specular
+
+
+SPHERE_CASES = {
+    # Lambertian spheres between Lambertian walls, under the box's triangle light.
+    "beside triangles": ({}, ["area"]),
+    # No triangle at all: point and directional lights only.
+    "no triangles": ({"walls": False}, ["point", "directional"]),
+    # A checkered sphere (texture_surface's sphere uv, lane by lane) under a spot light (light
+    # samples lane by lane on lane_surface_hit's record), seen from inside a two-sided one.
+    "textured, spot-lit, from inside": ({"textured": True, "inside": True}, ["spot"]),
+    # An emitting sphere is an area light: its hits stay path_vertex's.
+    "beside a sphere light": ({"sphere_light": True}, ["point"]),
+}
+
+
+def sphere_scene(walls: bool = True, textured: bool = False, inside: bool = False, sphere_light: bool = False, *,
+                 lights: list) -> clrender.Scene:  # fmt: skip
+    """The Cornell box (or nothing) with two Lambertian spheres and the lights named."""
+    base = clrender.load(REPO / "scenes/cornell.toml")
+    d = {
+        "camera": {"eye": [0, 0, 3.9], "look_at": [0, 0, 0], "up": [0, 1, 0], "fov": 39.3, "width": 23, "height": 17},
+        "render": {"method": "path", "max_depth": 6, "background": [0.2, 0.25, 0.3]},
+        "materials": {
+            "white": {"kd": 0.7},
+            "blue": {"kd": [0.2, 0.3, 0.8], "two_sided": True},
+            "checker": {"kd": {"procedural": "checker", "checks": 4, "scale": 1, "colors": [0.1, 0.8]}},
+            "lamp": {"kd": 0.0, "emission": [4, 4, 3]},
+        },
+        "shapes": [
+            {
+                "type": "sphere",
+                "center": [-0.4, -0.6, -0.2],
+                "radius": 0.4,
+                "material": "checker" if textured else "white",
+            },
+            {"type": "sphere", "center": [0.45, -0.7, 0.3], "radius": 0.3, "material": "blue"},
+        ],
+        "lights": [],
+    }
+    if inside:  # the camera inside a big two-sided sphere, the other shapes with it
+        d["shapes"].append({"type": "sphere", "center": [0, 0, 0.8], "radius": 3.5, "material": "blue"})
+    if sphere_light:
+        d["shapes"].append({"type": "sphere", "center": [0, 0.5, 0.2], "radius": 0.15, "material": "lamp"})
+    light = {
+        "point": {"type": "point", "position": [0.3, 0.8, 0.5], "intensity": [3, 3, 3]},
+        "directional": {"type": "directional", "direction": [-0.3, -1, -0.4], "irradiance": [1, 1, 0.9]},
+        "spot": {
+            "type": "spot",
+            "position": [0, 0.9, 0.5],
+            "look_at": [0, -1, 0],
+            "intensity": [8, 8, 8],
+            "cutoff_angle": 35,
+        },  # fmt: skip
+    }
+    d["lights"] = [light[k] for k in lights if k != "area"]
+    scene = clrender.load_dict(d)
+    if walls:  # the box's walls and its light (its quads; not its boxes), around the spheres
+        offset = len(scene.materials)
+        meshes = [dataclasses.replace(m, material=m.material + offset) for m in base.meshes if len(m.positions) == 2]
+        scene = dataclasses.replace(scene, materials=[*scene.materials, *base.materials], meshes=meshes)
+    return scene
+
+
+@pytest.mark.parametrize("case", list(SPHERE_CASES))
+def test_lambertian_spheres_in_vector_form(device, case: str) -> None:
+    """Lambertian spheres shade in the vector vertex (lambert_hits: any sphere that is no area
+    light): beside triangles, with no triangle at all, textured under a spot light and seen
+    from inside, beside an emitting sphere. Every width renders the scalar image bit for bit."""
+    options, lights = SPHERE_CASES[case]
+    scene = sphere_scene(**options, lights=lights)
+    dscene = upload(device, scene)
+    assert path_method.lambert_lanes(dscene) and path_method.lambert_spheres(dscene)
+    assert bool(dscene.defines.get("HAS_TRIANGLES")) == options.get("walls", True)
+    img = same_images(scene, 6, 5, widths=ALL_WIDTHS)
+    assert img.mean() > 0.01
+
+
+def test_sphere_lanes_only_where_a_sphere_is_lambertian(device) -> None:
+    """The vector vertex is compiled for sphere hits only where some sphere that is no light
+    is Lambertian: not for the caustic box's glass and mirror, nor for an emitting sphere."""
+    caustic = upload(device, clrender.load(REPO / "scenes/cornell_caustic.toml"))
+    assert path_method.lambert_lanes(caustic) and not path_method.lambert_spheres(caustic)
+    lit = sphere_scene(sphere_light=True, lights=["area"])
+    lamp = next(i for i, m in enumerate(lit.materials) if m.name == "lamp")
+    only_lamp = dataclasses.replace(lit, spheres=[sp for sp in lit.spheres if sp.material == lamp])
+    assert not path_method.lambert_spheres(upload(device, only_lamp))
+    assert path_method.lambert_spheres(upload(device, lit))
 
 
 def test_specular_materials() -> None:

@@ -13,13 +13,23 @@ from ..scene import Settings
 
 
 def lambert_lanes(dscene) -> bool:
-    """kernels/path.cl's vector Lambertian vertex applies: some triangle's material is
-    MAT_LAMBERT (device_scene.is_lambert) and nothing moves. Lanes that hit anything else
+    """kernels/path.cl's vector Lambertian vertex applies: some triangle's or sphere's material
+    is MAT_LAMBERT (device_scene.is_lambert) and nothing moves. Lanes that hit anything else
     shade alone."""
-    if not dscene.defines.get("HAS_TRIANGLES") or dscene.defines.get("HAS_MOTION"):
+    if dscene.defines.get("HAS_MOTION"):
         return False
-    used = np.unique(dscene.arrays.tri_mat)
+    arrays = dscene.arrays
+    used = np.unique(np.concatenate([arrays.tri_mat, arrays.sphere_mat]))
     return any(is_lambert(dscene.scene.materials[i]) for i in used)
+
+
+def lambert_spheres(dscene) -> bool:
+    """Some sphere that is no area light has a MAT_LAMBERT material: the vector Lambertian
+    vertex takes sphere hits too (LANE_LAMBERT_SPHERES; without, it is compiled for triangles
+    alone, whose selects cost the caustic box, whose spheres are glass and a mirror, 1.08x)."""
+    arrays = dscene.arrays
+    plain = arrays.sphere_mat[arrays.sphere_light < 0]
+    return any(is_lambert(dscene.scene.materials[i]) for i in np.unique(plain))
 
 
 def specular_lanes(dscene) -> bool:
@@ -47,15 +57,21 @@ def vector_lights(dscene) -> bool:
 
 
 def path_kernel(
-    lanes: int, lambert: bool, lane_lights: bool = False, specular: bool = False, delta_lights: bool = True
+    lanes: int,
+    lambert: bool,
+    lane_lights: bool = False,
+    specular: bool = False,
+    delta_lights: bool = True,
+    spheres: bool = False,
 ) -> ImageKernel:
     """kernels/path.cl at `lanes` paths per work-item, Lambertian vertices in vector form where
-    `lambert`, their light samples too where `lane_lights` (point and directional lights among
-    them where `delta_lights`: without, the light kind is not read), and specular vertices where
-    `specular` (which needs `lambert`)."""
+    `lambert` (on spheres too where `spheres`), their light samples too where `lane_lights`
+    (point and directional lights among them where `delta_lights`: without, the light kind is
+    not read), and specular vertices where `specular` (which needs `lambert`)."""
     defines = LaneRenderer.lane_defines(lanes)
     if lanes > 1 and lambert:
         defines["LANE_LAMBERT"] = True
+        defines["LANE_LAMBERT_SPHERES"] = spheres
         defines["LANE_LIGHTS"] = lane_lights
         defines["LANE_DELTA_LIGHTS"] = lane_lights and delta_lights
         defines["LANE_SPECULAR"] = specular
@@ -86,4 +102,4 @@ class PathRenderer(LaneRenderer):
         lanes = self.lane_width()
         d = self.dscene
         delta = bool(np.any(d.arrays.lights[: d.arrays.num_lights, 0, 3] != LIGHT_AREA_TRIANGLES))
-        return path_kernel(lanes, lambert_lanes(d), vector_lights(d), specular_lanes(d), delta)
+        return path_kernel(lanes, lambert_lanes(d), vector_lights(d), specular_lanes(d), delta, lambert_spheres(d))

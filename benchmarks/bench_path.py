@@ -8,6 +8,7 @@ Scenes:
 - cornell_box: Mitsuba's cornell_box() (tests/data/mitsuba/cornell_box.xml), Lambertian triangles.
 - cornell_caustic: scenes/cornell_caustic.toml's twin (benchmarks/scenes/cornell_caustic.xml):
   a glass and a mirror sphere in the box, max_depth 64.
+- cornell_spheres: the box with two white diffuse spheres (benchmarks/scenes/cornell_spheres.xml).
 - materials, shapes: tests/data/mitsuba/*.xml (spheres of glass, mirror and GGX metal under a
   point light and a constant sky; tessellated shapes under an area and a directional light).
 - matpreview: Mitsuba's documentation scene (bsdf_roughplastic_beckmann.xml with its
@@ -45,7 +46,16 @@ from bench_bvh_build import make_mesh  # noqa: E402
 from bench_scenes import cpu  # noqa: E402
 from mitsuba_doc_scenes import resized_copy  # noqa: E402
 
-SCENES = ["cornell_box", "cornell_caustic", "materials", "shapes", "matpreview", "mesh_diffuse", "mesh_glass"]
+SCENES = [
+    "cornell_box",
+    "cornell_caustic",
+    "cornell_spheres",
+    "materials",
+    "shapes",
+    "matpreview",
+    "mesh_diffuse",
+    "mesh_glass",
+]
 
 
 def write_ply(path: Path, verts: np.ndarray, faces: np.ndarray) -> None:
@@ -84,8 +94,8 @@ def matpreview(folder: Path, res: int) -> Path:
 
 
 def scene_file(name: str, folder: Path, res: int) -> Path:
-    if name == "cornell_caustic":
-        return REPO / "benchmarks" / "scenes" / "cornell_caustic.xml"
+    if name in ("cornell_caustic", "cornell_spheres"):
+        return REPO / "benchmarks" / "scenes" / f"{name}.xml"
     if name == "matpreview":
         return matpreview(folder, res)
     if name == "mesh_diffuse":

@@ -3,8 +3,10 @@
     python benchmarks/bench_rays.py [--triangles 1000000] [--device D]
 
 With the ``bench`` extra installed (embreex), the same rays also go through Embree (single
-rays, rtcIntersect1) in the same run, and the ratio is printed. Numbers are medians over
-repeated launches. Closest hits are measured one ray per work-item and, on CPU devices, in
+rays, rtcIntersect1, on as many threads as this process may use: embreex releases the GIL
+but traces a batch on one thread), and with Mitsuba 3 (its LLVM variant: DRJIT_LIBLLVM_PATH)
+through Embree as Mitsuba builds and calls it (RTC_BUILD_QUALITY_HIGH, 16-ray packets,
+Mitsuba's thread pool); the ratios are printed. Numbers are medians over repeated launches. Closest hits are measured one ray per work-item and, on CPU devices, in
 packets of the device's lanes (trace_closest_packet), on camera rays in row order and in 4x4
 tiles (the order the lane kernels trace a film in; Embree gets the same order) and on random rays.
 """
@@ -120,23 +122,78 @@ def bench_clrender(device, dscene, rays: dict, repeats: int, packet: int = 0) ->
     return out
 
 
-def bench_embree(verts: np.ndarray, rays: dict, repeats: int) -> dict | None:
+def bench_embree(verts: np.ndarray, rays: dict, repeats: int, threads: int) -> dict | None:
+    """Embree's single rays through embreex, the batch cut into `threads` parts traced at once
+    (one thread traces one call: measured on 2 cores, 2.2 Mrays/s on one thread, 4.3-4.7 on two;
+    BENCHMARKS.md's ratios before 2026-12-24 were against one thread)."""
     try:
         from embreex import rtcore_scene as rtcs
         from embreex.mesh_construction import TriangleMesh
     except ImportError:
         return None
+    from concurrent.futures import ThreadPoolExecutor
+
     t0 = time.perf_counter()
     escene = rtcs.EmbreeScene()
     TriangleMesh(escene, verts.astype(np.float32))
-    out = {"build": None}
+    out = {"build": None, "threads": threads}
+    with ThreadPoolExecutor(threads) as pool:
+        for name, (o, d) in rays.items():
+            escene.run(o[:1024], d[:1024])  # first query builds Embree's BVH
+            if out["build"] is None:
+                out["build"] = time.perf_counter() - t0
+            parts = [slice(k * len(o) // threads, (k + 1) * len(o) // threads) for k in range(threads)]
+
+            def run(o=o, d=d, parts=parts):
+                return list(pool.map(lambda part: escene.run(o[part], d[part], output=1), parts))
+
+            seconds = median_time(run, repeats)
+            res = escene.run(o, d, output=1)
+            out[name] = (len(o) / seconds / 1e6, res["geomID"] >= 0)
+    return out
+
+
+def bench_mitsuba(verts: np.ndarray, rays: dict, repeats: int) -> dict | None:
+    """Closest hits through Mitsuba 3's scene (llvm_ad_rgb): Embree as Mitsuba uses it, a
+    RTC_BUILD_QUALITY_HIGH build traced in 16-ray packets (rtcIntersect16) on Mitsuba's threads.
+    Each query ends in a sum of the hit distances, which forces it (a small cost on their side)."""
+    if not os.environ.get("DRJIT_LIBLLVM_PATH"):
+        return None
+    try:
+        import drjit as dr
+        import mitsuba as mi
+
+        mi.set_variant("llvm_ad_rgb")
+    except (ImportError, AttributeError, ValueError):
+        return None
+    t0 = time.perf_counter()
+    n = len(verts)
+    mesh = mi.Mesh("bench", vertex_count=3 * n, face_count=n, has_vertex_normals=False, has_vertex_texcoords=False)
+    params = mi.traverse(mesh)
+    params["vertex_positions"] = mi.Float(verts.astype(np.float32).ravel())
+    params["faces"] = mi.UInt32(np.arange(3 * n, dtype=np.uint32))
+    params.update()
+    scene = mi.load_dict({"type": "scene", "mesh": mesh})
+    out = {"build": time.perf_counter() - t0}
     for name, (o, d) in rays.items():
-        escene.run(o[:1024], d[:1024])  # first query builds Embree's BVH
-        if out["build"] is None:
-            out["build"] = time.perf_counter() - t0
-        seconds = median_time(lambda o=o, d=d: escene.run(o, d, output=1), repeats)
-        res = escene.run(o, d, output=1)
-        out[name] = (len(o) / seconds / 1e6, res)
+        ray = mi.Ray3f(
+            mi.Point3f(*(mi.Float(o[:, k]) for k in range(3))), mi.Vector3f(*(mi.Float(d[:, k]) for k in range(3)))
+        )
+        dr.eval(ray)
+
+        def run(ray=ray):
+            # Only the sum is evaluated: asking for prim_index as well traced every ray twice
+            # (2.3 Mrays/s instead of 4.5-4.7 on the incoherent rays, Zen 5).
+            pi = scene.ray_intersect_preliminary(mi.Ray3f(ray.o + 0.0, ray.d), coherent=False)
+            total = dr.sum(dr.select(pi.is_valid(), pi.t, 0.0))
+            dr.eval(total)
+            dr.sync_thread()
+
+        run()
+        run()  # the first runs compile Dr.Jit's kernels
+        seconds = median_time(run, repeats)
+        valid = scene.ray_intersect_preliminary(ray, coherent=False).is_valid()
+        out[name] = (len(o) / seconds / 1e6, np.array(valid))
     return out
 
 
@@ -182,22 +239,29 @@ def main() -> None:
     ours = bench_clrender(device, dscene, rays, args.repeats)
     packets = bench_clrender(device, dscene, rays, args.repeats, packet=device.lanes) if device.lanes > 1 else {}
     verts = arrays.tri_pos.reshape(-1, 3, 3)
-    embree = bench_embree(verts, rays, args.repeats)
+    threads = len(os.sched_getaffinity(0))
+    embree = bench_embree(verts, rays, args.repeats, threads)
+    mitsuba = bench_mitsuba(verts, rays, args.repeats)
 
     rows = [("triangles", f"{n_tri:,}", ""), ("BVH build (median of 3)", f"{statistics.median(builds):.3f} s", "")]
-    if embree:
-        rows[-1] = (*rows[-1][:2], f"Embree build {embree['build']:.3f} s")
+    builds_note = [f"Embree build {embree['build']:.3f} s"] if embree else []
+    builds_note += [f"Mitsuba scene (Embree HIGH) {mitsuba['build']:.3f} s"] if mitsuba else []
+    rows[-1] = (*rows[-1][:2], "; ".join(builds_note))
+    peers = [(f"Embree single rays, {threads} threads", embree), ("Mitsuba's Embree (HIGH, 16-ray packets)", mitsuba)]
     for name in rays:
         for form, results in (("", ours), (f", packets of {device.lanes}", packets)):
             if name not in results:
                 continue
             mr, hits = results[name]
-            cell = ""
-            if embree:
-                er, res = embree[name]
-                agree = np.mean((hits[:, 3].view(np.int32) >= 0) == (res["geomID"] >= 0))
-                cell = f"Embree {er:.2f} Mrays/s, ratio {mr / er:.2f}, hit agreement {agree:.5f}"
-            rows.append((f"closest hit, {name}{form} ({len(rays[name][0]):,} rays)", f"{mr:.2f} Mrays/s", cell))
+            cells = []
+            for label, peer in peers:
+                if peer:
+                    er, peer_hit = peer[name]
+                    agree = np.mean((hits[:, 3].view(np.int32) >= 0) == peer_hit)
+                    cells.append(f"{label} {er:.2f} Mrays/s, ratio {mr / er:.2f}, hit agreement {agree:.5f}")
+            rows.append(
+                (f"closest hit, {name}{form} ({len(rays[name][0]):,} rays)", f"{mr:.2f} Mrays/s", "; ".join(cells))
+            )
     cold, warm, files = compile_times(args.device)
     rows.append(("compile whitted (cold PoCL cache)", f"{cold:.3f} s", "build + first launch"))
     rows.append(("compile whitted (warm PoCL cache)", f"{warm:.3f} s", f"{files} files in the cache"))

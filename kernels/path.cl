@@ -799,12 +799,14 @@ inline intL lambert_hits(const Scene* s, intL busy, intL kind, intL index) {
 #endif
 #ifdef LANE_LAMBERT_SPHERES
     intL on_sphere = busy & (kind == PRIM_SPHERE);
-    intL sphere = on_sphere ? index : (intL)(0);
+    if (ANY_L(on_sphere)) {  // (most iterations of a scene of triangles and spheres hit none)
+        intL sphere = on_sphere ? index : (intL)(0);
 #ifdef HAS_AREA_LIGHTS
-    on_sphere = on_sphere & (gather_i(s->sphere_light, sphere) < 0);
+        on_sphere = on_sphere & (gather_i(s->sphere_light, sphere) < 0);
 #endif
-    on = on | on_sphere;
-    mat = on_sphere ? gather_i(s->sphere_mat, sphere) : mat;
+        on = on | on_sphere;
+        mat = on_sphere ? gather_i(s->sphere_mat, sphere) : mat;
+    }
 #endif
     return on & ((material_flags_l(s, mat) & MAT_LAMBERT) != 0);
 }

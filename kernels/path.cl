@@ -727,31 +727,67 @@ inline __attribute__((always_inline)) void lanes_triangle_surface(const Scene* s
 }
 #endif
 
+#ifdef HAS_PLANES
+// surface_point + orient_normals for the lanes' plane hits (plane `plane` at distance t along
+// o + t d): the point projected onto the plane, its error bound and the plane's normal facing
+// the ray, on the side `front`.
+inline void lanes_plane_surface(const Scene* s, intL plane, v3 o, v3 d, floatL t, v3* p, v3* perr, v3* ng,
+                                intL* front) {
+    v3 pn = gather_v3(s->planes, plane);
+    floatL w = gather_f((__global const float*)s->planes, 4 * plane + 3);
+    v3 x = v3_add(o, v3_scale(d, t));
+    *p = v3_sub(x, v3_scale(pn, v3_dot(pn, x) - w));
+    floatL aw = abs_l(w);
+    *perr = v3_scale(v3_make(abs_l(p->x) + aw, abs_l(p->y) + aw, abs_l(p->z) + aw), (floatL)(gamma_n(6)));
+    *front = v3_dot(d, pn) < 0.0f;
+    *ng = v3_select(*front, pn, v3_neg(pn));
+}
+#endif
+
+// The kinds of primitive a vector vertex is compiled for beside triangles: PRIMS_SPHERES,
+// PRIMS_PLANES (bits of lanes_surface_at's `prims`).
+#define PRIMS_SPHERES 1
+#define PRIMS_PLANES 2
 #ifdef HAS_SPHERES
-#define SCENE_SPHERES true
+#define SCENE_SPHERES PRIMS_SPHERES
 #else
-#define SCENE_SPHERES false
+#define SCENE_SPHERES 0
 #endif
-#ifdef LANE_LAMBERT_SPHERES
-#define LAMBERT_SPHERES true
+#if defined(LANE_LAMBERT_SPHERES) && defined(LANE_LAMBERT_PLANES)
+#define LAMBERT_PRIMS (PRIMS_SPHERES | PRIMS_PLANES)
+#elif defined(LANE_LAMBERT_SPHERES)
+#define LAMBERT_PRIMS PRIMS_SPHERES
+#elif defined(LANE_LAMBERT_PLANES)
+#define LAMBERT_PRIMS PRIMS_PLANES
 #else
-#define LAMBERT_SPHERES false
+#define LAMBERT_PRIMS 0
 #endif
-// Without `spheres` every hit is a triangle's. (Always inlined: its results through memory,
+// The lanes of `on` take one kind's surface (point, error bound, normals, side) and, where mat
+// is not 0, their primitive's (`prim`) material from that kind's `materials`.
+inline __attribute__((always_inline)) void take_surface(intL on, v3 sp, v3 se, v3 sg, v3 sn, intL sf,
+                                                       __global const int* materials, intL prim, v3* p,
+                                                       v3* perr, v3* ng, v3* n, intL* front, intL* mat) {
+    *p = v3_select(on, sp, *p);
+    *perr = v3_select(on, se, *perr);
+    *ng = v3_select(on, sg, *ng);
+    *n = v3_select(on, sn, *n);
+    *front = on ? sf : *front;
+    if (mat) *mat = on ? gather_i(materials, prim) : *mat;
+}
+
+// Without `prims` every hit is a triangle's. (Always inlined: its results through memory,
 // the Cornell box took 1.05x the time.)
 inline __attribute__((always_inline)) void lanes_surface_at(const Scene* s, intL on, intL kind, intL index, v3 o,
                                                            v3 d, floatL t, floatL b1, floatL b2, v3* p, v3* perr,
-                                                           v3* ng, v3* n, intL* front, intL* mat,
-                                                           const bool spheres) {
+                                                           v3* ng, v3* n, intL* front, intL* mat, const int prims) {
 #ifdef HAS_TRIANGLES
-    if (!spheres) {  // no selects (they cost the Cornell box 1.05x its time)
+    if (!prims) {  // no selects (they cost the Cornell box 1.05x its time)
         intL tri = on ? index : (intL)(0);
         lanes_triangle_surface(s, tri, b1, b2, d, p, perr, ng, n, front);
         if (mat) *mat = gather_i(s->tri_mat, tri);
         return;
     }
 #endif
-#ifdef HAS_SPHERES
     *p = *perr = *ng = *n = v3_splat((float3)(0.0f));
     *front = (intL)(0);
     if (mat) *mat = (intL)(0);
@@ -762,34 +798,35 @@ inline __attribute__((always_inline)) void lanes_surface_at(const Scene* s, intL
         v3 tp, te, tn, ts;
         intL tf;
         lanes_triangle_surface(s, tri, b1, b2, d, &tp, &te, &tn, &ts, &tf);
-        *p = v3_select(on_tri, tp, *p);
-        *perr = v3_select(on_tri, te, *perr);
-        *ng = v3_select(on_tri, tn, *ng);
-        *n = v3_select(on_tri, ts, *n);
-        *front = on_tri ? tf : *front;
-        if (mat) *mat = on_tri ? gather_i(s->tri_mat, tri) : *mat;
+        take_surface(on_tri, tp, te, tn, ts, tf, s->tri_mat, tri, p, perr, ng, n, front, mat);
     }
 #endif
+#ifdef HAS_SPHERES
     intL on_sphere = on & (kind == PRIM_SPHERE);
-    if (ANY_L(on_sphere)) {
+    if ((prims & PRIMS_SPHERES) && ANY_L(on_sphere)) {
         intL sphere = on_sphere ? index : (intL)(0);
         v3 sp, se, sn;
         intL sf;
         lanes_sphere_surface(s, on_sphere, sphere, o, d, t, &sp, &se, &sn, &sf);
-        *p = v3_select(on_sphere, sp, *p);
-        *perr = v3_select(on_sphere, se, *perr);
-        *ng = v3_select(on_sphere, sn, *ng);
-        *n = v3_select(on_sphere, sn, *n);
-        *front = on_sphere ? sf : *front;
-        if (mat) *mat = on_sphere ? gather_i(s->sphere_mat, sphere) : *mat;
+        take_surface(on_sphere, sp, se, sn, sn, sf, s->sphere_mat, sphere, p, perr, ng, n, front, mat);
+    }
+#endif
+#ifdef HAS_PLANES
+    intL on_plane = on & (kind == PRIM_PLANE);
+    if ((prims & PRIMS_PLANES) && ANY_L(on_plane)) {
+        intL plane = on_plane ? index : (intL)(0);
+        v3 pp, pe, pn;
+        intL pf;
+        lanes_plane_surface(s, plane, o, d, t, &pp, &pe, &pn, &pf);
+        take_surface(on_plane, pp, pe, pn, pn, pf, s->plane_mat, plane, p, perr, ng, n, front, mat);
     }
 #endif
 }
 
-// The lanes of `busy` whose hit lambert_vertices shades: a triangle, or (LANE_LAMBERT_SPHERES:
-// clrender/methods/path.py lambert_spheres) a sphere that is no area light, whose material is
-// MAT_LAMBERT. (An emitting sphere is always a light, device_scene.py _lights: its hits are
-// path_vertex's.)
+// The lanes of `busy` whose hit lambert_vertices shades, a primitive whose material is
+// MAT_LAMBERT: a triangle; with LANE_LAMBERT_SPHERES (clrender/methods/path.py lambert_spheres)
+// a sphere that is no area light (an emitting sphere is always a light, device_scene.py
+// _lights: its hits are path_vertex's); with LANE_LAMBERT_PLANES (lambert_planes) a plane.
 inline intL lambert_hits(const Scene* s, intL busy, intL kind, intL index) {
     intL on = (intL)(0), mat = (intL)(0);
 #ifdef HAS_TRIANGLES
@@ -806,6 +843,13 @@ inline intL lambert_hits(const Scene* s, intL busy, intL kind, intL index) {
 #endif
         on = on | on_sphere;
         mat = on_sphere ? gather_i(s->sphere_mat, sphere) : mat;
+    }
+#endif
+#ifdef LANE_LAMBERT_PLANES
+    intL on_plane = busy & (kind == PRIM_PLANE);
+    if (ANY_L(on_plane)) {
+        on = on | on_plane;
+        mat = on_plane ? gather_i(s->plane_mat, on_plane ? index : (intL)(0)) : mat;
     }
 #endif
     return on & ((material_flags_l(s, mat) & MAT_LAMBERT) != 0);
@@ -1024,7 +1068,7 @@ inline intL lambert_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL
     intL tri = (hit & (kind == PRIM_TRIANGLE)) ? index : (intL)(0);  // (spheres emit nothing here)
     v3 p, perr, ng, n;
     intL front, mat;
-    lanes_surface_at(s, hit, kind, index, P->o, d, t, b1, b2, &p, &perr, &ng, &n, &front, &mat, LAMBERT_SPHERES);
+    lanes_surface_at(s, hit, kind, index, P->o, d, t, b1, b2, &p, &perr, &ng, &n, &front, &mat, LAMBERT_PRIMS);
     LambertLanes m = gather_materials(s, mat);
     intL active = front | m.two_sided;
 #ifdef HAS_TEXTURES
@@ -1052,6 +1096,9 @@ inline intL lambert_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL
 #ifdef HAS_AREA_LIGHTS  // (without area lights nothing emits: the scene has only the background)
         if (ANY_L(mis)) {
             intL light = gather_i(s->tri_light, tri);
+#ifdef LANE_LAMBERT_PLANES
+            light = kind == PRIM_TRIANGLE ? light : (intL)(-1);  // an emitting plane is no light: weight 1
+#endif
             __global const float* light_f = (__global const float*)s->lights;
             // shape.z (row 2, lane 2): the light's total area.
             intL row = 4 * LIGHT_ROWS * (light > 0 ? light : (intL)(0)) + 10;

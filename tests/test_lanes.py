@@ -492,11 +492,14 @@ SPHERE_CASES = {
     "textured, spot-lit, from inside": ({"textured": True, "inside": True}, ["spot"]),
     # An emitting sphere is an area light: its hits stay path_vertex's.
     "beside a sphere light": ({"sphere_light": True}, ["point"]),
+    # Planes: a checkered floor under the box (plane_uv, lane by lane) and an emitting one above
+    # it, no light: its hits weigh 1, though the box's light is triangle 0.
+    "on planes": ({"planes": True}, ["area"]),
 }
 
 
-def sphere_scene(walls: bool = True, textured: bool = False, inside: bool = False, sphere_light: bool = False, *,
-                 lights: list) -> clrender.Scene:  # fmt: skip
+def sphere_scene(walls: bool = True, textured: bool = False, inside: bool = False, sphere_light: bool = False,
+                 planes: bool = False, *, lights: list) -> clrender.Scene:  # fmt: skip
     """The Cornell box (or nothing) with two Lambertian spheres and the lights named."""
     base = clrender.load(REPO / "scenes/cornell.toml")
     d = {
@@ -523,6 +526,12 @@ def sphere_scene(walls: bool = True, textured: bool = False, inside: bool = Fals
         d["shapes"].append({"type": "sphere", "center": [0, 0, 0.8], "radius": 3.5, "material": "blue"})
     if sphere_light:
         d["shapes"].append({"type": "sphere", "center": [0, 0.5, 0.2], "radius": 0.15, "material": "lamp"})
+    if planes:
+        d["materials"]["sky"] = {"kd": 0.3, "emission": [0.5, 0.6, 0.8], "two_sided": True}
+        d["shapes"] += [
+            {"type": "plane", "point": [0, -1.2, 0], "normal": [0, 1, 0], "material": "checker"},
+            {"type": "plane", "point": [0, 1.5, 0], "normal": [0, -1, 0], "material": "sky"},
+        ]
     light = {
         "point": {"type": "point", "position": [0.3, 0.8, 0.5], "intensity": [3, 3, 3]},
         "directional": {"type": "directional", "direction": [-0.3, -1, -0.4], "irradiance": [1, 1, 0.9]},
@@ -539,19 +548,27 @@ def sphere_scene(walls: bool = True, textured: bool = False, inside: bool = Fals
     if walls:  # the box's walls and its light (its quads; not its boxes), around the spheres
         offset = len(scene.materials)
         meshes = [dataclasses.replace(m, material=m.material + offset) for m in base.meshes if len(m.positions) == 2]
+        if planes:  # the light first: triangle 0 is an area light's
+            meshes.sort(key=lambda m: -scene_materials_emission(base, m.material - offset))
         scene = dataclasses.replace(scene, materials=[*scene.materials, *base.materials], meshes=meshes)
     return scene
 
 
+def scene_materials_emission(scene: clrender.Scene, material: int) -> float:
+    return float(np.max(scene.materials[material].emission))
+
+
 @pytest.mark.parametrize("case", list(SPHERE_CASES))
 def test_lambertian_spheres_in_vector_form(device, case: str) -> None:
-    """Lambertian spheres shade in the vector vertex (lambert_hits: any sphere that is no area
-    light): beside triangles, with no triangle at all, textured under a spot light and seen
-    from inside, beside an emitting sphere. Every width renders the scalar image bit for bit."""
+    """Lambertian spheres (lambert_hits: any sphere that is no area light) and planes shade in
+    the vector vertex: beside triangles, with no triangle at all, textured under a spot light
+    and seen from inside, beside an emitting sphere, on a checkered plane under an emitting one.
+    Every width renders the scalar image bit for bit."""
     options, lights = SPHERE_CASES[case]
     scene = sphere_scene(**options, lights=lights)
     dscene = upload(device, scene)
     assert path_method.lambert_lanes(dscene) and path_method.lambert_spheres(dscene)
+    assert path_method.lambert_planes(dscene) == options.get("planes", False)
     assert bool(dscene.defines.get("HAS_TRIANGLES")) == options.get("walls", True)
     img = same_images(scene, 6, 5, widths=ALL_WIDTHS)
     assert img.mean() > 0.01

@@ -13,13 +13,13 @@ from ..scene import Settings
 
 
 def lambert_lanes(dscene) -> bool:
-    """kernels/path.cl's vector Lambertian vertex applies: some triangle's or sphere's material
-    is MAT_LAMBERT (device_scene.is_lambert) and nothing moves. Lanes that hit anything else
-    shade alone."""
+    """kernels/path.cl's vector Lambertian vertex applies: some triangle's, sphere's or plane's
+    material is MAT_LAMBERT (device_scene.is_lambert) and nothing moves. Lanes that hit anything
+    else shade alone."""
     if dscene.defines.get("HAS_MOTION"):
         return False
     arrays = dscene.arrays
-    used = np.unique(np.concatenate([arrays.tri_mat, arrays.sphere_mat]))
+    used = np.unique(np.concatenate([arrays.tri_mat, arrays.sphere_mat, arrays.plane_mat]))
     return any(is_lambert(dscene.scene.materials[i]) for i in used)
 
 
@@ -30,6 +30,12 @@ def lambert_spheres(dscene) -> bool:
     arrays = dscene.arrays
     plain = arrays.sphere_mat[arrays.sphere_light < 0]
     return any(is_lambert(dscene.scene.materials[i]) for i in np.unique(plain))
+
+
+def lambert_planes(dscene) -> bool:
+    """Some plane has a MAT_LAMBERT material: the vector Lambertian vertex takes plane hits too
+    (LANE_LAMBERT_PLANES)."""
+    return any(is_lambert(dscene.scene.materials[i]) for i in np.unique(dscene.arrays.plane_mat))
 
 
 def specular_lanes(dscene) -> bool:
@@ -63,15 +69,17 @@ def path_kernel(
     specular: bool = False,
     delta_lights: bool = True,
     spheres: bool = False,
+    planes: bool = False,
 ) -> ImageKernel:
     """kernels/path.cl at `lanes` paths per work-item, Lambertian vertices in vector form where
-    `lambert` (on spheres too where `spheres`), their light samples too where `lane_lights`
+    `lambert` (on spheres too where `spheres`, on planes where `planes`), their light samples too where `lane_lights`
     (point and directional lights among them where `delta_lights`: without, the light kind is
     not read), and specular vertices where `specular` (which needs `lambert`)."""
     defines = LaneRenderer.lane_defines(lanes)
     if lanes > 1 and lambert:
         defines["LANE_LAMBERT"] = True
         defines["LANE_LAMBERT_SPHERES"] = spheres
+        defines["LANE_LAMBERT_PLANES"] = planes
         defines["LANE_LIGHTS"] = lane_lights
         defines["LANE_DELTA_LIGHTS"] = lane_lights and delta_lights
         defines["LANE_SPECULAR"] = specular
@@ -102,4 +110,7 @@ class PathRenderer(LaneRenderer):
         lanes = self.lane_width()
         d = self.dscene
         delta = bool(np.any(d.arrays.lights[: d.arrays.num_lights, 0, 3] != LIGHT_AREA_TRIANGLES))
-        return path_kernel(lanes, lambert_lanes(d), vector_lights(d), specular_lanes(d), delta, lambert_spheres(d))
+        lambert = lambert_lanes(d)
+        return path_kernel(
+            lanes, lambert, vector_lights(d), specular_lanes(d), delta, lambert_spheres(d), lambert_planes(d)
+        )

@@ -151,7 +151,7 @@ class SceneArrays:
     tri_nrm: np.ndarray | None  # (T,3,4) float32: corner normals, w of corner 0 = 1 where a triangle has them
     spheres: np.ndarray  # (S,4) float32
     sphere_mat: np.ndarray
-    planes: np.ndarray  # (P,4) float32
+    planes: np.ndarray  # (P,4) float32: unit normal n, offset w (dot(n, x) = w)
     plane_mat: np.ndarray
     materials: np.ndarray  # (M,6,4) float32
     lights: np.ndarray  # (max(L,1),3,4) float32: point and directional lights, then area lights
@@ -175,6 +175,9 @@ class SceneArrays:
     # a sphere's hit must lie in
     tri_coincident: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
     sphere_contact: np.ndarray = field(default_factory=lambda: np.zeros((0, 2, 4), np.float32))
+    # (P,4) float32 each plane's bound: centre, radius^2 (+inf: unbounded); a bounded plane is a
+    # disk. On the device the planes buffer holds (n, w) and this row in turn (plane_rows).
+    plane_disk: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), np.float32))
 
     @property
     def has_motion(self) -> bool:
@@ -386,6 +389,7 @@ def flatten(scene: Scene) -> SceneArrays:
     spheres = np.array([[*s.center, s.radius] for s in scene.spheres], np.float32).reshape(-1, 4)
     sphere_mat = np.array([s.material for s in scene.spheres], np.int32)
     planes = np.array([[*p.normal, np.dot(p.normal, p.point)] for p in scene.planes], np.float32).reshape(-1, 4)
+    plane_disk = np.array([[*p.point, p.radius**2] for p in scene.planes], np.float32).reshape(-1, 4)
     plane_mat = np.array([p.material for p in scene.planes], np.int32)
 
     materials = _materials(scene)
@@ -445,6 +449,7 @@ def flatten(scene: Scene) -> SceneArrays:
         tri_motion,
         sphere_motion,
         tri_tangent=_triangle_tangents(scene) if any(m.alpha_v is not None for m in _parts(scene)) else None,
+        plane_disk=plane_disk,
     )
     arrays.tri_coincident, arrays.sphere_contact = coincident_candidates(arrays)
     return arrays
@@ -598,6 +603,19 @@ def _as_float4(points: np.ndarray) -> np.ndarray:
     return out
 
 
+def plane_rows(arrays: SceneArrays) -> np.ndarray:
+    """(P * 2, 4) float32: each plane's (n, w), then its bound (centre, radius^2; +inf where it
+    has none), as kernels/scene.cl's planes buffer holds them."""
+    disk = arrays.plane_disk if len(arrays.plane_disk) == len(arrays.planes) else _unbounded(len(arrays.planes))
+    return np.stack([arrays.planes, disk], axis=1).reshape(-1, 4).astype(np.float32)
+
+
+def _unbounded(count: int) -> np.ndarray:
+    rows = np.zeros((count, 4), np.float32)
+    rows[:, 3] = np.inf
+    return rows
+
+
 def leaf_positions(arrays: SceneArrays) -> np.ndarray:
     """(N * 3, 4) float32: the corners of each prim_refs slot's triangle, in slot order (a
     sphere's slot repeats triangle 0's): kernels/bvh.cl and packet.cl read a leaf's triangles
@@ -661,7 +679,7 @@ def upload(
     if defines["HAS_SPHERES"]:
         args += [_buffer(ctx, arrays.spheres), _buffer(ctx, arrays.sphere_mat)]
     if defines["HAS_PLANES"]:
-        args += [_buffer(ctx, arrays.planes), _buffer(ctx, arrays.plane_mat)]
+        args += [_buffer(ctx, plane_rows(arrays)), _buffer(ctx, arrays.plane_mat)]
     if defines["HAS_AREA_LIGHTS"]:
         args += [
             _buffer(ctx, arrays.light_tris),

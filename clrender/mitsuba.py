@@ -31,6 +31,7 @@ from xml.parsers import expat
 
 import numpy as np
 
+from . import transform as tf
 from .conductors import CONDUCTORS
 from .errors import SceneError
 from .paths import resolve_input
@@ -436,6 +437,14 @@ def disk_rings(segments: int, rings: int) -> dict:
     return {"vertices": verts, "triangles": tris}
 
 
+def _disk_as_plane(m: np.ndarray, material: dict) -> bool:
+    """A disk goes to the device as a bounded plane where that is exact: scaled uniformly (a
+    circle), not emitting (planes are no lights) and untextured (a plane's uv is not the disk's
+    polar one); else it is tessellated."""
+    textured = _has_key(material, "texture") or _has_key(material, "procedural")
+    return tf.uniform_scale(m) is not None and not _has_key(material, "emission") and not textured
+
+
 def _has_key(table: dict, key: str) -> bool:
     """Whether a material table, or a part of a blend, sets key."""
     return key in table or any(isinstance(v, dict) and _has_key(v, key) for v in table.values())
@@ -729,6 +738,12 @@ class _Converter:
                      "edge_v": (p(-1, 1) - corner).tolist()}  # fmt: skip
         elif t == "cube":
             shape = {"type": "box", "min": [-1, -1, -1], "max": [1, 1, 1], "transform": [{"matrix": m.tolist()}]}
+        elif t == "disk" and _disk_as_plane(m, material):
+            # Exact: a plane bounded by the disk's circle (its normal local +z, flipped by
+            # flip_normals), not a 128-gon of triangles (shapes.xml's floor: 512 triangles).
+            normal = tf.apply_normals(m, np.array([0.0, 0.0, 1.0]))
+            shape = {"type": "plane", "point": m[:3, 3].tolist(), "normal": (-normal if flip else normal).tolist(),
+                     "radius": float(tf.uniform_scale(m))}  # fmt: skip
         elif t in ("disk", "cylinder"):
             shape = {"type": "mesh", **self.tessellate(obj, t), "transform": [{"matrix": m.tolist()}]}
         elif t == "obj":
@@ -753,7 +768,7 @@ class _Converter:
             self.warn(obj, f"shape type '{t}' is not supported (skipped)")
             return
         shape["material"] = material
-        if flip and t != "sphere":
+        if flip and shape["type"] not in ("sphere", "plane"):
             shape["flip_normals"] = True
         self.shapes.append(shape)
 

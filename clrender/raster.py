@@ -18,7 +18,7 @@ import pyopencl as cl
 
 from .camera import camera_record
 from .device import Device, checked_buffer
-from .device_scene import LOCAL_SIZE, PRIM_PLANE, PRIM_SPHERE, PRIM_TRIANGLE, SceneArrays
+from .device_scene import LOCAL_SIZE, PRIM_PLANE, PRIM_SPHERE, PRIM_TRIANGLE, SceneArrays, plane_rows
 from .program import build
 from .scene import Camera, ScanlineSettings, Scene
 from .textures import cube_face_frame
@@ -218,9 +218,9 @@ class RasterGeometry:
         self.src_buf = _buf(ctx, self.tri_src)
         self.exact_buf = _buf(ctx, self.exact_src)
         self.spheres_buf = _buf(ctx, arrays.spheres.astype(np.float32))
-        self.planes_buf = _buf(ctx, arrays.planes.astype(np.float32))
+        self.planes_buf = _buf(ctx, plane_rows(arrays))
         digest = hashlib.sha256()
-        for a in (tri, self.tri_src, self.exact_src, arrays.spheres, arrays.planes):
+        for a in (tri, self.tri_src, self.exact_src, arrays.spheres, plane_rows(arrays)):
             digest.update(np.ascontiguousarray(a).tobytes())
         self.key = digest.hexdigest()  # shadow maps stay valid while this does not change
         finite = [tri.reshape(-1, 3)] if len(tri) else []

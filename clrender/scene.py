@@ -138,6 +138,7 @@ class Plane:
     normal: np.ndarray  # unit
     material: int
     uv_map: tx.UvMapping | None = None  # None: the plane's own (s, t)
+    radius: float = math.inf  # finite: the disk of this radius about point (Mitsuba's disk)
 
 
 @dataclass
@@ -669,6 +670,16 @@ class _Builder:
         elif kind == "plane":
             point = f.vector("point", [0.0, 0.0, 0.0])
             normal = f.vector("normal", [0.0, 1.0, 0.0], nonzero=True)
+            # A radius makes it the disk of that radius about point (Mitsuba's disk).
+            radius = f.number("radius", lo=0.0, lo_open=True) if f.has("radius") else math.inf
+            if math.isfinite(radius):
+                scale = tf.uniform_scale(m)
+                if scale is None:
+                    factors = tf.format_factors(tf.scale_factors(m))
+                    raise f.error(
+                        "transform", f"a disk (a plane with a radius) allows only uniform scaling, got {factors}"
+                    )
+                radius *= scale
             uv_map = tx.uv_mapping(uv_spec, m @ tf.translate(point), None, None)
             normal = tf.apply_normals(m, normal / np.linalg.norm(normal))
             point = tf.apply_points(m, point)
@@ -679,7 +690,7 @@ class _Builder:
                     f"point {point.tolist()} after the transform is beyond +-{MAX_MAGNITUDE:g}"
                     " (the device computes in float32)",
                 )
-            self.planes.append(Plane(point, normal, material, uv_map=uv_map))
+            self.planes.append(Plane(point, normal, material, uv_map=uv_map, radius=radius))
         elif kind in ("quad", "rectangle"):
             corner = f.vector("corner", [-1.0, -1.0, 0.0])
             eu = f.vector("edge_u", [2.0, 0.0, 0.0])

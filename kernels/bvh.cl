@@ -435,7 +435,7 @@ inline __attribute__((always_inline)) bool walk_tree(const Scene* s, Ray* ray, c
 inline void nearest_plane(const Scene* s, Ray* ray, const int mode, Hit* hit) {
     for (int i = 0; i < s->num_planes; ++i) {
         float t;
-        if (intersect_plane(ray->o, ray->d, ray->tmax, s->planes[i], &t) &&
+        if (intersect_bounded_plane(ray->o, ray->d, ray->tmax, s->planes[2 * i], s->planes[2 * i + 1], &t) &&
             (mode == TRACE_CLOSEST || !material_transmits(s, s->plane_mat[i])) &&
             nearer_hit(t, PRIM_PLANE, i, ray->tmax, hit)) {
             ray->tmax = t;
@@ -456,7 +456,8 @@ inline __attribute__((always_inline)) bool trace_body(const Scene* s, Ray* ray, 
     } else {
         for (int i = 0; i < s->num_planes; ++i) {
             float t;
-            if (!intersect_plane(ray->o, ray->d, ray->tmax, s->planes[i], &t)) continue;
+            if (!intersect_bounded_plane(ray->o, ray->d, ray->tmax, s->planes[2 * i], s->planes[2 * i + 1], &t))
+                continue;
             if (mode == TRACE_VISIBLE) return false;
             if (!attenuate(s, s->plane_mat[i], 1, transmit)) return false;  // TRACE_TRANSMIT
         }

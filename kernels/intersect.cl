@@ -346,6 +346,19 @@ bool intersect_plane(float3 o, float3 d, float tmax, float4 plane, float* t_hit)
     return true;
 }
 
+// intersect_plane within the plane's bound (centre, radius^2: a disk; radius^2 = +inf, none):
+// the point o + t d within the radius of the centre.
+bool intersect_bounded_plane(float3 o, float3 d, float tmax, float4 plane, float4 bound, float* t_hit) {
+    float t;
+    if (!intersect_plane(o, d, tmax, plane, &t)) return false;
+    if (bound.w != INFINITY) {
+        float3 q = o + t * d - bound.xyz;
+        if (!(dot(q, q) <= bound.w)) return false;
+    }
+    *t_hit = t;
+    return true;
+}
+
 // Slab test, one (ray, box) pair per lane of W-wide vectors: one ray against the children of a
 // 4- or 8-wide BVH node (W = 4, 8, kernels/bvh.cl) or a packet of rays against one box (W = 8,
 // 16, kernels/packet.cl). The caller picks each axis's near and far planes by the sign of the

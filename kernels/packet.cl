@@ -399,6 +399,37 @@ inline void lanes_sphere_surface(const Scene* s, intL hit, intL sphere, v3 o, v3
 }
 #endif
 
+#ifdef HAS_PLANES
+// intersect_bounded_plane for every lane's ray at once (the scalar test's operations in its
+// order, so each lane's bits): whether it meets the plane (unit normal, offset) within its
+// bound (centre, radius^2; +inf: none) in (0, tmax], at *t_hit.
+inline intL lanes_bounded_plane(v3 o, v3 d, floatL tmax, float4 plane, float4 bound, floatL* t_hit) {
+    v3 n = v3_splat(plane.xyz);
+    floatL denom = v3_dot(n, d);
+    floatL t = ((floatL)(plane.w) - v3_dot(n, o)) / denom;
+    intL ok = (denom != 0.0f) & (t > 0.0f) & (t <= tmax);
+    if (bound.w != INFINITY) {
+        v3 q = v3_sub(v3_add(o, v3_scale(d, t)), v3_splat(bound.xyz));
+        ok = ok & (v3_dot(q, q) <= bound.w);
+    }
+    *t_hit = t;
+    return ok;
+}
+
+// bvh.cl's nearest_plane (TRACE_CLOSEST) for the lanes of `alive` at once: each lane's first
+// plane in index order at the least distance (nearer_hit: planes come in index order, so a
+// later one wins only when nearer) shortens its *tmax and goes into *plane (-1: none).
+inline void lanes_nearest_planes(const Scene* s, v3 o, v3 d, intL alive, floatL* tmax, intL* plane) {
+    for (int i = 0; i < s->num_planes; ++i) {
+        floatL t;
+        intL h = alive & lanes_bounded_plane(o, d, *tmax, s->planes[2 * i], s->planes[2 * i + 1], &t);
+        h = h & ((t < *tmax) | ((t == *tmax) & (*plane < 0)));
+        *tmax = h ? t : *tmax;
+        *plane = h ? (intL)(i) : *plane;
+    }
+}
+#endif
+
 // Closest hits of the rays in the lanes of `alive` (*kind PRIM_NONE on a miss and in other lanes).
 inline void lanes_closest(const Scene* s, v3 o, v3 d, floatL time, intL alive, floatL* t, floatL* b1, floatL* b2,
                           intL* kind, intL* index) {
@@ -416,14 +447,7 @@ inline void lanes_closest(const Scene* s, v3 o, v3 d, floatL time, intL alive, f
     floatL tmax = (floatL)(INFINITY);
     intL plane = (intL)(-1);
 #ifdef HAS_PLANES
-    FOR_EACH_LANE(j, alive) {  // bvh.cl's trace_body: planes first, in index order
-        Ray r = lane_ray(o, d, time, j);
-        Hit best;
-        best.kind = PRIM_NONE;
-        nearest_plane(s, &r, TRACE_CLOSEST, &best);
-        set_lane_f(&tmax, j, r.tmax);
-        if (best.kind == PRIM_PLANE) ((int*)&plane)[j] = best.index;
-    }
+    lanes_nearest_planes(s, o, d, alive, &tmax, &plane);  // bvh.cl's trace_body: planes first
 #endif
     RayPacket r = {o, d, tmax};
     intL prim = (intL)(-1);
@@ -525,15 +549,9 @@ inline intL lanes_visible(const Scene* s, v3 o, v3 d, floatL tmax, floatL time, 
     return seen;
 #else
 #ifdef HAS_PLANES
-    FOR_EACH_LANE(j, alive) {
-        float3 oj = v3_lane(o, j), dj = v3_lane(d, j);
-        for (int i = 0; i < s->num_planes; ++i) {
-            float tp;
-            if (intersect_plane(oj, dj, lane_f(tmax, j), s->planes[i], &tp)) {
-                ((int*)&alive)[j] = 0;
-                break;
-            }
-        }
+    for (int i = 0; i < s->num_planes && ANY_L(alive); ++i) {  // any plane on the segment blocks it
+        floatL tp;
+        alive = alive & !lanes_bounded_plane(o, d, tmax, s->planes[2 * i], s->planes[2 * i + 1], &tp);
     }
     if (!ANY_L(alive)) return alive;
 #endif

@@ -733,12 +733,12 @@ inline __attribute__((always_inline)) void lanes_triangle_surface(const Scene* s
 // the ray, on the side `front`.
 inline void lanes_plane_surface(const Scene* s, intL plane, v3 o, v3 d, floatL t, v3* p, v3* perr, v3* ng,
                                 intL* front) {
-    v3 pn = gather_v3(s->planes, plane);
-    floatL w = gather_f((__global const float*)s->planes, 4 * plane + 3);
+    v3 pn = gather_v3(s->planes, 2 * plane);
+    floatL w = gather_f((__global const float*)s->planes, 8 * plane + 3);
     v3 x = v3_add(o, v3_scale(d, t));
     *p = v3_sub(x, v3_scale(pn, v3_dot(pn, x) - w));
-    floatL aw = abs_l(w);
-    *perr = v3_scale(v3_make(abs_l(p->x) + aw, abs_l(p->y) + aw, abs_l(p->z) + aw), (floatL)(gamma_n(6)));
+    floatL e = (floatL)(gamma_n(6)) * (max3_l(v3_make(abs_l(p->x), abs_l(p->y), abs_l(p->z))) + abs_l(w));
+    *perr = v3_make(e, e, e);  // isotropic: surface_point's
     *front = v3_dot(d, pn) < 0.0f;
     *ng = v3_select(*front, pn, v3_neg(pn));
 }

@@ -275,7 +275,8 @@ __kernel __attribute__((reqd_work_group_size(RASTER_TILE, RASTER_TILE, 1))) void
             if (r->iw.w != 0.0f) {  // exact primitive: the ray tracers' own intersection
                 float t;
                 bool hit = kind == PRIM_SPHERE ? intersect_sphere(ray.o, ray.d, INFINITY, spheres[id], &t)
-                                               : intersect_plane(ray.o, ray.d, INFINITY, planes[id], &t);
+                                               : intersect_bounded_plane(ray.o, ray.d, INFINITY, planes[2 * id],
+                                                                         planes[2 * id + 1], &t);
                 if (!hit) continue;
                 v = view_depth(view, ray.o + t * ray.d);
                 if (!(v >= near)) continue;

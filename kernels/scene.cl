@@ -108,7 +108,8 @@ typedef struct {
     __global const int* sphere_mat;
 #endif
 #ifdef HAS_PLANES
-    __global const float4* planes;  // unit normal n, offset w: dot(n, x) = w
+    __global const float4* planes;  // per plane: unit normal n, offset w (dot(n, x) = w), then its
+                                    // bound: centre, radius^2 (+inf: none; device_scene.py plane_rows)
     __global const int* plane_mat;
 #endif
 #ifdef HAS_AREA_LIGHTS
@@ -228,10 +229,14 @@ void surface_point(const Scene* s, const Ray* r, const Hit* h, SurfaceHit* sh) {
 #endif
 #ifdef HAS_PLANES
     if (h->kind == PRIM_PLANE) {
-        float4 pl = s->planes[h->index];
+        float4 pl = s->planes[2 * h->index];
         float3 p = r->o + h->t * r->d;
         sh->p = p - (dot(pl.xyz, p) - pl.w) * pl.xyz;  // project onto the plane
-        sh->perr = gamma_n(6) * (fabs(sh->p) + fabs(pl.w));
+        // Isotropic, as for triangles: the plane test's dot(n, o) mixes every coordinate, so a
+        // point on y = 0 of a plane whose normal is (0, 1, 6e-17) (Mitsuba's rotated disk)
+        // needs an offset of its x and z magnitudes; by its own |p.y| = 0 it got none and 15 %
+        // of its shadow rays were blocked by the plane itself.
+        sh->perr = (float3)(gamma_n(6) * (max3(fabs(sh->p)) + fabs(pl.w)));
         sh->ng = pl.xyz;
         sh->material = s->plane_mat[h->index];
     }

@@ -773,3 +773,34 @@ def test_one_million_samples_do_not_drift(value):
 @pytest.mark.parametrize("value", [0.7, 0.1])
 def test_sixteen_million_samples_do_not_drift(value):
     check_no_drift(value, 1 << 24)
+
+
+@pytest.mark.parametrize("radius", [None, 2.5], ids=["plane", "disk"])
+def test_directional_light_on_a_plane_whose_normal_is_nearly_an_axis(radius):
+    """Mitsuba's disk rotated -90 degrees about x has the normal (0, 1, 6e-17): a point on it at
+    y = 0 must still get an offset (its error bound is isotropic, as a triangle's), else the
+    plane blocks its own shadow rays wherever z < 0 (15 % of shapes.xml's floor pixels there
+    came out dark). Lit by a directional light alone, two bounces, one sample a pixel: every
+    sample on the floor is kd / pi * E * cos exactly, the same samples as with the normal
+    exactly +y."""
+
+    def render(normal):
+        plane = {"type": "plane", "point": [0, 0, 0], "normal": normal, "material": "grey"}
+        if radius is not None:
+            plane["radius"] = radius
+        cam = {"eye": [3, 2.5, 3], "look_at": [0, 0.3, 0], "up": [0, 1, 0], "fov": 50, "width": 32, "height": 32}
+        d = {
+            "camera": cam,
+            "render": {"method": "path", "max_depth": 2, "background": [0, 0, 0]},
+            "materials": {"grey": {"kd": 0.5}},
+            "shapes": [plane],
+            "lights": [{"type": "directional", "direction": [-1, -2, -0.5], "irradiance": [2, 2, 2]}],
+        }
+        renderer = make_renderer(clrender.load_dict(d), "path")
+        return np.concatenate([renderer.render(spp=1, seed=k) for k in range(8)])
+
+    img, exact = render([0, 1, 6.123234e-17]), render([0, 1, 0])
+    lit = exact[..., 0] > 0
+    assert lit.mean() > 0.3 and (radius is None or lit.mean() < 1)  # a disk: its rim in view
+    np.testing.assert_array_equal(img[..., 0] > 0, lit)
+    np.testing.assert_allclose(img[lit], 0.5 / np.pi * 2 * (2 / np.linalg.norm([1, 2, 0.5])), rtol=2e-6)

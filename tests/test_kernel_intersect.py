@@ -73,6 +73,14 @@ __kernel void plane_k(__global const float4* o, __global const float4* d,
     t_out[i] = intersect_plane(o[i].xyz, d[i].xyz, tmax[i], pl[i], &t) ? t : -1.0f;
 }
 
+__kernel void bounded_plane_k(__global const float4* o, __global const float4* d,
+                              __global const float4* pl, __global const float4* bound,
+                              __global const float* tmax, __global float* t_out) {
+    int i = get_global_id(0);
+    float t;
+    t_out[i] = intersect_bounded_plane(o[i].xyz, d[i].xyz, tmax[i], pl[i], bound[i], &t) ? t : -1.0f;
+}
+
 __kernel void box_k(__global const float4* o, __global const float4* d,
                     __global const float4* lo, __global const float4* hi,
                     __global const float* tmax, __global float2* out) {
@@ -720,6 +728,43 @@ def test_plane_random_rays(device, fp64):
     both = clear & hit & hit_ref
     assert both.sum() > n // 4
     assert (np.abs(f64(run) - t_ref)[both] <= tol[both]).all()
+
+
+def test_bounded_plane_is_the_plane_within_its_disk(device, fp64):
+    """intersect_bounded_plane: the plane's hit where o + t d lies within the radius of the
+    centre (a disk), the plane's own hit where the radius is +inf; random planes, disks and rays
+    (half of them aimed inside the rim, half outside), away from the rim's rounding."""
+    rng = np.random.default_rng(302)
+    n = 4096
+    nrm = f32(rand_dirs(rng, n))
+    centre = f32(rng.uniform(-5, 5, (n, 3)))
+    radius = f32(np.where(rng.uniform(size=n) < 0.2, np.inf, rng.uniform(0.1, 4, n)))
+    w = f32((f64(nrm) * f64(centre)).sum(1))
+    # aim at a point of the plane at a random distance from the centre, 0 to 2 radii
+    u = np.cross(f64(nrm), rng.normal(size=(n, 3)))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    reach = np.where(np.isinf(radius), rng.uniform(0, 4, n), f64(radius) * rng.uniform(0, 2, n))
+    target = f64(centre) + u * reach[:, None]
+    o = f32(target + f64(nrm) * rng.uniform(-6, 6, (n, 1)) + rng.normal(size=(n, 3)))
+    d = f32(target - f64(o))
+    tmax = np.full(n, np.inf, np.float32)
+    bound = np.c_[centre, f64(radius) ** 2].astype(np.float32)
+    args = [float4(o), float4(d), np.c_[nrm, w].astype(np.float32), bound, tmax, np.zeros(n, np.float32)]
+    got = _launch(device, "bounded_plane_k", args, n, fp64=fp64)[-1]
+    plane = _launch(
+        device,
+        "plane_k",
+        [float4(o), float4(d), np.c_[nrm, w].astype(np.float32), tmax, np.zeros(n, np.float32)],
+        n,
+        fp64=fp64,
+    )[-1]
+    inside = np.linalg.norm(target - f64(centre), axis=1) <= f64(radius)
+    clear = np.isinf(radius) | (
+        np.abs(np.linalg.norm(target - f64(centre), axis=1) - f64(radius)) > 1e-4 * f64(radius) + 1e-5
+    )
+    assert ((got > 0) == ((plane > 0) & inside))[clear].all()
+    np.testing.assert_array_equal(got[got > 0], plane[got > 0])  # the plane's own t
+    assert (got > 0).sum() > n // 4 and ((plane > 0) & ~inside & clear).sum() > n // 8
 
 
 def test_plane_parallel_and_behind(device, fp64):

@@ -80,7 +80,7 @@ __kernel void brute_k(SCENE_PARAMS, __global const float4* o, __global const flo
     for (int k = 0; k < s.num_planes; ++k) {
         float t;
         if (opaque_only && material_transmits(&s, s.plane_mat[k])) continue;
-        if (intersect_plane(ro, rd, tmax, s.planes[k], &t)) {
+        if (intersect_bounded_plane(ro, rd, tmax, s.planes[2 * k], s.planes[2 * k + 1], &t)) {
             brute_offer(t, PRIM_PLANE, k, &best, &kind, &idx, &ties);
             if (probe[i].x == PRIM_PLANE && probe[i].y == k) tp = t;
         }
@@ -138,7 +138,7 @@ __kernel void brute_transmit_k(SCENE_PARAMS, __global const float4* o, __global 
 #ifdef HAS_PLANES
     for (int k = 0; k < s.num_planes; ++k) {
         float t;
-        if (intersect_plane(ro, rd, tmax, s.planes[k], &t)) tr *= s.materials[s.plane_mat[k]].kt.xyz;
+        if (intersect_bounded_plane(ro, rd, tmax, s.planes[2 * k], s.planes[2 * k + 1], &t)) tr *= s.materials[s.plane_mat[k]].kt.xyz;
     }
 #endif
 #ifdef HAS_TRIANGLES
@@ -1278,6 +1278,8 @@ PLANES = [
     ("through origin", [0, 0, 0], [0.3, 1, -0.2]),
     ("offset 1e5", [3e4, 1e5, -2e4], [0.3, 1, -0.2]),
     ("offset 1e-3", [1e-3, 2e-3, -1e-3], [0, 0, 1]),
+    # Mitsuba's disk rotated -90 degrees about x: the normal's z is cos(pi/2) in float64
+    ("near-axis normal", [0, 0, 0], [0, 1, 6.123234e-17]),
 ]
 
 

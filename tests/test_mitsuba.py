@@ -381,6 +381,48 @@ def test_mitsuba_documentation_scenes_match_mitsuba(device, name):
     assert_matches_reference(scene, root / "refs" / name, device, spp=64 if "rough" in name else 256)
 
 
+DISK_XML = """<scene version="3.0.0">
+    <sensor type="perspective"><film type="hdrfilm"><integer name="width" value="8"/><integer name="height" value="8"/></film></sensor>
+    <bsdf type="diffuse" id="grey"><rgb name="reflectance" value="0.5"/></bsdf>
+    <shape type="disk">
+        <transform name="to_world">{transform}</transform>
+        {inner}
+    </shape>
+</scene>"""
+
+
+@pytest.mark.parametrize(
+    ("transform", "inner", "plane"),
+    [
+        ('<scale value="2.5"/><rotate x="1" angle="-90"/><translate y="0.5"/>', '<ref id="grey"/>', True),
+        ('<scale value="2"/><translate x="1"/>', '<ref id="grey"/><boolean name="flip_normals" value="true"/>', True),
+        ('<scale x="2" y="1" z="1"/>', '<ref id="grey"/>', False),  # an ellipse
+        ("", '<emitter type="area"><rgb name="radiance" value="1"/></emitter>', False),  # a light
+        ("", '<bsdf type="diffuse"><texture type="checkerboard" name="reflectance"/></bsdf>', False),
+    ],
+    ids=["rotated", "flipped", "non-uniform", "emitting", "textured"],
+)
+def test_disks_import_as_bounded_planes_where_exact(tmp_path, transform, inner, plane):
+    """A Mitsuba disk scaled uniformly, neither emitting nor textured, is a plane bounded by its
+    circle (centre, normal local +z or its flip, radius the scale); else a tessellated mesh."""
+    path = tmp_path / "disk.xml"
+    path.write_text(DISK_XML.format(transform=transform, inner=inner))
+    scene = clrender.load(path)
+    assert len(scene.planes) == int(plane)
+    assert (scene.triangle_count == 0) == plane
+    if not plane:
+        return
+    (pl,) = scene.planes
+    if "rotate" in transform:
+        np.testing.assert_allclose(pl.point, [0, 0.5, 0], atol=1e-12)
+        np.testing.assert_allclose(pl.normal, [0, 1, 0], atol=1e-12)
+        assert pl.radius == pytest.approx(2.5)
+    else:
+        np.testing.assert_allclose(pl.point, [1, 0, 0], atol=1e-12)
+        np.testing.assert_allclose(pl.normal, [0, 0, -1], atol=1e-12)
+        assert pl.radius == pytest.approx(2.0)
+
+
 @pytest.mark.parametrize(("segments", "rings"), [(128, 4), (128, 1), (12, 3), (7, 5)])
 def test_disk_rings_triangulate_the_polygon(segments, rings):
     """mitsuba.disk_rings: counter-clockwise triangles (normal +z) that cover the regular

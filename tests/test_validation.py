@@ -358,6 +358,12 @@ CASES: dict[str, tuple[Callable[[dict[str, Any]], None], str]] = {
         set_("shapes[2].transform[0].rotate.axis", [0, 0, 0]),
         "x.toml: shapes[2].transform[0].rotate.axis: must not be the zero vector, got [0, 0, 0]",
     ),
+    "disk-radius-negative": (set_("shapes[0].radius", -1), "x.toml: shapes[0].radius: must be > 0, got -1"),
+    "disk-radius-inf": (set_("shapes[0].radius", INF), "x.toml: shapes[0].radius: must be finite, got inf"),
+    "disk-non-uniform-scale": (
+        lambda d: (set_("shapes[0].radius", 2)(d), set_("shapes[0].transform", {"scale": [1, 1, 3]})(d)),
+        "x.toml: shapes[0].transform: a disk (a plane with a radius) allows only uniform scaling, got [3, 1, 1]",
+    ),
     "sphere-non-uniform-scale": (
         set_(f"{S}.transform", {"scale": [1, 2, 1]}),
         "x.toml: shapes[3].transform: a sphere allows only uniform scaling, got scale factors [2, 1, 1]"

@@ -606,14 +606,7 @@ def _as_float4(points: np.ndarray) -> np.ndarray:
 def plane_rows(arrays: SceneArrays) -> np.ndarray:
     """(P * 2, 4) float32: each plane's (n, w), then its bound (centre, radius^2; +inf where it
     has none), as kernels/scene.cl's planes buffer holds them."""
-    disk = arrays.plane_disk if len(arrays.plane_disk) == len(arrays.planes) else _unbounded(len(arrays.planes))
-    return np.stack([arrays.planes, disk], axis=1).reshape(-1, 4).astype(np.float32)
-
-
-def _unbounded(count: int) -> np.ndarray:
-    rows = np.zeros((count, 4), np.float32)
-    rows[:, 3] = np.inf
-    return rows
+    return np.stack([arrays.planes, arrays.plane_disk], axis=1).reshape(-1, 4).astype(np.float32)
 
 
 def leaf_positions(arrays: SceneArrays) -> np.ndarray:

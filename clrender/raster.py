@@ -218,9 +218,10 @@ class RasterGeometry:
         self.src_buf = _buf(ctx, self.tri_src)
         self.exact_buf = _buf(ctx, self.exact_src)
         self.spheres_buf = _buf(ctx, arrays.spheres.astype(np.float32))
-        self.planes_buf = _buf(ctx, plane_rows(arrays))
+        planes = plane_rows(arrays)
+        self.planes_buf = _buf(ctx, planes)
         digest = hashlib.sha256()
-        for a in (tri, self.tri_src, self.exact_src, arrays.spheres, plane_rows(arrays)):
+        for a in (tri, self.tri_src, self.exact_src, arrays.spheres, planes):
             digest.update(np.ascontiguousarray(a).tobytes())
         self.key = digest.hexdigest()  # shadow maps stay valid while this does not change
         finite = [tri.reshape(-1, 3)] if len(tri) else []

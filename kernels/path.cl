@@ -874,7 +874,7 @@ inline v3 lambert_eval_l(LambertLanes m, intL active, v3 n, v3 ng, v3 wo, v3 wi,
 }
 
 #ifndef LANE_LIGHTS
-// The SurfaceHit surface_at builds for lane j of a Lambertian triangle hit (for next_event).
+// The SurfaceHit surface_at builds for lane j of a Lambertian hit (for next_event).
 inline SurfaceHit lane_surface_hit(const Scene* s, int j, v3 p, v3 perr, v3 ng, v3 ns, intL front, LambertLanes m,
                                    int material, int kind, int index, float b1, float b2) {
     SurfaceHit sh;
@@ -1065,7 +1065,8 @@ inline intL lambert_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL
     intL depth = P->depth, prev_delta = P->prev_delta;
     uintL sample = P->index, upix = as_uintL(pixel);
     intL hit = vec, ending = (intL)(0);
-    intL tri = (hit & (kind == PRIM_TRIANGLE)) ? index : (intL)(0);  // (spheres emit nothing here)
+    intL on_tri = hit & (kind == PRIM_TRIANGLE);
+    intL tri = on_tri ? index : (intL)(0);
     v3 p, perr, ng, n;
     intL front, mat;
     lanes_surface_at(s, hit, kind, index, P->o, d, t, b1, b2, &p, &perr, &ng, &n, &front, &mat, LAMBERT_PRIMS);
@@ -1095,10 +1096,9 @@ inline intL lambert_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL
         intL mis = emits & !prev_delta;
 #ifdef HAS_AREA_LIGHTS  // (without area lights nothing emits: the scene has only the background)
         if (ANY_L(mis)) {
-            intL light = gather_i(s->tri_light, tri);
-#ifdef LANE_LAMBERT_PLANES
-            light = kind == PRIM_TRIANGLE ? light : (intL)(-1);  // an emitting plane is no light: weight 1
-#endif
+            // Only triangles among these are lights (an emitting plane is none: weight 1; an
+            // emitting sphere is a light and not here).
+            intL light = on_tri ? gather_i(s->tri_light, tri) : (intL)(-1);
             __global const float* light_f = (__global const float*)s->lights;
             // shape.z (row 2, lane 2): the light's total area.
             intL row = 4 * LIGHT_ROWS * (light > 0 ? light : (intL)(0)) + 10;
@@ -1303,7 +1303,8 @@ __kernel void render_path(SCENE_PARAMS, FILM_PARAMS) {
         sl.pending = (intL)(0);
         intL rest = busy, ending = (intL)(0);
 #ifdef LANE_LAMBERT
-        // Lanes on a Lambertian triangle shade together in vector form, the others one by one.
+        // Lanes on a Lambertian triangle, sphere or plane (lambert_hits) shade together in
+        // vector form, the others one by one.
         intL vec = lambert_hits(&s, busy, kind, index);
 #ifdef HIDE_EMITTERS
         vec = vec & (P.depth > 0);  // camera rays pass through emitters: path_vertex's business

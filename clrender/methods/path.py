@@ -72,9 +72,10 @@ def path_kernel(
     planes: bool = False,
 ) -> ImageKernel:
     """kernels/path.cl at `lanes` paths per work-item, Lambertian vertices in vector form where
-    `lambert` (on spheres too where `spheres`, on planes where `planes`), their light samples too where `lane_lights`
-    (point and directional lights among them where `delta_lights`: without, the light kind is
-    not read), and specular vertices where `specular` (which needs `lambert`)."""
+    `lambert` (on spheres too where `spheres`, on planes where `planes`), their light samples
+    too where `lane_lights` (point and directional lights among them where `delta_lights`:
+    without, the light kind is not read), and specular vertices where `specular` (which needs
+    `lambert`)."""
     defines = LaneRenderer.lane_defines(lanes)
     if lanes > 1 and lambert:
         defines["LANE_LAMBERT"] = True
@@ -110,7 +111,6 @@ class PathRenderer(LaneRenderer):
         lanes = self.lane_width()
         d = self.dscene
         delta = bool(np.any(d.arrays.lights[: d.arrays.num_lights, 0, 3] != LIGHT_AREA_TRIANGLES))
-        lambert = lambert_lanes(d)
         return path_kernel(
-            lanes, lambert, vector_lights(d), specular_lanes(d), delta, lambert_spheres(d), lambert_planes(d)
+            lanes, lambert_lanes(d), vector_lights(d), specular_lanes(d), delta, lambert_spheres(d), lambert_planes(d)
         )

@@ -290,11 +290,13 @@ inline int8 sort8(int8 k) {
 }
 #define LANE_IDS_N (int8)(0, 1, 2, 3, 4, 5, 6, 7)
 #define COUNT_N(m) popcount(MASK_BITS_8(m))
+#define HIT_BITS_N(m) MASK_BITS_8(m)
 #define VECTOR_N(a) (int8)(a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7])
 #define LANE_N(u, j) (u).lane[j]  // through memory
 #else
 #define LANE_IDS_N (int4)(0, 1, 2, 3)
 #define COUNT_N(m) (-((m).x + (m).y + (m).z + (m).w))
+#define HIT_BITS_N(m) ANY_4((m) & (int4)(1, 2, 4, 8))
 #define VECTOR_N(a) (int4)(a[0], a[1], a[2], a[3])
 #define LANE_N(u, j) lane_of((u).v, j)  // three selects
 #endif
@@ -307,52 +309,90 @@ typedef union {
     int lane[BVH_WIDTH];
 } LanesN;
 
-// A node's hit children, their sort keys ascending (entry distance bits with the lane in the
-// low bits, misses INT_MAX after them) and each lane's code: all but the nearest go onto the
-// stack, farthest first, each with its entry distance (the lane bits dropped, which rounds it
-// down: still a conservative bound for the skip test); returns the nearest's code. Children go
-// by run-time lane through memory: a select chain on the lane becomes jumps that incoherent
-// rays mispredict (11-19% slower).
+// The smallest of a node's sort keys (a min reduction: three levels for eight lanes, where the
+// sort network takes six).
+inline int min_key4(int4 k) {
+    int2 m = k.xy < k.zw ? k.xy : k.zw;
+    return m.x < m.y ? m.x : m.y;
+}
+#if BVH_WIDTH == 8
+inline int min_key8(int8 k) { return min_key4(k.lo < k.hi ? k.lo : k.hi); }
+#endif
+#define min_keyN BCAT(min_key, BVH_WIDTH)
+
+// Pushes all but the nearest of a node's nhit >= 2 hit children onto the stack, farthest first,
+// each with its entry distance (its key with the lane bits dropped, which rounds it down: still
+// a conservative bound for the skip test). Width 4: `key` is sorted ascending, misses INT_MAX
+// after the hits, and children go by run-time lane through memory (a select chain on the lane
+// becomes jumps that incoherent rays mispredict: 11-19% slower).
 #if BVH_WIDTH == 4
-inline int push_children(int4 key, int4 child, int nhit, int* stack_code, float* stack_t, int* top) {
+inline void push_farther(int4 key, int4 child, int nhit, int* stack_code, float* stack_t, int* top) {
     int childs[4] = {child.x, child.y, child.z, child.w};
-    if (nhit > 1) {
-        // The farthest three by selects on nhit (the generic loop below cost the Whitted
-        // Cornell box 1.06x), written whether hit or not, nhit - 1 kept.
-        int e0 = nhit == 4 ? key.w : (nhit == 3 ? key.z : key.y);
-        int e1 = nhit == 4 ? key.z : key.y;
-        int e2 = key.y;
-        stack_code[*top] = childs[e0 & 3];
-        stack_t[*top] = as_float(e0 & ~3);
-        stack_code[*top + 1] = childs[e1 & 3];
-        stack_t[*top + 1] = as_float(e1 & ~3);
-        stack_code[*top + 2] = childs[e2 & 3];
-        stack_t[*top + 2] = as_float(e2 & ~3);
-        *top += nhit - 1;
-    }
-    return childs[key.x & 3];
+    // The farthest three by selects on nhit (the generic loop below cost the Whitted Cornell
+    // box 1.06x), written whether hit or not, nhit - 1 kept.
+    int e0 = nhit == 4 ? key.w : (nhit == 3 ? key.z : key.y);
+    int e1 = nhit == 4 ? key.z : key.y;
+    int e2 = key.y;
+    stack_code[*top] = childs[e0 & 3];
+    stack_t[*top] = as_float(e0 & ~3);
+    stack_code[*top + 1] = childs[e1 & 3];
+    stack_t[*top + 1] = as_float(e1 & ~3);
+    stack_code[*top + 2] = childs[e2 & 3];
+    stack_t[*top + 2] = as_float(e2 & ~3);
+    *top += nhit - 1;
 }
 #else
-inline int push_children(int8 key, int8 child, int nhit, int* stack_code, float* stack_t, int* top) {
-    LanesN childs = {child}, keys = {key};
-    if (nhit > 1) {
-        // Slot j takes the key nhit - 1 - j: every slot written, nhit - 1 kept.
-        for (int j = 0; j < 7; ++j) {
-            int e = keys.lane[max(nhit - 1 - j, 0)];
-            stack_code[*top + j] = childs.lane[e & 7];
-            stack_t[*top + j] = as_float(e & ~7);
-        }
-        *top += nhit - 1;
-    }
-    return childs.lane[keys.v.s0 & 7];
+// Lanes of `v` picked by idx (0..7): one vpermd where the CPU has AVX2, else through memory.
+inline int8 permute8(int8 v, int8 idx) {
+#if defined(__AVX2__) && defined(__x86_64__)
+    return __builtin_ia32_permvarsi256(v, idx);
+#else
+    LanesN u = {v};
+    return (int8)(u.lane[idx.s0], u.lane[idx.s1], u.lane[idx.s2], u.lane[idx.s3], u.lane[idx.s4], u.lane[idx.s5],
+                  u.lane[idx.s6], u.lane[idx.s7]);
+#endif
+}
+
+// Here `key` has the misses at -1: sorted ascending and reversed, the hit children come
+// farthest first, the misses after them, and all eight codes go onto the stack in two vector
+// stores (slots past nhit - 1 are written, not kept; the stack has a slot to spare for them).
+// Against scalar stores of slots picked by index (which the compiler had turned into gathers
+// from the stack): benchmarks/bench_rays.py's mesh of 20k triangles, AMD EPYC Zen 5,
+// incoherent closest hits 1.03x as many per second, coherent 1.05x.
+inline void push_farther(int8 key, int8 child, int nhit, int* stack_code, float* stack_t, int* top) {
+    int8 far_first = sort8(key).s76543210;
+    vstore8(permute8(child, far_first & 7), 0, stack_code + *top);
+    vstore8(as_float8(far_first & ~7), 0, stack_t + *top);
+    *top += nhit - 1;
 }
 #endif
+
+// A node's nhit >= 2 hit children (lanes `hits`, entry distances tn >= +0, codes `child`),
+// ordered by entry distance, ties by lane: the key of a lane is its distance's bits (ordered
+// like the floats) with the lane in the low bits. Pushes all but the nearest (push_farther)
+// and returns the nearest's lane, found by a min reduction apart from the sort so that the
+// next record's address need not wait for the sort.
+inline int push_hit_children(intN hits, floatN tn, intN child, int nhit, int* stack_code, float* stack_t, int* top) {
+    intN key = (as_intN(tn) & ~(BVH_WIDTH - 1)) | LANE_IDS_N;
+#if BVH_WIDTH == 8
+    push_farther(hits ? key : (int8)(-1), child, nhit, stack_code, stack_t, top);
+#else
+    push_farther(sort4(hits ? key : (int4)(INT_MAX)), child, nhit, stack_code, stack_t, top);
+#endif
+    return min_keyN(hits ? key : (intN)(INT_MAX)) & (BVH_WIDTH - 1);
+}
 
 // The codes of record `code`'s children, lane by lane: an inner child's record, or ~(BVH_WIDTH *
 // code + lane) for the leaf in that slot (what the walks push and decode with leaf_range).
 inline intN node_children(const Scene* s, int code) {
     __global const intN* rows = (__global const intN*)(s->bvh_nodes + BVH_NODE_SIZE * code);
     return rows[7] > 0 ? ~(BVH_WIDTH * code + LANE_IDS_N) : rows[6];
+}
+
+// node_children's code of lane `lane` alone, read from the record (already in cache).
+inline int child_code(const Scene* s, int code, int lane) {
+    __global const int* rec = (__global const int*)(s->bvh_nodes + BVH_NODE_SIZE * code) + lane;
+    return rec[7 * BVH_WIDTH] > 0 ? ~(BVH_WIDTH * code + lane) : rec[6 * BVH_WIDTH];
 }
 
 // The leaf in slot ~code (node_children's code of a leaf): its primitives are
@@ -388,8 +428,8 @@ inline __attribute__((always_inline)) bool walk_tree(const Scene* s, Ray* ray, c
     const float slack = 1.0f + 2.0f * gamma_n(3);  // entry distances carry rounding
     // Stack entries: an inner node's index, or ~(BVH_WIDTH * node + lane) for the leaf in that
     // slot, with the entry distance, skipped once a closer hit is known.
-    int stack_code[BVH_STACK];
-    float stack_t[BVH_STACK];
+    int stack_code[BVH_STACK + 1];  // + 1: push_farther writes a slot past the last it keeps
+    float stack_t[BVH_STACK + 1];
     int top = 0;
     for (;;) {
         if (code >= 0) {
@@ -397,13 +437,21 @@ inline __attribute__((always_inline)) bool walk_tree(const Scene* s, Ray* ray, c
             vec3xN near = {n[nx], n[ny], n[nz]}, far = {n[nx ^ 1], n[ny ^ 1], n[nz ^ 1]};
             floatN tn;
             intN hits = slab_test_xN(near, far, oN, invN, (floatN)(ray->tmax), parallel, &tn);
-            int nhit = COUNT_N(hits);
-            if (nhit > 0) {
-                intN child = node_children(s, code);
-                // Sort the hit children by entry distance: key = distance bits (ordered like
-                // the floats, tn >= +0) with the lane in the low bits; misses sort last.
-                intN key = hits ? ((as_intN(tn) & ~(BVH_WIDTH - 1)) | LANE_IDS_N) : (intN)(INT_MAX);
-                code = push_children(sortN(key), child, nhit, stack_code, stack_t, &top);
+            int bits = HIT_BITS_N(hits);
+            if (bits != 0) {
+                int nearest;  // the lane of the nearest hit child
+                if ((bits & (bits - 1)) == 0) {
+                    // One child hit (the common case low in the tree): nothing to sort or push,
+                    // and the next record's address waits on a bit scan alone. With the min
+                    // reduction below, against sorting first (AMD EPYC Zen 5, bench_rays.py
+                    // meshes): 20k triangles, incoherent 1.12x the rays/s, coherent 1.23x; 1M
+                    // triangles 1.06x and 1.10x.
+                    nearest = 31 - clz(bits);
+                } else {
+                    nearest = push_hit_children(hits, tn, node_children(s, code), popcount(bits), stack_code,
+                                                stack_t, &top);
+                }
+                code = child_code(s, code, nearest);
                 continue;
             }
         } else {

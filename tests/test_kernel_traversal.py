@@ -19,10 +19,11 @@ import numpy as np
 import pyopencl as cl
 import pytest
 
+import clrender
 from clrender.device_scene import BVH_STACK, flatten, leaf_positions, pack_bvh, upload
 from clrender.program import assemble, build, define_options
 from clrender.scene import load_dict
-from clrender.testing import float4, launch
+from clrender.testing import float4, launch, run_kernel
 
 EPS = 2.0**-24
 
@@ -1308,3 +1309,70 @@ def test_plane_reintersection(device, name, point, normal):
     assert not (hit & clear).any(), f"{(hit & clear).sum()} spawned rays re-hit the plane"
     offset_len = np.linalg.norm(r["o2"] - r["rep"](r["p"]), axis=1)
     assert not (hit & (r["t2"] <= 10 * offset_len)).any()
+
+
+PUSH_SRC = r"""
+// push_hit_children on one node's lanes per work-item, below one entry already on the stack.
+__kernel void push_k(__global const float* tn_in, __global const int* hit_in, __global int* nearest_out,
+                     __global int* top_out, __global int* code_out, __global float* t_out) {
+    int i = get_global_id(0);
+    floatN tn = BCAT(vload, BVH_WIDTH)(i, tn_in);
+    intN hits = BCAT(vload, BVH_WIDTH)(i, hit_in);
+    intN child = (intN)(1000 * i) + LANE_IDS_N;
+    int stack_code[BVH_WIDTH + 1];
+    float stack_t[BVH_WIDTH + 1];
+    stack_code[0] = -5;
+    stack_t[0] = 0.25f;
+    int top = 1;
+    nearest_out[i] = push_hit_children(hits, tn, child, popcount(HIT_BITS_N(hits)), stack_code, stack_t, &top);
+    top_out[i] = top;
+    for (int j = 0; j < top; ++j) {
+        code_out[i * BVH_WIDTH + j] = stack_code[j];
+        t_out[i * BVH_WIDTH + j] = stack_t[j];
+    }
+}
+"""
+
+
+def push_cases(width: int, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Entry distances (some equal, some 0, some adjacent floats) and hit masks of >= 2 lanes."""
+    tn = rng.choice([0.0, 1.0, 1e-30, 3e5], (n, width)) * rng.uniform(0.5, 2.0, (n, width))
+    tn[::3] = np.float32(1.5)  # every lane at one distance: the lanes decide
+    tn[1::7, 1] = np.nextafter(np.float32(tn[1::7, 0]), np.float32(np.inf))  # within the dropped bits
+    tn = tn.astype(np.float32)
+    hits = rng.random((n, width)) < rng.uniform(0.2, 1.0, (n, 1))
+    few = hits.sum(axis=1) < 2
+    hits[few, :2] = True
+    return tn, np.where(hits, -1, 0).astype(np.int32)
+
+
+@pytest.mark.parametrize("width", [4, 8])
+@pytest.mark.parametrize("device_name", ["default", "oclgrind"])
+def test_hit_children_go_on_the_stack_farthest_first(width: int, device_name: str, device) -> None:
+    """push_hit_children against numpy: the nearest hit lane is returned (ties to the lower
+    lane: entry distances compare with their lowest log2(width) bits dropped), the other hit
+    children go onto the stack farthest first with their rounded-down distances, the entry
+    below stays, and top grows by nhit - 1. On Oclgrind (no AVX2) the eight-wide push permutes
+    through memory instead of with vpermd."""
+    if device_name == "oclgrind":
+        if not any("oclgrind" in p.name.lower() for p in cl.get_platforms()):
+            pytest.skip("Oclgrind is not installed (pip: the test extra)")
+        device = clrender.get_device("oclgrind")
+    rng = np.random.default_rng(70 + width)
+    n = 300 if device_name == "default" else 40
+    tn, hits = push_cases(width, n, rng)
+    arrays = [tn.ravel(), hits.ravel(), np.zeros(n, np.int32), np.zeros(n, np.int32)]
+    arrays += [np.zeros(n * width, np.int32), np.zeros(n * width, np.float32)]
+    nearest, top, codes, ts = run_kernel(
+        PUSH_SRC, ["bvh.cl"], "push_k", arrays, n, defines={"BVH_WIDTH": width}, device=device
+    )[2:]
+    codes, ts = codes.reshape(n, width), ts.reshape(n, width)
+    for i in range(n):
+        lanes = np.flatnonzero(hits[i])
+        key = (tn[i].view(np.int32) & ~(width - 1)) | np.arange(width)
+        order = lanes[np.argsort(key[lanes])]  # nearest first
+        assert nearest[i] == order[0]
+        assert top[i] == len(lanes)  # 1 below + nhit - 1
+        assert codes[i, 0] == -5 and ts[i, 0] == np.float32(0.25)
+        np.testing.assert_array_equal(codes[i, 1 : top[i]], 1000 * i + order[:0:-1])
+        np.testing.assert_array_equal(ts[i, 1 : top[i]].view(np.int32), key[order[:0:-1]] & ~(width - 1))

@@ -28,9 +28,10 @@
 #define vec3xN BCAT(vec3x, BVH_WIDTH)
 #define slab_test_xN BCAT(slab_test_x, BVH_WIDTH)
 #define BVH_NODE_SIZE (2 * BVH_WIDTH)  // float4 per record
-// A visit pushes at most BVH_WIDTH - 1 children (and writes BVH_WIDTH - 1 slots), and the tree
-// is at most 30 records deep (each spans two binary levels at least, the binary one at most 60
-// deep, bvh.py MAX_DEPTH); pack_bvh checks (BVH_WIDTH - 1) * (depth + 1) <= BVH_STACK.
+// A visit pushes at most BVH_WIDTH - 1 children (and writes up to BVH_WIDTH slots: walk_tree's
+// stacks have one to spare), and the tree is at most 30 records deep (each spans two binary
+// levels at least, the binary one at most 60 deep, bvh.py MAX_DEPTH); pack_bvh checks
+// (BVH_WIDTH - 1) * (depth + 1) <= BVH_STACK.
 #define BVH_STACK (BVH_WIDTH == 4 ? 96 : 224)
 #define TRACE_CLOSEST 0
 #define TRACE_TRANSMIT 1
@@ -289,17 +290,16 @@ inline int8 sort8(int8 k) {
     return exchange8(k, k.s10325476, (int8)(-1, 0, -1, 0, -1, 0, -1, 0));
 }
 #define LANE_IDS_N (int8)(0, 1, 2, 3, 4, 5, 6, 7)
-#define COUNT_N(m) popcount(MASK_BITS_8(m))
 #define HIT_BITS_N(m) MASK_BITS_8(m)
 #define VECTOR_N(a) (int8)(a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7])
 #define LANE_N(u, j) (u).lane[j]  // through memory
 #else
 #define LANE_IDS_N (int4)(0, 1, 2, 3)
-#define COUNT_N(m) (-((m).x + (m).y + (m).z + (m).w))
 #define HIT_BITS_N(m) ANY_4((m) & (int4)(1, 2, 4, 8))
 #define VECTOR_N(a) (int4)(a[0], a[1], a[2], a[3])
 #define LANE_N(u, j) lane_of((u).v, j)  // three selects
 #endif
+#define COUNT_N(m) popcount(HIT_BITS_N(m))  // lanes set in a mask
 #define sortN BCAT(sort, BVH_WIDTH)
 #define as_intN BCAT(as_int, BVH_WIDTH)
 // A node's ints as one vector and lane by lane (a union: reading a vector's lanes through an
@@ -328,8 +328,8 @@ inline int min_key8(int8 k) { return min_key4(k.lo < k.hi ? k.lo : k.hi); }
 #if BVH_WIDTH == 4
 inline void push_farther(int4 key, int4 child, int nhit, int* stack_code, float* stack_t, int* top) {
     int childs[4] = {child.x, child.y, child.z, child.w};
-    // The farthest three by selects on nhit (the generic loop below cost the Whitted Cornell
-    // box 1.06x), written whether hit or not, nhit - 1 kept.
+    // The farthest three by selects on nhit (a loop over the slots cost the Whitted Cornell box
+    // 1.06x), written whether hit or not, nhit - 1 kept.
     int e0 = nhit == 4 ? key.w : (nhit == 3 ? key.z : key.y);
     int e1 = nhit == 4 ? key.z : key.y;
     int e2 = key.y;
@@ -374,12 +374,13 @@ inline void push_farther(int8 key, int8 child, int nhit, int* stack_code, float*
 // next record's address need not wait for the sort.
 inline int push_hit_children(intN hits, floatN tn, intN child, int nhit, int* stack_code, float* stack_t, int* top) {
     intN key = (as_intN(tn) & ~(BVH_WIDTH - 1)) | LANE_IDS_N;
+    intN misses_last = hits ? key : (intN)(INT_MAX);
 #if BVH_WIDTH == 8
     push_farther(hits ? key : (int8)(-1), child, nhit, stack_code, stack_t, top);
 #else
-    push_farther(sort4(hits ? key : (int4)(INT_MAX)), child, nhit, stack_code, stack_t, top);
+    push_farther(sort4(misses_last), child, nhit, stack_code, stack_t, top);
 #endif
-    return min_keyN(hits ? key : (intN)(INT_MAX)) & (BVH_WIDTH - 1);
+    return min_keyN(misses_last) & (BVH_WIDTH - 1);
 }
 
 // The codes of record `code`'s children, lane by lane: an inner child's record, or ~(BVH_WIDTH *

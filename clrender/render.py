@@ -77,13 +77,15 @@ class RenderStats:
 
 @dataclass(frozen=True)
 class ImageKernel:
-    """The kernel a renderer runs per pass: its entry file, name, extra defines, and how many
-    pixels one work-item renders."""
+    """The kernel a renderer runs per pass: its entry file, name, extra defines, how many
+    pixels one work-item renders at once (its lanes), and how many such tiles, in a row, it
+    works through (kernels/lanes.cl's pixel queue, PIXEL_TILES)."""
 
     entry: str
     name: str
     defines: Mapping[str, object] = field(default_factory=dict)
     pixels_per_item: int = 1
+    pixel_tiles: int = 1
 
     @property
     def label(self) -> str:
@@ -91,13 +93,14 @@ class ImageKernel:
         return self.name if self.pixels_per_item == 1 else f"{self.name}, {self.pixels_per_item} lanes"
 
 
-def lane_items(width: int, height: int, lanes: int) -> int:
+def lane_items(width: int, height: int, lanes: int, tiles: int = 1) -> int:
     """Work-items of a film for kernels of `lanes` pixels each: one a pixel, else one a tile
-    of kernels/lanes.cl's lane_tile_pixels (4 x 4 at 16 lanes, 4 x 2 at 8)."""
+    of kernels/lanes.cl's lane_tile_pixels (4 x 4 at 16 lanes, 4 x 2 at 8), or a run of
+    `tiles` of them in the tiles' order (the pixel queue)."""
     if lanes == 1:
         return width * height
     tile_h = lanes // 4
-    return -(-width // 4) * -(-height // tile_h)
+    return -(-(-(-width // 4) * -(-height // tile_h)) // tiles)
 
 
 def film_buffers(ctx: cl.Context, cam, settings) -> tuple[cl.Buffer, ...]:
@@ -181,8 +184,11 @@ class Renderer:
         self.width, self.height = cam.width, cam.height
         self.n_pixels = cam.width * cam.height
         self.camera_buf, self.world_buf, self.accum, self.accum_comp, self.counters = film_buffers(ctx, cam, settings)
-        self.work_items = lane_items(cam.width, cam.height, self.image_kernel.pixels_per_item)
-        self.global_size = (-(-self.work_items // LOCAL_SIZE) * LOCAL_SIZE,)
+        kernel = self.image_kernel
+        self.work_items = lane_items(cam.width, cam.height, kernel.pixels_per_item, kernel.pixel_tiles)
+        # A work-group keeps LOCAL_SIZE tiles of pixels however many a work-item works through.
+        self.local_size = (max(1, LOCAL_SIZE // kernel.pixel_tiles),)
+        self.global_size = (-(-self.work_items // self.local_size[0]) * self.local_size[0],)
         self._warm = False
         self.stats = self.new_stats()
         self.stats.compile_seconds = self.program.build_seconds
@@ -205,7 +211,7 @@ class Renderer:
     def launch(self, start: int, count: int, seed: int, jitter: bool, spp_total: int) -> None:
         """Enqueue samples start .. start + count - 1 of every pixel into the film."""
         self.kernel.set_args(*self.dscene.args, *self.film_args(start, count, seed, jitter, spp_total))
-        cl.enqueue_nd_range_kernel(self.device.queue, self.kernel, self.global_size, (LOCAL_SIZE,))
+        cl.enqueue_nd_range_kernel(self.device.queue, self.kernel, self.global_size, self.local_size)
 
     def film_image(self, state: FilmState) -> np.ndarray:
         """H x W x 3 float32 radiance of a film state."""

@@ -365,3 +365,60 @@ inline void film_lanes_store(__global float4* sum, __global float4* comp, const 
         }
     }
 }
+
+// A pixel queue: a work-item of PIXEL_TILES tiles in a row (clrender/render.py
+// ImageKernel.pixel_tiles) starts its lanes on the first tile's pixels, and a lane whose pixel
+// has all its samples takes the next pixel of the others, in lane order, its sums handed back
+// to the film and the new pixel's read. Lanes would otherwise wait for the slowest pixel of
+// their tile: 64 spp of Mitsuba's Cornell box kept 0.84 of the lanes busy (materials.xml 0.90,
+// mesh_glass 0.82). Each pixel's samples still run in index order on one lane, so the film gets
+// the same bits at every width and queue length.
+#ifndef PIXEL_TILES
+#define PIXEL_TILES 1
+#endif
+#define PIXEL_SLOTS (PIXEL_TILES * LANES)
+// film_order's runs stay 16 tiles long (a work-group of LOCAL_SIZE / PIXEL_TILES items holds
+// four runs from four stripes, as without the queue).
+#define PIXEL_RUN (PIXEL_TILES < 16 ? 16 / PIXEL_TILES : 1)
+typedef struct {
+    int first_tile, next;  // the work-item's first tile; its next slot (tile s / LANES after it, lane s % LANES)
+} PixelQueue;
+
+inline PixelQueue pixel_queue(int item) {
+    PixelQueue q = {item * PIXEL_TILES, LANES};
+    return q;
+}
+
+// The pixel of slot s of the queue (lane_tile_pixels' layout), width * height past the film.
+inline int slot_pixel(const PixelQueue* q, int s, int width, int height) {
+    int tile = q->first_tile + s / LANES, lane = s % LANES, tiles_x = (width + LANE_TILE_W - 1) / LANE_TILE_W;
+    int x = (tile % tiles_x) * LANE_TILE_W + lane % LANE_TILE_W, y = (tile / tiles_x) * LANE_TILE_H + lane / LANE_TILE_W;
+    return (x < width && y < height) ? y * width + x : width * height;
+}
+
+// The lanes of `finished` (their pixels done) move to the queue's next pixels, lowest lane
+// first, while it has any; a lane whose slot lies past the film's edge stays finished (its
+// done at sample_count) and takes another slot next time. Lane by lane, with selects: one or
+// two lanes finish at a time, and in vector form (gathers, a division per lane) the queue took
+// more than it gave on matpreview.
+inline void next_pixels(PixelQueue* q, intL finished, intL* pixel, intL* done, FilmLanes* f, __global float4* sum,
+                        __global float4* comp, int width, int height) {
+    int n_pixels = width * height;
+    FOR_EACH_LANE(j, finished) {
+        if (q->next == PIXEL_SLOTS) break;
+        int at = lane_i(*pixel, j), moved = slot_pixel(q, q->next++, width, height);
+        intL lane = LANE_INDICES == j;
+        for (int h = 0; h < 2; ++h) {
+            if (at < n_pixels) {  // its sums back to the film (film_lanes_store for lane j)
+                sum[at + h * n_pixels] = (float4)(v3_lane(f->sum[h], j), sum[at + h * n_pixels].w);
+                comp[at + h * n_pixels] = (float4)(v3_lane(f->comp[h], j), comp[at + h * n_pixels].w);
+            }
+            if (moved < n_pixels) {  // the new pixel's sums from the film
+                f->sum[h] = v3_select(lane, v3_splat(sum[moved + h * n_pixels].xyz), f->sum[h]);
+                f->comp[h] = v3_select(lane, v3_splat(comp[moved + h * n_pixels].xyz), f->comp[h]);
+            }
+        }
+        *pixel = lane ? (intL)(moved) : *pixel;
+        if (moved < n_pixels) *done = lane ? (intL)(0) : *done;
+    }
+}

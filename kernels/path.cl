@@ -1260,7 +1260,10 @@ inline void start_lanes(PathLanes* P, intL start, intL done, const Camera* cam, 
 
 __kernel void render_path(SCENE_PARAMS, FILM_PARAMS) {
     const int n_pixels = width * height;
-    LANE_PIXELS(pixel, on_film);
+    PixelQueue queue = pixel_queue(film_order((int)get_global_id(0), PIXEL_RUN));
+    intL pixel = lane_tile_pixels(queue.first_tile, width, height);
+    intL on_film = pixel < n_pixels;
+    if (!ANY_L(on_film)) return;  // (a work-item's first tile is on the film if any of its tiles is)
     SCENE_INIT(s);
     Camera cam = *camera;
     PathSampler ps = {max(sampler, 0), spp_total};
@@ -1286,12 +1289,22 @@ __kernel void render_path(SCENE_PARAMS, FILM_PARAMS) {
     sl.tmax = (floatL)(0.0f);
     sl.pending = (intL)(0);
     for (;;) {
+#if PIXEL_TILES > 1
+        intL finished = !busy & (done >= (int)sample_count);
+        if (queue.next < PIXEL_SLOTS && ANY_L(finished))
+            next_pixels(&queue, finished, &pixel, &done, &film, accum, accum_comp, width, height);
+#endif
         intL start = !busy & (done < (int)sample_count);
         if (ANY_L(start)) {
             start_lanes(&P, start, done, &cam, pixel, width, seed, sampler, spp_total, sample_start);
             busy = busy | start;
         }
-        if (!ANY_L(busy)) break;
+        if (!ANY_L(busy)) {
+#if PIXEL_TILES > 1
+            if (queue.next < PIXEL_SLOTS) continue;  // every lane took a slot past the film's edge
+#endif
+            break;
+        }
 
         // Closest hit of every path in flight, then its vertex.
         v3 o, d;
@@ -1385,6 +1398,6 @@ __kernel void render_path(SCENE_PARAMS, FILM_PARAMS) {
             busy = busy & !ending;
         }
     }
-    film_lanes_store(accum, accum_comp, &film, pixel, on_film, n_pixels);
+    film_lanes_store(accum, accum_comp, &film, pixel, pixel < n_pixels, n_pixels);
     report_counters(counters, rays, bad, 0);
 }

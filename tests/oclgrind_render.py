@@ -30,8 +30,26 @@ def tiny_scene(method: str) -> clrender.Scene:
     return dataclasses.replace(scene, camera=camera, settings=settings, scanline=scanline)
 
 
+def queued_render(device: str) -> np.ndarray:
+    """The path tracer at 16 lanes with kernels/lanes.cl's pixel queue (three tiles a work-item)
+    on 13 x 9 pixels: tiles past the right and bottom edges, the last work-item short."""
+    from clrender.methods import make_renderer
+    from clrender.methods import path as path_method
+
+    scene = clrender.load(SCENES / "cornell.toml")
+    scene = dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, width=13, height=9))
+    tiles, path_method.PIXEL_TILES = path_method.PIXEL_TILES, 3
+    try:
+        return make_renderer(scene, "path", lanes=16, device=device).render(spp=2, seed=5)
+    finally:
+        path_method.PIXEL_TILES = tiles  # (the tests call this in their own process too)
+
+
 def main(method: str, device: str, out: str) -> None:
-    image = clrender.render(tiny_scene(method), method=method, spp=2, seed=5, device=device)
+    if method == "path-queue":
+        image = queued_render(device)
+    else:
+        image = clrender.render(tiny_scene(method), method=method, spp=2, seed=5, device=device)
     np.save(out, image)
 
 

@@ -403,6 +403,27 @@ def test_striped_film_order_gives_every_width_the_same_image(monkeypatch) -> Non
         assert np.array_equal(in_order.render(spp=2, seed=3), image)
 
 
+@pytest.mark.parametrize(("lanes", "tiles"), [(16, 1), (16, 3), (16, 32), (8, 4)])
+def test_pixel_queue_gives_every_pixel_its_samples(monkeypatch, lanes: int, tiles: int) -> None:
+    """Work-items of `tiles` tiles (kernels/lanes.cl's pixel queue: a lane whose pixel is done
+    takes the next) on 37 x 29 pixels, whose tiles run past the right and bottom edges (80
+    tiles of 4 x 4, 150 of 4 x 2), so that but for one tile a work-item the last work-item is
+    short. Every pixel gets its samples in index order on one lane, so the image and the ray
+    count are the scalar form's, after a first pass too."""
+    scene = sized(REPO / "scenes/cornell_caustic.toml", 37, 29)
+    scalar = make_renderer(scene, "path", lanes=1)
+    monkeypatch.setattr(path_method, "PIXEL_TILES", tiles)
+    queued = make_renderer(scene, "path", lanes=lanes, device_scene=scalar.dscene)
+    assert queued.image_kernel.pixel_tiles == tiles and queued.image_kernel.defines["PIXEL_TILES"] == tiles
+    assert queued.local_size[0] * tiles <= 64
+    for r in (scalar, queued):
+        r.render(spp=2, seed=7)
+    images = [r.render(spp=5, seed=7) for r in (scalar, queued)]
+    assert np.array_equal(images[0], images[1])
+    assert queued.stats.rays == scalar.stats.rays
+    assert images[0].mean() > 0.05
+
+
 def test_two_sided_materials() -> None:
     """Two-sided walls and a two-sided light (both sides active) go the same way at every width."""
     scene = sized(REPO / "scenes/cornell.toml", 24, 24)

@@ -30,7 +30,7 @@ import clrender
 from clrender.scene import METHODS
 
 sys.path.insert(0, str(Path(__file__).parent))
-from oclgrind_render import tiny_scene  # noqa: E402
+from oclgrind_render import queued_render, tiny_scene  # noqa: E402
 
 DRIVER = Path(__file__).with_name("oclgrind_render.py")
 
@@ -48,8 +48,10 @@ pytestmark = pytest.mark.skipif(not _has_oclgrind(), reason="Oclgrind is not ins
 MARKERS = ("Invalid read", "Invalid write", "OCLGRIND", "out-of-bounds", "Uninitialized value", "error:")
 
 
-@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("method", [*METHODS, "path-queue"])
 def test_the_gpu_code_path_agrees_with_pocl(method: str, device, tmp_path: Path) -> None:
+    """Every method's GPU code path; and "path-queue", the CPU's 16-lane path tracer with its
+    pixel queue (oclgrind_render.py queued_render), whose film reads and writes go by slot."""
     out = tmp_path / "oclgrind.npy"
     env = {**os.environ, "OCLGRIND_CHECK_API": "1"}
     # The simulator interprets on one core while PoCL builds and renders the reference on the
@@ -62,7 +64,10 @@ def test_the_gpu_code_path_agrees_with_pocl(method: str, device, tmp_path: Path)
         env=env,
     )
     try:
-        reference = clrender.render(tiny_scene(method), method=method, spp=2, seed=5, device=device)
+        if method == "path-queue":
+            reference = queued_render(device)
+        else:
+            reference = clrender.render(tiny_scene(method), method=method, spp=2, seed=5, device=device)
         _, stderr = proc.communicate(timeout=300)
     finally:
         if proc.poll() is None:

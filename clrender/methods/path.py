@@ -11,6 +11,11 @@ from ..device_scene import LIGHT_AREA_TRIANGLES, LIGHT_KIND, is_lambert, is_spec
 from ..render import ImageKernel, LaneRenderer
 from ..scene import Settings
 
+# Each work-item works through PIXEL_TILES tiles of lanes in a row (kernels/lanes.cl's pixel
+# queue): a lane whose pixel is done takes another of them instead of waiting for its tile's
+# slowest.
+PIXEL_TILES = 16
+
 
 def lambert_lanes(dscene) -> bool:
     """kernels/path.cl's vector Lambertian vertex applies: some triangle's, sphere's or plane's
@@ -84,7 +89,9 @@ def path_kernel(
         defines["LANE_LIGHTS"] = lane_lights
         defines["LANE_DELTA_LIGHTS"] = lane_lights and delta_lights
         defines["LANE_SPECULAR"] = specular
-    return ImageKernel("path.cl", "render_path", defines, lanes)
+    tiles = PIXEL_TILES if lanes > 1 else 1
+    defines["PIXEL_TILES"] = tiles
+    return ImageKernel("path.cl", "render_path", defines, lanes, tiles)
 
 
 class PathRenderer(LaneRenderer):

@@ -336,27 +336,41 @@ bool intersect_triangle(float3 o, float tmax, const RayShear* s, float3 p0, floa
                                        t, b1, b2);
 }
 
-// Infinite plane dot(n, x) = offset, n unit length.
-bool intersect_plane(float3 o, float3 d, float tmax, float4 plane, float* t_hit) {
-    float denom = dot(plane.xyz, d);
-    if (denom == 0.0f) return false;
-    float t = (plane.w - dot(plane.xyz, o)) / denom;
-    if (!(t > 0.0f && t <= tmax)) return false;
+// A plane dot(n, x) = w (n unit length) within its bound (centre, radius^2: a disk; radius^2 =
+// +inf: none), one ray per lane of W-wide vectors (W empty: one ray; 8 or 16: the lane kernels'
+// rays against one plane, kernels/packet.cl), the same operations at every width: the lanes whose ray
+// meets it in (0, tmax] within the bound, at *t_hit (written in every lane).
+#define DEFINE_BOUNDED_PLANE(W)                                                                    \
+    inline int##W intersect_bounded_plane_x##W(vec3x##W o, vec3x##W d, float##W tmax, float4 plane, float4 bound, \
+                                               float##W* t_hit) {                                  \
+        float##W denom = plane.x * d.x + plane.y * d.y + plane.z * d.z;                            \
+        float##W t = (plane.w - (plane.x * o.x + plane.y * o.y + plane.z * o.z)) / denom;          \
+        int##W ok = (denom != 0.0f) & (t > 0.0f) & (t <= tmax); /* false for NaN too */           \
+        if (bound.w != INFINITY) {                                                                 \
+            float##W qx = o.x + t * d.x - bound.x, qy = o.y + t * d.y - bound.y, qz = o.z + t * d.z - bound.z; \
+            ok = ok & (qx * qx + qy * qy + qz * qz <= bound.w);                                    \
+        }                                                                                          \
+        *t_hit = t;                                                                                \
+        return ok;                                                                                 \
+    }
+DEFINE_BOUNDED_PLANE()
+// The lane kernels' width (kernels/packet.cl's lanes_nearest_planes, lanes_visible).
+#if defined(LANES) && LANES == 8
+DEFINE_BOUNDED_PLANE(8)
+#elif defined(LANES) && LANES == 16
+DEFINE_BOUNDED_PLANE(16)
+#endif
+
+// Scalar forms: *t_hit written only on a hit.
+bool intersect_bounded_plane(float3 o, float3 d, float tmax, float4 plane, float4 bound, float* t_hit) {
+    vec3x vo = {o.x, o.y, o.z}, vd = {d.x, d.y, d.z};
+    float t;
+    if (!intersect_bounded_plane_x(vo, vd, tmax, plane, bound, &t)) return false;
     *t_hit = t;
     return true;
 }
-
-// intersect_plane within the plane's bound (centre, radius^2: a disk; radius^2 = +inf, none):
-// the point o + t d within the radius of the centre.
-bool intersect_bounded_plane(float3 o, float3 d, float tmax, float4 plane, float4 bound, float* t_hit) {
-    float t;
-    if (!intersect_plane(o, d, tmax, plane, &t)) return false;
-    if (bound.w != INFINITY) {
-        float3 q = o + t * d - bound.xyz;
-        if (!(dot(q, q) <= bound.w)) return false;
-    }
-    *t_hit = t;
-    return true;
+bool intersect_plane(float3 o, float3 d, float tmax, float4 plane, float* t_hit) {
+    return intersect_bounded_plane(o, d, tmax, plane, (float4)(0.0f, 0.0f, 0.0f, INFINITY), t_hit);
 }
 
 // Slab test, one (ray, box) pair per lane of W-wide vectors: one ray against the children of a

@@ -354,16 +354,20 @@ inline void film_lanes_add(FilmLanes* f, intL lanes, uintL index, v3 value) {
     }
 }
 
-// The lanes' sums back into the film (the w lanes as they were: film_add keeps them 0).
+// Lane j's sums back into the film at `pixel` (the w lanes as they were: film_add keeps them 0).
+inline void film_lane_store(__global float4* sum, __global float4* comp, const FilmLanes* f, int j, int pixel,
+                            int n_pixels) {
+    for (int h = 0; h < 2; ++h) {
+        int slot = pixel + h * n_pixels;
+        sum[slot] = (float4)(v3_lane(f->sum[h], j), sum[slot].w);
+        comp[slot] = (float4)(v3_lane(f->comp[h], j), comp[slot].w);
+    }
+}
+
+// The lanes' sums back into the film.
 inline void film_lanes_store(__global float4* sum, __global float4* comp, const FilmLanes* f, intL pixel, intL on_film,
                              int n_pixels) {
-    FOR_EACH_LANE(j, on_film) {
-        for (int h = 0; h < 2; ++h) {
-            int slot = lane_i(pixel, j) + h * n_pixels;
-            sum[slot] = (float4)(v3_lane(f->sum[h], j), sum[slot].w);
-            comp[slot] = (float4)(v3_lane(f->comp[h], j), comp[slot].w);
-        }
-    }
+    FOR_EACH_LANE(j, on_film) film_lane_store(sum, comp, f, j, lane_i(pixel, j), n_pixels);
 }
 
 // A pixel queue: a work-item of PIXEL_TILES tiles in a row (clrender/render.py
@@ -408,17 +412,14 @@ inline void next_pixels(PixelQueue* q, intL finished, intL* pixel, intL* done, F
         if (q->next == PIXEL_SLOTS) break;
         int at = lane_i(*pixel, j), moved = slot_pixel(q, q->next++, width, height);
         intL lane = LANE_INDICES == j;
-        for (int h = 0; h < 2; ++h) {
-            if (at < n_pixels) {  // its sums back to the film (film_lanes_store for lane j)
-                sum[at + h * n_pixels] = (float4)(v3_lane(f->sum[h], j), sum[at + h * n_pixels].w);
-                comp[at + h * n_pixels] = (float4)(v3_lane(f->comp[h], j), comp[at + h * n_pixels].w);
-            }
-            if (moved < n_pixels) {  // the new pixel's sums from the film
+        if (at < n_pixels) film_lane_store(sum, comp, f, j, at, n_pixels);
+        if (moved < n_pixels) {  // the new pixel's sums from the film, its samples from the start
+            for (int h = 0; h < 2; ++h) {
                 f->sum[h] = v3_select(lane, v3_splat(sum[moved + h * n_pixels].xyz), f->sum[h]);
                 f->comp[h] = v3_select(lane, v3_splat(comp[moved + h * n_pixels].xyz), f->comp[h]);
             }
+            *done = lane ? (intL)(0) : *done;
         }
         *pixel = lane ? (intL)(moved) : *pixel;
-        if (moved < n_pixels) *done = lane ? (intL)(0) : *done;
     }
 }

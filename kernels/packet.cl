@@ -400,21 +400,12 @@ inline void lanes_sphere_surface(const Scene* s, intL hit, intL sphere, v3 o, v3
 #endif
 
 #ifdef HAS_PLANES
-// intersect_bounded_plane for every lane's ray at once (the scalar test's operations in its
-// order, so each lane's bits): whether it meets the plane (unit normal, offset) within its
-// bound (centre, radius^2; +inf: none) in (0, tmax], at *t_hit.
-inline intL lanes_bounded_plane(v3 o, v3 d, floatL tmax, float4 plane, float4 bound, floatL* t_hit) {
-    v3 n = v3_splat(plane.xyz);
-    floatL denom = v3_dot(n, d);
-    floatL t = ((floatL)(plane.w) - v3_dot(n, o)) / denom;
-    intL ok = (denom != 0.0f) & (t > 0.0f) & (t <= tmax);
-    if (bound.w != INFINITY) {
-        v3 q = v3_sub(v3_add(o, v3_scale(d, t)), v3_splat(bound.xyz));
-        ok = ok & (v3_dot(q, q) <= bound.w);
-    }
-    *t_hit = t;
-    return ok;
-}
+// The plane test at the lanes' width (intersect.cl instantiates it for LANES).
+#if LANES == 1
+#define intersect_bounded_plane_xL intersect_bounded_plane_x
+#else
+#define intersect_bounded_plane_xL LCAT(intersect_bounded_plane_x, LANES)
+#endif
 
 // bvh.cl's nearest_plane (TRACE_CLOSEST) for the lanes of `alive` at once: each lane's first
 // plane in index order at the least distance (nearer_hit: planes come in index order, so a
@@ -422,7 +413,7 @@ inline intL lanes_bounded_plane(v3 o, v3 d, floatL tmax, float4 plane, float4 bo
 inline void lanes_nearest_planes(const Scene* s, v3 o, v3 d, intL alive, floatL* tmax, intL* plane) {
     for (int i = 0; i < s->num_planes; ++i) {
         floatL t;
-        intL h = alive & lanes_bounded_plane(o, d, *tmax, s->planes[2 * i], s->planes[2 * i + 1], &t);
+        intL h = alive & intersect_bounded_plane_xL(o, d, *tmax, s->planes[2 * i], s->planes[2 * i + 1], &t);
         h = h & ((t < *tmax) | ((t == *tmax) & (*plane < 0)));
         *tmax = h ? t : *tmax;
         *plane = h ? (intL)(i) : *plane;
@@ -551,7 +542,7 @@ inline intL lanes_visible(const Scene* s, v3 o, v3 d, floatL tmax, floatL time, 
 #ifdef HAS_PLANES
     for (int i = 0; i < s->num_planes && ANY_L(alive); ++i) {  // any plane on the segment blocks it
         floatL tp;
-        alive = alive & !lanes_bounded_plane(o, d, tmax, s->planes[2 * i], s->planes[2 * i + 1], &tp);
+        alive = alive & !intersect_bounded_plane_xL(o, d, tmax, s->planes[2 * i], s->planes[2 * i + 1], &tp);
     }
     if (!ANY_L(alive)) return alive;
 #endif

@@ -21,7 +21,7 @@ LIGHT_KIND = {"point": 0, "spot": 0, "directional": 1}
 LIGHT_AREA_TRIANGLES, LIGHT_AREA_SPHERE = 2, 3
 MAT_FRESNEL, MAT_TWO_SIDED, MAT_RELATIVE_IOR, MAT_PLASTIC, MAT_NONLINEAR = 1, 2, 4, 8, 16  # kernels/types.cl
 MAT_CONDUCTOR, MAT_BECKMANN, MAT_THIN, MAT_MASK, MAT_BLEND, MAT_LAMBERT = 32, 64, 128, 256, 512, 1024
-MAT_SPECULAR = 2048
+MAT_SPECULAR, MAT_GLOSSY = 2048, 4096
 # From this many triangles and spheres on, packets hand subtrees that one ray alone enters to
 # bvh.cl's single-ray walk (kernels/packet.cl). Measured, path tracer at 8 lanes, AMD EPYC AVX2
 # (interleaved, same images): 100k-triangle mesh 1.12x and 62k (Mitsuba's matpreview) 1.05x
@@ -311,7 +311,8 @@ def _material_flags(m: Material) -> int:
     flags |= (MAT_PLASTIC if m.plastic else 0) | (MAT_NONLINEAR if m.nonlinear else 0)
     flags |= (MAT_CONDUCTOR if m.eta is not None else 0) | (MAT_BECKMANN if m.beckmann else 0)
     flags |= (MAT_THIN if m.thin else 0) | (MAT_MASK if m.opacity < 1.0 else 0)
-    return flags | (MAT_LAMBERT if is_lambert(m) else 0) | (MAT_SPECULAR if is_specular(m) else 0)
+    flags |= (MAT_LAMBERT if is_lambert(m) else 0) | (MAT_SPECULAR if is_specular(m) else 0)
+    return flags | (MAT_GLOSSY if is_glossy(m) else 0)
 
 
 def is_lambert(m: Material) -> bool:
@@ -331,6 +332,15 @@ def is_specular(m: Material) -> bool:
     if not plain:
         return False
     return m.fresnel or (np.any(m.kr) and not (np.any(m.kd) or np.any(m.ks) or np.any(m.kt)))
+
+
+def is_glossy(m: Material) -> bool:
+    """One rough mirror lobe and nothing else: GGX, isotropic, of constant kr, with a conductor's
+    Fresnel term or none, not emitting (Mitsuba's roughconductor): what the path tracer's vector
+    vertex (kernels/path.cl glossy_eval_l) shades beside the Lambertian ones."""
+    plain = not (m.fresnel or m.plastic or m.thin or m.textures or m.blend is not None or m.beckmann)
+    plain = plain and m.opacity >= 1.0 and m.roughness > 0.0 and m.alpha_v is None and not np.any(m.emission)
+    return plain and bool(np.any(m.kr)) and not (np.any(m.kd) or np.any(m.ks) or np.any(m.kt))
 
 
 def _materials(scene: Scene) -> np.ndarray:

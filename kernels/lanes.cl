@@ -293,6 +293,16 @@ inline floatL fresnel_dielectric_l(floatL cos_i, floatL eta) {
     return sin2_t >= 1.0f ? (floatL)(1.0f) : f;
 }
 
+// optics.cl's clamp01 (clamp as builtins.cl) and fresnel_conductor, channel by channel.
+inline floatL clamp01_l(floatL x) {
+    x = x < 0.0f ? (floatL)(0.0f) : x;
+    return 1.0f < x ? (floatL)(1.0f) : x;
+}
+DEFINE_FRESNEL_CONDUCTOR(fresnel_conductor_l, floatL, floatL, clamp01_l, fmax_l, sqrt_l)
+
+// sampling.cl's GGX arithmetic (ggx_alpha2_l, ggx_D_of_l, ggx_G1_of_l, ggx_sample_of_l).
+DEFINE_GGX(_l, floatL, fmax_l, fmin_l, abs_l, sqrt_l)
+
 // numerics.cl's next_float_up / next_float_down and offset_ray_origin.
 inline floatL next_float_up_l(floatL v) {
     uintL bits = as_uintL(v == 0.0f ? (floatL)(0.0f) : v);

@@ -52,18 +52,23 @@ float fresnel_dielectric(float cos_i, float eta) {
 
 // Unpolarised Fresnel reflectance of a conductor of complex relative index eta + i k, per channel
 // (the closed form of Mitsuba's and pbrt-v3's conductor, with a^2 + b^2 from one square root).
-float3 fresnel_conductor(float cos_i, float3 eta, float3 k) {
-    float c = clamp(cos_i, 0.0f, 1.0f);
-    float c2 = c * c, s2 = 1.0f - c2;
-    float3 t0 = eta * eta - k * k - s2;
-    float3 a2pb2 = sqrt(t0 * t0 + 4.0f * eta * eta * k * k);
-    float3 a = sqrt(fmax(0.5f * (a2pb2 + t0), 0.0f));
-    float3 t1 = a2pb2 + c2, t2 = 2.0f * c * a;
-    float3 rs = (t1 - t2) / (t1 + t2);
-    float3 t3 = c2 * a2pb2 + s2 * s2, t4 = t2 * s2;
-    float3 rp = rs * (t3 - t4) / (t3 + t4);
-    return 0.5f * (rs + rp);
-}
+// Written once: the scalar form (C the cosine's type, F float3) and kernels/lanes.cl's, channel
+// by channel (both floatL); CLAMP01, MAX and SQRT are their clamp to [0, 1], fmax and sqrt.
+#define DEFINE_FRESNEL_CONDUCTOR(NAME, C, F, CLAMP01, MAX, SQRT)                                   \
+    inline F NAME(C cos_i, F eta, F k) {                                                           \
+        C c = CLAMP01(cos_i);                                                                      \
+        C c2 = c * c, s2 = 1.0f - c2;                                                              \
+        F t0 = eta * eta - k * k - s2;                                                             \
+        F a2pb2 = SQRT(t0 * t0 + 4.0f * eta * eta * k * k);                                        \
+        F a = SQRT(MAX(0.5f * (a2pb2 + t0), (F)(0.0f)));                                           \
+        F t1 = a2pb2 + c2, t2 = 2.0f * c * a;                                                      \
+        F rs = (t1 - t2) / (t1 + t2);                                                              \
+        F t3 = c2 * a2pb2 + s2 * s2, t4 = t2 * s2;                                                 \
+        F rp = rs * (t3 - t4) / (t3 + t4);                                                         \
+        return 0.5f * (rs + rp);                                                                   \
+    }
+inline float clamp01(float x) { return clamp(x, 0.0f, 1.0f); }
+DEFINE_FRESNEL_CONDUCTOR(fresnel_conductor, float, float3, clamp01, fmax, sqrt)
 
 // Reflectance of a thin dielectric sheet: light bounces between its two faces, so of the F
 // reflected by one face the sheet returns R = F + (1 - F)^2 F / (1 - F^2) = 2F / (1 + F) and

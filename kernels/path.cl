@@ -635,10 +635,17 @@ inline Corners gather_corners(const Scene* s, intL tri) {
 }
 #endif
 
-// What the lanes need of a Lambertian material: kd, emission, and whether it is two-sided.
+// What the lanes need of a Lambertian material: kd, emission, and whether it is two-sided;
+// with LANE_GLOSSY, of a rough mirror (MAT_GLOSSY) too: which lanes have one, its roughness,
+// kr, and a conductor's Fresnel term (eta + i k) where it has one.
 typedef struct {
     v3 kd, emission;
     intL two_sided;
+#ifdef LANE_GLOSSY
+    intL glossy, conductor;
+    floatL alpha;
+    v3 kr, eta, k;
+#endif
 } LambertLanes;
 
 #define MATERIAL_ROWS 8  // float4 rows of a Material (kernels/types.cl)
@@ -653,13 +660,35 @@ inline intL two_sided_l(const Scene* s, intL mat) { return (material_flags_l(s, 
 
 inline LambertLanes gather_materials(const Scene* s, intL mat) {
     __global const float4* rows = (__global const float4*)s->materials;
+    intL flags = material_flags_l(s, mat);
     LambertLanes m = {gather_v3(rows + 0, MATERIAL_ROWS * mat), gather_v3(rows + 4, MATERIAL_ROWS * mat),
-                      two_sided_l(s, mat)};
+                      (flags & MAT_TWO_SIDED) != 0};
 #ifdef HAS_TEXTURES
     // texture_surface's bounds on an untextured material's kd and emission.
     floatL zero = (floatL)(0.0f);
     m.kd = v3_clamp_unit(m.kd);
     m.emission = v3_make(fmax_l(m.emission.x, zero), fmax_l(m.emission.y, zero), fmax_l(m.emission.z, zero));
+#endif
+#ifdef LANE_GLOSSY
+    m.glossy = (flags & MAT_GLOSSY) != 0;
+    m.conductor = (intL)(0);
+    m.alpha = (floatL)(0.0f);
+    m.kr = m.eta = m.k = v3_splat((float3)(0.0f));
+    if (ANY_L(m.glossy)) {
+        intL row = MATERIAL_ROWS * mat;
+        m.alpha = gather_f((__global const float*)s->materials, 4 * row + 4 * 5);  // params.x (row 5)
+        m.kr = gather_v3(rows + 2, row);
+#ifdef HAS_TEXTURES
+        m.kr = v3_clamp_unit(m.kr);  // texture_surface's bounds on an untextured kr
+#endif
+#ifdef HAS_CONDUCTORS
+        m.conductor = m.glossy & ((flags & MAT_CONDUCTOR) != 0);
+        if (ANY_L(m.conductor)) {
+            m.eta = gather_v3(rows + 6, row);
+            m.k = gather_v3(rows + 7, row);
+        }
+#endif
+    }
 #endif
     return m;
 }
@@ -852,7 +881,11 @@ inline intL lambert_hits(const Scene* s, intL busy, intL kind, intL index) {
         mat = on_plane ? gather_i(s->plane_mat, on_plane ? index : (intL)(0)) : mat;
     }
 #endif
+#ifdef LANE_GLOSSY
+    return on & ((material_flags_l(s, mat) & (MAT_LAMBERT | MAT_GLOSSY)) != 0);
+#else
     return on & ((material_flags_l(s, mat) & MAT_LAMBERT) != 0);
+#endif
 }
 
 // area_light_pdf for triangle lights of total area `area`.
@@ -871,6 +904,50 @@ inline v3 lambert_eval_l(LambertLanes m, intL active, v3 n, v3 ng, v3 wo, v3 wi,
     *pdf = on ? fmax_l(ci, (floatL)(0.0f)) * SAMPLING_INV_PI : (floatL)(0.0f);
     v3 f = v3_scale(m.kd, (floatL)(1.0f / M_PI_F));
     return v3_select(on, f, v3_splat((float3)(0.0f)));
+}
+
+#ifdef LANE_GLOSSY
+// surface_eval for the rough mirrors of `on` (MAT_GLOSSY: one microfacet reflection lobe, GGX,
+// isotropic, of constant kr, chosen with probability 1), its operations in their order: f =
+// kr F(wo.h) D G1(wo) G1(wi) / (4 cos_o cos_i) (F the conductor's Fresnel term, else 1) above
+// both normals, density D(h) (n.h) / (4 |wo.h|), h the half vector.
+inline v3 glossy_eval_l(const LambertLanes* m, intL on, v3 n, v3 ng, v3 wo, v3 wi, floatL* pdf) {
+    floatL co = v3_dot(n, wo), ci = v3_dot(n, wi);
+    on = on & (co > 0.0f) & (ci > 0.0f) & (v3_dot(ng, wi) > 0.0f);
+    // (Other lanes normalise n: wo + wi may vanish there, and v3_normalize would go lane by lane.)
+    v3 h = v3_normalize(v3_select(on, v3_add(wo, wi), n));
+    floatL oh = v3_dot(wo, h), nh = v3_dot(n, h);
+    v3 tint = m->kr;
+#ifdef HAS_CONDUCTORS
+    if (ANY_L(m->conductor)) {
+        v3 fr = v3_make(fresnel_conductor_l(oh, m->eta.x, m->k.x), fresnel_conductor_l(oh, m->eta.y, m->k.y),
+                        fresnel_conductor_l(oh, m->eta.z, m->k.z));
+        tint = v3_select(m->conductor, v3_mul(tint, fr), tint);
+    }
+#endif
+    v3 xh = v3_cross(n, h), xo = v3_cross(n, wo), xi = v3_cross(n, wi);
+    floatL d = ggx_D_of_l(nh, v3_dot(xh, xh), m->alpha);
+    floatL g_o = ggx_G1_of_l(v3_dot(wo, n), oh, v3_dot(xo, xo), m->alpha);
+    floatL g_i = ggx_G1_of_l(v3_dot(wi, n), v3_dot(wi, h), v3_dot(xi, xi), m->alpha);
+    floatL r = d * g_o * g_i / (4.0f * co * ci);  // mf_reflect_f
+    floatL p = 1.0f * (d * fmax_l(nh, (floatL)(0.0f))) / (4.0f * abs_l(oh));  // mf_reflect_pdf
+    *pdf = on ? p : (floatL)(0.0f);
+    return v3_select(on, v3_scale(tint, r), v3_splat((float3)(0.0f)));
+}
+#endif
+
+// bsdf_eval of the vector vertex's lanes: lambert_eval_l, and glossy_eval_l where m has rough mirrors.
+inline v3 vertex_eval_l(const LambertLanes* m, intL active, v3 n, v3 ng, v3 wo, v3 wi, floatL* pdf) {
+    v3 f = lambert_eval_l(*m, active, n, ng, wo, wi, pdf);
+#ifdef LANE_GLOSSY
+    if (ANY_L(m->glossy)) {
+        floatL pdf_g;
+        v3 fg = glossy_eval_l(m, active & m->glossy, n, ng, wo, wi, &pdf_g);
+        f = v3_select(m->glossy, fg, f);
+        *pdf = m->glossy ? pdf_g : *pdf;
+    }
+#endif
+    return f;
 }
 
 #ifndef LANE_LIGHTS
@@ -1006,7 +1083,7 @@ inline __attribute__((always_inline)) void lambert_next_event(const Scene* s, v3
     // against BSDF sampling unless the light is a delta one.
     lit = lit & (pdf > 0.0f) & (max3_l(li) > 0.0f);
     floatL pdf_b;
-    v3 f = lambert_eval_l(m, active, n, ng, wo, wi, &pdf_b);
+    v3 f = vertex_eval_l(&m, active, n, ng, wo, wi, &pdf_b);
     floatL cos_i = abs_l(v3_dot(n, wi));
     lit = lit & (max3_l(f) > 0.0f);
     floatL pdf_l = pdf / (float)NEE_LIGHTS(s);
@@ -1117,6 +1194,9 @@ inline intL lambert_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL
 
     // Next-event estimation: one light, chosen uniformly.
     intL nee = go & (max3_l(m.kd) > 0.0f);  // a black Lambertian is a delta BSDF to path_vertex
+#ifdef LANE_GLOSSY
+    nee = nee | (go & m.glossy);  // (kr > 0: a glossy lobe)
+#endif
 #ifdef LANE_LIGHTS
     if (NEE_LIGHTS(s) > 0 && ANY_L(nee))
         lambert_next_event(s, p, perr, ng, n, wo, beta, m, active, nee, upix, sample, seed, depth, ps, sl);
@@ -1150,11 +1230,28 @@ inline intL lambert_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL
     path_rand2_l(upix, sample, seed, depth, 4, ps, &ux, &uy);
     floatL spdf;
     v3 wi = sample_cosine_hemisphere_l(ux, uy, n, &spdf);
+    intL sampled = go;
+#ifdef LANE_GLOSSY
+    // A rough mirror's lobe (u.x < 1 always picks it): surface_sample's microfacet normal h
+    // (sample_ggx_normal), wi reflected about it, kept where wo is above h (below n, wi gets no
+    // density from glossy_eval_l, which ends the path as surface_sample does).
+    intL glossy = go & m.glossy;
+    if (ANY_L(glossy)) {
+        floatL gx = clamp_unit_l(ux), gy = clamp_unit_l(uy);
+        floatL cos_t, sin_t, pdf_h;
+        ggx_sample_of_l(gx, m.alpha, &cos_t, &sin_t, &pdf_h);
+        floatL cos_phi, sin_phi = sin_cos_small_l(SAMPLING_2PI * gy, &cos_phi);
+        v3 h = frame_to_world_l(n, v3_make(sin_t * cos_phi, sin_t * sin_phi, cos_t));
+        v3 wg = reflect_dir_l(v3_neg(wo), h);
+        sampled = sampled & (!glossy | (v3_dot(h, wo) > 0.0f));
+        wi = v3_select(glossy, wg, wi);
+    }
+#endif
     floatL pdf_b;
-    v3 f = lambert_eval_l(m, active, n, ng, wo, wi, &pdf_b);
+    v3 f = vertex_eval_l(&m, active, n, ng, wo, wi, &pdf_b);
     floatL ci = abs_l(v3_dot(n, wi));
     v3 weight = v3_make(f.x * ci / pdf_b, f.y * ci / pdf_b, f.z * ci / pdf_b);
-    intL scattered = go & (pdf_b > 0.0f) & (max3_l(weight) > 0.0f);
+    intL scattered = sampled & (pdf_b > 0.0f) & (max3_l(weight) > 0.0f);
     ending = ending | (go & !scattered);
     P->L = L;
     ending = ending | continue_paths(P, scattered, p, perr, ng, wi, weight, pdf_b, (intL)(0), (floatL)(1.0f), upix, seed);

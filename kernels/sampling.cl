@@ -46,7 +46,7 @@ inline float rand_unit(uint pixel, uint sample, uint dim, uint seed) {
 #define SAMPLING_ONE_MINUS_EPS 0x1.fffffep-1f
 
 // Roughness is clamped so alpha^4 (D's denominator at the peak) stays a normal float; a lobe
-// narrower than 1e-7 rad is beyond what float32 directions resolve anyway.
+// narrower than 1e-7 rad is beyond what float32 directions resolve anyway (DEFINE_GGX).
 #define GGX_ALPHA_MIN 1e-7f
 #define GGX_ALPHA_MAX 1e7f
 // Exponents beyond this overflow (n + 1) / (2 pi); such a lobe is a delta for float32 directions.
@@ -156,46 +156,61 @@ float3 sample_phong_lobe(float2 u, float3 axis, float exponent, float* pdf) {
     return frame_to_world(axis, spherical_direction(sin_t, cos_t, SAMPLING_2PI * u.y));
 }
 
-inline float ggx_alpha2(float alpha) {
-    float a = fmin(fmax(alpha, GGX_ALPHA_MIN), GGX_ALPHA_MAX);
-    return a * a;
-}
+// GGX's arithmetic, written once: the scalar functions below and kernels/lanes.cl's lane-wide
+// ones (S the name suffix, F the float type, MAX MIN ABS SQRT its fmax fmin fabs sqrt). The
+// callers form the dot products: D takes c = n.h and xx = |n x h|^2, G1 vn = v.n, vh = v.h and
+// xx = |n x v|^2, the sampler a clamped u.x. Branches are selects of finite operands.
+//  * alpha2: roughness is clamped so alpha^4 (D's denominator at the peak) stays a normal float.
+//  * D = alpha^2 / (pi (alpha^2 cos^2 + sin^2)^2), sin^2 from the cross product: for a smooth
+//    surface h is within 1e-4 rad of n and 1 - cos^2 would be all rounding error.
+//  * Smith masking 2 / (1 + sqrt(1 + alpha^2 tan^2)), written as 2 cos / (cos + sqrt(cos^2 +
+//    alpha^2 sin^2)) so grazing v needs no division by cos. v may be below the surface
+//    (transmission): the chi+ factor only asks that v lies on the same side of the microfacet
+//    as of the macro-surface.
+//  * Sampling (Walter et al. 2007, eq. 35-36): tan^2 = alpha^2 u / (1 - u). With q = (1 - u) +
+//    alpha^2 u (both terms positive, no cancellation) cos^2 = (1 - u) / q, sin^2 = alpha^2 u / q
+//    and the density D cos simplifies to q^2 cos / (pi alpha^2), finite for every u < 1.
+#define DEFINE_GGX(S, F, MAX, MIN, ABS, SQRT)                                                      \
+    inline F ggx_alpha2##S(F alpha) {                                                              \
+        F a = MIN(MAX(alpha, (F)(GGX_ALPHA_MIN)), (F)(GGX_ALPHA_MAX));                             \
+        return a * a;                                                                              \
+    }                                                                                              \
+    inline F ggx_D_of##S(F c, F xx, F alpha) {                                                     \
+        F a2 = ggx_alpha2##S(alpha);                                                               \
+        F d = a2 * c * c + xx;                                                                     \
+        return c > 0.0f ? a2 / (M_PI_F * d * d) : (F)(0.0f);                                       \
+    }                                                                                              \
+    inline F ggx_G1_of##S(F vn, F vh, F xx, F alpha) {                                             \
+        F c = ABS(vn);                                                                             \
+        F g = 2.0f * c / (c + SQRT(c * c + ggx_alpha2##S(alpha) * xx));                            \
+        return (((vn > 0.0f) & (vh > 0.0f)) | ((vn < 0.0f) & (vh < 0.0f))) ? g : (F)(0.0f);        \
+    }                                                                                              \
+    inline void ggx_sample_of##S(F ux, F alpha, F* cos_t, F* sin_t, F* pdf) {                      \
+        F a2 = ggx_alpha2##S(alpha);                                                               \
+        F one_minus = 1.0f - ux;                                                                   \
+        F q = one_minus + a2 * ux;                                                                 \
+        *cos_t = SQRT(one_minus / q);                                                              \
+        *sin_t = SQRT(a2 * ux / q);                                                                \
+        *pdf = q * q * *cos_t / (M_PI_F * a2);                                                     \
+    }
+DEFINE_GGX(, float, fmax, fmin, fabs, sqrt)
 
-// D = alpha^2 / (pi (alpha^2 cos^2 + sin^2)^2). sin^2 comes from the cross product: for a smooth
-// surface h is within 1e-4 rad of n and 1 - cos^2 would be all rounding error.
 float ggx_D(float3 n, float3 h, float alpha) {
-    float c = dot(n, h);
-    if (!(c > 0.0f)) return 0.0f;
     float3 x = cross(n, h);
-    float a2 = ggx_alpha2(alpha);
-    float d = a2 * c * c + dot(x, x);
-    return a2 / (M_PI_F * d * d);
+    return ggx_D_of(dot(n, h), dot(x, x), alpha);
 }
 
-// Smith masking 2 / (1 + sqrt(1 + alpha^2 tan^2)), written as 2 cos / (cos + sqrt(cos^2 + alpha^2
-// sin^2)) so grazing v needs no division by cos. v may be below the surface (transmission): the
-// chi+ factor only asks that v lies on the same side of the microfacet as of the macro-surface.
 float ggx_G1(float3 n, float3 v, float3 h, float alpha) {
-    float vn = dot(v, n), vh = dot(v, h);
-    if (!((vn > 0.0f && vh > 0.0f) || (vn < 0.0f && vh < 0.0f))) return 0.0f;
     float3 x = cross(n, v);
-    float c = fabs(vn);
-    return 2.0f * c / (c + sqrt(c * c + ggx_alpha2(alpha) * dot(x, x)));
+    return ggx_G1_of(dot(v, n), dot(v, h), dot(x, x), alpha);
 }
 
 inline float pdf_ggx_normal(float3 n, float3 h, float alpha) { return ggx_D(n, h, alpha) * fmax(dot(n, h), 0.0f); }
 
-// Walter et al. 2007, eq. 35-36: tan^2 = alpha^2 u / (1 - u). With q = (1 - u) + alpha^2 u
-// (both terms positive, no cancellation) cos^2 = (1 - u) / q, sin^2 = alpha^2 u / q and the
-// density D cos simplifies to q^2 cos / (pi alpha^2), finite for every u < 1.
 float3 sample_ggx_normal(float2 u, float3 n, float alpha, float* pdf) {
     u = clamp_unit2(u);
-    float a2 = ggx_alpha2(alpha);
-    float one_minus = 1.0f - u.x;
-    float q = one_minus + a2 * u.x;
-    float cos_t = sqrt(one_minus / q);
-    float sin_t = sqrt(a2 * u.x / q);
-    *pdf = q * q * cos_t / (M_PI_F * a2);
+    float cos_t, sin_t;
+    ggx_sample_of(u.x, alpha, &cos_t, &sin_t, pdf);
     return frame_to_world(n, spherical_direction(sin_t, cos_t, SAMPLING_2PI * u.y));
 }
 

@@ -13,7 +13,7 @@ import pytest
 import clrender
 from clrender import device as device_module
 from clrender.device import cpu_lanes, get_device
-from clrender.device_scene import is_lambert, is_specular, upload
+from clrender.device_scene import is_glossy, is_lambert, is_specular, upload
 from clrender.methods import make_renderer
 from clrender.methods import path as path_method
 from clrender.pocl_target import stored_cpu
@@ -143,6 +143,43 @@ __kernel void optics_k(__global const float* d, __global const float* n, __globa
                       lane_f(f, j), 0.0f};
         float sc[9] = {rj.x, rj.y, rj.z, tj.x, tj.y, tj.z, okj ? 1.0f : 0.0f,
                        fresnel_dielectric(-dot(dj, nj), eta[e]), 0.0f};
+        for (int c = 0; c < 8; ++c) {
+            OUT(lanes, 8, e, c) = l[c];
+            OUT(scalar, 8, e, c) = sc[c];
+        }
+    }
+}
+__kernel void microfacet_k(__global const float* n, __global const float* h, __global const float* v,
+                           __global const float* alpha, __global const float* u, __global const float* eta,
+                           __global const float* k, __global float* lanes, __global float* scalar) {
+    int i = get_global_id(0);
+    v3 nv, hv, vv, ev, kv;
+    for (int j = 0; j < LANES; ++j) {
+        int e = LANES * i + j;
+        v3_set_lane(&nv, j, vload3(e, n));
+        v3_set_lane(&hv, j, vload3(e, h));
+        v3_set_lane(&vv, j, vload3(e, v));
+        v3_set_lane(&ev, j, vload3(e, eta));
+        v3_set_lane(&kv, j, vload3(e, k));
+    }
+    floatL a = LOADL(i, alpha), uu = LOADL(i, u);
+    v3 xh = v3_cross(nv, hv), xv = v3_cross(nv, vv);
+    floatL d = ggx_D_of_l(v3_dot(nv, hv), v3_dot(xh, xh), a);
+    floatL g = ggx_G1_of_l(v3_dot(vv, nv), v3_dot(vv, hv), v3_dot(xv, xv), a);
+    floatL cos_t, sin_t, pdf;
+    ggx_sample_of_l(clamp_unit_l(uu), a, &cos_t, &sin_t, &pdf);
+    floatL c = v3_dot(vv, hv);
+    v3 fr = v3_make(fresnel_conductor_l(c, ev.x, kv.x), fresnel_conductor_l(c, ev.y, kv.y),
+                    fresnel_conductor_l(c, ev.z, kv.z));
+    for (int j = 0; j < LANES; ++j) {
+        int e = LANES * i + j;
+        float3 nj = vload3(e, n), hj = vload3(e, h), vj = vload3(e, v);
+        float cj, sj, pj;
+        ggx_sample_of(clamp_unit2((float2)(u[e], 0.0f)).x, alpha[e], &cj, &sj, &pj);
+        float3 fj = fresnel_conductor(dot(vj, hj), vload3(e, eta), vload3(e, k));
+        float l[9] = {lane_f(d, j), lane_f(g, j), lane_f(cos_t, j), lane_f(sin_t, j), lane_f(pdf, j),
+                      lane_f(fr.x, j), lane_f(fr.y, j), lane_f(fr.z, j), 0.0f};
+        float sc[9] = {ggx_D(nj, hj, alpha[e]), ggx_G1(nj, vj, hj, alpha[e]), cj, sj, pj, fj.x, fj.y, fj.z, 0.0f};
         for (int c = 0; c < 8; ++c) {
             OUT(lanes, 8, e, c) = l[c];
             OUT(scalar, 8, e, c) = sc[c];
@@ -317,6 +354,30 @@ def test_optics_lanes_match_scalar(lanes: int) -> None:
     out_lanes, scalar = run("optics_k", [d.astype(np.float32), normal.astype(np.float32), eta], n, 8, lanes)
     same_bits(out_lanes, scalar)
     assert 0 < scalar[:, 6].mean() < 1  # some rays refract, some are totally reflected
+
+
+@pytest.mark.parametrize("lanes", WIDTHS)
+def test_microfacet_lanes_match_scalar(lanes: int) -> None:
+    """GGX's D, G1 and sampler (DEFINE_GGX) and the conductor's Fresnel term (channel by
+    channel) at the lanes' width give the scalar functions' bits: random directions on both
+    sides of n and of h, h = n, roughness from 1e-9 (clamped) to 1, u = 0, 1 and NaN, cosines
+    beyond [0, 1], the conductors' indices and extreme ones."""
+    rng = np.random.default_rng(7)
+    n = 4096
+    normal, h, v = unit_vectors(rng, n), unit_vectors(rng, n), unit_vectors(rng, n)
+    h[:16] = normal[:16]  # the lobe's peak
+    v[16:32] = -v[16:32]
+    alpha = (10.0 ** rng.uniform(-4, 0, n)).astype(np.float32)
+    alpha[:8] = [1e-9, 1e-7, 1e-3, 1.0, 0.5, 1e-9, 1.0, 0.2]
+    u = rng.random(n, dtype=np.float32)
+    u[:6] = [0.0, 1.0, np.nan, 0.5, 1e-30, np.nextafter(np.float32(1), np.float32(0))]
+    eta = rng.uniform(0.05, 3.0, (n, 3)).astype(np.float32)
+    k = rng.uniform(0.0, 8.0, (n, 3)).astype(np.float32)
+    eta[:4], k[:4] = [(0.14, 0.37, 1.44), (1e-3, 1e-3, 1e-3), (99, 99, 99), (1.5, 1.5, 1.5)], [(3.98, 2.39, 1.6), (0, 0, 0), (99, 0, 1e-3), (0, 0, 0)]  # fmt: skip
+    out_lanes, scalar = run("microfacet_k", [normal, h, v, alpha, u, eta, k], n, 8, lanes)
+    same_bits(out_lanes, scalar)
+    assert np.isfinite(scalar).all()
+    assert (scalar[:, 0] > 0).mean() > 0.3 and (scalar[:, 1] == 0).mean() > 0.3  # both sides exercised
 
 
 def sized(path: Path, width: int, height: int) -> clrender.Scene:
@@ -623,6 +684,88 @@ def test_specular_materials() -> None:
         dataclasses.replace(base, kr=np.zeros(3)),  # black: nothing to reflect
     ]:
         assert not is_specular(other)
+
+
+def test_glossy_materials() -> None:
+    """MAT_GLOSSY: one rough GGX mirror lobe of constant kr (a conductor's Fresnel term or none),
+    isotropic, nothing else, not emitting."""
+    base = clrender.scene.Material("m", np.zeros(3), np.zeros(3), 1.0, np.full(3, 0.9), np.zeros(3), 1.5, np.zeros(3))
+    rough = dataclasses.replace(base, roughness=0.2)
+    gold = dataclasses.replace(rough, eta=np.array([0.14, 0.37, 1.44]), k=np.array([3.98, 2.39, 1.6]))
+    assert is_glossy(rough) and is_glossy(gold) and not is_specular(rough)
+    for other in [
+        base,  # smooth: a delta lobe (MAT_SPECULAR)
+        dataclasses.replace(rough, beckmann=True),
+        dataclasses.replace(rough, alpha_v=0.05),  # anisotropic
+        dataclasses.replace(rough, kd=np.full(3, 0.1)),  # over a diffuse lobe
+        dataclasses.replace(rough, ks=np.full(3, 0.1)),  # beside a Phong lobe
+        dataclasses.replace(rough, kt=np.full(3, 0.5)),
+        dataclasses.replace(rough, fresnel=True, kt=np.ones(3)),  # rough glass
+        dataclasses.replace(rough, plastic=True, kd=np.full(3, 0.5)),
+        dataclasses.replace(rough, emission=np.ones(3)),
+        dataclasses.replace(rough, opacity=0.5),
+        dataclasses.replace(rough, kr=np.zeros(3)),  # black: nothing to reflect
+        dataclasses.replace(rough, textures={"kr": None}),
+    ]:
+        assert not is_glossy(other)
+
+
+def uv_sphere(center: list, radius: float, n: int = 8) -> dict:
+    """A mesh shape: a latitude-longitude sphere with its radial vertex normals."""
+    theta, phi = np.meshgrid(np.linspace(0, np.pi, n + 1), np.linspace(0, 2 * np.pi, 2 * n + 1), indexing="ij")
+    normals = np.stack([np.sin(theta) * np.cos(phi), np.cos(theta), np.sin(theta) * np.sin(phi)], -1).reshape(-1, 3)
+    cols = 2 * n + 1
+    tris = [[r * cols + c, (r + 1) * cols + c, r * cols + c + 1] for r in range(n) for c in range(2 * n)]
+    tris += [[r * cols + c + 1, (r + 1) * cols + c, (r + 1) * cols + c + 1] for r in range(n) for c in range(2 * n)]
+    verts = np.asarray(center) + radius * normals
+    return {"type": "mesh", "vertices": verts.tolist(), "triangles": tris, "normals": normals.tolist()}
+
+
+GLOSSY_CASES = {
+    # A gold sphere (the conductor's Fresnel term) and a two-sided rough mirror under the box's
+    # triangle light.
+    "spheres, triangle light": ({}, ["area"]),
+    # Inside a two-sided rough mirror, a point light; the other sphere barely rough (alpha 1e-3).
+    "from inside, nearly smooth": ({"inside": True, "alpha": 1e-3}, ["point"]),
+    # The roughest lobe (alpha 1), planes (a checkered floor, an emitting one above), a
+    # directional light.
+    "planes, alpha 1": ({"planes": True, "alpha": 1.0}, ["area", "directional"]),
+}
+
+
+@pytest.mark.parametrize("case", list(GLOSSY_CASES))
+def test_rough_mirrors_in_vector_form(device, case: str) -> None:
+    """Rough mirrors and conductors (MAT_GLOSSY) shade in the vector vertex beside Lambertian
+    lanes: on spheres, on a mesh of vertex normals (the mirror's one-sided back seen through
+    its open top as well), on planes; every width renders the scalar image bit for bit."""
+    options, lights = GLOSSY_CASES[case]
+    alpha = options.pop("alpha", 0.3)
+    scene = sphere_scene(**options, lights=lights)
+    gold = dataclasses.replace(
+        scene.materials[0],
+        kd=np.zeros(3), kr=np.array([1.0, 0.9, 0.7]), roughness=0.3, two_sided=False,
+        eta=np.array([0.14, 0.37, 1.44]), k=np.array([3.98, 2.39, 1.6]),
+    )  # fmt: skip
+    mirror = dataclasses.replace(gold, name="mirror", kr=np.full(3, 0.8), roughness=alpha, eta=None, k=None,
+                                 two_sided=True)  # fmt: skip
+    names = [m.name for m in scene.materials]  # (the spheres' come first, then the box's own)
+    materials = list(scene.materials)
+    materials[names.index("white")], materials[names.index("blue")] = gold, mirror
+    bowl = clrender.load_dict(
+        {
+            "camera": {"eye": [0, 0, 3], "look_at": [0, 0, 0], "up": [0, 1, 0], "width": 4, "height": 4},
+            "materials": {"one_sided": {"type": "roughconductor", "alpha": 0.2, "specular_reflectance": 0.9}},
+            "shapes": [{**uv_sphere([0.0, -0.55, -0.5], 0.3), "material": "one_sided"}],
+            "lights": [],
+        }
+    )
+    meshes = [*scene.meshes, dataclasses.replace(bowl.meshes[0], material=len(materials))]
+    scene = dataclasses.replace(scene, materials=[*materials, bowl.materials[0]], meshes=meshes)
+    dscene = upload(device, scene)
+    assert path_method.glossy_lanes(dscene) and path_method.lambert_spheres(dscene)
+    assert sum(is_glossy(m) for m in scene.materials) == 3
+    img = same_images(scene, 6, 5, widths=ALL_WIDTHS)
+    assert img.mean() > 0.01
 
 
 def test_vector_vertices_mix_with_lane_by_lane_ones(device) -> None:

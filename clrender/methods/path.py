@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..device_scene import LIGHT_AREA_TRIANGLES, LIGHT_KIND, is_lambert, is_specular
+from ..device_scene import LIGHT_AREA_TRIANGLES, LIGHT_KIND, is_glossy, is_lambert, is_specular
 from ..render import ImageKernel, LaneRenderer
 from ..scene import Settings
 
@@ -18,29 +18,42 @@ PIXEL_TILES = 16
 
 
 def lambert_lanes(dscene) -> bool:
-    """kernels/path.cl's vector Lambertian vertex applies: some triangle's, sphere's or plane's
-    material is MAT_LAMBERT (device_scene.is_lambert) and nothing moves. Lanes that hit anything
+    """kernels/path.cl's vector vertex applies: some triangle's, sphere's or plane's material is
+    MAT_LAMBERT or MAT_GLOSSY (vector_material) and nothing moves. Lanes that hit anything
     else shade alone."""
     if dscene.defines.get("HAS_MOTION"):
         return False
     arrays = dscene.arrays
     used = np.unique(np.concatenate([arrays.tri_mat, arrays.sphere_mat, arrays.plane_mat]))
-    return any(is_lambert(dscene.scene.materials[i]) for i in used)
+    return any(vector_material(dscene.scene.materials[i]) for i in used)
+
+
+def vector_material(m) -> bool:
+    """The vector vertex shades m: Lambertian, or a rough mirror (device_scene.is_glossy)."""
+    return is_lambert(m) or is_glossy(m)
 
 
 def lambert_spheres(dscene) -> bool:
-    """Some sphere that is no area light has a MAT_LAMBERT material: the vector Lambertian
+    """Some sphere that is no area light has a MAT_LAMBERT or MAT_GLOSSY material: the vector
     vertex takes sphere hits too (LANE_LAMBERT_SPHERES; without, it is compiled for triangles
     alone, whose selects cost the caustic box, whose spheres are glass and a mirror, 1.08x)."""
     arrays = dscene.arrays
     plain = arrays.sphere_mat[arrays.sphere_light < 0]
-    return any(is_lambert(dscene.scene.materials[i]) for i in np.unique(plain))
+    return any(vector_material(dscene.scene.materials[i]) for i in np.unique(plain))
 
 
 def lambert_planes(dscene) -> bool:
-    """Some plane has a MAT_LAMBERT material: the vector Lambertian vertex takes plane hits too
-    (LANE_LAMBERT_PLANES)."""
-    return any(is_lambert(dscene.scene.materials[i]) for i in np.unique(dscene.arrays.plane_mat))
+    """Some plane has a MAT_LAMBERT or MAT_GLOSSY material: the vector vertex takes plane hits
+    too (LANE_LAMBERT_PLANES)."""
+    return any(vector_material(dscene.scene.materials[i]) for i in np.unique(dscene.arrays.plane_mat))
+
+
+def glossy_lanes(dscene) -> bool:
+    """The vector vertex shades rough mirrors too (LANE_GLOSSY): some triangle's, sphere's or
+    plane's material is MAT_GLOSSY (device_scene.is_glossy), and the vector vertex applies."""
+    arrays = dscene.arrays
+    used = np.unique(np.concatenate([arrays.tri_mat, arrays.sphere_mat, arrays.plane_mat]))
+    return lambert_lanes(dscene) and any(is_glossy(dscene.scene.materials[i]) for i in used)
 
 
 def specular_lanes(dscene) -> bool:
@@ -75,12 +88,13 @@ def path_kernel(
     delta_lights: bool = True,
     spheres: bool = False,
     planes: bool = False,
+    glossy: bool = False,
 ) -> ImageKernel:
     """kernels/path.cl at `lanes` paths per work-item, Lambertian vertices in vector form where
     `lambert` (on spheres too where `spheres`, on planes where `planes`), their light samples
     too where `lane_lights` (point and directional lights among them where `delta_lights`:
-    without, the light kind is not read), and specular vertices where `specular` (which needs
-    `lambert`)."""
+    without, the light kind is not read), rough mirrors in it where `glossy`, and specular
+    vertices where `specular` (both need `lambert`)."""
     defines = LaneRenderer.lane_defines(lanes)
     if lanes > 1 and lambert:
         defines["LANE_LAMBERT"] = True
@@ -89,6 +103,7 @@ def path_kernel(
         defines["LANE_LIGHTS"] = lane_lights
         defines["LANE_DELTA_LIGHTS"] = lane_lights and delta_lights
         defines["LANE_SPECULAR"] = specular
+        defines["LANE_GLOSSY"] = glossy
     tiles = PIXEL_TILES if lanes > 1 else 1
     defines["PIXEL_TILES"] = tiles
     return ImageKernel("path.cl", "render_path", defines, lanes, tiles)
@@ -119,5 +134,12 @@ class PathRenderer(LaneRenderer):
         d = self.dscene
         delta = bool(np.any(d.arrays.lights[: d.arrays.num_lights, 0, 3] != LIGHT_AREA_TRIANGLES))
         return path_kernel(
-            lanes, lambert_lanes(d), vector_lights(d), specular_lanes(d), delta, lambert_spheres(d), lambert_planes(d)
+            lanes,
+            lambert_lanes(d),
+            vector_lights(d),
+            specular_lanes(d),
+            delta,
+            lambert_spheres(d),
+            lambert_planes(d),
+            glossy_lanes(d),
         )

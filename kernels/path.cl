@@ -15,8 +15,10 @@
 // camera of the scalar code, and the same operations in the same order at every width, so
 // every width renders the same image (tests compare them). Lanes that hit a Lambertian
 // triangle (LANE_LAMBERT) shade together in vector form instead (lambert_vertices, the same
-// operations lane-wise), and sample point, directional and triangle lights and a lat-long
-// environment in vector form too (LANE_LIGHTS, lambert_next_event).
+// operations lane-wise), rough mirrors and plastics with them (LANE_GLOSSY, glossy_eval_l),
+// and sample point, directional and triangle lights and a lat-long environment in vector form
+// too (LANE_LIGHTS, lambert_next_event); smooth dielectrics and mirrors have their own vector
+// vertex (LANE_SPECULAR, specular_vertices).
 // requires: types.cl sampling.cl camera.cl scene.cl bvh.cl optics.cl lights.cl bsdf.cl film.cl lanes.cl packet.cl
 
 #ifndef MAX_DEPTH
@@ -636,14 +638,15 @@ inline Corners gather_corners(const Scene* s, intL tri) {
 #endif
 
 // What the lanes need of a Lambertian material: kd, emission, and whether it is two-sided;
-// with LANE_GLOSSY, of a rough mirror (MAT_GLOSSY) too: which lanes have one, its roughness,
-// kr, and a conductor's Fresnel term (eta + i k) where it has one.
+// with LANE_GLOSSY, of a rough mirror or plastic (MAT_GLOSSY) too: which lanes have one, which
+// of them are plastics, use Beckmann's distribution or a conductor's Fresnel term (eta + i k),
+// the roughness, kr, and a plastic's index, internal reflectance, `nonlinear` and table.
 typedef struct {
     v3 kd, emission;
     intL two_sided;
 #ifdef LANE_GLOSSY
-    intL glossy, conductor;
-    floatL alpha;
+    intL glossy, plastic, beckmann, conductor, nonlinear, table;
+    floatL alpha, ior, fdr;
     v3 kr, eta, k;
 #endif
 } LambertLanes;
@@ -671,15 +674,30 @@ inline LambertLanes gather_materials(const Scene* s, intL mat) {
 #endif
 #ifdef LANE_GLOSSY
     m.glossy = (flags & MAT_GLOSSY) != 0;
-    m.conductor = (intL)(0);
-    m.alpha = (floatL)(0.0f);
+    m.plastic = m.beckmann = m.conductor = m.nonlinear = m.table = (intL)(0);
+    m.alpha = m.ior = m.fdr = (floatL)(0.0f);
     m.kr = m.eta = m.k = v3_splat((float3)(0.0f));
     if (ANY_L(m.glossy)) {
         intL row = MATERIAL_ROWS * mat;
-        m.alpha = gather_f((__global const float*)s->materials, 4 * row + 4 * 5);  // params.x (row 5)
+        __global const float* f = (__global const float*)s->materials;
+        m.alpha = gather_f(f, 4 * row + 4 * 5);  // params.x (row 5)
         m.kr = gather_v3(rows + 2, row);
 #ifdef HAS_TEXTURES
         m.kr = v3_clamp_unit(m.kr);  // texture_surface's bounds on an untextured kr
+#endif
+#ifdef HAS_BECKMANN
+        m.beckmann = m.glossy & ((flags & MAT_BECKMANN) != 0);
+#endif
+#ifdef HAS_PLASTIC
+        m.plastic = m.glossy & ((flags & MAT_PLASTIC) != 0);
+        if (ANY_L(m.plastic)) {
+            m.nonlinear = (flags & MAT_NONLINEAR) != 0;
+            m.ior = gather_f(f, 4 * row + 4 + 3);  // ks_ior.w (row 1)
+            m.fdr = gather_f(f, 4 * row + 4 * 5 + 3);  // params.w
+            // params.z: the table's offset in materials from this one (int bits), as a float index.
+            intL offset = gather_i((__global const int*)s->materials, 4 * row + 4 * 5 + 2);
+            m.table = m.plastic ? 4 * MATERIAL_ROWS * (mat + offset) : (intL)(0);
+        }
 #endif
 #ifdef HAS_CONDUCTORS
         m.conductor = m.glossy & ((flags & MAT_CONDUCTOR) != 0);
@@ -907,42 +925,116 @@ inline v3 lambert_eval_l(LambertLanes m, intL active, v3 n, v3 ng, v3 wo, v3 wi,
 }
 
 #ifdef LANE_GLOSSY
-// surface_eval for the rough mirrors of `on` (MAT_GLOSSY: one microfacet reflection lobe, GGX,
-// isotropic, of constant kr, chosen with probability 1), its operations in their order: f =
-// kr F(wo.h) D G1(wo) G1(wi) / (4 cos_o cos_i) (F the conductor's Fresnel term, else 1) above
-// both normals, density D(h) (n.h) / (4 |wo.h|), h the half vector.
-inline v3 glossy_eval_l(const LambertLanes* m, intL on, v3 n, v3 ng, v3 wo, v3 wi, floatL* pdf) {
+// mf_D and mf_G1 (of wo and of wi) for each lane's distribution, GGX or Beckmann, at normal n and
+// microfacet normal h; each distribution only where some lane of `on` has it.
+inline void microfacet_terms_l(const LambertLanes* m, intL on, v3 n, v3 h, v3 wo, v3 wi, floatL* d, floatL* g_o,
+                               floatL* g_i) {
+    v3 xh = v3_cross(n, h), xo = v3_cross(n, wo), xi = v3_cross(n, wi);
+    floatL nh = v3_dot(n, h), hh = v3_dot(xh, xh), on_ = v3_dot(wo, n), oh = v3_dot(wo, h);
+    floatL oo = v3_dot(xo, xo), in_ = v3_dot(wi, n), ih = v3_dot(wi, h), ii = v3_dot(xi, xi);
+    *d = *g_o = *g_i = (floatL)(0.0f);
+    if (ANY_L(on & !m->beckmann)) {
+        *d = ggx_D_of_l(nh, hh, m->alpha);
+        *g_o = ggx_G1_of_l(on_, oh, oo, m->alpha);
+        *g_i = ggx_G1_of_l(in_, ih, ii, m->alpha);
+    }
+#ifdef HAS_BECKMANN
+    if (ANY_L(on & m->beckmann)) {
+        *d = m->beckmann ? beckmann_D_of_l(nh, hh, m->alpha) : *d;
+        *g_o = m->beckmann ? beckmann_G1_of_l(on_, oh, oo, m->alpha) : *g_o;
+        *g_i = m->beckmann ? beckmann_G1_of_l(in_, ih, ii, m->alpha) : *g_i;
+    }
+#endif
+}
+
+#ifdef HAS_PLASTIC
+// bsdf.cl's plastic_transmittance of a rough coat at cosine c: its table, linearly interpolated.
+inline floatL plastic_transmittance_l(const Scene* s, intL table, floatL c) {
+    __global const float* f = (__global const float*)s->materials;
+    floatL x = clamp01_l(c) * (float)(PLASTIC_TABLE_SIZE - 1);
+    intL i = min_i_l(TO_INTL(x), PLASTIC_TABLE_SIZE - 2);
+    floatL t = x - TO_FLOATL(i);
+    return (1.0f - t) * gather_f(f, table + i) + t * gather_f(f, table + i + 1);
+}
+
+// plastic_at's tint, diffuse factor and specular weight, and plastic_specular_probability at
+// the coat's transmittance t_o towards the viewer.
+inline void plastic_terms_l(const LambertLanes* m, v3* tint, v3* diffuse, floatL* weight) {
+    floatL eta = m->ior;
+    floatL r = (eta - 1.0f) / (eta + 1.0f);
+    *tint = v3_make(m->kr.x / (r * r), m->kr.y / (r * r), m->kr.z / (r * r));
+    v3 kd = m->kd;
+    floatL one_minus = 1.0f - m->fdr;
+    v3 inner = v3_make(m->nonlinear ? 1.0f - kd.x * m->fdr : one_minus, m->nonlinear ? 1.0f - kd.y * m->fdr : one_minus,
+                       m->nonlinear ? 1.0f - kd.z * m->fdr : one_minus);
+    floatL c = 1.0f / (M_PI_F * eta * eta);
+    *diffuse = v3_make(kd.x / inner.x * c, kd.y / inner.y * c, kd.z / inner.z * c);
+    floatL s_mean = (tint->x + tint->y + tint->z) / 3.0f, d_mean = (kd.x + kd.y + kd.z) / 3.0f;
+    *weight = s_mean + d_mean > 0.0f ? s_mean / (s_mean + d_mean) : (floatL)(0.0f);
+}
+
+inline floatL plastic_specular_probability_l(floatL weight, floatL t_o) {
+    floatL ps = (1.0f - t_o) * weight, pd = t_o * (1.0f - weight);
+    return ps + pd > 0.0f ? ps / (ps + pd) : (floatL)(0.0f);
+}
+#endif
+
+// surface_eval for the lanes of `on`, each a MAT_GLOSSY material (one microfacet reflection
+// lobe, isotropic, GGX or Beckmann; untextured), its operations in their order, above both
+// normals. A rough mirror: f = kr F(wo.h) D G1(wo) G1(wi) / (4 cos_o cos_i) (F the conductor's
+// Fresnel term, else 1), density D(h) (n.h) / (4 |wo.h|), h the half vector. A rough plastic
+// (plastic_eval): the base through the coat, diffuse T(cos_o) T(cos_i), plus the coat's lobe of
+// tint F_dielectric(wo.h); densities (1 - ps) cos / pi and ps D (n.h) / (4 |wo.h|).
+inline v3 glossy_eval_l(const Scene* s, const LambertLanes* m, intL on, v3 n, v3 ng, v3 wo, v3 wi, floatL* pdf) {
     floatL co = v3_dot(n, wo), ci = v3_dot(n, wi);
     on = on & (co > 0.0f) & (ci > 0.0f) & (v3_dot(ng, wi) > 0.0f);
     // (Other lanes normalise n: wo + wi may vanish there, and v3_normalize would go lane by lane.)
     v3 h = v3_normalize(v3_select(on, v3_add(wo, wi), n));
     floatL oh = v3_dot(wo, h), nh = v3_dot(n, h);
+    floatL d, g_o, g_i;
+    microfacet_terms_l(m, on, n, h, wo, wi, &d, &g_o, &g_i);
+    floatL r = d * g_o * g_i / (4.0f * co * ci);   // mf_reflect_f
+    floatL mf_pdf = d * fmax_l(nh, (floatL)(0.0f)); // mf_pdf
     v3 tint = m->kr;
 #ifdef HAS_CONDUCTORS
-    if (ANY_L(m->conductor)) {
+    if (ANY_L(on & m->conductor)) {
         v3 fr = v3_make(fresnel_conductor_l(oh, m->eta.x, m->k.x), fresnel_conductor_l(oh, m->eta.y, m->k.y),
                         fresnel_conductor_l(oh, m->eta.z, m->k.z));
         tint = v3_select(m->conductor, v3_mul(tint, fr), tint);
     }
 #endif
-    v3 xh = v3_cross(n, h), xo = v3_cross(n, wo), xi = v3_cross(n, wi);
-    floatL d = ggx_D_of_l(nh, v3_dot(xh, xh), m->alpha);
-    floatL g_o = ggx_G1_of_l(v3_dot(wo, n), oh, v3_dot(xo, xo), m->alpha);
-    floatL g_i = ggx_G1_of_l(v3_dot(wi, n), v3_dot(wi, h), v3_dot(xi, xi), m->alpha);
-    floatL r = d * g_o * g_i / (4.0f * co * ci);  // mf_reflect_f
-    floatL p = 1.0f * (d * fmax_l(nh, (floatL)(0.0f))) / (4.0f * abs_l(oh));  // mf_reflect_pdf
+    v3 f = v3_scale(tint, r);
+    floatL p = 1.0f * mf_pdf / (4.0f * abs_l(oh));  // mf_reflect_pdf, chosen with probability 1
+#ifdef HAS_PLASTIC
+    intL plastic = on & m->plastic;
+    if (ANY_L(plastic)) {
+        v3 tint_p, diffuse;
+        floatL weight;
+        plastic_terms_l(m, &tint_p, &diffuse, &weight);
+        floatL t_o = plastic_transmittance_l(s, m->table, co);
+        floatL ps = plastic_specular_probability_l(weight, t_o);
+        floatL t2 = t_o * plastic_transmittance_l(s, m->table, ci);
+        floatL fr = fresnel_dielectric_l(oh, m->ior) * r;
+        v3 fp = v3_make(diffuse.x * t2 + tint_p.x * fr, diffuse.y * t2 + tint_p.y * fr, diffuse.z * t2 + tint_p.z * fr);
+        floatL pp = (1.0f - ps) * (fmax_l(ci, (floatL)(0.0f)) * SAMPLING_INV_PI);
+        pp = pp + ps * mf_pdf / (4.0f * abs_l(oh));
+        f = v3_select(plastic, fp, f);
+        p = plastic ? pp : p;
+    }
+#endif
     *pdf = on ? p : (floatL)(0.0f);
-    return v3_select(on, v3_scale(tint, r), v3_splat((float3)(0.0f)));
+    return v3_select(on, f, v3_splat((float3)(0.0f)));
 }
 #endif
 
 // bsdf_eval of the vector vertex's lanes: lambert_eval_l, and glossy_eval_l where m has rough mirrors.
-inline v3 vertex_eval_l(const LambertLanes* m, intL active, v3 n, v3 ng, v3 wo, v3 wi, floatL* pdf) {
+inline v3 vertex_eval_l(const Scene* s, const LambertLanes* m, intL active, v3 n, v3 ng, v3 wo, v3 wi,
+                        floatL* pdf) {
     v3 f = lambert_eval_l(*m, active, n, ng, wo, wi, pdf);
 #ifdef LANE_GLOSSY
     if (ANY_L(m->glossy)) {
         floatL pdf_g;
-        v3 fg = glossy_eval_l(m, active & m->glossy, n, ng, wo, wi, &pdf_g);
+        v3 fg = glossy_eval_l(s, m, active & m->glossy, n, ng, wo, wi, &pdf_g);
         f = v3_select(m->glossy, fg, f);
         *pdf = m->glossy ? pdf_g : *pdf;
     }
@@ -1083,7 +1175,7 @@ inline __attribute__((always_inline)) void lambert_next_event(const Scene* s, v3
     // against BSDF sampling unless the light is a delta one.
     lit = lit & (pdf > 0.0f) & (max3_l(li) > 0.0f);
     floatL pdf_b;
-    v3 f = vertex_eval_l(&m, active, n, ng, wo, wi, &pdf_b);
+    v3 f = vertex_eval_l(s, &m, active, n, ng, wo, wi, &pdf_b);
     floatL cos_i = abs_l(v3_dot(n, wi));
     lit = lit & (max3_l(f) > 0.0f);
     floatL pdf_l = pdf / (float)NEE_LIGHTS(s);
@@ -1128,8 +1220,9 @@ inline __attribute__((always_inline)) intL continue_paths(PathLanes* P, intL sca
     return killed;
 }
 
-// path_vertex, in vector form, for the lanes of `vec`: each hit a triangle whose material is
-// MAT_LAMBERT (kd / pi, kd constant or textured), in a LANE_LAMBERT scene
+// path_vertex, in vector form, for the lanes of `vec`: each hit a primitive whose material is
+// MAT_LAMBERT (kd / pi, kd constant or textured) or, with LANE_GLOSSY, MAT_GLOSSY (vertex_eval_l
+// and the microfacet sample below), in a LANE_LAMBERT scene
 // (clrender/methods/path.py lambert_lanes: nothing moves). Light sampling is vector code where every light is a point, directional or triangle
 // area light (LANE_LIGHTS: lambert_next_event), else next_event lane by lane. Each lane performs
 // path_vertex's operations in its order, so the image is the one path_vertex renders; tests
@@ -1232,23 +1325,44 @@ inline intL lambert_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL
     v3 wi = sample_cosine_hemisphere_l(ux, uy, n, &spdf);
     intL sampled = go;
 #ifdef LANE_GLOSSY
-    // A rough mirror's lobe (u.x < 1 always picks it): surface_sample's microfacet normal h
-    // (sample_ggx_normal), wi reflected about it, kept where wo is above h (below n, wi gets no
-    // density from glossy_eval_l, which ends the path as surface_sample does).
+    // A microfacet lobe (surface_sample's, and plastic_sample's above u.x = 1 - ps): the normal h
+    // from mf_sample (GGX or Beckmann, each only where a lane has it), wi reflected about it,
+    // kept where wo is above h (below n, wi gets no density from glossy_eval_l, which ends the
+    // path as the samplers do). A rough mirror always takes it (u.x < 1).
     intL glossy = go & m.glossy;
     if (ANY_L(glossy)) {
+        intL lobe = glossy;
+#ifdef HAS_PLASTIC
+        intL plastic = glossy & m.plastic;
+        if (ANY_L(plastic)) {
+            v3 tint_p, diffuse;
+            floatL weight;
+            plastic_terms_l(&m, &tint_p, &diffuse, &weight);
+            floatL ps = plastic_specular_probability_l(weight, plastic_transmittance_l(s, m.table, v3_dot(n, wo)));
+            floatL pick = path_rand_l(upix, sample, seed, depth, 3);
+            lobe = lobe & !(plastic & (pick < 1.0f - ps));  // the base's cosine-weighted wi, as sampled
+        }
+#endif
         floatL gx = clamp_unit_l(ux), gy = clamp_unit_l(uy);
-        floatL cos_t, sin_t, pdf_h;
-        ggx_sample_of_l(gx, m.alpha, &cos_t, &sin_t, &pdf_h);
+        floatL cos_t = (floatL)(1.0f), sin_t = (floatL)(0.0f), pdf_h;
+        if (ANY_L(lobe & !m.beckmann)) ggx_sample_of_l(gx, m.alpha, &cos_t, &sin_t, &pdf_h);
+#ifdef HAS_BECKMANN
+        if (ANY_L(lobe & m.beckmann)) {
+            floatL bc, bs, bp;
+            beckmann_sample_of_l(gx, m.alpha, &bc, &bs, &bp);
+            cos_t = m.beckmann ? bc : cos_t;
+            sin_t = m.beckmann ? bs : sin_t;
+        }
+#endif
         floatL cos_phi, sin_phi = sin_cos_small_l(SAMPLING_2PI * gy, &cos_phi);
         v3 h = frame_to_world_l(n, v3_make(sin_t * cos_phi, sin_t * sin_phi, cos_t));
         v3 wg = reflect_dir_l(v3_neg(wo), h);
-        sampled = sampled & (!glossy | (v3_dot(h, wo) > 0.0f));
-        wi = v3_select(glossy, wg, wi);
+        sampled = sampled & (!lobe | (v3_dot(h, wo) > 0.0f));
+        wi = v3_select(lobe, wg, wi);
     }
 #endif
     floatL pdf_b;
-    v3 f = vertex_eval_l(&m, active, n, ng, wo, wi, &pdf_b);
+    v3 f = vertex_eval_l(s, &m, active, n, ng, wo, wi, &pdf_b);
     floatL ci = abs_l(v3_dot(n, wi));
     v3 weight = v3_make(f.x * ci / pdf_b, f.y * ci / pdf_b, f.z * ci / pdf_b);
     intL scattered = sampled & (pdf_b > 0.0f) & (max3_l(weight) > 0.0f);

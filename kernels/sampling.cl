@@ -214,44 +214,57 @@ float3 sample_ggx_normal(float2 u, float3 n, float alpha, float* pdf) {
     return frame_to_world(n, spherical_direction(sin_t, cos_t, SAMPLING_2PI * u.y));
 }
 
-// Beckmann (Gaussian slopes): D = exp(-tan^2 / alpha^2) / (pi alpha^2 cos^4), the default of
-// Mitsuba's rough plugins. tan^2 = |n x h|^2 / cos^2 as for ggx_D.
+// Beckmann (Gaussian slopes), the default of Mitsuba's rough plugins, written once as DEFINE_GGX
+// is (EXP and LOG1P the exp and log1p, the library's in both forms: kernels/lanes.cl calls them
+// lane by lane):
+//  * D = exp(-tan^2 / alpha^2) / (pi alpha^2 cos^4), tan^2 = |n x h|^2 / cos^2 as for GGX's D.
+//  * Smith masking by Walter et al. 2007's rational fit in a = 1 / (alpha tan), exactly 1 from
+//    a = 1.6 on (the form Mitsuba evaluates); a alpha sin = |cos|. Sides as for GGX's G1.
+//  * Sampling by inverting the cdf of D cos: tan^2 = -alpha^2 log(1 - u); the density is
+//    (1 - u) / (pi alpha^2 cos^3). log1p keeps small u (h near n) exact.
+#define DEFINE_BECKMANN(S, F, MAX, MIN, ABS, SQRT, EXP, LOG1P)                                     \
+    inline F beckmann_D_of##S(F c, F xx, F alpha) {                                                \
+        F a2 = ggx_alpha2##S(alpha), c2 = c * c;                                                   \
+        F d = EXP(-xx / (c2 * a2)) / (M_PI_F * a2 * c2 * c2);                                      \
+        return c > 0.0f ? d : (F)(0.0f);                                                           \
+    }                                                                                              \
+    inline F beckmann_G1_of##S(F vn, F vh, F xx, F alpha) {                                        \
+        F s = SQRT(xx);                                                                            \
+        F a_alpha = ABS(vn);                                                                       \
+        F alpha_s = SQRT(ggx_alpha2##S(alpha)) * s;                                                \
+        F a = a_alpha / alpha_s;                                                                   \
+        F g = (3.535f * a + 2.181f * a * a) / (1.0f + 2.276f * a + 2.577f * a * a);                \
+        g = a_alpha >= 1.6f * alpha_s ? (F)(1.0f) : g;                                             \
+        return (((vn > 0.0f) & (vh > 0.0f)) | ((vn < 0.0f) & (vh < 0.0f))) ? g : (F)(0.0f);        \
+    }                                                                                              \
+    inline void beckmann_sample_of##S(F ux, F alpha, F* cos_t, F* sin_t, F* pdf) {                 \
+        F a2 = ggx_alpha2##S(alpha);                                                               \
+        F tan2 = -a2 * LOG1P(-ux);                                                                 \
+        F cos2 = 1.0f / (1.0f + tan2);                                                             \
+        *cos_t = SQRT(cos2);                                                                       \
+        *sin_t = SQRT(tan2 * cos2);                                                                \
+        *pdf = (1.0f - ux) / (M_PI_F * a2 * cos2 * *cos_t);                                        \
+    }
+DEFINE_BECKMANN(, float, fmax, fmin, fabs, sqrt, exp, log1p)
+
 float beckmann_D(float3 n, float3 h, float alpha) {
-    float c = dot(n, h);
-    if (!(c > 0.0f)) return 0.0f;
     float3 x = cross(n, h);
-    float a2 = ggx_alpha2(alpha), c2 = c * c;
-    return exp(-dot(x, x) / (c2 * a2)) / (M_PI_F * a2 * c2 * c2);
+    return beckmann_D_of(dot(n, h), dot(x, x), alpha);
 }
 
-// Smith masking for Beckmann slopes by Walter et al. 2007's rational fit in a = 1 / (alpha tan),
-// exactly 1 from a = 1.6 on (the form Mitsuba evaluates). Sides as in ggx_G1.
 float beckmann_G1(float3 n, float3 v, float3 h, float alpha) {
-    float vn = dot(v, n), vh = dot(v, h);
-    if (!((vn > 0.0f && vh > 0.0f) || (vn < 0.0f && vh < 0.0f))) return 0.0f;
     float3 x = cross(n, v);
-    float s = sqrt(dot(x, x));
-    float a_alpha = fabs(vn);  // a * alpha * sin, so a = |cos| / (alpha sin)
-    float alpha_s = sqrt(ggx_alpha2(alpha)) * s;
-    if (a_alpha >= 1.6f * alpha_s) return 1.0f;
-    float a = a_alpha / alpha_s;
-    return (3.535f * a + 2.181f * a * a) / (1.0f + 2.276f * a + 2.577f * a * a);
+    return beckmann_G1_of(dot(v, n), dot(v, h), dot(x, x), alpha);
 }
 
 inline float pdf_beckmann_normal(float3 n, float3 h, float alpha) {
     return beckmann_D(n, h, alpha) * fmax(dot(n, h), 0.0f);
 }
 
-// Inverting the cdf of D cos: tan^2 = -alpha^2 log(1 - u); the density is (1 - u) / (pi alpha^2
-// cos^3). log1p keeps small u (h near n) exact.
 float3 sample_beckmann_normal(float2 u, float3 n, float alpha, float* pdf) {
     u = clamp_unit2(u);
-    float a2 = ggx_alpha2(alpha);
-    float tan2 = -a2 * log1p(-u.x);
-    float cos2 = 1.0f / (1.0f + tan2);
-    float cos_t = sqrt(cos2);
-    float sin_t = sqrt(tan2 * cos2);
-    *pdf = (1.0f - u.x) / (M_PI_F * a2 * cos2 * cos_t);
+    float cos_t, sin_t;
+    beckmann_sample_of(u.x, alpha, &cos_t, &sin_t, pdf);
     return frame_to_world(n, spherical_direction(sin_t, cos_t, SAMPLING_2PI * u.y));
 }
 

@@ -32,11 +32,13 @@ def tiny_scene(method: str) -> clrender.Scene:
 
 def queued_render(device: str) -> np.ndarray:
     """The path tracer at 16 lanes with kernels/lanes.cl's pixel queue (three tiles a work-item)
-    on 13 x 9 pixels: tiles past the right and bottom edges, the last work-item short."""
+    on 13 x 9 pixels: tiles past the right and bottom edges, the last work-item short; the scene
+    tests/data/mitsuba/conductors.xml, whose rough conductors and plastics (GGX and Beckmann)
+    shade in the vector vertex (LANE_GLOSSY: the plastics' table reads among them)."""
     from clrender.methods import make_renderer
     from clrender.methods import path as path_method
 
-    scene = clrender.load(SCENES / "cornell.toml")
+    scene = clrender.load(SCENES.parent / "tests" / "data" / "mitsuba" / "conductors.xml")
     scene = dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, width=13, height=9))
     tiles, path_method.PIXEL_TILES = path_method.PIXEL_TILES, 3
     try:

@@ -171,18 +171,26 @@ __kernel void microfacet_k(__global const float* n, __global const float* h, __g
     floatL c = v3_dot(vv, hv);
     v3 fr = v3_make(fresnel_conductor_l(c, ev.x, kv.x), fresnel_conductor_l(c, ev.y, kv.y),
                     fresnel_conductor_l(c, ev.z, kv.z));
+    floatL bd = beckmann_D_of_l(v3_dot(nv, hv), v3_dot(xh, xh), a);
+    floatL bg = beckmann_G1_of_l(v3_dot(vv, nv), v3_dot(vv, hv), v3_dot(xv, xv), a);
+    floatL bcos, bsin, bpdf;
+    beckmann_sample_of_l(clamp_unit_l(uu), a, &bcos, &bsin, &bpdf);
     for (int j = 0; j < LANES; ++j) {
         int e = LANES * i + j;
         float3 nj = vload3(e, n), hj = vload3(e, h), vj = vload3(e, v);
-        float cj, sj, pj;
-        ggx_sample_of(clamp_unit2((float2)(u[e], 0.0f)).x, alpha[e], &cj, &sj, &pj);
+        float uj = clamp_unit2((float2)(u[e], 0.0f)).x;
+        float cj, sj, pj, bcj, bsj, bpj;
+        ggx_sample_of(uj, alpha[e], &cj, &sj, &pj);
+        beckmann_sample_of(uj, alpha[e], &bcj, &bsj, &bpj);
         float3 fj = fresnel_conductor(dot(vj, hj), vload3(e, eta), vload3(e, k));
-        float l[9] = {lane_f(d, j), lane_f(g, j), lane_f(cos_t, j), lane_f(sin_t, j), lane_f(pdf, j),
-                      lane_f(fr.x, j), lane_f(fr.y, j), lane_f(fr.z, j), 0.0f};
-        float sc[9] = {ggx_D(nj, hj, alpha[e]), ggx_G1(nj, vj, hj, alpha[e]), cj, sj, pj, fj.x, fj.y, fj.z, 0.0f};
-        for (int c = 0; c < 8; ++c) {
-            OUT(lanes, 8, e, c) = l[c];
-            OUT(scalar, 8, e, c) = sc[c];
+        float l[13] = {lane_f(d, j), lane_f(g, j), lane_f(cos_t, j), lane_f(sin_t, j), lane_f(pdf, j),
+                       lane_f(fr.x, j), lane_f(fr.y, j), lane_f(fr.z, j), lane_f(bd, j), lane_f(bg, j),
+                       lane_f(bcos, j), lane_f(bsin, j), lane_f(bpdf, j)};
+        float sc[13] = {ggx_D(nj, hj, alpha[e]), ggx_G1(nj, vj, hj, alpha[e]), cj, sj, pj, fj.x, fj.y, fj.z,
+                        beckmann_D(nj, hj, alpha[e]), beckmann_G1(nj, vj, hj, alpha[e]), bcj, bsj, bpj};
+        for (int c = 0; c < 13; ++c) {
+            OUT(lanes, 13, e, c) = l[c];
+            OUT(scalar, 13, e, c) = sc[c];
         }
     }
 }
@@ -358,8 +366,8 @@ def test_optics_lanes_match_scalar(lanes: int) -> None:
 
 @pytest.mark.parametrize("lanes", WIDTHS)
 def test_microfacet_lanes_match_scalar(lanes: int) -> None:
-    """GGX's D, G1 and sampler (DEFINE_GGX) and the conductor's Fresnel term (channel by
-    channel) at the lanes' width give the scalar functions' bits: random directions on both
+    """GGX's and Beckmann's D, G1 and samplers (DEFINE_GGX, DEFINE_BECKMANN) and the conductor's
+    Fresnel term (channel by channel) at the lanes' width give the scalar functions' bits: random directions on both
     sides of n and of h, h = n, roughness from 1e-9 (clamped) to 1, u = 0, 1 and NaN, cosines
     beyond [0, 1], the conductors' indices and extreme ones."""
     rng = np.random.default_rng(7)
@@ -374,10 +382,12 @@ def test_microfacet_lanes_match_scalar(lanes: int) -> None:
     eta = rng.uniform(0.05, 3.0, (n, 3)).astype(np.float32)
     k = rng.uniform(0.0, 8.0, (n, 3)).astype(np.float32)
     eta[:4], k[:4] = [(0.14, 0.37, 1.44), (1e-3, 1e-3, 1e-3), (99, 99, 99), (1.5, 1.5, 1.5)], [(3.98, 2.39, 1.6), (0, 0, 0), (99, 0, 1e-3), (0, 0, 0)]  # fmt: skip
-    out_lanes, scalar = run("microfacet_k", [normal, h, v, alpha, u, eta, k], n, 8, lanes)
+    out_lanes, scalar = run("microfacet_k", [normal, h, v, alpha, u, eta, k], n, 13, lanes)
     same_bits(out_lanes, scalar)
     assert np.isfinite(scalar).all()
-    assert (scalar[:, 0] > 0).mean() > 0.3 and (scalar[:, 1] == 0).mean() > 0.3  # both sides exercised
+    for d, g1 in ((0, 1), (8, 9)):  # both sides exercised (Beckmann's D underflows more often)
+        assert (scalar[:, d] > 0).mean() > 0.05 and (scalar[:, g1] == 0).mean() > 0.3
+    assert ((scalar[:, 9] > 0) & (scalar[:, 9] < 1)).any() and (scalar[:, 9] == 1).any()  # the fit, its exact 1
 
 
 def sized(path: Path, width: int, height: int) -> clrender.Scene:
@@ -687,80 +697,106 @@ def test_specular_materials() -> None:
 
 
 def test_glossy_materials() -> None:
-    """MAT_GLOSSY: one rough GGX mirror lobe of constant kr (a conductor's Fresnel term or none),
-    isotropic, nothing else, not emitting."""
+    """MAT_GLOSSY: one isotropic microfacet reflection lobe (GGX or Beckmann), untextured, not
+    emitting: a rough mirror of constant kr (a conductor's Fresnel term or none) or a rough
+    plastic."""
     base = clrender.scene.Material("m", np.zeros(3), np.zeros(3), 1.0, np.full(3, 0.9), np.zeros(3), 1.5, np.zeros(3))
     rough = dataclasses.replace(base, roughness=0.2)
     gold = dataclasses.replace(rough, eta=np.array([0.14, 0.37, 1.44]), k=np.array([3.98, 2.39, 1.6]))
-    assert is_glossy(rough) and is_glossy(gold) and not is_specular(rough)
+    plastic = dataclasses.replace(rough, plastic=True, kd=np.full(3, 0.5), kr=np.full(3, 0.04))
+    for glossy in [rough, gold, dataclasses.replace(rough, beckmann=True), plastic,
+                   dataclasses.replace(plastic, beckmann=True, nonlinear=True)]:  # fmt: skip
+        assert is_glossy(glossy) and not is_specular(glossy) and not is_lambert(glossy)
     for other in [
         base,  # smooth: a delta lobe (MAT_SPECULAR)
-        dataclasses.replace(rough, beckmann=True),
+        dataclasses.replace(plastic, roughness=0.0),  # a smooth coat's delta lobe
         dataclasses.replace(rough, alpha_v=0.05),  # anisotropic
         dataclasses.replace(rough, kd=np.full(3, 0.1)),  # over a diffuse lobe
         dataclasses.replace(rough, ks=np.full(3, 0.1)),  # beside a Phong lobe
         dataclasses.replace(rough, kt=np.full(3, 0.5)),
         dataclasses.replace(rough, fresnel=True, kt=np.ones(3)),  # rough glass
-        dataclasses.replace(rough, plastic=True, kd=np.full(3, 0.5)),
         dataclasses.replace(rough, emission=np.ones(3)),
+        dataclasses.replace(plastic, emission=np.ones(3)),
         dataclasses.replace(rough, opacity=0.5),
         dataclasses.replace(rough, kr=np.zeros(3)),  # black: nothing to reflect
         dataclasses.replace(rough, textures={"kr": None}),
+        dataclasses.replace(plastic, textures={"kd": None}),
     ]:
         assert not is_glossy(other)
 
 
-def uv_sphere(center: list, radius: float, n: int = 8) -> dict:
-    """A mesh shape: a latitude-longitude sphere with its radial vertex normals."""
+def uv_sphere(center: list, radius: float, n: int = 8, open_rows: int = 0) -> dict:
+    """A mesh shape: a latitude-longitude sphere with its radial vertex normals, its top
+    `open_rows` rows of faces left out (a bowl)."""
     theta, phi = np.meshgrid(np.linspace(0, np.pi, n + 1), np.linspace(0, 2 * np.pi, 2 * n + 1), indexing="ij")
     normals = np.stack([np.sin(theta) * np.cos(phi), np.cos(theta), np.sin(theta) * np.sin(phi)], -1).reshape(-1, 3)
     cols = 2 * n + 1
-    tris = [[r * cols + c, (r + 1) * cols + c, r * cols + c + 1] for r in range(n) for c in range(2 * n)]
-    tris += [[r * cols + c + 1, (r + 1) * cols + c, (r + 1) * cols + c + 1] for r in range(n) for c in range(2 * n)]
+    rows = range(open_rows, n)
+    tris = [[r * cols + c, (r + 1) * cols + c, r * cols + c + 1] for r in rows for c in range(2 * n)]
+    tris += [[r * cols + c + 1, (r + 1) * cols + c, (r + 1) * cols + c + 1] for r in rows for c in range(2 * n)]
     verts = np.asarray(center) + radius * normals
     return {"type": "mesh", "vertices": verts.tolist(), "triangles": tris, "normals": normals.tolist()}
 
 
+GOLD = {"type": "roughconductor", "material": "Au", "alpha": 0.3}
 GLOSSY_CASES = {
-    # A gold sphere (the conductor's Fresnel term) and a two-sided rough mirror under the box's
+    # A gold sphere (the conductor's Fresnel term), a two-sided rough mirror and a one-sided
+    # bowl of vertex normals (its back seen through its open top), GGX, under the box's
     # triangle light.
-    "spheres, triangle light": ({}, ["area"]),
-    # Inside a two-sided rough mirror, a point light; the other sphere barely rough (alpha 1e-3).
-    "from inside, nearly smooth": ({"inside": True, "alpha": 1e-3}, ["point"]),
-    # The roughest lobe (alpha 1), planes (a checkered floor, an emitting one above), a
-    # directional light.
-    "planes, alpha 1": ({"planes": True, "alpha": 1.0}, ["area", "directional"]),
+    "GGX mirrors, triangle light": (
+        {},
+        ["area"],
+        [{**GOLD, "distribution": "ggx"}, {"type": "roughconductor", "alpha": 0.05, "two_sided": True}],
+    ),
+    # The same with Beckmann's distribution, from inside the two-sided one (barely rough:
+    # alpha 1e-3), a point light.
+    "Beckmann mirrors, from inside, nearly smooth": (
+        {"inside": True},
+        ["point"],
+        [
+            {**GOLD, "distribution": "beckmann"},
+            {"type": "roughconductor", "alpha": 1e-3, "distribution": "beckmann", "two_sided": True},
+        ],
+    ),  # fmt: skip
+    # Rough plastics (Beckmann nonlinear, GGX at alpha 1 two-sided), planes (a checkered floor, an
+    # emitting one above), a directional light.
+    "plastics, planes": (
+        {"planes": True},
+        ["area", "directional"],
+        [
+            {
+                "type": "roughplastic",
+                "distribution": "beckmann",
+                "alpha": 0.2,
+                "nonlinear": True,
+                "diffuse_reflectance": [0.6, 0.2, 0.1],
+            },
+            {"type": "roughplastic", "distribution": "ggx", "alpha": 1.0, "two_sided": True},
+        ],
+    ),  # fmt: skip
 }
 
 
 @pytest.mark.parametrize("case", list(GLOSSY_CASES))
-def test_rough_mirrors_in_vector_form(device, case: str) -> None:
-    """Rough mirrors and conductors (MAT_GLOSSY) shade in the vector vertex beside Lambertian
-    lanes: on spheres, on a mesh of vertex normals (the mirror's one-sided back seen through
-    its open top as well), on planes; every width renders the scalar image bit for bit."""
-    options, lights = GLOSSY_CASES[case]
-    alpha = options.pop("alpha", 0.3)
+def test_glossy_surfaces_in_vector_form(device, case: str) -> None:
+    """Rough mirrors, conductors and plastics (MAT_GLOSSY) shade in the vector vertex beside
+    Lambertian lanes: on spheres, on a one-sided bowl of vertex normals, on planes; every width
+    renders the scalar image bit for bit."""
+    options, lights, glossy = GLOSSY_CASES[case]
     scene = sphere_scene(**options, lights=lights)
-    gold = dataclasses.replace(
-        scene.materials[0],
-        kd=np.zeros(3), kr=np.array([1.0, 0.9, 0.7]), roughness=0.3, two_sided=False,
-        eta=np.array([0.14, 0.37, 1.44]), k=np.array([3.98, 2.39, 1.6]),
-    )  # fmt: skip
-    mirror = dataclasses.replace(gold, name="mirror", kr=np.full(3, 0.8), roughness=alpha, eta=None, k=None,
-                                 two_sided=True)  # fmt: skip
-    names = [m.name for m in scene.materials]  # (the spheres' come first, then the box's own)
-    materials = list(scene.materials)
-    materials[names.index("white")], materials[names.index("blue")] = gold, mirror
-    bowl = clrender.load_dict(
+    made = clrender.load_dict(
         {
             "camera": {"eye": [0, 0, 3], "look_at": [0, 0, 0], "up": [0, 1, 0], "width": 4, "height": 4},
-            "materials": {"one_sided": {"type": "roughconductor", "alpha": 0.2, "specular_reflectance": 0.9}},
-            "shapes": [{**uv_sphere([0.0, -0.55, -0.5], 0.3), "material": "one_sided"}],
+            "materials": {"a": glossy[0], "b": glossy[1], "bowl": {**glossy[0], "two_sided": False}},
+            "shapes": [{**uv_sphere([0.0, -0.55, -0.5], 0.3, open_rows=3), "material": "bowl"}],
             "lights": [],
         }
     )
-    meshes = [*scene.meshes, dataclasses.replace(bowl.meshes[0], material=len(materials))]
-    scene = dataclasses.replace(scene, materials=[*materials, bowl.materials[0]], meshes=meshes)
+    names = [m.name for m in scene.materials]  # (the spheres' come first, then the box's own)
+    materials = [*scene.materials, made.materials[2]]
+    materials[names.index("white")], materials[names.index("blue")] = made.materials[:2]
+    meshes = [*scene.meshes, dataclasses.replace(made.meshes[0], material=len(materials) - 1)]
+    scene = dataclasses.replace(scene, materials=materials, meshes=meshes)
     dscene = upload(device, scene)
     assert path_method.glossy_lanes(dscene) and path_method.lambert_spheres(dscene)
     assert sum(is_glossy(m) for m in scene.materials) == 3

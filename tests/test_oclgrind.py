@@ -51,7 +51,8 @@ MARKERS = ("Invalid read", "Invalid write", "OCLGRIND", "out-of-bounds", "Uninit
 @pytest.mark.parametrize("method", [*METHODS, "path-queue"])
 def test_the_gpu_code_path_agrees_with_pocl(method: str, device, tmp_path: Path) -> None:
     """Every method's GPU code path; and "path-queue", the CPU's 16-lane path tracer with its
-    pixel queue (oclgrind_render.py queued_render), whose film reads and writes go by slot."""
+    pixel queue (oclgrind_render.py queued_render), whose film reads and writes go by slot, on
+    rough conductors and plastics in vector form."""
     out = tmp_path / "oclgrind.npy"
     env = {**os.environ, "OCLGRIND_CHECK_API": "1"}
     # The simulator interprets on one core while PoCL builds and renders the reference on the

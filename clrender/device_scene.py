@@ -335,13 +335,13 @@ def is_specular(m: Material) -> bool:
 
 
 def is_glossy(m: Material) -> bool:
-    """One microfacet reflection lobe, isotropic (GGX or Beckmann), untextured, not emitting:
-    a rough mirror of kr alone (a conductor's Fresnel term or none: Mitsuba's roughconductor)
-    or a rough plastic (its coat over kd: roughplastic). What the path tracer's vector vertex
-    (kernels/path.cl glossy_eval_l) shades beside the Lambertian ones."""
+    """Untextured, not emitting, and either one isotropic microfacet reflection lobe (GGX or
+    Beckmann) of kr alone, with a conductor's Fresnel term or none (Mitsuba's roughconductor),
+    or a plastic, smooth or rough (its coat over kd: plastic, roughplastic). What the path
+    tracer's vector vertex (kernels/path.cl glossy_eval_l) shades beside the Lambertian ones."""
     plain = not (m.fresnel or m.thin or m.textures or m.blend is not None or np.any(m.ks) or np.any(m.kt))
-    plain = plain and m.opacity >= 1.0 and m.roughness > 0.0 and m.alpha_v is None and not np.any(m.emission)
-    mirror = not m.plastic and bool(np.any(m.kr)) and not np.any(m.kd)
+    plain = plain and m.opacity >= 1.0 and m.alpha_v is None and not np.any(m.emission)
+    mirror = not m.plastic and m.roughness > 0.0 and bool(np.any(m.kr)) and not np.any(m.kd)
     return plain and (mirror or m.plastic)
 
 

@@ -215,12 +215,16 @@ inline float3 refraction_half(float3 n, float3 wo, float3 wi, float eta) {
 #define PLASTIC_TABLE_SIZE 64
 
 // Hemispherical average of the dielectric Fresnel reflectance (Egan & Hilgeman 1973 below
-// eta = 1, d'Eon & Irving 2011 above).
-inline float fresnel_diffuse_reflectance(float eta) {
-    if (eta < 1.0f) return -1.4399f * eta * eta + 0.7099f * eta + 0.6681f + 0.0636f / eta;
-    float x = 1.0f / eta;
-    return 0.919317f + x * (-3.4793f + x * (6.75335f + x * (-7.80989f + x * (4.98554f + x * -1.36881f))));
-}
+// eta = 1, d'Eon & Irving 2011 above). Written once: this scalar form and kernels/path.cl's
+// lane-wide one (F the float type).
+#define DEFINE_FRESNEL_DIFFUSE_REFLECTANCE(NAME, F)                                                \
+    inline F NAME(F eta) {                                                                         \
+        F below = -1.4399f * eta * eta + 0.7099f * eta + 0.6681f + 0.0636f / eta;                  \
+        F x = 1.0f / eta;                                                                          \
+        F above = 0.919317f + x * (-3.4793f + x * (6.75335f + x * (-7.80989f + x * (4.98554f + x * -1.36881f)))); \
+        return eta < 1.0f ? below : above;                                                         \
+    }
+DEFINE_FRESNEL_DIFFUSE_REFLECTANCE(fresnel_diffuse_reflectance, float)
 
 typedef struct {
     float eta;

@@ -637,15 +637,20 @@ inline Corners gather_corners(const Scene* s, intL tri) {
 }
 #endif
 
+#if defined(LANE_GLOSSY) && defined(HAS_PLASTIC)
+DEFINE_FRESNEL_DIFFUSE_REFLECTANCE(fresnel_diffuse_reflectance_l, floatL)  // (bsdf.cl's, lane-wide)
+#endif
+
 // What the lanes need of a Lambertian material: kd, emission, and whether it is two-sided;
-// with LANE_GLOSSY, of a rough mirror or plastic (MAT_GLOSSY) too: which lanes have one, which
-// of them are plastics, use Beckmann's distribution or a conductor's Fresnel term (eta + i k),
-// the roughness, kr, and a plastic's index, internal reflectance, `nonlinear` and table.
+// with LANE_GLOSSY, of a rough mirror or a plastic (MAT_GLOSSY) too: which lanes have one, which
+// of them are plastics, rough (alpha > 0), use Beckmann's distribution or a conductor's Fresnel
+// term (eta + i k), the roughness, kr, and a plastic's index, `nonlinear`, internal reflectance
+// and (rough) transmittance table.
 typedef struct {
     v3 kd, emission;
     intL two_sided;
 #ifdef LANE_GLOSSY
-    intL glossy, plastic, beckmann, conductor, nonlinear, table;
+    intL glossy, plastic, rough, beckmann, conductor, nonlinear, table;
     floatL alpha, ior, fdr;
     v3 kr, eta, k;
 #endif
@@ -674,13 +679,14 @@ inline LambertLanes gather_materials(const Scene* s, intL mat) {
 #endif
 #ifdef LANE_GLOSSY
     m.glossy = (flags & MAT_GLOSSY) != 0;
-    m.plastic = m.beckmann = m.conductor = m.nonlinear = m.table = (intL)(0);
+    m.plastic = m.rough = m.beckmann = m.conductor = m.nonlinear = m.table = (intL)(0);
     m.alpha = m.ior = m.fdr = (floatL)(0.0f);
     m.kr = m.eta = m.k = v3_splat((float3)(0.0f));
     if (ANY_L(m.glossy)) {
         intL row = MATERIAL_ROWS * mat;
         __global const float* f = (__global const float*)s->materials;
         m.alpha = gather_f(f, 4 * row + 4 * 5);  // params.x (row 5)
+        m.rough = m.glossy & (m.alpha > 0.0f);
         m.kr = gather_v3(rows + 2, row);
 #ifdef HAS_TEXTURES
         m.kr = v3_clamp_unit(m.kr);  // texture_surface's bounds on an untextured kr
@@ -693,10 +699,11 @@ inline LambertLanes gather_materials(const Scene* s, intL mat) {
         if (ANY_L(m.plastic)) {
             m.nonlinear = (flags & MAT_NONLINEAR) != 0;
             m.ior = gather_f(f, 4 * row + 4 + 3);  // ks_ior.w (row 1)
-            m.fdr = gather_f(f, 4 * row + 4 * 5 + 3);  // params.w
+            // plastic_at's Fdr: params.w for a rough coat, the closed form for a smooth one.
+            m.fdr = m.rough ? gather_f(f, 4 * row + 4 * 5 + 3) : fresnel_diffuse_reflectance_l(1.0f / m.ior);
             // params.z: the table's offset in materials from this one (int bits), as a float index.
             intL offset = gather_i((__global const int*)s->materials, 4 * row + 4 * 5 + 2);
-            m.table = m.plastic ? 4 * MATERIAL_ROWS * (mat + offset) : (intL)(0);
+            m.table = (m.plastic & m.rough) ? 4 * MATERIAL_ROWS * (mat + offset) : (intL)(0);
         }
 #endif
 #ifdef HAS_CONDUCTORS
@@ -948,13 +955,19 @@ inline void microfacet_terms_l(const LambertLanes* m, intL on, v3 n, v3 h, v3 wo
 }
 
 #ifdef HAS_PLASTIC
-// bsdf.cl's plastic_transmittance of a rough coat at cosine c: its table, linearly interpolated.
-inline floatL plastic_transmittance_l(const Scene* s, intL table, floatL c) {
-    __global const float* f = (__global const float*)s->materials;
-    floatL x = clamp01_l(c) * (float)(PLASTIC_TABLE_SIZE - 1);
-    intL i = min_i_l(TO_INTL(x), PLASTIC_TABLE_SIZE - 2);
-    floatL t = x - TO_FLOATL(i);
-    return (1.0f - t) * gather_f(f, table + i) + t * gather_f(f, table + i + 1);
+// bsdf.cl's plastic_transmittance at cosine c: 1 - F(c) through a smooth coat, the table of a
+// rough one, linearly interpolated (each where a lane of `on` has it).
+inline floatL plastic_transmittance_l(const Scene* s, const LambertLanes* m, intL on, floatL c) {
+    floatL smooth = (floatL)(0.0f), rough = smooth;
+    if (ANY_L(on & !m->rough)) smooth = 1.0f - fresnel_dielectric_l(c, m->ior);
+    if (ANY_L(on & m->rough)) {
+        __global const float* f = (__global const float*)s->materials;
+        floatL x = clamp01_l(c) * (float)(PLASTIC_TABLE_SIZE - 1);
+        intL i = min_i_l(TO_INTL(x), PLASTIC_TABLE_SIZE - 2);
+        floatL t = x - TO_FLOATL(i);
+        rough = (1.0f - t) * gather_f(f, m->table + i) + t * gather_f(f, m->table + i + 1);
+    }
+    return m->rough ? rough : smooth;
 }
 
 // plastic_at's tint, diffuse factor and specular weight, and plastic_specular_probability at
@@ -979,12 +992,12 @@ inline floatL plastic_specular_probability_l(floatL weight, floatL t_o) {
 }
 #endif
 
-// surface_eval for the lanes of `on`, each a MAT_GLOSSY material (one microfacet reflection
-// lobe, isotropic, GGX or Beckmann; untextured), its operations in their order, above both
-// normals. A rough mirror: f = kr F(wo.h) D G1(wo) G1(wi) / (4 cos_o cos_i) (F the conductor's
-// Fresnel term, else 1), density D(h) (n.h) / (4 |wo.h|), h the half vector. A rough plastic
-// (plastic_eval): the base through the coat, diffuse T(cos_o) T(cos_i), plus the coat's lobe of
-// tint F_dielectric(wo.h); densities (1 - ps) cos / pi and ps D (n.h) / (4 |wo.h|).
+// surface_eval for the lanes of `on`, each a MAT_GLOSSY material (untextured), its operations in
+// their order, above both normals. A rough mirror (one isotropic microfacet lobe, GGX or
+// Beckmann): f = kr F(wo.h) D G1(wo) G1(wi) / (4 cos_o cos_i) (F the conductor's Fresnel term,
+// else 1), density D(h) (n.h) / (4 |wo.h|), h the half vector. A plastic (plastic_eval): the
+// base through the coat, diffuse T(cos_o) T(cos_i), density (1 - ps) cos / pi, and for a rough
+// coat its lobe of tint F_dielectric(wo.h) too, density ps D (n.h) / (4 |wo.h|).
 inline v3 glossy_eval_l(const Scene* s, const LambertLanes* m, intL on, v3 n, v3 ng, v3 wo, v3 wi, floatL* pdf) {
     floatL co = v3_dot(n, wo), ci = v3_dot(n, wi);
     on = on & (co > 0.0f) & (ci > 0.0f) & (v3_dot(ng, wi) > 0.0f);
@@ -1011,13 +1024,15 @@ inline v3 glossy_eval_l(const Scene* s, const LambertLanes* m, intL on, v3 n, v3
         v3 tint_p, diffuse;
         floatL weight;
         plastic_terms_l(m, &tint_p, &diffuse, &weight);
-        floatL t_o = plastic_transmittance_l(s, m->table, co);
+        floatL t_o = plastic_transmittance_l(s, m, plastic, co);
         floatL ps = plastic_specular_probability_l(weight, t_o);
-        floatL t2 = t_o * plastic_transmittance_l(s, m->table, ci);
-        floatL fr = fresnel_dielectric_l(oh, m->ior) * r;
-        v3 fp = v3_make(diffuse.x * t2 + tint_p.x * fr, diffuse.y * t2 + tint_p.y * fr, diffuse.z * t2 + tint_p.z * fr);
+        floatL t2 = t_o * plastic_transmittance_l(s, m, plastic, ci);
+        // The base, then (rough coats) the coat's lobe; a smooth coat's is a delta.
+        v3 fp = v3_make(diffuse.x * t2, diffuse.y * t2, diffuse.z * t2);
         floatL pp = (1.0f - ps) * (fmax_l(ci, (floatL)(0.0f)) * SAMPLING_INV_PI);
-        pp = pp + ps * mf_pdf / (4.0f * abs_l(oh));
+        floatL fr = fresnel_dielectric_l(oh, m->ior) * r;
+        fp = v3_select(m->rough, v3_make(fp.x + tint_p.x * fr, fp.y + tint_p.y * fr, fp.z + tint_p.z * fr), fp);
+        pp = m->rough ? pp + ps * mf_pdf / (4.0f * abs_l(oh)) : pp;
         f = v3_select(plastic, fp, f);
         p = plastic ? pp : p;
     }
@@ -1324,12 +1339,16 @@ inline intL lambert_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL
     floatL spdf;
     v3 wi = sample_cosine_hemisphere_l(ux, uy, n, &spdf);
     intL sampled = go;
+    intL delta = (intL)(0);  // lanes whose sample took a delta lobe (a smooth plastic's coat)
 #ifdef LANE_GLOSSY
     // A microfacet lobe (surface_sample's, and plastic_sample's above u.x = 1 - ps): the normal h
     // from mf_sample (GGX or Beckmann, each only where a lane has it), wi reflected about it,
     // kept where wo is above h (below n, wi gets no density from glossy_eval_l, which ends the
-    // path as the samplers do). A rough mirror always takes it (u.x < 1).
+    // path as the samplers do). A rough mirror always takes it (u.x < 1). Above 1 - ps a smooth
+    // plastic's coat reflects as a mirror instead: weight tint F(cos_o) / ps, density ps, a delta.
     intL glossy = go & m.glossy;
+    v3 delta_weight = v3_splat((float3)(0.0f));
+    floatL delta_pdf = (floatL)(0.0f);
     if (ANY_L(glossy)) {
         intL lobe = glossy;
 #ifdef HAS_PLASTIC
@@ -1338,37 +1357,54 @@ inline intL lambert_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL
             v3 tint_p, diffuse;
             floatL weight;
             plastic_terms_l(&m, &tint_p, &diffuse, &weight);
-            floatL ps = plastic_specular_probability_l(weight, plastic_transmittance_l(s, m.table, v3_dot(n, wo)));
+            floatL co = v3_dot(n, wo);
+            floatL ps = plastic_specular_probability_l(weight, plastic_transmittance_l(s, &m, plastic, co));
             floatL pick = path_rand_l(upix, sample, seed, depth, 3);
             lobe = lobe & !(plastic & (pick < 1.0f - ps));  // the base's cosine-weighted wi, as sampled
+            delta = lobe & plastic & !m.rough;
+            if (ANY_L(delta)) {
+                floatL fr = fresnel_dielectric_l(co, m.ior) / ps;
+                // (surface_sample draws nothing on an inactive side or from below the normal.)
+                delta_weight = v3_select(active & (co > 0.0f), v3_make(tint_p.x * fr, tint_p.y * fr, tint_p.z * fr),
+                                         delta_weight);
+                delta_pdf = ps;
+                wi = v3_select(delta, reflect_dir_l(v3_neg(wo), n), wi);
+                lobe = lobe & !delta;
+            }
         }
 #endif
-        floatL gx = clamp_unit_l(ux), gy = clamp_unit_l(uy);
-        floatL cos_t = (floatL)(1.0f), sin_t = (floatL)(0.0f), pdf_h;
-        if (ANY_L(lobe & !m.beckmann)) ggx_sample_of_l(gx, m.alpha, &cos_t, &sin_t, &pdf_h);
+        if (ANY_L(lobe)) {
+            floatL gx = clamp_unit_l(ux), gy = clamp_unit_l(uy);
+            floatL cos_t = (floatL)(1.0f), sin_t = (floatL)(0.0f), pdf_h;
+            if (ANY_L(lobe & !m.beckmann)) ggx_sample_of_l(gx, m.alpha, &cos_t, &sin_t, &pdf_h);
 #ifdef HAS_BECKMANN
-        if (ANY_L(lobe & m.beckmann)) {
-            floatL bc, bs, bp;
-            beckmann_sample_of_l(gx, m.alpha, &bc, &bs, &bp);
-            cos_t = m.beckmann ? bc : cos_t;
-            sin_t = m.beckmann ? bs : sin_t;
-        }
+            if (ANY_L(lobe & m.beckmann)) {
+                floatL bc, bs, bp;
+                beckmann_sample_of_l(gx, m.alpha, &bc, &bs, &bp);
+                cos_t = m.beckmann ? bc : cos_t;
+                sin_t = m.beckmann ? bs : sin_t;
+            }
 #endif
-        floatL cos_phi, sin_phi = sin_cos_small_l(SAMPLING_2PI * gy, &cos_phi);
-        v3 h = frame_to_world_l(n, v3_make(sin_t * cos_phi, sin_t * sin_phi, cos_t));
-        v3 wg = reflect_dir_l(v3_neg(wo), h);
-        sampled = sampled & (!lobe | (v3_dot(h, wo) > 0.0f));
-        wi = v3_select(lobe, wg, wi);
+            floatL cos_phi, sin_phi = sin_cos_small_l(SAMPLING_2PI * gy, &cos_phi);
+            v3 h = frame_to_world_l(n, v3_make(sin_t * cos_phi, sin_t * sin_phi, cos_t));
+            v3 wg = reflect_dir_l(v3_neg(wo), h);
+            sampled = sampled & (!lobe | (v3_dot(h, wo) > 0.0f));
+            wi = v3_select(lobe, wg, wi);
+        }
     }
 #endif
     floatL pdf_b;
     v3 f = vertex_eval_l(s, &m, active, n, ng, wo, wi, &pdf_b);
     floatL ci = abs_l(v3_dot(n, wi));
     v3 weight = v3_make(f.x * ci / pdf_b, f.y * ci / pdf_b, f.z * ci / pdf_b);
+#ifdef LANE_GLOSSY
+    weight = v3_select(delta, delta_weight, weight);
+    pdf_b = delta ? delta_pdf : pdf_b;
+#endif
     intL scattered = sampled & (pdf_b > 0.0f) & (max3_l(weight) > 0.0f);
     ending = ending | (go & !scattered);
     P->L = L;
-    ending = ending | continue_paths(P, scattered, p, perr, ng, wi, weight, pdf_b, (intL)(0), (floatL)(1.0f), upix, seed);
+    ending = ending | continue_paths(P, scattered, p, perr, ng, wi, weight, pdf_b, delta, (floatL)(1.0f), upix, seed);
     P->depth = vec ? depth + 1 : depth;
     return ending;
 }

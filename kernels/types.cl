@@ -72,9 +72,9 @@ typedef struct {
                           // (the path tracer's vector vertex, kernels/path.cl lambert_vertices)
 #define MAT_SPECULAR 2048  // delta lobes only (a smooth dielectric, or a mirror of kr alone), untextured,
                            // not emitting (kernels/path.cl specular_vertices)
-#define MAT_GLOSSY 4096  // one isotropic microfacet reflection lobe (GGX or Beckmann), untextured, not
-                         // emitting: a rough mirror of kr alone (a conductor's Fresnel term or none)
-                         // or a rough plastic (kernels/path.cl glossy_eval_l)
+#define MAT_GLOSSY 4096  // untextured, not emitting: a rough mirror of kr alone (one isotropic GGX or
+                         // Beckmann lobe, a conductor's Fresnel term or none) or a plastic, smooth
+                         // or rough (kernels/path.cl glossy_eval_l)
 
 typedef struct {
     float4 kd_exponent;  // diffuse reflectance rgb, Phong exponent

@@ -697,19 +697,19 @@ def test_specular_materials() -> None:
 
 
 def test_glossy_materials() -> None:
-    """MAT_GLOSSY: one isotropic microfacet reflection lobe (GGX or Beckmann), untextured, not
-    emitting: a rough mirror of constant kr (a conductor's Fresnel term or none) or a rough
-    plastic."""
+    """MAT_GLOSSY: untextured, not emitting, and one isotropic microfacet reflection lobe (GGX
+    or Beckmann) of constant kr (a conductor's Fresnel term or none), or a plastic, smooth or
+    rough."""
     base = clrender.scene.Material("m", np.zeros(3), np.zeros(3), 1.0, np.full(3, 0.9), np.zeros(3), 1.5, np.zeros(3))
     rough = dataclasses.replace(base, roughness=0.2)
     gold = dataclasses.replace(rough, eta=np.array([0.14, 0.37, 1.44]), k=np.array([3.98, 2.39, 1.6]))
     plastic = dataclasses.replace(rough, plastic=True, kd=np.full(3, 0.5), kr=np.full(3, 0.04))
     for glossy in [rough, gold, dataclasses.replace(rough, beckmann=True), plastic,
-                   dataclasses.replace(plastic, beckmann=True, nonlinear=True)]:  # fmt: skip
+                   dataclasses.replace(plastic, beckmann=True, nonlinear=True),
+                   dataclasses.replace(plastic, roughness=0.0)]:  # fmt: skip
         assert is_glossy(glossy) and not is_specular(glossy) and not is_lambert(glossy)
     for other in [
         base,  # smooth: a delta lobe (MAT_SPECULAR)
-        dataclasses.replace(plastic, roughness=0.0),  # a smooth coat's delta lobe
         dataclasses.replace(rough, alpha_v=0.05),  # anisotropic
         dataclasses.replace(rough, kd=np.full(3, 0.1)),  # over a diffuse lobe
         dataclasses.replace(rough, ks=np.full(3, 0.1)),  # beside a Phong lobe
@@ -756,6 +756,17 @@ GLOSSY_CASES = {
         [
             {**GOLD, "distribution": "beckmann"},
             {"type": "roughconductor", "alpha": 1e-3, "distribution": "beckmann", "two_sided": True},
+        ],
+    ),  # fmt: skip
+    # Smooth plastics (a delta coat: light samples see the base alone), one nonlinear and
+    # one-sided, the other two-sided, and a rough one in the bowl, under a spot light (light
+    # samples lane by lane, on lane_surface_hit's record).
+    "smooth plastics, spot light": (
+        {},
+        ["spot"],
+        [
+            {"type": "plastic", "nonlinear": True, "diffuse_reflectance": [0.1, 0.5, 0.2]},
+            {"type": "plastic", "int_ior": 1.9, "two_sided": True},
         ],
     ),  # fmt: skip
     # Rough plastics (Beckmann nonlinear, GGX at alpha 1 two-sided), planes (a checkered floor, an

@@ -662,7 +662,7 @@ def test_lambertian_spheres_in_vector_form(device, case: str) -> None:
     assert path_method.lambert_lanes(dscene) and path_method.lambert_spheres(dscene)
     assert path_method.lambert_planes(dscene) == options.get("planes", False)
     assert bool(dscene.defines.get("HAS_TRIANGLES")) == options.get("walls", True)
-    img = same_images(scene, 6, 5, widths=ALL_WIDTHS)
+    img = same_images(scene, 6, 5, widths=widths)
     assert img.mean() > 0.01
 
 
@@ -738,40 +738,34 @@ def uv_sphere(center: list, radius: float, n: int = 8, open_rows: int = 0) -> di
     return {"type": "mesh", "vertices": verts.tolist(), "triangles": tris, "normals": normals.tolist()}
 
 
-GOLD = {"type": "roughconductor", "material": "Au", "alpha": 0.3}
 GLOSSY_CASES = {
-    # A gold sphere (the conductor's Fresnel term), a two-sided rough mirror and a one-sided
-    # bowl of vertex normals (its back seen through its open top), GGX, under the box's
-    # triangle light.
-    "GGX mirrors, triangle light": (
+    # A gold sphere (GGX, the conductor's Fresnel term), a barely rough two-sided mirror
+    # (Beckmann, alpha 1e-3) and a one-sided gold bowl of vertex normals (its back seen through
+    # its open top) under the box's triangle light; every width.
+    "GGX and Beckmann mirrors, triangle light": (
         {},
         ["area"],
-        [{**GOLD, "distribution": "ggx"}, {"type": "roughconductor", "alpha": 0.05, "two_sided": True}],
-    ),
-    # The same with Beckmann's distribution, from inside the two-sided one (barely rough:
-    # alpha 1e-3), a point light.
-    "Beckmann mirrors, from inside, nearly smooth": (
-        {"inside": True},
-        ["point"],
         [
-            {**GOLD, "distribution": "beckmann"},
+            {"type": "roughconductor", "material": "Au", "alpha": 0.3, "distribution": "ggx"},
             {"type": "roughconductor", "alpha": 1e-3, "distribution": "beckmann", "two_sided": True},
         ],
+        ALL_WIDTHS,
     ),  # fmt: skip
     # Smooth plastics (a delta coat: light samples see the base alone), one nonlinear and
-    # one-sided, the other two-sided, and a rough one in the bowl, under a spot light (light
-    # samples lane by lane, on lane_surface_hit's record).
-    "smooth plastics, spot light": (
-        {},
+    # one-sided (the bowl too), the other two-sided and around the camera, under a spot light
+    # (light samples lane by lane, on lane_surface_hit's record).
+    "smooth plastics, from inside, spot light": (
+        {"inside": True},
         ["spot"],
         [
             {"type": "plastic", "nonlinear": True, "diffuse_reflectance": [0.1, 0.5, 0.2]},
             {"type": "plastic", "int_ior": 1.9, "two_sided": True},
         ],
+        (1, 8),
     ),  # fmt: skip
     # Rough plastics (Beckmann nonlinear, GGX at alpha 1 two-sided), planes (a checkered floor, an
     # emitting one above), a directional light.
-    "plastics, planes": (
+    "rough plastics, planes": (
         {"planes": True},
         ["area", "directional"],
         [
@@ -784,6 +778,7 @@ GLOSSY_CASES = {
             },
             {"type": "roughplastic", "distribution": "ggx", "alpha": 1.0, "two_sided": True},
         ],
+        (1, 16),
     ),  # fmt: skip
 }
 
@@ -791,9 +786,10 @@ GLOSSY_CASES = {
 @pytest.mark.parametrize("case", list(GLOSSY_CASES))
 def test_glossy_surfaces_in_vector_form(device, case: str) -> None:
     """Rough mirrors, conductors and plastics (MAT_GLOSSY) shade in the vector vertex beside
-    Lambertian lanes: on spheres, on a one-sided bowl of vertex normals, on planes; every width
-    renders the scalar image bit for bit."""
-    options, lights, glossy = GLOSSY_CASES[case]
+    Lambertian lanes: on spheres, on a one-sided bowl of vertex normals, on planes; the widths
+    render the scalar image bit for bit (both lane widths on the first case alone: each width is
+    a compile of seconds on a cold cache)."""
+    options, lights, glossy, widths = GLOSSY_CASES[case]
     scene = sphere_scene(**options, lights=lights)
     made = clrender.load_dict(
         {

@@ -662,7 +662,7 @@ def test_lambertian_spheres_in_vector_form(device, case: str) -> None:
     assert path_method.lambert_lanes(dscene) and path_method.lambert_spheres(dscene)
     assert path_method.lambert_planes(dscene) == options.get("planes", False)
     assert bool(dscene.defines.get("HAS_TRIANGLES")) == options.get("walls", True)
-    img = same_images(scene, 6, 5, widths=widths)
+    img = same_images(scene, 6, 5, widths=ALL_WIDTHS)
     assert img.mean() > 0.01
 
 
@@ -807,7 +807,7 @@ def test_glossy_surfaces_in_vector_form(device, case: str) -> None:
     dscene = upload(device, scene)
     assert path_method.glossy_lanes(dscene) and path_method.lambert_spheres(dscene)
     assert sum(is_glossy(m) for m in scene.materials) == 3
-    img = same_images(scene, 6, 5, widths=ALL_WIDTHS)
+    img = same_images(scene, 6, 5, widths=widths)
     assert img.mean() > 0.01
 
 

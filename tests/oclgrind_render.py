@@ -25,7 +25,7 @@ SIZE = 8
 def tiny_scene(method: str) -> clrender.Scene:
     scene = clrender.load(SCENES / SCENE_OF.get(method, "cornell_whitted.toml"))
     camera = dataclasses.replace(scene.camera, width=SIZE, height=SIZE)
-    settings = dataclasses.replace(scene.settings, photons=3000, illum_res=2)
+    settings = dataclasses.replace(scene.settings, photons=1000, illum_res=2)  # (3000: 2x the simulated time)
     scanline = dataclasses.replace(scene.scanline, shadow_map_size=16)
     return dataclasses.replace(scene, camera=camera, settings=settings, scanline=scanline)
 

@@ -645,7 +645,8 @@ DEFINE_FRESNEL_DIFFUSE_REFLECTANCE(fresnel_diffuse_reflectance_l, floatL)  // (b
 // with LANE_GLOSSY, of a rough mirror or a plastic (MAT_GLOSSY) too: which lanes have one, which
 // of them are plastics, rough (alpha > 0), use Beckmann's distribution or a conductor's Fresnel
 // term (eta + i k), the roughness, kr, and a plastic's index, `nonlinear`, internal reflectance
-// and (rough) transmittance table.
+// and (rough) transmittance table; and, once the vertex knows wo, a plastic's coat towards it
+// (plastic_coat_l: the light and BSDF samples share it).
 typedef struct {
     v3 kd, emission;
     intL two_sided;
@@ -653,6 +654,8 @@ typedef struct {
     intL glossy, plastic, rough, beckmann, conductor, nonlinear, table;
     floatL alpha, ior, fdr;
     v3 kr, eta, k;
+    v3 coat_tint, coat_diffuse;  // plastic_at's tint and diffuse factor
+    floatL coat_t_o, coat_ps;    // T(cos_o), and the coat lobe's selection probability
 #endif
 } LambertLanes;
 
@@ -681,7 +684,8 @@ inline LambertLanes gather_materials(const Scene* s, intL mat) {
     m.glossy = (flags & MAT_GLOSSY) != 0;
     m.plastic = m.rough = m.beckmann = m.conductor = m.nonlinear = m.table = (intL)(0);
     m.alpha = m.ior = m.fdr = (floatL)(0.0f);
-    m.kr = m.eta = m.k = v3_splat((float3)(0.0f));
+    m.kr = m.eta = m.k = m.coat_tint = m.coat_diffuse = v3_splat((float3)(0.0f));
+    m.coat_t_o = m.coat_ps = (floatL)(0.0f);
     if (ANY_L(m.glossy)) {
         intL row = MATERIAL_ROWS * mat;
         __global const float* f = (__global const float*)s->materials;
@@ -970,25 +974,26 @@ inline floatL plastic_transmittance_l(const Scene* s, const LambertLanes* m, int
     return m->rough ? rough : smooth;
 }
 
-// plastic_at's tint, diffuse factor and specular weight, and plastic_specular_probability at
-// the coat's transmittance t_o towards the viewer.
-inline void plastic_terms_l(const LambertLanes* m, v3* tint, v3* diffuse, floatL* weight) {
+// The coat of the plastics of `lanes` at cosine co towards the viewer: plastic_at's tint,
+// diffuse factor and specular weight w, T(co), and plastic_specular_probability there.
+inline void plastic_coat_l(const Scene* s, LambertLanes* m, intL lanes, floatL co) {
+    if (!ANY_L(lanes)) return;
     floatL eta = m->ior;
     floatL r = (eta - 1.0f) / (eta + 1.0f);
-    *tint = v3_make(m->kr.x / (r * r), m->kr.y / (r * r), m->kr.z / (r * r));
+    v3 tint = v3_make(m->kr.x / (r * r), m->kr.y / (r * r), m->kr.z / (r * r));
     v3 kd = m->kd;
     floatL one_minus = 1.0f - m->fdr;
     v3 inner = v3_make(m->nonlinear ? 1.0f - kd.x * m->fdr : one_minus, m->nonlinear ? 1.0f - kd.y * m->fdr : one_minus,
                        m->nonlinear ? 1.0f - kd.z * m->fdr : one_minus);
     floatL c = 1.0f / (M_PI_F * eta * eta);
-    *diffuse = v3_make(kd.x / inner.x * c, kd.y / inner.y * c, kd.z / inner.z * c);
-    floatL s_mean = (tint->x + tint->y + tint->z) / 3.0f, d_mean = (kd.x + kd.y + kd.z) / 3.0f;
-    *weight = s_mean + d_mean > 0.0f ? s_mean / (s_mean + d_mean) : (floatL)(0.0f);
-}
-
-inline floatL plastic_specular_probability_l(floatL weight, floatL t_o) {
-    floatL ps = (1.0f - t_o) * weight, pd = t_o * (1.0f - weight);
-    return ps + pd > 0.0f ? ps / (ps + pd) : (floatL)(0.0f);
+    m->coat_diffuse = v3_make(kd.x / inner.x * c, kd.y / inner.y * c, kd.z / inner.z * c);
+    floatL s_mean = (tint.x + tint.y + tint.z) / 3.0f, d_mean = (kd.x + kd.y + kd.z) / 3.0f;
+    floatL w = s_mean + d_mean > 0.0f ? s_mean / (s_mean + d_mean) : (floatL)(0.0f);
+    floatL t_o = plastic_transmittance_l(s, m, lanes, co);
+    floatL ps = (1.0f - t_o) * w, pd = t_o * (1.0f - w);
+    m->coat_tint = tint;
+    m->coat_t_o = t_o;
+    m->coat_ps = ps + pd > 0.0f ? ps / (ps + pd) : (floatL)(0.0f);
 }
 #endif
 
@@ -1017,16 +1022,13 @@ inline v3 glossy_eval_l(const Scene* s, const LambertLanes* m, intL on, v3 n, v3
     }
 #endif
     v3 f = v3_scale(tint, r);
-    floatL p = 1.0f * mf_pdf / (4.0f * abs_l(oh));  // mf_reflect_pdf, chosen with probability 1
+    floatL p = mf_pdf / (4.0f * abs_l(oh));  // mf_reflect_pdf, the lobe chosen with probability 1
 #ifdef HAS_PLASTIC
     intL plastic = on & m->plastic;
     if (ANY_L(plastic)) {
-        v3 tint_p, diffuse;
-        floatL weight;
-        plastic_terms_l(m, &tint_p, &diffuse, &weight);
-        floatL t_o = plastic_transmittance_l(s, m, plastic, co);
-        floatL ps = plastic_specular_probability_l(weight, t_o);
-        floatL t2 = t_o * plastic_transmittance_l(s, m, plastic, ci);
+        v3 tint_p = m->coat_tint, diffuse = m->coat_diffuse;  // (plastic_coat_l at this cos_o)
+        floatL ps = m->coat_ps;
+        floatL t2 = m->coat_t_o * plastic_transmittance_l(s, m, plastic, ci);
         // The base, then (rough coats) the coat's lobe; a smooth coat's is a delta.
         v3 fp = v3_make(diffuse.x * t2, diffuse.y * t2, diffuse.z * t2);
         floatL pp = (1.0f - ps) * (fmax_l(ci, (floatL)(0.0f)) * SAMPLING_INV_PI);
@@ -1042,7 +1044,7 @@ inline v3 glossy_eval_l(const Scene* s, const LambertLanes* m, intL on, v3 n, v3
 }
 #endif
 
-// bsdf_eval of the vector vertex's lanes: lambert_eval_l, and glossy_eval_l where m has rough mirrors.
+// bsdf_eval of the vector vertex's lanes: lambert_eval_l, and glossy_eval_l where m has MAT_GLOSSY ones.
 inline v3 vertex_eval_l(const Scene* s, const LambertLanes* m, intL active, v3 n, v3 ng, v3 wo, v3 wi,
                         floatL* pdf) {
     v3 f = lambert_eval_l(*m, active, n, ng, wo, wi, pdf);
@@ -1299,6 +1301,9 @@ inline intL lambert_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL
     ending = ending | (hit & (depth + 1 >= MAX_DEPTH));
     intL go = hit & !ending;
     v3 wo = v3_neg(v3_normalize(d));
+#if defined(LANE_GLOSSY) && defined(HAS_PLASTIC)
+    plastic_coat_l(s, &m, go & m.plastic, v3_dot(n, wo));  // for the light sample and the BSDF's
+#endif
 
     // Next-event estimation: one light, chosen uniformly.
     intL nee = go & (max3_l(m.kd) > 0.0f);  // a black Lambertian is a delta BSDF to path_vertex
@@ -1354,19 +1359,15 @@ inline intL lambert_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL
 #ifdef HAS_PLASTIC
         intL plastic = glossy & m.plastic;
         if (ANY_L(plastic)) {
-            v3 tint_p, diffuse;
-            floatL weight;
-            plastic_terms_l(&m, &tint_p, &diffuse, &weight);
-            floatL co = v3_dot(n, wo);
-            floatL ps = plastic_specular_probability_l(weight, plastic_transmittance_l(s, &m, plastic, co));
+            floatL co = v3_dot(n, wo), ps = m.coat_ps;
             floatL pick = path_rand_l(upix, sample, seed, depth, 3);
             lobe = lobe & !(plastic & (pick < 1.0f - ps));  // the base's cosine-weighted wi, as sampled
             delta = lobe & plastic & !m.rough;
             if (ANY_L(delta)) {
                 floatL fr = fresnel_dielectric_l(co, m.ior) / ps;
                 // (surface_sample draws nothing on an inactive side or from below the normal.)
-                delta_weight = v3_select(active & (co > 0.0f), v3_make(tint_p.x * fr, tint_p.y * fr, tint_p.z * fr),
-                                         delta_weight);
+                delta_weight = v3_select(active & (co > 0.0f),
+                                         v3_make(m.coat_tint.x * fr, m.coat_tint.y * fr, m.coat_tint.z * fr), delta_weight);
                 delta_pdf = ps;
                 wi = v3_select(delta, reflect_dir_l(v3_neg(wo), n), wi);
                 lobe = lobe & !delta;

@@ -29,7 +29,7 @@ def lambert_lanes(dscene) -> bool:
 
 
 def vector_material(m) -> bool:
-    """The vector vertex shades m: Lambertian, or a rough mirror (device_scene.is_glossy)."""
+    """The vector vertex shades m: Lambertian, or a rough mirror or a plastic (device_scene.is_glossy)."""
     return is_lambert(m) or is_glossy(m)
 
 

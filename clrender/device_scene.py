@@ -325,13 +325,17 @@ def is_lambert(m: Material) -> bool:
 
 def is_specular(m: Material) -> bool:
     """Delta lobes only, untextured and not emitting: a smooth dielectric (kr and kt split by
-    the Fresnel term) or a mirror of constant kr (no conductor Fresnel term, nothing else):
-    what the path tracer's vector vertex (kernels/path.cl specular_vertices) shades."""
-    plain = not (m.plastic or m.thin or m.textures or m.blend is not None or m.eta is not None)
+    the Fresnel term), a thin sheet (kr reflects, kt passes straight through) or a mirror of
+    constant kr alone, with a conductor's Fresnel term or none: what the path tracer's vector
+    vertex (kernels/path.cl specular_vertices) shades."""
+    plain = not (m.plastic or m.textures or m.blend is not None)
     plain = plain and m.opacity >= 1.0 and m.roughness == 0.0 and m.alpha_v is None and not np.any(m.emission)
     if not plain:
         return False
-    return m.fresnel or (np.any(m.kr) and not (np.any(m.kd) or np.any(m.ks) or np.any(m.kt)))
+    if m.thin:  # surface_sample's sheet: its other coefficients take no part
+        return True
+    mirror = bool(np.any(m.kr)) and not (np.any(m.kd) or np.any(m.ks) or np.any(m.kt))
+    return (m.fresnel and m.eta is None) or (not m.fresnel and mirror)
 
 
 def is_glossy(m: Material) -> bool:

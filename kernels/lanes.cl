@@ -293,6 +293,12 @@ inline floatL fresnel_dielectric_l(floatL cos_i, floatL eta) {
     return sin2_t >= 1.0f ? (floatL)(1.0f) : f;
 }
 
+// optics.cl's fresnel_thin.
+inline floatL fresnel_thin_l(floatL cos_i, floatL eta) {
+    floatL f = fresnel_dielectric_l(cos_i, eta);
+    return f < 1.0f ? 2.0f * f / (1.0f + f) : (floatL)(1.0f);
+}
+
 // optics.cl's clamp01 (clamp as builtins.cl) and fresnel_conductor, channel by channel.
 inline floatL clamp01_l(floatL x) {
     x = x < 0.0f ? (floatL)(0.0f) : x;

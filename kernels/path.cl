@@ -1411,11 +1411,12 @@ inline intL lambert_vertices(const Scene* s, PathLanes* P, ShadowLanes* sl, intL
 }
 #ifdef LANE_SPECULAR
 // path_vertex, in vector form, for the lanes of `spec`: each hit a triangle or a sphere whose
-// material (mat) is MAT_SPECULAR (clrender/device_scene.py is_specular: a smooth dielectric or
-// a mirror of kr alone; untextured, not emitting), in a LANE_LAMBERT scene. A delta BSDF takes no
-// light sample: the vertex samples the BSDF (surface_sample's smooth dielectric and mirror
-// cases, as bsdf_sample reaches them) and plays Russian roulette, each lane performing
-// path_vertex's operations in its order. Returns the lanes of spec whose path ended.
+// material (mat) is MAT_SPECULAR (clrender/device_scene.py is_specular: a smooth dielectric, a
+// thin sheet, or a mirror of kr alone, with a conductor's Fresnel term or none; untextured, not
+// emitting), in a LANE_LAMBERT scene. A delta BSDF takes no light sample: the vertex samples the
+// BSDF (surface_sample's thin sheet, smooth dielectric and mirror cases, as bsdf_sample reaches
+// them) and plays Russian roulette, each lane performing path_vertex's operations in its order.
+// Returns the lanes of spec whose path ended.
 inline intL specular_vertices(const Scene* s, PathLanes* P, intL spec, intL mat, floatL t, floatL b1, floatL b2,
                               intL kind, intL index, intL pixel, uint seed) {
     v3 o = P->o, d = P->d;
@@ -1453,11 +1454,36 @@ inline intL specular_vertices(const Scene* s, PathLanes* P, intL spec, intL mat,
     v3 wt = refract_dir_l(v3_neg(wo), n, 1.0f / eta, &refracted);
     v3 wi = v3_select(reflects, reflect_dir_l(v3_neg(wo), n), v3_select(refracted, wt, n));
     floatL e2 = eta * eta;
+#ifdef HAS_CONDUCTORS
+    // A conductor's mirror: kr times its Fresnel term at co (material_mirror), channel by channel.
+    intL conductor = !fresnel & ((flags & MAT_CONDUCTOR) != 0);
+    if (ANY_L(spec & conductor)) {
+        v3 eta_c = gather_v3(rows + 6, row), k_c = gather_v3(rows + 7, row);
+        v3 f = v3_make(fresnel_conductor_l(co, eta_c.x, k_c.x), fresnel_conductor_l(co, eta_c.y, k_c.y),
+                       fresnel_conductor_l(co, eta_c.z, k_c.z));
+        kr = v3_select(conductor, v3_mul(kr, f), kr);
+    }
+#endif
     v3 weight = v3_select(reflects, kr, v3_make(kt.x / e2, kt.y / e2, kt.z / e2));
     floatL pdf = reflects ? (fresnel ? fr : (floatL)(1.0f)) : 1.0f - fr;
-    intL scattered = go & active & (co > 0.0f) & (max3_l(weight) > 0.0f);
-    ending = ending | (go & !scattered);
+    intL facing = co > 0.0f;
     floatL eta2_factor = reflects ? (floatL)(1.0f) : e2;
+#ifdef HAS_THIN
+    // A thin sheet reflects with probability R = fresnel_thin(|co|, ior), else passes straight
+    // through, on either side of its shading normal.
+    intL thin = (flags & MAT_THIN) != 0;
+    if (ANY_L(spec & thin)) {
+        floatL r = fresnel_thin_l(abs_l(co), ior);
+        intL thin_reflects = ux < r;
+        wi = v3_select(thin, v3_select(thin_reflects, reflect_dir_l(v3_neg(wo), n), v3_neg(wo)), wi);
+        weight = v3_select(thin, v3_select(thin_reflects, kr, kt), weight);
+        pdf = thin ? (thin_reflects ? r : 1.0f - r) : pdf;
+        facing = facing | thin;
+        eta2_factor = thin ? (floatL)(1.0f) : eta2_factor;
+    }
+#endif
+    intL scattered = go & active & facing & (max3_l(weight) > 0.0f);
+    ending = ending | (go & !scattered);
     ending = ending | continue_paths(P, scattered, p, perr, ng, wi, weight, pdf, (intL)(-1), eta2_factor, upix, seed);
     P->depth = spec ? depth + 1 : depth;
     return ending;

@@ -553,8 +553,8 @@ def test_scenes_without_a_tree(shapes: list) -> None:
         ("scenes/cornell_whitted.toml", True, True, False),  # Whitted materials, a point light
         ("scenes/spheres.toml", True, True, False),  # Lambertian tiles, point and directional lights
         ("tests/data/mitsuba/materials.xml", True, True, True),  # glass, a mirror, a rough metal
-        ("tests/data/mitsuba/conductors.xml", True, True, False),  # conductors' Fresnel terms: lane by lane
-        ("tests/data/mitsuba/sheets.xml", True, False, False),  # spot lights: light samples lane by lane
+        ("tests/data/mitsuba/conductors.xml", True, True, True),  # a smooth conductor: a specular vertex
+        ("tests/data/mitsuba/sheets.xml", True, False, True),  # spot lights: light samples lane by lane; a thin pane
         ("scenes/textured_box.toml", True, True, False),  # a textured kd: its texture lane by lane in the vector vertex
         ("scenes/env_sphere.toml", True, True, False),  # spheres, and a quad of textured kd
         ("scenes/distributed.toml", False, True, False),  # moving spheres: every lane alone
@@ -565,8 +565,8 @@ def test_vector_vertices_where_they_apply(device, name: str, lambert: bool, lane
     """Vector Lambertian vertices wherever a MAT_LAMBERT triangle or sphere (kd constant or
     textured) is and nothing moves; their
     light samples in vector form where every light is a point, directional or (untextured)
-    triangle area light; vector specular vertices where a smooth dielectric or a plain mirror
-    is hit as well."""
+    triangle area light; vector specular vertices where a smooth dielectric, a thin sheet or a
+    mirror (a conductor's or plain) is hit as well."""
     path = REPO / name
     dscene = upload(device, clrender.load(path, defines={"res": "8"}) if path.suffix == ".xml" else clrender.load(path))
     assert path_method.lambert_lanes(dscene) == lambert
@@ -682,15 +682,21 @@ def test_specular_materials() -> None:
     """MAT_SPECULAR: delta lobes only, untextured, not emitting."""
     base = clrender.scene.Material("m", np.zeros(3), np.zeros(3), 1.0, np.full(3, 0.9), np.zeros(3), 1.5, np.zeros(3))
     glass = dataclasses.replace(base, fresnel=True, kt=np.ones(3))
-    assert is_specular(base) and is_specular(glass)
+    conductor = dataclasses.replace(base, eta=np.ones(3), k=np.ones(3))  # a mirror times its Fresnel term
+    thin = dataclasses.replace(base, thin=True, kt=np.ones(3), two_sided=True)
+    for specular in [base, glass, conductor, thin, dataclasses.replace(thin, kd=np.full(3, 0.5))]:
+        assert is_specular(specular) and not is_glossy(specular) and not is_lambert(specular)
     for other in [
         dataclasses.replace(glass, roughness=0.1),  # rough glass
         dataclasses.replace(base, kd=np.full(3, 0.1)),  # a mirror over a diffuse lobe
+        dataclasses.replace(conductor, kd=np.full(3, 0.1)),
         dataclasses.replace(base, kt=np.full(3, 0.5)),  # Whitted's kr + kt without Fresnel
-        dataclasses.replace(base, eta=np.ones(3), k=np.ones(3)),  # a conductor's Fresnel term
+        dataclasses.replace(conductor, roughness=0.1),  # rough: MAT_GLOSSY
         dataclasses.replace(glass, emission=np.ones(3)),
-        dataclasses.replace(glass, thin=True),
+        dataclasses.replace(thin, emission=np.ones(3)),
         dataclasses.replace(glass, opacity=0.5),
+        dataclasses.replace(thin, opacity=0.5),
+        dataclasses.replace(thin, textures={"kr": None}),
         dataclasses.replace(base, kr=np.zeros(3)),  # black: nothing to reflect
     ]:
         assert not is_specular(other)
@@ -790,12 +796,31 @@ def test_glossy_surfaces_in_vector_form(device, case: str) -> None:
     render the scalar image bit for bit (both lane widths on the first case alone: each width is
     a compile of seconds on a cold cache)."""
     options, lights, glossy, widths = GLOSSY_CASES[case]
-    scene = sphere_scene(**options, lights=lights)
+    scene = with_materials(
+        sphere_scene(**options, lights=lights), glossy[0], glossy[1], {**glossy[0], "two_sided": False}
+    )
+    dscene = upload(device, scene)
+    assert path_method.glossy_lanes(dscene) and path_method.lambert_spheres(dscene)
+    assert sum(is_glossy(m) for m in scene.materials) == 3
+    img = same_images(scene, 6, 5, widths=widths)
+    assert img.mean() > 0.01
+
+
+def with_materials(
+    scene: clrender.Scene, white: dict, blue: dict, bowl: dict, tilt: list | None = None
+) -> clrender.Scene:
+    """sphere_scene's spheres in materials `white` and `blue` (scene-file tables), and a bowl of
+    vertex normals in `bowl` (open at the top, so its inside shows) in front of them, its
+    normals tilted by `tilt` (added, then normalised) where given."""
+    shape = uv_sphere([0.0, -0.55, -0.5], 0.3, open_rows=3)
+    if tilt is not None:
+        tilted = np.asarray(shape["normals"]) + np.asarray(tilt)
+        shape["normals"] = (tilted / np.linalg.norm(tilted, axis=1, keepdims=True)).tolist()
     made = clrender.load_dict(
         {
             "camera": {"eye": [0, 0, 3], "look_at": [0, 0, 0], "up": [0, 1, 0], "width": 4, "height": 4},
-            "materials": {"a": glossy[0], "b": glossy[1], "bowl": {**glossy[0], "two_sided": False}},
-            "shapes": [{**uv_sphere([0.0, -0.55, -0.5], 0.3, open_rows=3), "material": "bowl"}],
+            "materials": {"a": white, "b": blue, "bowl": bowl},
+            "shapes": [{**shape, "material": "bowl"}],
             "lights": [],
         }
     )
@@ -803,12 +828,29 @@ def test_glossy_surfaces_in_vector_form(device, case: str) -> None:
     materials = [*scene.materials, made.materials[2]]
     materials[names.index("white")], materials[names.index("blue")] = made.materials[:2]
     meshes = [*scene.meshes, dataclasses.replace(made.meshes[0], material=len(materials) - 1)]
-    scene = dataclasses.replace(scene, materials=materials, meshes=meshes)
-    dscene = upload(device, scene)
-    assert path_method.glossy_lanes(dscene) and path_method.lambert_spheres(dscene)
-    assert sum(is_glossy(m) for m in scene.materials) == 3
-    img = same_images(scene, 6, 5, widths=widths)
-    assert img.mean() > 0.01
+    return dataclasses.replace(scene, materials=materials, meshes=meshes)
+
+
+def test_thin_sheets_and_smooth_conductors_in_vector_form(device) -> None:
+    """Thin dielectric sheets (reflected or passed straight through, on either side of a
+    shading normal) and smooth conductors (a mirror times the conductor's Fresnel term) shade in
+    the vector specular vertex: a tinted thin sphere, a copper sphere, a one-sided gold bowl of
+    vertex normals, in the Cornell box; a thin bowl instead, its normals tilted so that many
+    views fall below them, with a point light. The widths render the scalar image bit for bit."""
+    thin = {"type": "thindielectric", "int_ior": 1.6, "specular_transmittance": [0.9, 0.6, 0.3]}
+    copper = {"type": "conductor", "material": "Cu"}
+    gold_bowl = {"type": "conductor", "material": "Au", "two_sided": False}
+    for bowl, lights, widths, tilt in (
+        (gold_bowl, ["area"], (1, 16), None),
+        (thin, ["area", "point"], (1, 8), [1.2, 0, 0.8]),
+    ):
+        scene = with_materials(sphere_scene(lights=lights), thin, copper, bowl, tilt)
+        dscene = upload(device, scene)
+        assert path_method.specular_lanes(dscene) and path_method.lambert_lanes(dscene)
+        assert sum(is_specular(m) for m in scene.materials) == 3
+        assert {"HAS_THIN", "HAS_CONDUCTORS"} <= {k for k, v in dscene.defines.items() if v}
+        img = same_images(scene, 6, 5, widths=widths)
+        assert img.mean() > 0.01
 
 
 def test_vector_vertices_mix_with_lane_by_lane_ones(device) -> None:
@@ -1010,18 +1052,26 @@ CAMERA_LANE_CASES = (
     + [("distributed", name) for name in ("distributed", "hard/glass_box_on_wall")]
     + [("sppm", name) for name in ("cornell_caustic", "textured_box")]
 )
+# 16-lane packets (another packet layout and film tile) on one case of each method's families
+# of features; the others compare the scalar kernel with 8 lanes (each width a build of its own).
+CAMERA_LANE_WIDTHS = {
+    case: ALL_WIDTHS
+    for case in [("whitted", "cornell_caustic"), ("whitted", "transparent_grids"), ("whitted", "env_sphere"),
+                 ("distributed", "distributed"), ("sppm", "textured_box")]
+}  # fmt: skip
 
 
 @pytest.mark.parametrize(("method", "name"), CAMERA_LANE_CASES)
 def test_camera_packet_widths_give_the_same_image(method: str, name: str) -> None:
     """Whitted, distributed and SPPM's camera pass take each sample's camera rays as packets:
-    at 23 x 19 pixels (partial work-items), in two passes, every width gives the scalar kernel's
-    bits and ray counts (mirrors, glass and its media, masks, an environment map, a thin lens
+    at 23 x 19 pixels (partial work-items), in two passes, 8 lanes (and 16 in CAMERA_LANE_WIDTHS'
+    cases) give the scalar kernel's bits and ray counts (mirrors, glass and its media, masks, an environment map, a thin lens
     and motion blur, smallpt's huge spheres, SPPM's visible points and photon passes)."""
     scene = sized(REPO / f"scenes/{name}.toml", 23, 19)
+    widths = CAMERA_LANE_WIDTHS.get((method, name), WIDTHS_8)
     first = make_renderer(scene, method, lanes=1)
-    rs = [first, *(make_renderer(scene, method, lanes=w, device_scene=first.dscene) for w in (8, 16))]
-    assert [r.image_kernel.pixels_per_item for r in rs] == [1, 8, 16]
+    rs = [first, *(make_renderer(scene, method, lanes=w, device_scene=first.dscene) for w in widths[1:])]
+    assert [r.image_kernel.pixels_per_item for r in rs] == list(widths)
     for r in rs:
         r.render(spp=2, seed=7)
     images = [r.render(spp=3, seed=9) for r in rs]

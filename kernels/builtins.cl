@@ -200,3 +200,34 @@ CLR_FOR_VECTOR_WIDTHS(CLR_DEF_MIX_S)
 #define CLR_CAST_INT(x) ((int)(x))
 #define CLR_CAST_FLOAT(x) ((float)(x))
 DEFINE_SIN_COS_SMALL(sin_cos_small, float, int, CLR_CAST_INT, CLR_CAST_FLOAT)
+
+// atan2(y, x) / pi and acos(c) / pi, the lat-long maps' angles (kernels/envmap.cl latlong_st):
+// t, the smaller of |y| and |x| over the larger, is reduced to |z| <= tan(pi/8) (above it
+// atan t = pi/4 + atan((t - 1) / (t + 1))), atan z = z + z^3 P(z^2) with P a degree-4 fit made
+// for this (weighted least squares on Chebyshev nodes, within 0.61 ulp of float64's atan there
+// in float32), then the octant restored (within 2.5 ulp of float64's atan2 / pi, measured in
+// tests/test_kernel_builtins.py); acos c = atan2(sqrt((1 - c)(1 + c)), c). The library's
+// atan2pi and acospi have no vector form that promises their scalar bits, so lanes called them
+// one by one (the environment then cost about 10 % of matpreview's time); this one source gives
+// the scalar and the lane-wide forms the same bits. F/I the float and mask types, ABS and SQRT
+// their fabs and sqrt. The sign of a zero is not read: (-0, x < 0) gives 1 (the seam's other
+// side), (+-0, -0) gives 0.
+#define DEFINE_ATAN2PI(NAME, ACOS_NAME, F, I, ABS, SQRT)                                            \
+    inline F NAME(F y, F x) {                                                                      \
+        F ax = ABS(x), ay = ABS(y);                                                                \
+        I swap = ay > ax;                                                                          \
+        F lo = swap ? ax : ay, hi = swap ? ay : ax;                                                \
+        F t = hi > 0.0f ? lo / hi : (F)(0.0f);                                                     \
+        I big = t > 0.414213568f;                                                                  \
+        F z = big ? (t - 1.0f) / (t + 1.0f) : t;                                                   \
+        F w = z * z;                                                                               \
+        F p = -0.333333194f + w * (0.199986979f + w * (-0.142475829f + w * (0.106226929f + w * -0.0614968389f))); \
+        F a = z + z * w * p;                                                                       \
+        a = big ? a + 0.785398185f : a;                                                            \
+        a = swap ? 1.57079637f - a : a;                                                            \
+        a = x < 0.0f ? 3.14159274f - a : a;                                                        \
+        a = y < 0.0f ? -a : a;                                                                     \
+        return a * 0.318309873f;                                                                   \
+    }                                                                                              \
+    inline F ACOS_NAME(F c) { return NAME(SQRT((1.0f - c) * (1.0f + c)), c); }
+DEFINE_ATAN2PI(atan2pi_poly, acospi_poly, float, int, fabs, sqrt)

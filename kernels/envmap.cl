@@ -49,9 +49,10 @@ inline float3 environment_frame(__global const Environment* env, float3 d) {
     return normalize((float3)(dot(env->rot[0].xyz, d), dot(env->rot[1].xyz, d), dot(env->rot[2].xyz, d)));
 }
 
-// The lat-long (s, t) of map-frame unit direction m: s = (1 - phi / pi) / 2, t = 1 - theta / pi.
+// The lat-long (s, t) of map-frame unit direction m: s = (1 - phi / pi) / 2, t = 1 - theta / pi
+// (builtins.cl's atan2pi_poly and acospi_poly: kernels/path.cl's lanes take the same bits).
 inline float2 latlong_st(float3 m) {
-    return (float2)(0.5f - 0.5f * atan2pi(m.x, m.z), 1.0f - acospi(clamp(m.y, -1.0f, 1.0f)));
+    return (float2)(0.5f - 0.5f * atan2pi_poly(m.x, m.z), 1.0f - acospi_poly(clamp(m.y, -1.0f, 1.0f)));
 }
 
 // The radiance the map holds at (s, t): its filtered texel times the scale.

@@ -222,6 +222,8 @@ inline floatL clamp_unit_l(floatL u) { return fmin_l(fmax_l(u, (floatL)(0.0f)), 
 
 // builtins.cl's sin_cos_small.
 DEFINE_SIN_COS_SMALL(sin_cos_small_l, floatL, intL, TO_INTL, TO_FLOATL)
+// builtins.cl's atan2pi_poly and acospi_poly.
+DEFINE_ATAN2PI(atan2pi_poly_l, acospi_poly_l, floatL, intL, abs_l, sqrt_l)
 
 // sampling.cl's sample_concentric_disk (the lanes' unused branch divides by zero harmlessly).
 inline void sample_concentric_disk_l(floatL ux, floatL uy, floatL* dx, floatL* dy) {

@@ -506,9 +506,7 @@ inline intL nee_light_l(const Scene* s, floatL pick) {
 // repeating; lights.cl's latlong_pdf, cdf_search_guided, latlong_direction and
 // latlong_cell_pdf), so every lane gives the scalar functions' bits. Their gathers issue every
 // lane's texel and table reads together, where lane after lane the cache misses came one after
-// another. atan2pi and acospi stay the library's, lane by lane (the vector builtins gave the
-// same bits on this project's AVX-512 CPU and 0.97 of matpreview's time, but nothing promises
-// that everywhere).
+// another.
 inline v3 texels_l(__global const float4* texels, int4 img, intL c, intL r) {
     return gather_v3(texels, img.y + r * img.z + c);
 }
@@ -554,12 +552,10 @@ inline v3 environment_arrival_l(const Scene* s, v3 d, intL lanes, floatL* pdf) {
     d = v3_select(lanes, d, v3_make((floatL)(0.0f), (floatL)(0.0f), (floatL)(1.0f)));
     v3 m = v3_normalize(v3_make(v3_dot(v3_splat(env->rot[0].xyz), d), v3_dot(v3_splat(env->rot[1].xyz), d),
                                 v3_dot(v3_splat(env->rot[2].xyz), d)));
-    floatL st_x = (floatL)(0.5f), st_y = (floatL)(0.5f);
-    FOR_EACH_LANE(j, lanes) {
-        float2 st = latlong_st(v3_lane(m, j));
-        set_lane_f(&st_x, j, st.x);
-        set_lane_f(&st_y, j, st.y);
-    }
+    // latlong_st
+    floatL cy = m.y < -1.0f ? (floatL)(-1.0f) : m.y;
+    cy = 1.0f < cy ? (floatL)(1.0f) : cy;
+    floatL st_x = 0.5f - 0.5f * atan2pi_poly_l(m.x, m.z), st_y = 1.0f - acospi_poly_l(cy);
     // latlong_pdf
     __global const float* cdf = s->maps.env_cdf;
     int rows = as_int(cdf[0]), cols = as_int(cdf[1]);

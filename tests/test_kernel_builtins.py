@@ -56,6 +56,12 @@ __kernel void sincos_k(__global const float* x, __global float* s, __global floa
     s[i] = sin_cos_small(x[i], &cv);
     c[i] = cv;
 }
+
+__kernel void atan2pi_k(__global const float* y, __global const float* x, __global float* a, __global float* c) {
+    int i = get_global_id(0);
+    a[i] = atan2pi_poly(y[i], x[i]);
+    c[i] = acospi_poly(clamp(x[i], -1.0f, 1.0f));
+}
 """
 
 
@@ -137,6 +143,42 @@ def test_sin_cos_small_is_within_two_ulp_over_the_sampler_range():
     assert s[x.size - 6] == 0.0 and c[x.size - 6] == 1.0
     assert np.all(np.abs(s) <= 1) and np.all(np.abs(c) <= 1)
     np.testing.assert_allclose(s * s + c * c, 1.0, atol=3e-7)
+
+
+def test_atan2pi_and_acospi_polynomials_are_within_two_and_a_half_ulp():
+    """atan2pi_poly(y, x) = atan2(y, x) / pi and acospi_poly(c) = acos(c) / pi (the lat-long
+    maps' angles) within 2.5 ulp of float64's (2.29 seen: the ratio's division, the fit and the
+    final multiply by 1/pi each round), over directions of every octant, the octant
+    borders, the axes (signed zeros), tiny and huge ratios and cosines near +-1."""
+    rng = np.random.default_rng(5)
+    d = rng.normal(size=(200_000, 2))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    t8 = np.float32(np.tan(np.pi / 8))
+    edges = [(0, 1), (0, -1), (1, 0), (-1, 0), (-0.0, 1), (-0.0, -1), (1, 1), (-1, 1), (1, -1), (-1, -1),
+             (t8, 1), (np.nextafter(t8, 1), 1), (np.nextafter(t8, 0), 1), (1e-30, 1), (1, 1e-30), (-1e-30, -1),
+             (3e38, 1), (1, 3e38), (1e-45, 1e-45), (0.5, 1.0), (1.0, 0.9999999)]  # fmt: skip
+    y = np.concatenate([d[:, 0], [e[0] for e in edges]]).astype(np.float32)
+    x = np.concatenate([d[:, 1], [e[1] for e in edges]]).astype(np.float32)
+    cos = np.float32(
+        [1.0, -1.0, 0.0, -0.0, 0.5, -0.5, np.nextafter(np.float32(1), 0), np.nextafter(np.float32(-1), 0), 1e-8]
+    )
+    x = np.concatenate([x, cos]).astype(np.float32)
+    y = np.concatenate([y, np.ones_like(cos)]).astype(np.float32)
+    a, c = run_kernel(SINCOS_SRC, ["types.cl"], "atan2pi_k", [y, x, np.zeros_like(x), np.zeros_like(x)], x.size)[2:]
+    # the sign of a zero is not read: atan2(-0, -1) is pi here, the seam's other side
+    unsigned = [np.where(v == 0, 0.0, v.astype(np.float64)) for v in (y, x)]
+    exact = np.arctan2(*unsigned) / np.pi
+    err = np.abs(a.astype(np.float64) - exact)
+    ulps = err / np.spacing(np.abs(exact).astype(np.float32))
+    assert np.all(ulps <= 2.5), ulps.max()
+    cx = np.clip(x, -1, 1).astype(np.float64)
+    exact_c = np.arccos(cx) / np.pi
+    err_c = np.abs(c.astype(np.float64) - exact_c)
+    # near c = 1 the result's own ulp is tiny; the rounding of c itself bounds it there
+    bound = np.maximum(2.5 * np.spacing(exact_c.astype(np.float32)), 2 * np.spacing(np.float32(1)) / np.pi)
+    assert np.all(err_c <= bound), (err_c / bound).max()
+    assert c[x.size - 9] == 0.0 and c[x.size - 8] == 1.0 and c[x.size - 7] == 0.5 and c[x.size - 6] == 0.5
+    assert np.all((a >= -1) & (a <= 1)) and np.all((c >= 0) & (c <= 1))
 
 
 @pytest.mark.parametrize("name", sorted(p.name for p in kernel_dir().glob("*.cl")))

@@ -59,6 +59,19 @@ __kernel void sincos_k(__global const float* x, __global float* lanes, __global 
     }
 }
 
+__kernel void atan2pi_k(__global const float* y, __global const float* x, __global float* lanes,
+                        __global float* scalar) {
+    int i = get_global_id(0);
+    floatL a = atan2pi_poly_l(LOADL(i, y), LOADL(i, x)), c = acospi_poly_l(LOADL(i, x));
+    for (int j = 0; j < LANES; ++j) {
+        int e = LANES * i + j;
+        OUT(lanes, 2, e, 0) = lane_f(a, j);
+        OUT(lanes, 2, e, 1) = lane_f(c, j);
+        OUT(scalar, 2, e, 0) = atan2pi_poly(y[e], x[e]);
+        OUT(scalar, 2, e, 1) = acospi_poly(x[e]);
+    }
+}
+
 __kernel void warps_k(__global const float* ux, __global const float* uy, __global const float* n,
                       __global float* lanes, __global float* scalar) {
     int i = get_global_id(0);
@@ -307,6 +320,19 @@ def test_sin_cos_lanes_match_scalar(lanes: int) -> None:
     edges = np.float32([0.0, -0.0, np.pi / 4, -np.pi / 4, np.pi / 2, np.pi, 2 * np.pi, 4 * np.pi, -4 * np.pi, 1e-30])
     x[: len(edges)] = edges
     same_bits(*run("sincos_k", [x], len(x), 2, lanes))
+
+
+@pytest.mark.parametrize("lanes", WIDTHS)
+def test_atan2pi_lanes_match_scalar(lanes: int) -> None:
+    """atan2pi_poly_l and acospi_poly_l: every octant, the reduction's border, axes and signed
+    zeros, cosines of +-1 (acospi's inputs in [-1, 1])."""
+    rng = np.random.default_rng(4)
+    d = unit_vectors(rng, 4096)
+    y, x = d[:, 0].copy(), d[:, 2].copy()
+    t8 = np.float32(np.tan(np.pi / 8))
+    edges = [(0, 1), (0, -1), (1, 0), (-1, 0), (-0.0, -1), (0, -0.0), (0, 0), (t8, 1), (-1, -t8), (1, 1), (1e-30, -1)]
+    y[: len(edges)], x[: len(edges)] = zip(*edges, strict=True)
+    same_bits(*run("atan2pi_k", [y, x], len(x), 2, lanes))
 
 
 @pytest.mark.parametrize("lanes", WIDTHS)

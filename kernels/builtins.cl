@@ -231,3 +231,32 @@ DEFINE_SIN_COS_SMALL(sin_cos_small, float, int, CLR_CAST_INT, CLR_CAST_FLOAT)
     }                                                                                              \
     inline F ACOS_NAME(F c) { return NAME(SQRT((1.0f - c) * (1.0f + c)), c); }
 DEFINE_ATAN2PI(atan2pi_poly, acospi_poly, float, int, fabs, sqrt)
+
+// log(1 + x), for Beckmann's sampler (kernels/sampling.cl DEFINE_BECKMANN: log1p(-u), u in
+// [0, 1)): y = 1 + x = 2^k m with m in [sqrt(1/2), sqrt(2)), log m = 2 atanh(s) with
+// s = (m - 1) / (m + 1) (|s| <= 0.1716) by 2 s + s^3 P(s^2), P a degree-2 fit made for this as
+// atan2pi_poly's, plus y's rounding error (x - (y - 1)) / y and k ln 2 in two parts (k ln2_hi
+// exact). Within 2.5 ulp of float64's log1p on (-1, 1] (2.24 seen: tests/test_kernel_builtins.py);
+// -inf at -1, NaN below or at NaN, +inf at +inf. The library's log1p is an out-of-line call that
+// lanes made one by one (Sleef_log1pf_u10, 2 % of matpreview's profile); this one source gives the
+// scalar and lane-wide forms the same bits. F/I the float and int types, AS_I/AS_F their
+// reinterpretations, TO_F the int-to-float conversion.
+#define DEFINE_LOG1P(NAME, F, I, AS_I, AS_F, TO_F)                                                \
+    inline F NAME(F x) {                                                                           \
+        F y = 1.0f + x;                                                                            \
+        I iy = AS_I(y);                                                                            \
+        I k = (iy - 0x3f3504f3) >> 23; /* 0x3f3504f3: sqrt(1/2) */                                  \
+        F m = AS_F(iy - (k << 23));                                                                \
+        F f = m - 1.0f;                                                                            \
+        F c = (x - (y - 1.0f)) / y;                                                                \
+        F s = f / (2.0f + f), z = s * s;                                                           \
+        F r = 2.0f * s + s * z * (0.666667581f + z * (0.399798304f + z * 0.298104793f));           \
+        F kf = TO_F(k);                                                                            \
+        F out = kf * 0.693145752f + (r + (c + kf * 1.42860677e-06f));                              \
+        out = y == 0.0f ? (F)(-INFINITY) : out;                                                    \
+        out = y < 0.0f ? (F)(NAN) : out;                                                           \
+        return x == INFINITY ? x : out;                                                            \
+    }
+#define CLR_AS_INT(x) as_int(x)
+#define CLR_AS_FLOAT(x) as_float(x)
+DEFINE_LOG1P(log1p_poly, float, int, CLR_AS_INT, CLR_AS_FLOAT, CLR_CAST_FLOAT)

@@ -311,19 +311,15 @@ DEFINE_FRESNEL_CONDUCTOR(fresnel_conductor_l, floatL, floatL, clamp01_l, fmax_l,
 // sampling.cl's GGX arithmetic (ggx_alpha2_l, ggx_D_of_l, ggx_G1_of_l, ggx_sample_of_l).
 DEFINE_GGX(_l, floatL, fmax_l, fmin_l, abs_l, sqrt_l)
 
-// The library's exp and log1p lane by lane (its vector forms need not give the scalar bits), and
-// sampling.cl's Beckmann arithmetic with them.
+// The library's exp lane by lane (its vector form need not give the scalar bits), builtins.cl's
+// log1p_poly, and sampling.cl's Beckmann arithmetic with them.
 inline floatL exp_lanes(floatL x) {
     floatL r = x;
     for (int j = 0; j < LANES; ++j) set_lane_f(&r, j, exp(lane_f(x, j)));
     return r;
 }
-inline floatL log1p_lanes(floatL x) {
-    floatL r = x;
-    for (int j = 0; j < LANES; ++j) set_lane_f(&r, j, log1p(lane_f(x, j)));
-    return r;
-}
-DEFINE_BECKMANN(_l, floatL, fmax_l, fmin_l, abs_l, sqrt_l, exp_lanes, log1p_lanes)
+DEFINE_LOG1P(log1p_poly_l, floatL, intL, as_intL, as_floatL, TO_FLOATL)
+DEFINE_BECKMANN(_l, floatL, fmax_l, fmin_l, abs_l, sqrt_l, exp_lanes, log1p_poly_l)
 
 // numerics.cl's next_float_up / next_float_down and offset_ray_origin.
 inline floatL next_float_up_l(floatL v) {

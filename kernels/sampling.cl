@@ -221,7 +221,8 @@ float3 sample_ggx_normal(float2 u, float3 n, float alpha, float* pdf) {
 //  * Smith masking by Walter et al. 2007's rational fit in a = 1 / (alpha tan), exactly 1 from
 //    a = 1.6 on (the form Mitsuba evaluates); a alpha sin = |cos|. Sides as for GGX's G1.
 //  * Sampling by inverting the cdf of D cos: tan^2 = -alpha^2 log(1 - u); the density is
-//    (1 - u) / (pi alpha^2 cos^3). log1p keeps small u (h near n) exact.
+//    (1 - u) / (pi alpha^2 cos^3). log1p keeps small u (h near n) exact (builtins.cl's
+//    log1p_poly: the lanes' form gives its bits).
 #define DEFINE_BECKMANN(S, F, MAX, MIN, ABS, SQRT, EXP, LOG1P)                                     \
     inline F beckmann_D_of##S(F c, F xx, F alpha) {                                                \
         F a2 = ggx_alpha2##S(alpha), c2 = c * c;                                                   \
@@ -245,7 +246,7 @@ float3 sample_ggx_normal(float2 u, float3 n, float alpha, float* pdf) {
         *sin_t = SQRT(tan2 * cos2);                                                                \
         *pdf = (1.0f - ux) / (M_PI_F * a2 * cos2 * *cos_t);                                        \
     }
-DEFINE_BECKMANN(, float, fmax, fmin, fabs, sqrt, exp, log1p)
+DEFINE_BECKMANN(, float, fmax, fmin, fabs, sqrt, exp, log1p_poly)
 
 float beckmann_D(float3 n, float3 h, float alpha) {
     float3 x = cross(n, h);

@@ -57,6 +57,11 @@ __kernel void sincos_k(__global const float* x, __global float* s, __global floa
     c[i] = cv;
 }
 
+__kernel void log1p_k(__global const float* x, __global float* out) {
+    int i = get_global_id(0);
+    out[i] = log1p_poly(x[i]);
+}
+
 __kernel void atan2pi_k(__global const float* y, __global const float* x, __global float* a, __global float* c) {
     int i = get_global_id(0);
     a[i] = atan2pi_poly(y[i], x[i]);
@@ -179,6 +184,27 @@ def test_atan2pi_and_acospi_polynomials_are_within_two_and_a_half_ulp():
     assert np.all(err_c <= bound), (err_c / bound).max()
     assert c[x.size - 9] == 0.0 and c[x.size - 8] == 1.0 and c[x.size - 7] == 0.5 and c[x.size - 6] == 0.5
     assert np.all((a >= -1) & (a <= 1)) and np.all((c >= 0) & (c <= 1))
+
+
+def test_log1p_polynomial_is_within_two_and_a_half_ulp():
+    """log1p_poly (Beckmann's sampler takes log1p(-u), u in [0, 1)) within 2.5 ulp of float64's
+    log1p over (-1, 1], tiny arguments (log1p x = x) and the ends of the mantissa reduction
+    (1 + x near sqrt(1/2) and sqrt(2)); -inf at -1, NaN below -1 and at NaN, +inf at +inf."""
+    rng = np.random.default_rng(6)
+    x = np.concatenate([-rng.random(200_000), -(10 ** rng.uniform(-30, 0, 50_000)), rng.random(50_000),
+                        10 ** rng.uniform(-30, 0, 20_000)])  # fmt: skip
+    borders = np.float32([np.sqrt(0.5) - 1, np.sqrt(2) - 1, -0.5, 0.0, -0.0, 1.0, 1e-45, -1e-45])
+    near = np.concatenate([borders, np.nextafter(borders, np.float32(1)), np.nextafter(borders, np.float32(-1))])
+    x = np.concatenate([x.astype(np.float32), near, [np.nextafter(np.float32(-1), np.float32(0))]]).astype(np.float32)
+    x = x[x > -1]
+    (got,) = run_kernel(SINCOS_SRC, ["types.cl"], "log1p_k", [x, np.zeros_like(x)], x.size)[1:]
+    exact = np.log1p(x.astype(np.float64))
+    ulps = np.abs(got - exact) / np.spacing(np.abs(exact).astype(np.float32))
+    assert np.all(ulps <= 2.5), (ulps.max(), x[np.argmax(ulps)])
+    assert np.all(got[np.abs(x) < 1e-8] == x[np.abs(x) < 1e-8])
+    special = np.float32([-1.0, -1.5, np.nan, np.inf])
+    (got,) = run_kernel(SINCOS_SRC, ["types.cl"], "log1p_k", [special, np.zeros_like(special)], 4)[1:]
+    assert got[0] == -np.inf and np.isnan(got[1]) and np.isnan(got[2]) and got[3] == np.inf
 
 
 @pytest.mark.parametrize("name", sorted(p.name for p in kernel_dir().glob("*.cl")))

@@ -63,12 +63,15 @@ __kernel void atan2pi_k(__global const float* y, __global const float* x, __glob
                         __global float* scalar) {
     int i = get_global_id(0);
     floatL a = atan2pi_poly_l(LOADL(i, y), LOADL(i, x)), c = acospi_poly_l(LOADL(i, x));
+    floatL l = log1p_poly_l(-abs_l(LOADL(i, y)));
     for (int j = 0; j < LANES; ++j) {
         int e = LANES * i + j;
-        OUT(lanes, 2, e, 0) = lane_f(a, j);
-        OUT(lanes, 2, e, 1) = lane_f(c, j);
-        OUT(scalar, 2, e, 0) = atan2pi_poly(y[e], x[e]);
-        OUT(scalar, 2, e, 1) = acospi_poly(x[e]);
+        OUT(lanes, 3, e, 0) = lane_f(a, j);
+        OUT(lanes, 3, e, 1) = lane_f(c, j);
+        OUT(lanes, 3, e, 2) = lane_f(l, j);
+        OUT(scalar, 3, e, 0) = atan2pi_poly(y[e], x[e]);
+        OUT(scalar, 3, e, 1) = acospi_poly(x[e]);
+        OUT(scalar, 3, e, 2) = log1p_poly(-fabs(y[e]));
     }
 }
 
@@ -323,16 +326,17 @@ def test_sin_cos_lanes_match_scalar(lanes: int) -> None:
 
 
 @pytest.mark.parametrize("lanes", WIDTHS)
-def test_atan2pi_lanes_match_scalar(lanes: int) -> None:
+def test_atan2pi_and_log1p_lanes_match_scalar(lanes: int) -> None:
     """atan2pi_poly_l and acospi_poly_l: every octant, the reduction's border, axes and signed
-    zeros, cosines of +-1 (acospi's inputs in [-1, 1])."""
+    zeros, cosines of +-1 (acospi's inputs in [-1, 1]); log1p_poly_l on [-1, 0] (Beckmann's
+    log1p(-u)), -1 included."""
     rng = np.random.default_rng(4)
     d = unit_vectors(rng, 4096)
     y, x = d[:, 0].copy(), d[:, 2].copy()
     t8 = np.float32(np.tan(np.pi / 8))
     edges = [(0, 1), (0, -1), (1, 0), (-1, 0), (-0.0, -1), (0, -0.0), (0, 0), (t8, 1), (-1, -t8), (1, 1), (1e-30, -1)]
     y[: len(edges)], x[: len(edges)] = zip(*edges, strict=True)
-    same_bits(*run("atan2pi_k", [y, x], len(x), 2, lanes))
+    same_bits(*run("atan2pi_k", [y, x], len(x), 3, lanes))
 
 
 @pytest.mark.parametrize("lanes", WIDTHS)

@@ -298,14 +298,16 @@ def assert_matches_reference(scene, stem: Path, device, spp: int = 256) -> None:
 def test_every_method_renders_an_imported_scene(device, name):
     """Whitted, scanline and the photon methods read the imported materials too (one of each
     family of readers: raycast, distributed and hybrid shade as Whitted does, the illumination
-    map as the photon methods; all nine run in the slow-marked scene)."""
+    map as the photon methods, SPPM's photon pass as photon mapping's: its visible points on the
+    sheets alone; all nine run in the slow-marked scene)."""
     from clrender.methods import make_renderer
     from clrender.scene import METHODS
 
     res = "32" if name == "orthographic" else "8"  # its film crops 26x24 out of 32x32 pixels
     scene = clrender.load(REPO / "tests" / "data" / "mitsuba" / f"{name}.xml", defines={"res": res})
     size = (scene.camera.height, scene.camera.width, 3)
-    for method in METHODS if name == "shapes" else ("whitted", "scanline", "photon", "sppm"):
+    methods = ("whitted", "scanline", "photon", *(("sppm",) if name == "sheets" else ()))
+    for method in METHODS if name == "shapes" else methods:
         image = make_renderer(scene, method, device=device).render(spp=2, seed=1)
         assert image.shape == size and np.isfinite(image).all() and image.mean() > 0.05, method
 

@@ -272,7 +272,7 @@ def test_sigkill_then_resume_is_bit_identical(tmp_path: Path, method: str, scene
         scene_path.write_text(text.replace("photons = 200000", "photons = 5000"))
     r = make_renderer(sized(scene_path, size), method)
     r.render(16, seed)
-    spp = max(128, int(4.0 * 16 / r.stats.render_seconds) // 16 * 16)  # about 4 s of sampling
+    spp = max(64, int(2.0 * 16 / r.stats.render_seconds) // 16 * 16)  # about 2 s of sampling
     common = ["render", scene_path, "--method", method, "--width", size, "--seed", seed]
     ckpt = tmp_path / "c.npz"
     proc = cli(

@@ -176,6 +176,9 @@ class Device:
     # The CPU PoCL 3.0 was told to compile for where its LLVM 14 did not know the host's
     # (pocl_target.name_known_cpu), else None.
     target_cpu: str | None = None
+    # Compiler options added to every build (tests/test_lanes.py compiles its scalar references
+    # with -cl-opt-disable on a copy of the device that shares its context).
+    extra_build_options: tuple[str, ...] = ()
 
     @property
     def lanes(self) -> int:
@@ -208,8 +211,8 @@ class Device:
             # Oclgrind's optimiser leaves llvm.experimental.noalias.scope.decl calls behind when it
             # inlines some of kernels/bsdf.cl's helpers (seen: mf_reflect_pdf inside surface_eval), and
             # its interpreter then rejects the kernel. Measured: tests/test_oclgrind.py 47 -> 80 s.
-            return ["-cl-opt-disable"]
-        return []
+            return ["-cl-opt-disable", *self.extra_build_options]
+        return list(self.extra_build_options)
 
     @property
     def has_fp64(self) -> bool:

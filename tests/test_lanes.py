@@ -5,6 +5,7 @@ lane-by-lane vertices) renders the same image bit for bit."""
 from __future__ import annotations
 
 import dataclasses
+import functools
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +13,7 @@ import pytest
 
 import clrender
 from clrender import device as device_module
-from clrender.device import cpu_lanes, get_device
+from clrender.device import Device, cpu_lanes, get_device
 from clrender.device_scene import is_glossy, is_lambert, is_specular, upload
 from clrender.methods import make_renderer
 from clrender.methods import path as path_method
@@ -431,10 +432,40 @@ WIDTHS_8 = (1, 8)
 ALL_WIDTHS = (1, 8, 16)
 
 
+@functools.cache
+def reference_device() -> Device:
+    """The test device compiling without optimisation (-cl-opt-disable), in its context: the
+    scalar references these tests compare the lanes with. The optimiser changes no bit
+    (FP_CONTRACT off, no fast-math: test_unoptimised_scalar_references_give_the_optimised_bits),
+    and a cold build of the scalar kernel takes about 1.5 s less (cornell_caustic's path.cl:
+    2.6 -> 1.6 s to build, 1.4 -> 0.9 s to its first image; each of these tests builds one)."""
+    return dataclasses.replace(get_device(), programs={}, extra_build_options=("-cl-opt-disable",))
+
+
+def scalar_reference(scene: clrender.Scene, method: str = "path"):
+    """The method's scalar kernel on reference_device."""
+    return make_renderer(scene, method, lanes=1, device=reference_device())
+
+
 def renderers(scene: clrender.Scene, *, widths=ALL_WIDTHS) -> list:
-    """The path tracer at each width, all on one device scene (the first renders in scalar form)."""
-    first = make_renderer(scene, "path", lanes=widths[0])
+    """The path tracer at each width, all on one device scene (the first renders in scalar form,
+    from reference_device where it is width 1)."""
+    first = scalar_reference(scene) if widths[0] == 1 else make_renderer(scene, "path", lanes=widths[0])
     return [first, *(make_renderer(scene, "path", lanes=w, device_scene=first.dscene) for w in widths[1:])]
+
+
+@pytest.mark.parametrize("name", ["scenes/cornell_caustic.toml", "tests/data/mitsuba/conductors.xml"])
+def test_unoptimised_scalar_references_give_the_optimised_bits(name: str) -> None:
+    """reference_device's scalar kernel renders the optimised scalar kernel's image and ray
+    count (glass, mirrors, rough and smooth conductors, plastics), and so does 16 lanes."""
+    path = REPO / name
+    scene = clrender.load(path, defines={"res": "24"}) if path.suffix == ".xml" else sized(path, 23, 17)
+    reference = scalar_reference(scene)
+    rs = [reference, *(make_renderer(scene, "path", lanes=w, device_scene=reference.dscene) for w in (1, 16))]
+    assert "-cl-opt-disable" in reference.program.options and "-cl-opt-disable" not in rs[1].program.options
+    images = [r.render(spp=6, seed=5) for r in rs]
+    assert all(np.array_equal(images[0], img) for img in images[1:])
+    assert len({r.stats.rays for r in rs}) == 1 and images[0].mean() > 0.01
 
 
 def same_images(scene: clrender.Scene, spp: int, seed: int, *, widths=WIDTHS_8) -> np.ndarray:
@@ -512,7 +543,7 @@ def test_pixel_queue_gives_every_pixel_its_samples(monkeypatch, lanes: int, tile
     short. Every pixel gets its samples in index order on one lane, so the image and the ray
     count are the scalar form's, after a first pass too."""
     scene = sized(REPO / "scenes/cornell_caustic.toml", 37, 29)
-    scalar = make_renderer(scene, "path", lanes=1)
+    scalar = scalar_reference(scene)
     monkeypatch.setattr(path_method, "PIXEL_TILES", tiles)
     queued = make_renderer(scene, "path", lanes=lanes, device_scene=scalar.dscene)
     assert queued.image_kernel.pixel_tiles == tiles and queued.image_kernel.defines["PIXEL_TILES"] == tiles
@@ -1099,7 +1130,7 @@ def test_camera_packet_widths_give_the_same_image(method: str, name: str) -> Non
     and motion blur, smallpt's huge spheres, SPPM's visible points and photon passes)."""
     scene = sized(REPO / f"scenes/{name}.toml", 23, 19)
     widths = CAMERA_LANE_WIDTHS.get((method, name), WIDTHS_8)
-    first = make_renderer(scene, method, lanes=1)
+    first = scalar_reference(scene, method)
     rs = [first, *(make_renderer(scene, method, lanes=w, device_scene=first.dscene) for w in widths[1:])]
     assert [r.image_kernel.pixels_per_item for r in rs] == list(widths)
     for r in rs:

@@ -257,6 +257,4 @@ DEFINE_ATAN2PI(atan2pi_poly, acospi_poly, float, int, fabs, sqrt)
         out = y < 0.0f ? (F)(NAN) : out;                                                           \
         return x == INFINITY ? x : out;                                                            \
     }
-#define CLR_AS_INT(x) as_int(x)
-#define CLR_AS_FLOAT(x) as_float(x)
-DEFINE_LOG1P(log1p_poly, float, int, CLR_AS_INT, CLR_AS_FLOAT, CLR_CAST_FLOAT)
+DEFINE_LOG1P(log1p_poly, float, int, as_int, as_float, CLR_CAST_FLOAT)

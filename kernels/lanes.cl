@@ -296,10 +296,7 @@ inline floatL fresnel_dielectric_l(floatL cos_i, floatL eta) {
 }
 
 // optics.cl's fresnel_thin.
-inline floatL fresnel_thin_l(floatL cos_i, floatL eta) {
-    floatL f = fresnel_dielectric_l(cos_i, eta);
-    return f < 1.0f ? 2.0f * f / (1.0f + f) : (floatL)(1.0f);
-}
+DEFINE_FRESNEL_THIN(fresnel_thin_l, floatL, fresnel_dielectric_l)
 
 // optics.cl's clamp01 (clamp as builtins.cl) and fresnel_conductor, channel by channel.
 inline floatL clamp01_l(floatL x) {

@@ -73,10 +73,14 @@ DEFINE_FRESNEL_CONDUCTOR(fresnel_conductor, float, float3, clamp01, fmax, sqrt)
 // Reflectance of a thin dielectric sheet: light bounces between its two faces, so of the F
 // reflected by one face the sheet returns R = F + (1 - F)^2 F / (1 - F^2) = 2F / (1 + F) and
 // transmits 1 - R straight through (Mitsuba's thindielectric).
-inline float fresnel_thin(float cos_i, float eta) {
-    float f = fresnel_dielectric(cos_i, eta);
-    return f < 1.0f ? 2.0f * f / (1.0f + f) : 1.0f;
-}
+// Written once: this scalar form and kernels/lanes.cl's (F the float type, DIELECTRIC its
+// fresnel_dielectric).
+#define DEFINE_FRESNEL_THIN(NAME, F, DIELECTRIC)                 \
+    inline F NAME(F cos_i, F eta) {                              \
+        F f = DIELECTRIC(cos_i, eta);                            \
+        return f < 1.0f ? 2.0f * f / (1.0f + f) : (F)(1.0f);     \
+    }
+DEFINE_FRESNEL_THIN(fresnel_thin, float, fresnel_dielectric)
 
 // The mirror coefficient of a reflection at cosine cos_i (to the normal, or to the microfacet
 // normal of a rough lobe): kr, scaled by the Fresnel term of a conductor (MAT_CONDUCTOR).

@@ -70,8 +70,9 @@ typedef struct {
                           // eta.w, the other's offset from this record in k.w (int bits)
 #define MAT_LAMBERT 1024  // the BSDF is kd / pi alone, kd constant or textured, emission untextured
                           // (the path tracer's vector vertex, kernels/path.cl lambert_vertices)
-#define MAT_SPECULAR 2048  // delta lobes only (a smooth dielectric, or a mirror of kr alone), untextured,
-                           // not emitting (kernels/path.cl specular_vertices)
+#define MAT_SPECULAR 2048  // delta lobes only (a smooth dielectric, a thin sheet, or a mirror of kr alone,
+                           // with a conductor's Fresnel term or none), untextured, not emitting
+                           // (kernels/path.cl specular_vertices)
 #define MAT_GLOSSY 4096  // untextured, not emitting: a rough mirror of kr alone (one isotropic GGX or
                          // Beckmann lobe, a conductor's Fresnel term or none) or a plastic, smooth
                          // or rough (kernels/path.cl glossy_eval_l)

@@ -78,8 +78,8 @@ class RenderStats:
 @dataclass(frozen=True)
 class ImageKernel:
     """The kernel a renderer runs per pass: its entry file, name, extra defines, how many
-    pixels one work-item renders at once (its lanes), and how many such tiles, in a row, it
-    works through (kernels/lanes.cl's pixel queue, PIXEL_TILES)."""
+    pixels one work-item renders at once (its lanes), and the most such tiles, in a row, it
+    works through (kernels/lanes.cl's pixel queue: Renderer.queue_tiles picks how many)."""
 
     entry: str
     name: str
@@ -185,8 +185,10 @@ class Renderer:
         self.n_pixels = cam.width * cam.height
         self.camera_buf, self.world_buf, self.accum, self.accum_comp, self.counters = film_buffers(ctx, cam, settings)
         kernel = self.image_kernel
-        self.work_items = lane_items(cam.width, cam.height, kernel.pixels_per_item, kernel.pixel_tiles)
-        # A work-group keeps LOCAL_SIZE tiles of pixels however many a work-item works through.
+        self.pixel_tiles = self.queue_tiles()
+        self.work_items = lane_items(cam.width, cam.height, kernel.pixels_per_item, self.pixel_tiles)
+        # A work-group of LOCAL_SIZE tiles of pixels at the longest queue, whatever the film's
+        # queue length: PoCL compiles a kernel again for every new local size.
         self.local_size = (max(1, LOCAL_SIZE // kernel.pixel_tiles),)
         self.global_size = (-(-self.work_items // self.local_size[0]) * self.local_size[0],)
         self._warm = False
@@ -205,12 +207,21 @@ class Renderer:
     def new_stats(self) -> RenderStats:
         return RenderStats(self.method_name, self.device.describe(), kernel=self.image_kernel.label)
 
+    def queue_tiles(self) -> int:
+        """Tiles of lanes a work-item works through on this film (the image kernel's most)."""
+        return self.image_kernel.pixel_tiles
+
+    def image_args(self) -> list:
+        """The image kernel's arguments after FILM_PARAMS."""
+        return []
+
     def prepare(self, seed: int) -> None:
         """Work each render needs before its first pass (a photon pass, shadow maps)."""
 
     def launch(self, start: int, count: int, seed: int, jitter: bool, spp_total: int) -> None:
         """Enqueue samples start .. start + count - 1 of every pixel into the film."""
-        self.kernel.set_args(*self.dscene.args, *self.film_args(start, count, seed, jitter, spp_total))
+        args = self.film_args(start, count, seed, jitter, spp_total)
+        self.kernel.set_args(*self.dscene.args, *args, *self.image_args())
         cl.enqueue_nd_range_kernel(self.device.queue, self.kernel, self.global_size, self.local_size)
 
     def film_image(self, state: FilmState) -> np.ndarray:

@@ -395,28 +395,26 @@ inline void film_lanes_store(__global float4* sum, __global float4* comp, const 
     FOR_EACH_LANE(j, on_film) film_lane_store(sum, comp, f, j, lane_i(pixel, j), n_pixels);
 }
 
-// A pixel queue: a work-item of PIXEL_TILES tiles in a row (clrender/render.py
-// ImageKernel.pixel_tiles) starts its lanes on the first tile's pixels, and a lane whose pixel
-// has all its samples takes the next pixel of the others, in lane order, its sums handed back
-// to the film and the new pixel's read. Lanes would otherwise wait for the slowest pixel of
-// their tile: 64 spp of Mitsuba's Cornell box kept 0.84 of the lanes busy (materials.xml 0.90,
-// mesh_glass 0.82). Each pixel's samples still run in index order on one lane, so the film gets
-// the same bits at every width and queue length.
-#ifndef PIXEL_TILES
-#define PIXEL_TILES 1
-#endif
-#define PIXEL_SLOTS (PIXEL_TILES * LANES)
-// film_order's runs stay 16 tiles long (a work-group of LOCAL_SIZE / PIXEL_TILES items holds
-// four runs from four stripes, as without the queue).
-#define PIXEL_RUN (PIXEL_TILES < 16 ? 16 / PIXEL_TILES : 1)
+// A pixel queue (PIXEL_QUEUE): a work-item of `tiles` tiles in a row (a kernel argument:
+// clrender/methods/path.py queue_tiles, fewer where a small film would leave cores idle) starts
+// its lanes on the first tile's pixels, and a lane whose pixel has all its samples takes the
+// next pixel of the others, in lane order, its sums handed back to the film and the new pixel's
+// read. Lanes would otherwise wait for the slowest pixel of their tile: 64 spp of Mitsuba's
+// Cornell box kept 0.84 of the lanes busy (materials.xml 0.90, mesh_glass 0.82). Each pixel's
+// samples still run in index order on one lane, so the film gets the same bits at every width
+// and queue length.
 typedef struct {
-    int first_tile, next;  // the work-item's first tile; its next slot (tile s / LANES after it, lane s % LANES)
+    int first_tile, next, slots;  // the work-item's first tile; its next slot (tile s / LANES after it, lane s % LANES); tiles x LANES
 } PixelQueue;
 
-inline PixelQueue pixel_queue(int item) {
-    PixelQueue q = {item * PIXEL_TILES, LANES};
+inline PixelQueue pixel_queue(int item, int tiles) {
+    PixelQueue q = {item * tiles, LANES, tiles * LANES};
     return q;
 }
+
+// film_order's runs stay 16 tiles long (a work-group of 4 items holds four runs from four
+// stripes, as without the queue).
+inline int pixel_run(int tiles) { return tiles < 16 ? 16 / tiles : 1; }
 
 // The pixel of slot s of the queue (lane_tile_pixels' layout), width * height past the film.
 inline int slot_pixel(const PixelQueue* q, int s, int width, int height) {
@@ -434,7 +432,7 @@ inline void next_pixels(PixelQueue* q, intL finished, intL* pixel, intL* done, F
                         __global float4* comp, int width, int height) {
     int n_pixels = width * height;
     FOR_EACH_LANE(j, finished) {
-        if (q->next == PIXEL_SLOTS) break;
+        if (q->next == q->slots) break;
         int at = lane_i(*pixel, j), moved = slot_pixel(q, q->next++, width, height);
         intL lane = LANE_INDICES == j;
         if (at < n_pixels) film_lane_store(sum, comp, f, j, at, n_pixels);

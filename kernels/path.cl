@@ -1528,9 +1528,9 @@ inline void start_lanes(PathLanes* P, intL start, intL done, const Camera* cam, 
 #endif
 }
 
-__kernel void render_path(SCENE_PARAMS, FILM_PARAMS) {
+__kernel void render_path(SCENE_PARAMS, FILM_PARAMS, int pixel_tiles) {
     const int n_pixels = width * height;
-    PixelQueue queue = pixel_queue(film_order((int)get_global_id(0), PIXEL_RUN));
+    PixelQueue queue = pixel_queue(film_order((int)get_global_id(0), pixel_run(pixel_tiles)), pixel_tiles);
     intL pixel = lane_tile_pixels(queue.first_tile, width, height);
     intL on_film = pixel < n_pixels;
     if (!ANY_L(on_film)) return;  // (a work-item's first tile is on the film if any of its tiles is)
@@ -1559,9 +1559,9 @@ __kernel void render_path(SCENE_PARAMS, FILM_PARAMS) {
     sl.tmax = (floatL)(0.0f);
     sl.pending = (intL)(0);
     for (;;) {
-#if PIXEL_TILES > 1
+#ifdef PIXEL_QUEUE
         intL finished = !busy & (done >= (int)sample_count);
-        if (queue.next < PIXEL_SLOTS && ANY_L(finished))
+        if (queue.next < queue.slots && ANY_L(finished))
             next_pixels(&queue, finished, &pixel, &done, &film, accum, accum_comp, width, height);
 #endif
         intL start = !busy & (done < (int)sample_count);
@@ -1570,8 +1570,8 @@ __kernel void render_path(SCENE_PARAMS, FILM_PARAMS) {
             busy = busy | start;
         }
         if (!ANY_L(busy)) {
-#if PIXEL_TILES > 1
-            if (queue.next < PIXEL_SLOTS) continue;  // every lane took a slot past the film's edge
+#ifdef PIXEL_QUEUE
+            if (queue.next < queue.slots) continue;  // every lane took a slot past the film's edge
 #endif
             break;
         }

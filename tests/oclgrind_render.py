@@ -40,11 +40,11 @@ def queued_render(device: str) -> np.ndarray:
 
     scene = clrender.load(SCENES.parent / "tests" / "data" / "mitsuba" / "conductors.xml")
     scene = dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, width=13, height=9))
-    tiles, path_method.PIXEL_TILES = path_method.PIXEL_TILES, 3
+    tiles, path_method.film_queue_tiles = path_method.film_queue_tiles, lambda film_tiles, units: 3
     try:
         return make_renderer(scene, "path", lanes=16, device=device).render(spp=2, seed=5)
     finally:
-        path_method.PIXEL_TILES = tiles  # (the tests call this in their own process too)
+        path_method.film_queue_tiles = tiles  # (the tests call this in their own process too)
 
 
 def main(method: str, device: str, out: str) -> None:

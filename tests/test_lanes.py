@@ -544,16 +544,38 @@ def test_pixel_queue_gives_every_pixel_its_samples(monkeypatch, lanes: int, tile
     count are the scalar form's, after a first pass too."""
     scene = sized(REPO / "scenes/cornell_caustic.toml", 37, 29)
     scalar = scalar_reference(scene)
-    monkeypatch.setattr(path_method, "PIXEL_TILES", tiles)
+    monkeypatch.setattr(path_method, "film_queue_tiles", lambda film_tiles, units: tiles)
     queued = make_renderer(scene, "path", lanes=lanes, device_scene=scalar.dscene)
-    assert queued.image_kernel.pixel_tiles == tiles and queued.image_kernel.defines["PIXEL_TILES"] == tiles
-    assert queued.local_size[0] * tiles <= 64
+    assert queued.pixel_tiles == tiles and queued.image_kernel.defines["PIXEL_QUEUE"]
     for r in (scalar, queued):
         r.render(spp=2, seed=7)
     images = [r.render(spp=5, seed=7) for r in (scalar, queued)]
     assert np.array_equal(images[0], images[1])
     assert queued.stats.rays == scalar.stats.rays
     assert images[0].mean() > 0.05
+
+
+@pytest.mark.parametrize("units", [1, 2, 16, 64])
+def test_small_films_keep_every_compute_unit_busy(units: int) -> None:
+    """film_queue_tiles: the longest queue (up to PIXEL_TILES) whose work-groups still number
+    GROUPS_PER_UNIT per compute unit, else one tile a work-item; so a 32 x 32 film at 16 lanes
+    (64 tiles: at 16 a work-item, one work-group of 4) gives two cores 8 work-groups."""
+    per_group = 64 // path_method.PIXEL_TILES  # LOCAL_SIZE's items at the longest queue
+    wanted = path_method.GROUPS_PER_UNIT * units
+
+    def groups(film_tiles: int, tiles: int) -> int:
+        items = -(-film_tiles // tiles)
+        return -(-items // per_group)
+
+    for film_tiles in [1, 5, 63, 64, 80, 100, 1024, 4096, 65536]:
+        tiles = path_method.film_queue_tiles(film_tiles, units)
+        assert 1 <= tiles <= path_method.PIXEL_TILES
+        assert tiles == 1 or groups(film_tiles, tiles) >= wanted
+        assert tiles == path_method.PIXEL_TILES or groups(film_tiles, tiles + 1) < wanted
+    assert path_method.film_queue_tiles(4096, 2) == 16 and path_method.film_queue_tiles(1, 2) == 1
+    r = make_renderer(sized(REPO / "scenes/cornell.toml", 32, 32), "path", lanes=16)
+    if r.device.info.compute_units == 2:
+        assert r.pixel_tiles == 2 and r.global_size[0] // r.local_size[0] == 8
 
 
 def test_two_sided_materials() -> None:

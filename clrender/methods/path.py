@@ -7,14 +7,34 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..device_scene import LIGHT_AREA_TRIANGLES, LIGHT_KIND, is_glossy, is_lambert, is_specular
-from ..render import ImageKernel, LaneRenderer
+from ..device_scene import LIGHT_AREA_TRIANGLES, LIGHT_KIND, LOCAL_SIZE, is_glossy, is_lambert, is_specular
+from ..render import ImageKernel, LaneRenderer, lane_items
 from ..scene import Settings
 
-# Each work-item works through PIXEL_TILES tiles of lanes in a row (kernels/lanes.cl's pixel
-# queue): a lane whose pixel is done takes another of them instead of waiting for its tile's
-# slowest.
+# Each work-item works through up to PIXEL_TILES tiles of lanes in a row (kernels/lanes.cl's
+# pixel queue): a lane whose pixel is done takes another of them instead of waiting for its
+# tile's slowest.
 PIXEL_TILES = 16
+# ... and fewer where the film would give a compute unit under this many work-groups.
+GROUPS_PER_UNIT = 4
+
+
+def film_queue_tiles(film_tiles: int, compute_units: int) -> int:
+    """Tiles a work-item of the pixel queue takes on a film of `film_tiles` tiles: the most, up
+    to PIXEL_TILES, that still give every compute unit GROUPS_PER_UNIT work-groups (of
+    LOCAL_SIZE / PIXEL_TILES items), else 1. At 16 tiles a 32 x 32 film was one work-group of 4
+    items: one core of two did all the work (2 tiles: 8 groups, 0.61-0.64 of the time)."""
+    items_per_group = max(1, LOCAL_SIZE // PIXEL_TILES)
+    wanted = GROUPS_PER_UNIT * max(1, compute_units)
+    for tiles in range(PIXEL_TILES, 1, -1):
+        if -(-queue_items(film_tiles, tiles) // items_per_group) >= wanted:
+            return tiles
+    return 1
+
+
+def queue_items(film_tiles: int, tiles: int) -> int:
+    """Work-items of a pixel queue of `tiles` tiles on a film of `film_tiles`."""
+    return -(-film_tiles // tiles)
 
 
 def lambert_lanes(dscene) -> bool:
@@ -104,9 +124,8 @@ def path_kernel(
         defines["LANE_DELTA_LIGHTS"] = lane_lights and delta_lights
         defines["LANE_SPECULAR"] = specular
         defines["LANE_GLOSSY"] = glossy
-    tiles = PIXEL_TILES if lanes > 1 else 1
-    defines["PIXEL_TILES"] = tiles
-    return ImageKernel("path.cl", "render_path", defines, lanes, tiles)
+    defines["PIXEL_QUEUE"] = lanes > 1
+    return ImageKernel("path.cl", "render_path", defines, lanes, PIXEL_TILES if lanes > 1 else 1)
 
 
 class PathRenderer(LaneRenderer):
@@ -143,3 +162,14 @@ class PathRenderer(LaneRenderer):
             lambert_planes(d),
             glossy_lanes(d),
         )
+
+    def queue_tiles(self) -> int:
+        """The pixel queue's length on this film and device (film_queue_tiles)."""
+        kernel = self.image_kernel
+        if kernel.pixel_tiles == 1:
+            return 1
+        film_tiles = lane_items(self.width, self.height, kernel.pixels_per_item)
+        return film_queue_tiles(film_tiles, self.device.info.compute_units)
+
+    def image_args(self) -> list:
+        return [np.int32(self.pixel_tiles)]

@@ -3,11 +3,24 @@ from ``kernels/*.cl`` and run it over numpy arrays."""
 
 from __future__ import annotations
 
+import dataclasses
+import functools
+
 import numpy as np
 import pyopencl as cl
 
 from .device import Device, get_device
 from .program import build
+
+
+@functools.cache
+def unoptimised_device() -> Device:
+    """The default device compiling without optimisation (-cl-opt-disable), in its context:
+    for tests that only build, or whose scalar references need not be fast. The optimiser
+    changes no bit (FP_CONTRACT off, no fast-math: tests/test_lanes.py checks it on rendered
+    images), and a cold build takes about 1.5 s less (cornell_caustic's scalar path.cl: 2.6 ->
+    1.6 s to build, 1.4 -> 0.9 s to its first image)."""
+    return dataclasses.replace(get_device(), programs={}, extra_build_options=("-cl-opt-disable",))
 
 
 def launch(

@@ -5,7 +5,6 @@ lane-by-lane vertices) renders the same image bit for bit."""
 from __future__ import annotations
 
 import dataclasses
-import functools
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +17,7 @@ from clrender.device_scene import is_glossy, is_lambert, is_specular, upload
 from clrender.methods import make_renderer
 from clrender.methods import path as path_method
 from clrender.pocl_target import stored_cpu
-from clrender.testing import run_kernel
+from clrender.testing import run_kernel, unoptimised_device
 
 REPO = Path(__file__).resolve().parents[1]
 REQUIRES = ["lanes.cl"]
@@ -432,14 +431,10 @@ WIDTHS_8 = (1, 8)
 ALL_WIDTHS = (1, 8, 16)
 
 
-@functools.cache
 def reference_device() -> Device:
-    """The test device compiling without optimisation (-cl-opt-disable), in its context: the
-    scalar references these tests compare the lanes with. The optimiser changes no bit
-    (FP_CONTRACT off, no fast-math: test_unoptimised_scalar_references_give_the_optimised_bits),
-    and a cold build of the scalar kernel takes about 1.5 s less (cornell_caustic's path.cl:
-    2.6 -> 1.6 s to build, 1.4 -> 0.9 s to its first image; each of these tests builds one)."""
-    return dataclasses.replace(get_device(), programs={}, extra_build_options=("-cl-opt-disable",))
+    """The test device compiling without optimisation (clrender.testing.unoptimised_device):
+    the scalar references these tests compare the lanes with (each of them builds one)."""
+    return unoptimised_device()
 
 
 def scalar_reference(scene: clrender.Scene, method: str = "path"):

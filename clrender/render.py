@@ -93,6 +93,10 @@ class ImageKernel:
         return self.name if self.pixels_per_item == 1 else f"{self.name}, {self.pixels_per_item} lanes"
 
 
+# Work-items a work-group of a lane kernel holds (kernels of one pixel a work-item: LOCAL_SIZE).
+LANE_GROUP = 4
+
+
 def lane_items(width: int, height: int, lanes: int, tiles: int = 1) -> int:
     """Work-items of a film for kernels of `lanes` pixels each: one a pixel, else one a tile
     of kernels/lanes.cl's lane_tile_pixels (4 x 4 at 16 lanes, 4 x 2 at 8), or a run of
@@ -187,9 +191,11 @@ class Renderer:
         kernel = self.image_kernel
         self.pixel_tiles = self.queue_tiles()
         self.work_items = lane_items(cam.width, cam.height, kernel.pixels_per_item, self.pixel_tiles)
-        # A work-group of LOCAL_SIZE tiles of pixels at the longest queue, whatever the film's
-        # queue length: PoCL compiles a kernel again for every new local size.
-        self.local_size = (max(1, LOCAL_SIZE // kernel.pixel_tiles),)
+        # Work-groups of LOCAL_SIZE pixels, or of LANE_GROUP work-items where a work-item renders
+        # lanes, whatever the film or queue length: PoCL compiles a kernel again for every new
+        # local size. (Lane kernels at 64 items a group left small films to one core: a 32 x 32
+        # Whitted film at 16 lanes was one work-group; at 4 items, 0.58 of the time.)
+        self.local_size = (LOCAL_SIZE if kernel.pixels_per_item == 1 else LANE_GROUP,)
         self.global_size = (-(-self.work_items // self.local_size[0]) * self.local_size[0],)
         self._warm = False
         self.stats = self.new_stats()

@@ -17,6 +17,7 @@ from clrender.device_scene import is_glossy, is_lambert, is_specular, upload
 from clrender.methods import make_renderer
 from clrender.methods import path as path_method
 from clrender.pocl_target import stored_cpu
+from clrender.render import LANE_GROUP
 from clrender.testing import run_kernel, unoptimised_device
 
 REPO = Path(__file__).resolve().parents[1]
@@ -554,8 +555,9 @@ def test_pixel_queue_gives_every_pixel_its_samples(monkeypatch, lanes: int, tile
 def test_small_films_keep_every_compute_unit_busy(units: int) -> None:
     """film_queue_tiles: the longest queue (up to PIXEL_TILES) whose work-groups still number
     GROUPS_PER_UNIT per compute unit, else one tile a work-item; so a 32 x 32 film at 16 lanes
-    (64 tiles: at 16 a work-item, one work-group of 4) gives two cores 8 work-groups."""
-    per_group = 64 // path_method.PIXEL_TILES  # LOCAL_SIZE's items at the longest queue
+    (64 tiles: at 16 a work-item, one work-group of 4) gives two cores 8 work-groups. Lane
+    kernels without the queue (Whitted's) take LANE_GROUP work-items a group too."""
+    per_group = LANE_GROUP
     wanted = path_method.GROUPS_PER_UNIT * units
 
     def groups(film_tiles: int, tiles: int) -> int:
@@ -571,6 +573,9 @@ def test_small_films_keep_every_compute_unit_busy(units: int) -> None:
     r = make_renderer(sized(REPO / "scenes/cornell.toml", 32, 32), "path", lanes=16)
     if r.device.info.compute_units == 2:
         assert r.pixel_tiles == 2 and r.global_size[0] // r.local_size[0] == 8
+    # Whitted's camera packets, one tile a work-item: 64 work-items, 16 work-groups (not one of 64).
+    w = make_renderer(sized(REPO / "scenes/cornell_whitted.toml", 32, 32), "whitted", lanes=16)
+    assert w.local_size == (LANE_GROUP,) and w.global_size[0] // w.local_size[0] == 16
 
 
 def test_two_sided_materials() -> None:

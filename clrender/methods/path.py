@@ -7,8 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..device_scene import LIGHT_AREA_TRIANGLES, LIGHT_KIND, LOCAL_SIZE, is_glossy, is_lambert, is_specular
-from ..render import ImageKernel, LaneRenderer, lane_items
+from ..device_scene import LIGHT_AREA_TRIANGLES, LIGHT_KIND, is_glossy, is_lambert, is_specular
+from ..render import LANE_GROUP, ImageKernel, LaneRenderer, lane_items
 from ..scene import Settings
 
 # Each work-item works through up to PIXEL_TILES tiles of lanes in a row (kernels/lanes.cl's
@@ -22,12 +22,11 @@ GROUPS_PER_UNIT = 4
 def film_queue_tiles(film_tiles: int, compute_units: int) -> int:
     """Tiles a work-item of the pixel queue takes on a film of `film_tiles` tiles: the most, up
     to PIXEL_TILES, that still give every compute unit GROUPS_PER_UNIT work-groups (of
-    LOCAL_SIZE / PIXEL_TILES items), else 1. At 16 tiles a 32 x 32 film was one work-group of 4
+    LANE_GROUP items), else 1. At 16 tiles a 32 x 32 film was one work-group of 4
     items: one core of two did all the work (2 tiles: 8 groups, 0.61-0.64 of the time)."""
-    items_per_group = max(1, LOCAL_SIZE // PIXEL_TILES)
     wanted = GROUPS_PER_UNIT * max(1, compute_units)
     for tiles in range(PIXEL_TILES, 1, -1):
-        if -(-queue_items(film_tiles, tiles) // items_per_group) >= wanted:
+        if -(-queue_items(film_tiles, tiles) // LANE_GROUP) >= wanted:
             return tiles
     return 1
 

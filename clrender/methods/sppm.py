@@ -84,16 +84,9 @@ class SPPMRenderer(LaneRenderer, PhotonPassRenderer):
         """One SPPM iteration: visible points, a photon pass, the per-pixel update."""
         q, s = self.device.queue, self.settings
         it = self.iterations
-        launch_items(
-            q,
-            self.kernel,
-            self.work_items,
-            *self.dscene.args,
-            *self.film_args(it * self.camera_samples, self.camera_samples, seed, True, 1 << 20),
-            *self.vp,
-            self.vp_mat,
-            self.vp_tex,
-        )
+        film = self.film_args(it * self.camera_samples, self.camera_samples, seed, True, 1 << 20)
+        self.kernel.set_args(*self.dscene.args, *film, *self.vp, self.vp_mat, self.vp_tex)
+        cl.enqueue_nd_range_kernel(q, self.kernel, self.global_size, self.local_size)  # (Renderer's work-groups)
         recs, st = self.photon_pass(seed, {"global": MASK_CAUSTIC | MASK_INDIRECT}, first_path=self.emitted)
         rec = recs["global"]
         if it == 0:

@@ -176,8 +176,8 @@ class Device:
     # The CPU PoCL 3.0 was told to compile for where its LLVM 14 did not know the host's
     # (pocl_target.name_known_cpu), else None.
     target_cpu: str | None = None
-    # Compiler options added to every build (tests/test_lanes.py compiles its scalar references
-    # with -cl-opt-disable on a copy of the device that shares its context).
+    # Compiler options added to every build (clrender.testing.unoptimised_device: -cl-opt-disable
+    # on a copy of the device that shares its context).
     extra_build_options: tuple[str, ...] = ()
 
     @property

@@ -396,7 +396,7 @@ inline void film_lanes_store(__global float4* sum, __global float4* comp, const 
 }
 
 // A pixel queue (PIXEL_QUEUE): a work-item of `tiles` tiles in a row (a kernel argument:
-// clrender/methods/path.py queue_tiles, fewer where a small film would leave cores idle) starts
+// clrender/methods/path.py film_queue_tiles, fewer where a small film would leave cores idle) starts
 // its lanes on the first tile's pixels, and a lane whose pixel has all its samples takes the
 // next pixel of the others, in lane order, its sums handed back to the film and the new pixel's
 // read. Lanes would otherwise wait for the slowest pixel of their tile: 64 spp of Mitsuba's
@@ -412,8 +412,7 @@ inline PixelQueue pixel_queue(int item, int tiles) {
     return q;
 }
 
-// film_order's runs stay 16 tiles long (a work-group of 4 items holds four runs from four
-// stripes, as without the queue).
+// film_order's runs stay 16 tiles long (16 / tiles work-items), whatever the queue's length.
 inline int pixel_run(int tiles) { return tiles < 16 ? 16 / tiles : 1; }
 
 // The pixel of slot s of the queue (lane_tile_pixels' layout), width * height past the film.

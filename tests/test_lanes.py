@@ -12,7 +12,7 @@ import pytest
 
 import clrender
 from clrender import device as device_module
-from clrender.device import Device, cpu_lanes, get_device
+from clrender.device import cpu_lanes, get_device
 from clrender.device_scene import is_glossy, is_lambert, is_specular, upload
 from clrender.methods import make_renderer
 from clrender.methods import path as path_method
@@ -432,27 +432,22 @@ WIDTHS_8 = (1, 8)
 ALL_WIDTHS = (1, 8, 16)
 
 
-def reference_device() -> Device:
-    """The test device compiling without optimisation (clrender.testing.unoptimised_device):
-    the scalar references these tests compare the lanes with (each of them builds one)."""
-    return unoptimised_device()
-
-
 def scalar_reference(scene: clrender.Scene, method: str = "path"):
-    """The method's scalar kernel on reference_device."""
-    return make_renderer(scene, method, lanes=1, device=reference_device())
+    """The method's scalar kernel compiled without optimisation (clrender.testing.unoptimised_device):
+    the reference these tests compare the lanes with (each of them builds one)."""
+    return make_renderer(scene, method, lanes=1, device=unoptimised_device())
 
 
 def renderers(scene: clrender.Scene, *, widths=ALL_WIDTHS) -> list:
     """The path tracer at each width, all on one device scene (the first renders in scalar form,
-    from reference_device where it is width 1)."""
+    from scalar_reference where it is width 1)."""
     first = scalar_reference(scene) if widths[0] == 1 else make_renderer(scene, "path", lanes=widths[0])
     return [first, *(make_renderer(scene, "path", lanes=w, device_scene=first.dscene) for w in widths[1:])]
 
 
 @pytest.mark.parametrize("name", ["scenes/cornell_caustic.toml", "tests/data/mitsuba/conductors.xml"])
 def test_unoptimised_scalar_references_give_the_optimised_bits(name: str) -> None:
-    """reference_device's scalar kernel renders the optimised scalar kernel's image and ray
+    """scalar_reference's unoptimised kernel renders the optimised scalar kernel's image and ray
     count (glass, mirrors, rough and smooth conductors, plastics), and so does 16 lanes."""
     path = REPO / name
     scene = clrender.load(path, defines={"res": "24"}) if path.suffix == ".xml" else sized(path, 23, 17)

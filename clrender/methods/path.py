@@ -26,14 +26,10 @@ def film_queue_tiles(film_tiles: int, compute_units: int) -> int:
     items: one core of two did all the work (2 tiles: 8 groups, 0.61-0.64 of the time)."""
     wanted = GROUPS_PER_UNIT * max(1, compute_units)
     for tiles in range(PIXEL_TILES, 1, -1):
-        if -(-queue_items(film_tiles, tiles) // LANE_GROUP) >= wanted:
+        items = -(-film_tiles // tiles)
+        if -(-items // LANE_GROUP) >= wanted:
             return tiles
     return 1
-
-
-def queue_items(film_tiles: int, tiles: int) -> int:
-    """Work-items of a pixel queue of `tiles` tiles on a film of `film_tiles`."""
-    return -(-film_tiles // tiles)
 
 
 def lambert_lanes(dscene) -> bool:

@@ -26,6 +26,8 @@ from .render import Renderer, RenderStats
 from .scene import PHOTON_FILTERS, Settings
 
 GRID_ENTRY = "photon_grid.cl"
+SPACING_ENTRY = "photon_spacing.cl"
+SPACING_KEEP_MAX = 16  # kernels/photon_spacing.cl
 PHOTON_DIRECT, PHOTON_CAUSTIC, PHOTON_INDIRECT = 0, 1, 2  # kernels/photon_grid.cl
 MASK_DIRECT, MASK_CAUSTIC, MASK_INDIRECT = 1 << PHOTON_DIRECT, 1 << PHOTON_CAUSTIC, 1 << PHOTON_INDIRECT
 RECORD_BYTES = 28  # 3 floats position, 4 halfs flux + type, octahedral direction and normal (2 uints)
@@ -121,16 +123,17 @@ class PhotonMap:
 
 class GridBuilder:
     """Device primitives for photon maps: exclusive scans, a stable radix sort of (key, value)
-    pairs, and grid builds from unsorted records."""
+    pairs, grid builds from unsorted records, and the photons' spacing (kth_nearest)."""
 
     def __init__(self, device: Device | None = None) -> None:
         self.device = device or get_device()
-        self.program = build(self.device, [GRID_ENTRY], {})
+        self.program = build(self.device, [GRID_ENTRY, SPACING_ENTRY], {})
         self.queue = self.device.queue
         k = self.program.kernel
         self.k_keys, self.k_hist, self.k_scatter = k("grid_keys"), k("radix_histogram"), k("radix_scatter")
         self.k_sums, self.k_apply = k("scan_sums"), k("scan_apply")
         self.k_starts, self.k_reorder = k("grid_starts"), k("grid_reorder")
+        self.k_gather, self.k_kth = k("spacing_gather"), k("spacing_kth")
         # Parallel blocks of the radix sort: many work-items for a GPU, a few per core on a CPU.
         cu = self.device.info.compute_units
         self.radix_items = 8 * cu if self.device.is_cpu else 16384
@@ -187,6 +190,25 @@ class GridBuilder:
             )
             src, dst = dst, src
         return src
+
+    def kth_nearest(self, pos: cl.Buffer, pick: np.ndarray, queries: np.ndarray, keep: int) -> np.ndarray:
+        """Among the photons ``pick`` of the records ``pos`` (3 floats each), the keep-th smallest
+        squared distance (float32, as kernels/photon_spacing.cl rounds it) from each query (an
+        index into ``pick``) to them, the query itself included at distance 0."""
+        n, nq = len(pick), len(queries)
+        if not 1 <= keep <= min(n, SPACING_KEEP_MAX) or nq == 0:
+            raise ValueError(f"kth_nearest: keep {keep} of {n} points (at most {SPACING_KEEP_MAX}), {nq} queries")
+        ctx, q = self.device.context, self.queue
+        flags = _MF.READ_ONLY | _MF.COPY_HOST_PTR
+        pick_buf = cl.Buffer(ctx, flags, hostbuf=np.ascontiguousarray(pick, np.int32))
+        query_buf = cl.Buffer(ctx, flags, hostbuf=np.ascontiguousarray(queries, np.int32))
+        padded = -(-n // 4) * 4  # whole steps of four points
+        coords, kth = photon_buffer(ctx, 12 * padded), photon_buffer(ctx, 4 * nq)
+        launch_items(q, self.k_gather, padded, pos, pick_buf, np.int32(n), np.int32(padded), coords)
+        launch_items(q, self.k_kth, nq, coords, np.int32(padded), query_buf, np.int32(nq), np.int32(keep), kth)
+        out = np.empty(nq, np.float32)
+        cl.enqueue_copy(q, out, kth)
+        return out
 
     def build(
         self,
@@ -605,44 +627,30 @@ def density_radius(area: float, count: int, neighbours: int, fallback: float) ->
     return math.sqrt(neighbours * area / (math.pi * count))
 
 
-def neighbour_radius(positions: np.ndarray, neighbours: int, fallback: float, queries: int = 2048) -> float:
-    """The radius holding ``neighbours`` photons around a typical photon, from the photons' own
-    spacing where they landed.
+def neighbour_radius(
+    grid: GridBuilder, pos: cl.Buffer, count: int, neighbours: int, fallback: float, queries: int = 2048
+) -> float:
+    """The radius holding ``neighbours`` photons around a typical photon, from the spacing of
+    the ``count`` photons whose positions are ``pos`` (records of 3 floats) where they landed.
 
     Unlike :func:`density_radius`, which spreads them over all the scene's area, this sees
     where they are: smallpt's walls are spheres of radius 1e5 whose area (1.3e11) lies nearly
     all outside the room the photons stay in, and the even-spread radius came out 40 times the
     room (half the indirect light lost at the disk's edges, 27 s of lookups). The median over
     ``queries`` sampled photons of the distance to their NEAREST-th neighbour among a random
-    subset, scaled as a surface density: r grows as sqrt(photons held / density).
-    Sampling is seeded, so the radius is repeatable."""
-    count = len(positions)
+    subset, scaled as a surface density: r grows as sqrt(photons held / density). The distances
+    are the device's (GridBuilder.kth_nearest; in numpy they had taken half of a 128 x 128
+    photon render). Sampling is seeded, so the radius is repeatable."""
     if count <= neighbours:
         return fallback
     rng = np.random.default_rng(0x5EED)
     subset = min(count, 16384)
     nearest = min(8, subset - 1)
-    pts = positions[rng.choice(count, subset, replace=False)].astype(np.float64)
-    q = pts[rng.choice(subset, min(queries, subset), replace=False)]
-    radii = []
-    px, py, pz = pts.T.copy()
-    rows = 256
-    d2_rows, step_rows = np.empty((rows, subset)), np.empty((rows, subset))  # reused: no fresh pages to fault in
-    for first in range(0, len(q), rows):
-        # (dx^2 + dy^2) + dz^2 axis by axis, in place: the bits of summing the squared
-        # differences over the last axis, without its (n, m, 3) temporaries and slow 3-element
-        # reduction (2048 x 16384 pairs: 0.81 -> 0.10 s, AMD EPYC Zen 5).
-        chunk = q[first : first + rows]
-        d2, step = d2_rows[: len(chunk)], step_rows[: len(chunk)]
-        np.subtract.outer(chunk[:, 0], px, out=d2)
-        d2 *= d2
-        for axis, p in ((1, py), (2, pz)):
-            np.subtract.outer(chunk[:, axis], p, out=step)
-            step *= step
-            d2 += step
-        d2.partition(nearest, axis=1)
-        radii.append(np.sqrt(d2[:, nearest]))  # [:, 0] is the query itself
-    return float(np.median(np.concatenate(radii))) * math.sqrt(neighbours * subset / (nearest * count))
+    pick = rng.choice(count, subset, replace=False)
+    q = rng.choice(subset, min(queries, subset), replace=False)
+    kth = grid.kth_nearest(pos, pick, q, nearest + 1)  # [0] of a query's is the query itself
+    radii = np.sqrt(kth.astype(np.float64))
+    return float(np.median(radii)) * math.sqrt(neighbours * subset / (nearest * count))
 
 
 @dataclass
@@ -739,14 +747,12 @@ class PhotonPassRenderer(Renderer):
     def auto_radius(self, rec: Records, neighbours: int) -> float:
         """A lookup radius holding about ``neighbours`` of ``rec``'s photons where they lie:
         the smaller of the even-spread estimate over the scene's area and the photons' own
-        spacing (neighbour_radius), which only the positions read back can tell."""
+        spacing (neighbour_radius), which only the positions can tell."""
         fallback = 0.01 * float(np.linalg.norm(self.tracer.hi - self.tracer.lo))
         spread = density_radius(self.area, rec.count, neighbours, fallback)
         if rec.count <= neighbours:
             return spread
-        pos = np.empty((rec.count, 3), np.float32)
-        cl.enqueue_copy(self.device.queue, pos, rec.pos)
-        return min(spread, neighbour_radius(pos, neighbours, fallback))
+        return min(spread, neighbour_radius(self.grid, rec.pos, rec.count, neighbours, fallback))
 
     def photon_pass(self, seed: int, masks: dict[str, int], first_path: int = 0) -> tuple[dict, PhotonPassStats]:
         """A photon pass with the settings' limits (photons, photons_stored, photons_escaped),

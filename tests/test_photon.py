@@ -454,13 +454,53 @@ def test_automatic_radius_follows_where_the_photons_are():
         assert abs(mean / path - 1) < 0.03, (method, mean, path)
 
 
-def test_neighbour_radius_of_a_uniform_patch():
+def test_neighbour_radius_of_a_uniform_patch(device, grid):
     """Photons uniform on a unit square: the radius holding k of them is sqrt(k / (pi n))."""
     from clrender.photon_map import neighbour_radius
 
     rng = np.random.default_rng(3)
     for n, k in ((50_000, 40), (300_000, 12), (2000, 40)):
-        pts = np.c_[rng.uniform(size=(n, 2)), np.zeros(n)]
+        pts = np.c_[rng.uniform(size=(n, 2)), np.zeros(n)].astype(np.float32)
         expected = math.sqrt(k / (math.pi * n))
-        assert abs(neighbour_radius(pts, k, 1.0) / expected - 1) < 0.1
-    assert neighbour_radius(np.zeros((5, 3)), 40, 0.7) == 0.7  # too few photons: the fallback
+        assert abs(neighbour_radius(grid, _dev(device, pts), n, k, 1.0) / expected - 1) < 0.1
+    assert neighbour_radius(grid, _dev(device, np.zeros((5, 3), np.float32)), 5, 40, 0.7) == 0.7  # the fallback
+
+
+def kth_nearest_reference(pts: np.ndarray, pick: np.ndarray, queries: np.ndarray, keep: int) -> np.ndarray:
+    """numpy's float32 ((dx^2 + dy^2) + dz^2) from each query to every picked point, keep-th smallest."""
+    rows = pts[pick]
+    diff = rows[queries][:, None, :] - rows[None, :, :]
+    with np.errstate(over="ignore"):
+        sq = diff * diff
+        d2 = (sq[..., 0] + sq[..., 1]) + sq[..., 2]
+    return np.sort(d2, axis=1)[:, keep - 1]
+
+
+@pytest.mark.parametrize("keep", [1, 2, 9, 16])
+def test_kth_nearest_matches_numpy(device, grid, keep):
+    """kernels/photon_spacing.cl against numpy, bit for bit: random photons, a random subset,
+    queries among it (the query itself at distance 0), and the hard cases: coincident photons
+    (ties at distance 0 and beyond), a subset of exactly `keep` points, one query, points far
+    from the origin (the differences cancel digits) and overflowing squares (infinite distances)."""
+    rng = np.random.default_rng(100 + keep)
+    pts = rng.normal(size=(3000, 3)).astype(np.float32)
+    pts[100:140] = pts[7]  # 41 photons in one place
+    pts[200:260] = (pts[200:260] * 1e-3 + 1e4).astype(np.float32)  # far out, close together
+    pts[300:303] = np.float32(3e19)  # squares overflow float32
+    cases = [
+        (rng.choice(3000, 1200, replace=False), None),
+        (np.r_[np.arange(100, 140), 7, rng.choice(np.arange(200, 3000), 400, replace=False)], None),
+        (np.arange(200, 260), None),
+        (np.r_[300, 301, 302, rng.choice(3000, keep + 20, replace=False)], None),
+        (rng.choice(3000, keep, replace=False), 1),
+    ]
+    buf = _dev(device, pts)
+    for pick, nq in cases:
+        queries = rng.choice(len(pick), nq or min(len(pick), 300), replace=False)
+        got = grid.kth_nearest(buf, pick, queries, keep)
+        want = kth_nearest_reference(pts, pick, queries, keep)
+        assert got.view(np.uint32).tolist() == want.view(np.uint32).tolist()
+    with pytest.raises(ValueError, match="keep"):
+        grid.kth_nearest(buf, np.arange(5), np.arange(2), 6)
+    with pytest.raises(ValueError, match="keep"):
+        grid.kth_nearest(buf, np.arange(40), np.arange(2), 17)

@@ -3,6 +3,12 @@ from another git revision, in one process, same scenes and seeds.
 
     python benchmarks/ab_kernel.py --rev f7dd5a2 --files bvh.cl \
         --case cornell_whitted:path:16 --case spheres:whitted:64 [--repeats 21] [--width 256]
+    AB_ALLOW=/tmp/mp/d python benchmarks/ab_kernel.py --rev cb53d39 --files packet.cl \
+        --case /tmp/mp/d/docs/scenes/bsdf_roughplastic_beckmann.xml:path:16 --width 192
+
+A case's scene is a name under scenes/ or a scene file's path (AB_ALLOW: the folders,
+colon-separated, its files may come from, as for ab_commits.py). Only the kernels differ: the
+two sides share the Python code, so the files taken from --rev must read today's buffers.
 
 Prints, per case, the median seconds of each side, the speed ratio (new/old > 1: today's is
 faster) and how many pixels differ by more than 1e-6.
@@ -12,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import shutil
 import statistics
 import subprocess
@@ -45,19 +52,30 @@ def use(folder: Path | None, original=program.kernel_dir) -> None:
     program._read.cache_clear()
 
 
+def load_scene(name: str) -> clrender.Scene:
+    """A bundled scene by name, or a scene file (its folders allowed by AB_ALLOW)."""
+    path = Path(name)
+    if path.suffix not in (".toml", ".xml"):
+        return clrender.load(REPO / "scenes" / f"{name}.toml")
+    allow = [Path(p) for p in os.environ.get("AB_ALLOW", "").split(":") if p]
+    return clrender.load(path, **({"allow_paths": allow} if allow else {}))
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--rev", required=True)
     p.add_argument("--files", required=True, help="comma-separated kernel files to take from --rev")
-    p.add_argument("--case", action="append", required=True, help="scene:method:spp (scene under scenes/)")
+    p.add_argument(
+        "--case", action="append", required=True, help="scene:method:spp (a name under scenes/ or a scene file)"
+    )
     p.add_argument("--repeats", type=int, default=21)
     p.add_argument("--width", type=int, default=256)
     args = p.parse_args()
     old = kernels_with(args.rev, args.files.split(","))
     print(f"{'case':34s} {'old s':>7s} {'new s':>7s} {'new/old speed':>13s} {'pixels differ':>13s}")
     for case in args.case:
-        name, method, spp = case.split(":")
-        scene = clrender.load(REPO / "scenes" / f"{name}.toml")
+        name, method, spp = case.rsplit(":", 2)
+        scene = load_scene(name)
         height = round(args.width * scene.camera.height / scene.camera.width)
         scene = dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, width=args.width, height=height))
         renderers = {}

@@ -2,7 +2,7 @@
 // pairs (facts.md: the usual GPU structure for radius queries), and its lookups.
 //
 //   1. grid_keys: every photon's cell (floor of (p - origin) / cell) hashed to a bucket of a
-//      power-of-two table; the pairs (bucket, index).
+//      power-of-two table, by blocks of 4 x 4 x 4 cells (grid_bucket); the pairs (bucket, index).
 //   2. radix_histogram / radix_scatter: a stable LSD radix sort of the pairs, 4 bits a pass.
 //      Each work-item owns one block of the array: it counts the block's digits, the counts of
 //      all blocks (digit-major) are prefix-summed, and it scatters its block in order, so the
@@ -99,8 +99,16 @@ inline int3 grid_cell(float3 origin, float inv_cell, float3 p) {
     return convert_int3(c);
 }
 
+// A cell's bucket: the hash of its block of 4 x 4 x 4 cells, then the cell's place in the block
+// (x fastest), so the buckets of neighbouring cells, whose photons a lookup reads together, lie
+// side by side in the start table and their photons side by side in the sorted records.
+// Tables have at least 2^10 buckets (photon_map.py MIN_TABLE_BITS), so no two cells of a block
+// share one. (Cells as uint: a negative coordinate wraps, the same way in builds and lookups.)
 inline uint grid_bucket(int3 c, uint mask) {
-    return hash_u32((uint)c.x ^ hash_u32((uint)c.y ^ hash_u32((uint)c.z * 0x9e3779b9u))) & mask;
+    uint3 u = as_uint3(c);
+    uint3 b = u >> 2u, l = u & 3u;
+    uint block = hash_u32(b.x ^ hash_u32(b.y ^ hash_u32(b.z * 0x9e3779b9u)));
+    return ((block << 6) | (l.z << 4) | (l.y << 2) | l.x) & mask;
 }
 
 inline float photon_dist2(float3 a, float3 b) {

@@ -466,6 +466,40 @@ def test_neighbour_radius_of_a_uniform_patch(device, grid):
     assert neighbour_radius(grid, _dev(device, np.zeros((5, 3), np.float32)), 5, 40, 0.7) == 0.7  # the fallback
 
 
+BUCKET_SRC = """
+__kernel void buckets_of(__global const int4* cells, int n, uint mask, __global uint* out) {
+    int i = get_global_id(0);
+    if (i < n) out[i] = grid_bucket(cells[i].xyz, mask);
+}
+"""
+
+
+@pytest.mark.parametrize("bits", [10, 16])
+def test_grid_bucket_keeps_a_block_of_cells_side_by_side(device, bits):
+    """kernels/photon_grid.cl grid_bucket: the 64 cells of a 4 x 4 x 4 block (negative and huge
+    coordinates included) take 64 consecutive buckets from a multiple of 64, x fastest, and
+    different blocks spread over the table."""
+    from clrender.program import build
+
+    rng = np.random.default_rng(bits)
+    corners = np.r_[rng.integers(-(2**29), 2**29, (40, 3)), [[0, 0, 0], [-4, -4, -4], [2**30 - 4, -(2**30), 8]]]
+    corners -= corners % 4  # block-aligned
+    local = np.stack(np.meshgrid(np.arange(4), np.arange(4), np.arange(4), indexing="ij"), -1).reshape(-1, 3)
+    cells = (corners[:, None, :] + local[None, :, :]).reshape(-1, 3)
+    rows = np.zeros((len(cells), 4), np.int32)
+    rows[:, :3] = cells
+    kernel = build(device, ["photon_grid.cl"], {}, extra_source=BUCKET_SRC).kernel("buckets_of")
+    out = np.empty(len(cells), np.uint32)
+    buf = _dev(device, out)
+    kernel(device.queue, (len(cells),), None, _dev(device, rows), np.int32(len(cells)), np.uint32(2**bits - 1), buf)
+    cl.enqueue_copy(device.queue, out, buf)
+    b = out.reshape(len(corners), 64).astype(np.int64)
+    offset = local[:, 0] + 4 * local[:, 1] + 16 * local[:, 2]
+    assert (b[:, :1] % 64 == 0).all() and (b - b[:, :1] == offset[None, :]).all()
+    slots = 2**bits // 64  # blocks spread over the table's slots of 64 like random picks
+    assert len(np.unique(b[:, 0])) >= 0.8 * min(slots, len(corners))
+
+
 def kth_nearest_reference(pts: np.ndarray, pick: np.ndarray, queries: np.ndarray, keep: int) -> np.ndarray:
     """numpy's float32 ((dx^2 + dy^2) + dz^2) from each query to every picked point, keep-th smallest."""
     rows = pts[pick]

@@ -202,7 +202,7 @@ def noise_and_bias(scene, metric: Metric, method: str, configs: list[dict], titl
     for cfg in configs:
         spp = cfg.pop("spp")
         s = dataclasses.replace(scene, settings=dataclasses.replace(scene.settings, **cfg))
-        r = cls(s, method)
+        r = cls(s)
         r.warm_up()
         t0 = time.perf_counter()
         a = r.render(spp=spp, seed=1)

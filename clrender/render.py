@@ -226,6 +226,10 @@ class Renderer:
 
     def launch(self, start: int, count: int, seed: int, jitter: bool, spp_total: int) -> None:
         """Enqueue samples start .. start + count - 1 of every pixel into the film."""
+        self.enqueue_image(start, count, seed, jitter, spp_total)
+
+    def enqueue_image(self, start: int, count: int, seed: int, jitter: bool, spp_total: int) -> None:
+        """One launch of the image kernel over the film, on the renderer's work-groups."""
         args = self.film_args(start, count, seed, jitter, spp_total)
         self.kernel.set_args(*self.dscene.args, *args, *self.image_args())
         cl.enqueue_nd_range_kernel(self.device.queue, self.kernel, self.global_size, self.local_size)

@@ -73,6 +73,10 @@ class SPPMRenderer(LaneRenderer, PhotonPassRenderer):
         self.prepare(0)
         self.iterate(0)
 
+    def image_args(self) -> list:
+        """The camera pass writes each pixel's visible point."""
+        return [*self.vp, self.vp_mat, self.vp_tex]
+
     def launch(self, start: int, count: int, seed: int, jitter: bool, spp_total: int) -> None:
         """Iterations start .. start + count - 1 (they follow the ones done)."""
         if start != self.iterations:
@@ -84,9 +88,7 @@ class SPPMRenderer(LaneRenderer, PhotonPassRenderer):
         """One SPPM iteration: visible points, a photon pass, the per-pixel update."""
         q, s = self.device.queue, self.settings
         it = self.iterations
-        film = self.film_args(it * self.camera_samples, self.camera_samples, seed, True, 1 << 20)
-        self.kernel.set_args(*self.dscene.args, *film, *self.vp, self.vp_mat, self.vp_tex)
-        cl.enqueue_nd_range_kernel(q, self.kernel, self.global_size, self.local_size)  # (Renderer's work-groups)
+        self.enqueue_image(it * self.camera_samples, self.camera_samples, seed, True, 1 << 20)  # visible points
         recs, st = self.photon_pass(seed, {"global": MASK_CAUSTIC | MASK_INDIRECT}, first_path=self.emitted)
         rec = recs["global"]
         if it == 0:

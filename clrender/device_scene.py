@@ -288,6 +288,23 @@ def _swept_boxes(scene: Scene, points: np.ndarray, motion_ids: np.ndarray, radiu
     return _outward(lo - r, hi + r)
 
 
+def corner_bounds(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-primitive box of points (N, K, 3): the corners' elementwise min and max, K - 1
+    np.minimum / np.maximum calls over whole columns (numpy's reduction over the middle axis took
+    7x as long: 0.096 against 0.014 s for 1M triangles, AMD EPYC Zen 5). Exact, NaN kept as min
+    and max keep it."""
+    lo, hi = points[:, 0], points[:, 0]
+    for k in range(1, points.shape[1]):
+        lo, hi = np.minimum(lo, points[:, k]), np.maximum(hi, points[:, k])
+    return lo, hi
+
+
+def row_max(a: np.ndarray) -> np.ndarray:
+    """The largest of each row of a (N, 3) array, column by column (as corner_bounds, for the
+    same reason: 0.047 against 0.005 s for 1M rows)."""
+    return np.maximum(np.maximum(a[:, 0], a[:, 1]), a[:, 2])
+
+
 def degenerate_triangles(tri_pos: np.ndarray) -> np.ndarray:
     """(T,) mask of triangles with an exactly zero edge cross product: kernels/intersect.cl's
     triangle_degenerate, the same float64 differences and products (each correctly rounded,
@@ -417,7 +434,7 @@ def flatten(scene: Scene) -> SceneArrays:
     # Triangles of zero area never hit (kernels/intersect.cl): static ones stay out of the BVH.
     in_bvh = np.flatnonzero(~degenerate_triangles(tri_pos) | (tri_motion >= 0))
     if len(in_bvh):
-        lo, hi = tri_pos[in_bvh].min(axis=1), tri_pos[in_bvh].max(axis=1)
+        lo, hi = corner_bounds(tri_pos[in_bvh])
         tri_motion_in = tri_motion[in_bvh]
         moving = np.flatnonzero(tri_motion_in >= 0)
         if len(moving):
@@ -481,7 +498,7 @@ COINCIDENT_MARGIN = 2.0**-12
 
 def _margined(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Boxes grown by COINCIDENT_MARGIN times their largest coordinate magnitude."""
-    m = COINCIDENT_MARGIN * np.maximum(np.abs(lo), np.abs(hi)).max(axis=1, keepdims=True)
+    m = COINCIDENT_MARGIN * row_max(np.maximum(np.abs(lo), np.abs(hi)))[:, None]
     return lo - m, hi + m
 
 
@@ -500,9 +517,13 @@ def coincident_candidates(arrays: SceneArrays) -> tuple[np.ndarray, np.ndarray]:
     transmits = arrays.materials[:, 3, :3].max(axis=1) > 0
     n_tri, n_sph = len(arrays.tri_mat), len(arrays.sphere_mat)
     glass = np.concatenate([transmits[arrays.tri_mat], transmits[arrays.sphere_mat]])
+    if not glass.any():  # nothing to query (an opaque 1M-triangle mesh: 0.3 s of its load)
+        nowhere = np.zeros((n_sph, 3))
+        return np.zeros(n_tri, np.int32), _contact_rows(np.zeros(n_sph, bool), nowhere, nowhere)
     tri = arrays.tri_pos.astype(np.float64)
     c, r = arrays.spheres[:, :3].astype(np.float64), arrays.spheres[:, 3:].astype(np.float64)
-    lo, hi = _margined(np.concatenate([tri.min(axis=1), c - r]), np.concatenate([tri.max(axis=1), c + r]))
+    tri_lo, tri_hi = corner_bounds(tri)
+    lo, hi = _margined(np.concatenate([tri_lo, c - r]), np.concatenate([tri_hi, c + r]))
     if arrays.has_motion:  # everywhere: an unbounded box for every sphere
         contact_lo, contact_hi = np.full((n_sph, 3), -np.inf), np.full((n_sph, 3), np.inf)
         return glass[:n_tri].astype(np.int32), _contact_rows(glass[n_tri:], contact_lo, contact_hi)
@@ -520,7 +541,7 @@ def coincident_candidates(arrays: SceneArrays) -> tuple[np.ndarray, np.ndarray]:
     for n, w in zip(planes[:, :3], planes[:, 3], strict=True):
         # The margined box's distance range to the plane n.x = w, with the plane's own margin:
         # where it reaches the plane the whole box counts (no tighter box is kept for planes).
-        reach = half @ np.abs(n) + COINCIDENT_MARGIN * (abs(w) + np.abs(centre).max(axis=1))
+        reach = half @ np.abs(n) + COINCIDENT_MARGIN * (abs(w) + row_max(np.abs(centre)))
         touch = glass & (np.abs(centre @ n - w) <= reach)
         contact_lo[touch], contact_hi[touch] = lo[touch], hi[touch]
     near = np.all(contact_lo <= contact_hi, axis=1)

@@ -20,6 +20,7 @@ import pyopencl as cl
 import pytest
 
 import clrender
+from clrender import device_scene
 from clrender.device_scene import BVH_STACK, flatten, leaf_positions, pack_bvh, upload
 from clrender.program import assemble, build, define_options
 from clrender.scene import load_dict
@@ -811,6 +812,26 @@ def test_coincident_candidates_on_the_host():
     swept = flatten(load_dict({**base, "shapes": [moving, glass_quad, wall]}))
     assert contact(swept).all() and swept.tri_coincident.tolist() == [1, 1, 0, 0]
     np.testing.assert_array_equal(swept.sphere_contact[0, :, :3], [[-np.inf] * 3, [np.inf] * 3])
+    opaque_ball = {**glass_ball, "material": "wall"}
+    opaque = flatten(load_dict({**base, "shapes": [opaque_ball, {**glass_quad, "material": "wall"}, floor]}))
+    assert not contact(opaque).any() and opaque.tri_coincident.tolist() == [0, 0]
+    assert opaque.sphere_contact.shape == (1, 2, 4)
+
+
+def test_corner_bounds_and_row_max_equal_numpy_reductions():
+    """device_scene's column-wise bounds: numpy's min / max over the corners, exactly, with
+    infinities, NaN (kept, as min and max keep it) and signed zeros among random corners."""
+    rng = np.random.default_rng(5)
+    for dtype in (np.float32, np.float64):
+        pts = (rng.normal(size=(500, 3, 3)) * 10.0 ** rng.integers(-30, 30, (500, 1, 1))).astype(dtype)
+        pts[0, 1, 2], pts[1, 0, 0], pts[2, 2, 1], pts[3, :, 0] = np.inf, -np.inf, np.nan, [0.0, -0.0, 0.0]
+        lo, hi = device_scene.corner_bounds(pts)
+        np.testing.assert_array_equal(lo, pts.min(axis=1))
+        np.testing.assert_array_equal(hi, pts.max(axis=1))
+        assert lo.dtype == dtype and hi.shape == (500, 3)
+        np.testing.assert_array_equal(device_scene.row_max(pts[:, 0]), pts[:, 0].max(axis=1))
+    one = rng.normal(size=(7, 1, 3))
+    np.testing.assert_array_equal(device_scene.corner_bounds(one)[0], one[:, 0])
 
 
 # ------------------------------------------------------------------------------------------

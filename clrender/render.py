@@ -41,7 +41,12 @@ from .progressive import (
 from .scene import SAMPLERS, Scene, Settings
 from .validate import check_request
 
-PASS_SECONDS = 0.2  # target duration of one launch: no GPU watchdog, smooth progress
+PASS_SECONDS = 0.2  # target duration of one launch on a GPU: no watchdog trips, smooth progress
+# On CPU devices (no watchdog) about a second: a launch ends with a core idle while the other
+# finishes its last work-group, and with its lanes draining. 64 spp at 256 x 256, 0.2 against
+# 1.0 s (AMD EPYC Zen 5, 16 lanes): matpreview 22 passes against 6, 0.96 of the time, mesh_diffuse
+# 0.93, mesh_glass 0.90; the Cornell box, shapes and cornell_caustic even (4-7 passes either way).
+CPU_PASS_SECONDS = 1.0
 # Samples per launch of render_range: launches short enough that 32-bit device counters never
 # overflow and a killed worker loses little.
 RANGE_PASS_SPP = 16
@@ -304,6 +309,11 @@ class Renderer:
         q.finish()
         return counters
 
+    def pass_seconds(self) -> float:
+        """About how long one launch of render_progressive takes: PASS_SECONDS on GPUs,
+        CPU_PASS_SECONDS on CPU devices."""
+        return CPU_PASS_SECONDS if self.device.is_cpu else PASS_SECONDS
+
     def warm_up(self) -> float:
         """First launches compile for the pinned local size on PoCL; keep them out of timings.
         Returns the seconds it took (0 once warm)."""
@@ -362,7 +372,7 @@ class Renderer:
         checkpoint_every: float = 10.0,
         stop: Callable[[], bool] | None = None,
     ) -> np.ndarray:
-        """Sample passes of k spp each, k adapted so a launch takes about PASS_SECONDS, until
+        """Sample passes of k spp each, k adapted so a launch takes about pass_seconds(), until
         the first halt condition holds: ``spp`` samples per pixel in all, ``time_limit``
         seconds (over all sessions of a resumed render, each render's prepare() included),
         relative noise estimate (see :mod:`clrender.progressive`) at most ``noise`` (checked
@@ -470,9 +480,9 @@ class Renderer:
             session_rays += int(counters[0])
             done += count
             passes += 1
-            # Size the next launch from this one's time per spp: about PASS_SECONDS, at most 4x.
+            # Size the next launch from this one's time per spp: about pass_seconds, at most 4x.
             sec_per_spp = max(dt, 1e-6) / count
-            per_pass = max(1, min(4 * count, int(PASS_SECONDS / sec_per_spp)))
+            per_pass = max(1, min(4 * count, int(self.pass_seconds() / sec_per_spp)))
             now = time.perf_counter()
             if noise is not None and done >= 2 and now - noise_at >= 10 * noise_cost:
                 # Reading the film back costs time: at most ~10 % of the sampling time.

@@ -29,7 +29,7 @@ from clrender.progressive import (
     save_checkpoint,
     scene_hash,
 )
-from clrender.render import PASS_SECONDS, Renderer
+from clrender.render import CPU_PASS_SECONDS, PASS_SECONDS, Renderer
 
 REPO = Path(__file__).resolve().parents[1]
 CORNELL_WHITTED = REPO / "scenes" / "cornell_whitted.toml"
@@ -217,9 +217,10 @@ def test_progress_callback_and_pass_sizes() -> None:
     assert spp == sorted(set(spp)) and spp[-1] == 300 and len(spp) == r.stats.passes > 2
     assert all(p.target == 300 and p.pixels == 64 * 64 and p.samples_per_second > 0 for p in reports)
     assert all(a.elapsed <= b.elapsed for a, b in zip(reports, reports[1:], strict=False))
-    # Launches are sized to about PASS_SECONDS; the median is robust to a loaded machine.
+    # Launches are sized to about pass_seconds(); the median is robust to a loaded machine.
     durations = np.diff(stamps)
-    assert np.median(durations) < 2.5 * PASS_SECONDS, durations
+    assert r.pass_seconds() == (CPU_PASS_SECONDS if r.device.is_cpu else PASS_SECONDS)
+    assert np.median(durations) < 2.5 * r.pass_seconds(), durations
     legacy = []
     r.render(20, 0, progress=lambda done, target: legacy.append((done, target)))
     assert legacy[-1] == (20, 20) and [d for d, _ in legacy] == sorted({d for d, _ in legacy})

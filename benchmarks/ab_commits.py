@@ -45,8 +45,20 @@ CHILD = r"""
 import dataclasses, hashlib, os, statistics, sys, time
 from pathlib import Path
 import numpy as np
-import clrender, clrender.program as program
 root = Path(os.environ["AB_ROOT"])
+if not (root / "clrender" / "pocl_target.py").exists():
+    # A checkout from before pocl_target.py builds nothing on CPUs newer than PoCL 3.0's LLVM
+    # (Zen 5): name a CPU it knows with this checkout's module first (the record it sets is
+    # the process's).
+    import importlib.util
+    import pyopencl as cl
+    spec = importlib.util.spec_from_file_location("ab_pocl_target", os.environ["AB_NEW"] + "/clrender/pocl_target.py")
+    pocl_target = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(pocl_target)
+    for platform in cl.get_platforms():
+        for device in platform.get_devices():
+            pocl_target.name_known_cpu(device)
+import clrender, clrender.program as program
 program.kernel_dir = lambda: root / "kernels"
 try:
     from clrender.methods import make_renderer
@@ -99,7 +111,7 @@ else:
 
 
 def run(root: Path, *args: str) -> str:
-    env = {**os.environ, "AB_ROOT": str(root), "PYTHONPATH": str(root),
+    env = {**os.environ, "AB_ROOT": str(root), "AB_NEW": str(NEW), "PYTHONPATH": str(root),
            "POCL_CACHE_DIR": f"/tmp/ab_commits_pocl_{hashlib.sha1(str(root).encode()).hexdigest()[:8]}"}  # fmt: skip
     out = subprocess.run([sys.executable, "-c", CHILD, *args], cwd=root, env=env, capture_output=True, text=True)
     if out.returncode:
@@ -113,7 +125,7 @@ def paired(old_root: Path, name: str, method: str, spp: int, size: int, pairs: i
     agree. Adjacent renders share the machine's moment, so drift cancels in the ratios."""
     procs = {}
     for side, root in (("old", old_root), ("new", NEW)):
-        env = {**os.environ, "AB_ROOT": str(root), "PYTHONPATH": str(root),
+        env = {**os.environ, "AB_ROOT": str(root), "AB_NEW": str(NEW), "PYTHONPATH": str(root),
                "POCL_CACHE_DIR": f"/tmp/ab_commits_pocl_{hashlib.sha1(str(root).encode()).hexdigest()[:8]}"}  # fmt: skip
         args = [sys.executable, "-c", CHILD, "serve", name, method, str(spp), str(size)]
         procs[side] = subprocess.Popen(

@@ -834,6 +834,29 @@ def test_corner_bounds_and_row_max_equal_numpy_reductions():
     np.testing.assert_array_equal(device_scene.corner_bounds(one)[0], one[:, 0])
 
 
+def test_degenerate_triangles_is_the_float64_cross_product_test():
+    """device_scene.degenerate_triangles against the cross product of float64 edges formed as
+    one array, on random triangles with exact and near-degenerate ones among them: collinear
+    corners on a lattice, coincident corners, corners an ulp apart, triangles in axis planes (two
+    components of the cross product zero), tiny and huge scales."""
+    rng = np.random.default_rng(11)
+    n = 4000
+    tri = rng.normal(size=(n, 3, 3)) * 10.0 ** rng.integers(-20, 20, (n, 1, 1))
+    tri[0::7, 2] = tri[0::7, 1]  # coincident corners
+    t = rng.integers(-4, 5, (n, 1))
+    tri[1::7, 2] = tri[1::7, 0] + (t[1::7] * (tri[1::7, 1] - tri[1::7, 0]))  # collinear on a lattice
+    tri[3::7, :, 0] = tri[3::7, :1, 0]  # in a plane x = const: two of the three components are 0
+    tri[4::7, :, 2] = 0.0  # in z = 0
+    tri = tri.astype(np.float32)
+    tri[2::7, 2] = np.nextafter(tri[2::7, 1], np.float32(np.inf))  # an ulp from a corner
+    p = tri.astype(np.float64)
+    e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
+    expected = (np.cross(e1, e2) == 0).all(axis=1)
+    got = device_scene.degenerate_triangles(tri)
+    assert 0 < expected.sum() < n
+    np.testing.assert_array_equal(got, expected)
+
+
 # ------------------------------------------------------------------------------------------
 # transmittance
 

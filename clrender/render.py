@@ -372,7 +372,8 @@ class Renderer:
         checkpoint_every: float = 10.0,
         stop: Callable[[], bool] | None = None,
     ) -> np.ndarray:
-        """Sample passes of k spp each, k adapted so a launch takes about pass_seconds(), until
+        """Sample passes of k spp each, k adapted so a launch takes about pass_seconds() (with
+        checkpoints, at most ``checkpoint_every``, never under PASS_SECONDS), until
         the first halt condition holds: ``spp`` samples per pixel in all, ``time_limit``
         seconds (over all sessions of a resumed render, each render's prepare() included),
         relative noise estimate (see :mod:`clrender.progressive`) at most ``noise`` (checked
@@ -432,6 +433,9 @@ class Renderer:
             self.restore_arrays(resume.arrays)
         session_rays = 0
         per_pass, passes = 1, 0
+        pass_seconds = self.pass_seconds()
+        if checkpoint is not None:  # checkpoints come between passes: keep to their interval
+            pass_seconds = min(pass_seconds, max(checkpoint_every, PASS_SECONDS))
         sec_per_spp: float | None = None
         noise_value: float | None = None
         noise_cost, noise_at = 0.0, -math.inf
@@ -482,7 +486,7 @@ class Renderer:
             passes += 1
             # Size the next launch from this one's time per spp: about pass_seconds, at most 4x.
             sec_per_spp = max(dt, 1e-6) / count
-            per_pass = max(1, min(4 * count, int(self.pass_seconds() / sec_per_spp)))
+            per_pass = max(1, min(4 * count, int(pass_seconds / sec_per_spp)))
             now = time.perf_counter()
             if noise is not None and done >= 2 and now - noise_at >= 10 * noise_cost:
                 # Reading the film back costs time: at most ~10 % of the sampling time.

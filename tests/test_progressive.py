@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+import types
 from pathlib import Path
 
 import numpy as np
@@ -224,6 +225,33 @@ def test_progress_callback_and_pass_sizes() -> None:
     legacy = []
     r.render(20, 0, progress=lambda done, target: legacy.append((done, target)))
     assert legacy[-1] == (20, 20) and [d for d, _ in legacy] == sorted({d for d, _ in legacy})
+
+
+def test_passes_keep_to_the_checkpoint_interval(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Each launch is sized from the last one's time per spp to about pass_seconds() (growing at
+    most 4x), and, where checkpoints are asked for, to their interval, never under PASS_SECONDS
+    (checkpoints come between passes). A fake clock: every spp takes 10 ms."""
+    r = new_renderer(sized(CORNELL_WHITTED, 16))
+    clock = [0.0]
+    counts: list[int] = []
+    launch = r._counted_pass
+
+    def counted(start: int, count: int, *args: object) -> np.ndarray:
+        counts.append(count)
+        clock[0] += 0.01 * count
+        return launch(start, count, *args)
+
+    monkeypatch.setattr(r, "_counted_pass", counted)
+    monkeypatch.setattr(sys.modules[Renderer.__module__], "time", types.SimpleNamespace(perf_counter=lambda: clock[0]))
+    for every, seconds in ((None, r.pass_seconds()), (0.5, min(r.pass_seconds(), 0.5)), (0.0, PASS_SECONDS)):
+        counts.clear()
+        kept: list[FilmState] = []
+        extra = {} if every is None else {"checkpoint": kept.append, "checkpoint_every": every}
+        r.render_progressive(1000, 3, **extra)
+        steady = round(seconds / 0.01)
+        assert counts[:3] == [1, 4, 16] and sum(counts) == 1000, (every, counts)
+        assert abs(max(counts) - steady) <= 1 and counts.count(max(counts)) >= 2, (every, counts)  # (rounding)
+        assert every is None or len(kept) > 1
 
 
 def test_time_limit_stops_near_it() -> None:

@@ -516,9 +516,8 @@ def coincident_candidates(arrays: SceneArrays) -> tuple[np.ndarray, np.ndarray]:
     if not glass.any():  # nothing to query (an opaque 1M-triangle mesh: 0.3 s of its load)
         nowhere = np.zeros((n_sph, 3))
         return np.zeros(n_tri, np.int32), _contact_rows(np.zeros(n_sph, bool), nowhere, nowhere)
-    tri = arrays.tri_pos.astype(np.float64)
     c, r = arrays.spheres[:, :3].astype(np.float64), arrays.spheres[:, 3:].astype(np.float64)
-    tri_lo, tri_hi = corner_bounds(tri)
+    tri_lo, tri_hi = corner_bounds(arrays.tri_pos)  # float32 bounds: exact in float64 (concatenate)
     lo, hi = _margined(np.concatenate([tri_lo, c - r]), np.concatenate([tri_hi, c + r]))
     if arrays.has_motion:  # everywhere: an unbounded box for every sphere
         contact_lo, contact_hi = np.full((n_sph, 3), -np.inf), np.full((n_sph, 3), np.inf)

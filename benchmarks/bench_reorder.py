@@ -14,7 +14,8 @@ and sorted: keys of 3 octant bits over a 27-bit Morton code of the origin in the
 sorted on the device by the photon maps' radix sort (clrender.photon_map.GridBuilder). The
 sort's time counts; computing the keys and gathering the rays into sorted order do not, nor
 does the ray state a wavefront kernel would write and read between bounces: the gain printed
-is an upper bound on what reordering could give these closest-hit queries. Two totals per
+is an upper bound on what reordering could give these closest-hit queries. The four queries
+of a bounce (two orders, two forms) are timed in interleaved rounds. Two totals per
 film: every bounce sorted, and the first kept in path order (camera rays' hits are already
 coherent there) with the later ones sorted. Medians of
 --repeats launches; one ray per work-item ("single") and packets of the device's lanes.
@@ -35,7 +36,7 @@ import pyopencl as cl
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_path import scene_file  # noqa: E402
-from bench_rays import bench_clrender, primary_rays, tile_order  # noqa: E402
+from bench_rays import bench_clrender, clrender_runs, interleaved_medians, primary_rays, tile_order  # noqa: E402
 from bench_scenes import cpu  # noqa: E402
 
 import clrender  # noqa: E402
@@ -136,10 +137,13 @@ def main() -> None:
                 keys = sort_keys(*rays, args.morton_bits)
                 order = np.argsort(keys, kind="stable")
                 sets = {"path": rays, "sorted": (rays[0][order], rays[1][order])}
-                single = bench_clrender(device, dscene, sets, args.repeats)
-                packets = bench_clrender(device, dscene, sets, args.repeats, packet=device.lanes)
-                sort_s = device_sort_seconds(builder, keys, 3 + 3 * args.morton_bits, args.repeats)
+                runs = {("single", k): r for k, (r, _) in clrender_runs(device, dscene, sets).items()}
+                runs |= {("packets", k): r for k, (r, _) in clrender_runs(device, dscene, sets, device.lanes).items()}
+                seconds = interleaved_medians(runs, args.repeats)
                 n = len(rays[0])
+                single = {k: (n / 1e6 / seconds["single", k],) for k in sets}
+                packets = {k: (n / 1e6 / seconds["packets", k],) for k in sets}
+                sort_s = device_sort_seconds(builder, keys, 3 + 3 * args.morton_bits, args.repeats)
                 best_path = n / 1e6 / max(single["path"][0], packets["path"][0])
                 best_sorted = n / 1e6 / max(single["sorted"][0], packets["sorted"][0]) + sort_s
                 before, after = before + best_path, after + best_sorted

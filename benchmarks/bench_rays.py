@@ -9,8 +9,9 @@ through Embree as Mitsuba builds and calls it (RTC_BUILD_QUALITY_HIGH, 16-ray pa
 Mitsuba's thread pool); the ratios are printed. Numbers are medians over repeated launches,
 timed in rounds that take every renderer's query once (the builds likewise), so that the host's
 drift falls on all of them alike. Closest hits are measured one ray per work-item and, on CPU
-devices, in packets of the device's lanes (trace_closest_packet), on camera rays in row order and in 4x4
-tiles (the order the lane kernels trace a film in; Embree gets the same order) and on random rays.
+devices, in packets of the device's lanes (trace_closest_packet), on camera rays in row order
+and in 4x4 tiles (the order the lane kernels trace a film in; Embree gets the same order) and on
+random rays.
 """
 
 from __future__ import annotations
@@ -257,7 +258,6 @@ def main() -> None:
     scene = mesh_scene(args.triangles)
     from clrender.device_scene import flatten
 
-    verts = None
     builds = {"ours": [], "embree": [], "mitsuba": []}
     escene = mscene = None
     for _ in range(3):  # the three builds interleaved, as the queries below

@@ -130,27 +130,32 @@ def main() -> None:
             tiles = tile_order(width, height)
             rays = (o[tiles], d[tiles])
             rng = np.random.default_rng(1)
+            hits = bench_clrender(device, dscene, {"camera": rays}, 1, packet=device.lanes)["camera"][1]
             before = after = later = 0.0  # later: bounce 1 kept in path order, the others sorted
             for bounce in range(1, BOUNCES + 1):
-                hits = bench_clrender(device, dscene, {"x": rays}, 1, packet=device.lanes)["x"][1]
                 rays = diffuse_bounce(arrays.tri_pos, *rays, hits, rng)
                 keys = sort_keys(*rays, args.morton_bits)
                 order = np.argsort(keys, kind="stable")
                 sets = {"path": rays, "sorted": (rays[0][order], rays[1][order])}
-                runs = {("single", k): r for k, (r, _) in clrender_runs(device, dscene, sets).items()}
-                runs |= {("packets", k): r for k, (r, _) in clrender_runs(device, dscene, sets, device.lanes).items()}
+                single, packets = clrender_runs(device, dscene, sets), clrender_runs(device, dscene, sets, device.lanes)
+                hits = packets["path"][1]  # the next bounce starts from these
+                runs = {
+                    (form, k): r
+                    for form, got in (("single", single), ("packets", packets))
+                    for k, (r, _) in got.items()
+                }
                 seconds = interleaved_medians(runs, args.repeats)
                 n = len(rays[0])
-                single = {k: (n / 1e6 / seconds["single", k],) for k in sets}
-                packets = {k: (n / 1e6 / seconds["packets", k],) for k in sets}
                 sort_s = device_sort_seconds(builder, keys, 3 + 3 * args.morton_bits, args.repeats)
-                best_path = n / 1e6 / max(single["path"][0], packets["path"][0])
-                best_sorted = n / 1e6 / max(single["sorted"][0], packets["sorted"][0]) + sort_s
+                best_path = min(seconds["single", "path"], seconds["packets", "path"])
+                best_sorted = min(seconds["single", "sorted"], seconds["packets", "sorted"]) + sort_s
                 before, after = before + best_path, after + best_sorted
                 later += best_path if bounce == 1 else best_sorted
+                mrays = {key: n / 1e6 / t for key, t in seconds.items()}
                 print(
-                    f"| {name} | {width}x{height} | {bounce} | {n:,} | {single['path'][0]:.2f} / {packets['path'][0]:.2f}"
-                    f" | {single['sorted'][0]:.2f} / {packets['sorted'][0]:.2f} | {sort_s * 1e3:.1f}"
+                    f"| {name} | {width}x{height} | {bounce} | {n:,}"
+                    f" | {mrays['single', 'path']:.2f} / {mrays['packets', 'path']:.2f}"
+                    f" | {mrays['single', 'sorted']:.2f} / {mrays['packets', 'sorted']:.2f} | {sort_s * 1e3:.1f}"
                     f" | {best_path / best_sorted:.2f} |"
                 )
             print(f"| {name} | {width}x{height} | all {BOUNCES} | | | | | {before / after:.2f} |")
